@@ -134,3 +134,46 @@ class FrameTracker:
 
 def _cross(a, b) -> tuple[float, float, float]:
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+class ContactPointFilter:
+    """The contact point on the workpiece, for the tracker's chord: the rigid tool point minus
+    the compliance deflection F / K_c. The deflection is low-passed (no sensor noise in the
+    chord) in the workpiece frame: filtered in task axes it would go stale, and jump, whenever
+    the frame turns. It runs on every tick of a tracking move, in contact or not."""
+
+    def __init__(self, dt_s: float, tau_s: float) -> None:
+        self.alpha = dt_s / (tau_s + dt_s)
+        self.deflection_wp_m = [0.0, 0.0, 0.0]
+
+    def update(self, deflection_wp_m: list[float]) -> None:
+        a, d = self.alpha, self.deflection_wp_m
+        for i in range(3):
+            d[i] += a * (deflection_wp_m[i] - d[i])
+
+    def contact_point_wp(self, tool_point_wp_m: list[float]) -> list[float]:
+        d = self.deflection_wp_m
+        return [tool_point_wp_m[i] - d[i] for i in range(3)]
+
+
+class SpeedOverride:
+    """Slow the move down where the contour turns faster than the frame may (v·κ above the rate
+    limit): the tracking error would otherwise grow without bound. The override is set so that
+    the tracker's demanded rate settles at `rate_fraction` of the limit, never below `minimum`,
+    and goes back to 1 where the contour straightens (like a robot's speed override)."""
+
+    def __init__(self, dt_s: float, *, tau_s: float, rate_fraction: float, minimum: float) -> None:
+        self.alpha = dt_s / (tau_s + dt_s)
+        self.rate_fraction = rate_fraction
+        self.minimum = minimum
+        self.value = 1.0
+
+    def update(self, rate_demand_rad_s: float, max_rate_rad_s: float) -> float:
+        limit = self.rate_fraction * max_rate_rad_s
+        if rate_demand_rad_s <= 0.0:
+            target = 1.0
+        else:
+            target = min(1.0, self.value * limit / rate_demand_rad_s)
+        target = max(self.minimum, target)
+        self.value += self.alpha * (target - self.value)
+        return self.value

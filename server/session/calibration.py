@@ -49,7 +49,7 @@ from server.control.base_calibration import (
 )
 from server.control.ik import solve_point_axis_ik
 from server.control.kinematics import DualArmModel
-from server.control.task_controller import CompiledMove, TaskController
+from server.control.task_controller import CompiledMove, TaskController, TickReport
 from server.control.wrench import GRAVITY_WORLD
 from server.session.calibration_store import StoredCalibration, cell_key, save_calibration
 from server.session.installation import controller_layout, true_layout
@@ -349,7 +349,7 @@ class CalibrationRoutine:
         if err > 20 * _JOINT_TOL_RAD:
             raise CalibrationError(f"{what}: the joint move ended {err:.4f} rad off its goal")
 
-    def _controller_move(self, ctl: TaskController, move: MoveSpec, on_reading=None) -> None:
+    def _controller_move(self, ctl: TaskController, move: MoveSpec, on_reading=None) -> TickReport:
         compiled = CompiledMove.from_spec(move)
         reading = self.cell.read()
         ctl.start_move(compiled, reading.q_rad)
@@ -360,7 +360,7 @@ class CalibrationRoutine:
             if on_reading is not None:
                 on_reading(reading)
             if tick.outcome == "completed":
-                return
+                return tick
             if tick.outcome is not None:
                 self._step(np.zeros(12))
                 raise CalibrationError(f"{move.name}: stopped with {tick.outcome} ({tick.reason})")
@@ -414,8 +414,8 @@ class CalibrationRoutine:
             gains=gains,
             max_duration_s=3.0 * travel_mm / t.approach_speed_mm_s + 1.0,
         )
-        self._controller_move(ctl, approach)
-        if not ctl.contact or float(np.linalg.norm(ctl.wrench_task[:3])) < t.contact_force_n:
+        end = self._controller_move(ctl, approach)
+        if not end.contact or end.force_n < t.contact_force_n:
             self._miss = (
                 f"{what}: no contact within {travel_mm:.0f} mm of travel: the sphere is not "
                 "where the model predicts (check the artifact, the pose, or the nominal base pose)"

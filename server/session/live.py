@@ -392,7 +392,7 @@ class LiveSession:
         move = run.moves[idx]
         q = run.cell.read().q_rad
         margins = np.minimum(q - run.kin.lower, run.kin.upper - q) / (run.kin.upper - run.kin.lower)
-        cond = ctl.conditions or ctl.arm_conditions(q)
+        cond = ctl.last_report.conditions if ctl.last_report else ctl.arm_conditions(q)
         total = float(self._share.sum())
         recent = float(self._share_recent.sum())
         self._seq += 1
@@ -425,9 +425,7 @@ class LiveSession:
             if i >= 0
             else 0.0,
             joint_margins=margins,
-            manipulability=np.array(
-                [cond["tool_arm"].manipulability, cond["part_arm"].manipulability]
-            ),
+            manipulability=np.array([cond.tool_arm.manipulability, cond.part_arm.manipulability]),
             motion_share=self._share / total if total > 0 else np.array([1.0, 0.0]),
             trace_world_m=np.array(self._trace) if self._trace else np.zeros((0, 3)),
             trace_force_error_n=np.array(self._trace_err),
@@ -436,7 +434,7 @@ class LiveSession:
             metrics=self._metrics,
             report_path=self._report,
             last_error=self._last_error,
-            weights=(1.0 / float(ctl.w_inv[0]), 1.0 / float(ctl.w_inv[6])),
+            weights=ctl.redundancy.weights,
             motion_share_recent=(
                 tuple(float(v) for v in self._share_recent / recent) if recent > 0 else (1.0, 0.0)
             ),

@@ -21,6 +21,8 @@ from server.session.setup import PreparedRun
 from server.session.telemetry import Telemetry
 
 STOP_SETTLE_S = 0.1
+_ZERO12 = np.zeros(12)
+_ZERO12.setflags(write=False)
 
 
 @dataclass
@@ -105,76 +107,75 @@ class Session:
         reading = r.cell.read()
         t0 = time.perf_counter()
         if self._settle_left > 0:
-            qd_cmd = np.zeros(12)
-            tick_outcome = None
+            report = None
         else:
-            tick = ctl.tick(reading.q_rad, reading.qd_rad_s, reading.wrench_sensor)
-            qd_cmd, tick_outcome = tick.qd_cmd, tick.outcome
+            report = ctl.tick(reading.q_rad, reading.qd_rad_s, reading.wrench_sensor)
         tick_us = (time.perf_counter() - t0) * 1e6
+        qd_cmd = _ZERO12 if report is None else report.qd_cmd
         r.cell.command(qd_cmd)
-        self._record(reading, qd_cmd, tick_us)
+        self._record(reading, qd_cmd, report, tick_us)
         r.cell.step()
         if self._settle_left > 0:
             self._settle_left -= 1
             if self._settle_left == 0:
                 self.state.done = True
             return
-        if tick_outcome is None:
+        if report is None or report.outcome is None:
             return
         move = r.moves[self.state.move_index]
         now = r.cell.read().time_s
         self.state.moves.append(
-            MoveRecord(move.name, tick_outcome, tick.reason, self._move_start_s, now)
+            MoveRecord(move.name, report.outcome, report.reason, self._move_start_s, now)
         )
-        if tick_outcome == "completed" and self.state.move_index + 1 < len(r.moves):
+        if report.outcome == "completed" and self.state.move_index + 1 < len(r.moves):
             self.state.move_index += 1
             self._move_start_s = now
             q = r.cell.read().q_rad
             ctl.start_move(r.moves[self.state.move_index], q)
             return
-        self.state.outcome = tick_outcome
-        self.state.reason = tick.reason
+        self.state.outcome = report.outcome
+        self.state.reason = report.reason
         self._settle_left = max(1, round(STOP_SETTLE_S / r.cell.control_period_s))
 
-    def _record(self, reading, qd_cmd, tick_us: float) -> None:
-        ctl = self.run.controller
+    def _record(self, reading, qd_cmd, report, tick_us: float) -> None:
+        """One telemetry row: the tick's report (while settling: the last one, command zero)."""
+        if report is None:
+            report = self.run.controller.last_report or self.run.controller.idle_report()
         truth = self.run.cell.truth()
         move = self.run.moves[self.state.move_index]
-        cond = ctl.conditions
-        arms = ("tool_arm", "part_arm")
+        cond = report.conditions
         T = truth.T_world_workpiece
         row = {
             "time_s": reading.time_s,
             "move_index": self.state.move_index,
             "q_rad": reading.q_rad,
             "qd_cmd_rad_s": qd_cmd,
-            "wrench_task": ctl.wrench_task,
+            "wrench_task": report.wrench_task,
             "setpoint": move.setpoint,
             "force_mask": move.force_mask,
-            "twist_cmd_task": ctl.twist_cmd_task,
-            "twist_meas_task": ctl.twist_meas_task,
-            "task_origin_world_m": ctl._p_world_task,
-            "task_R_world": ctl._R_world_task.ravel(),
+            "twist_cmd_task": report.twist_cmd_task,
+            "twist_meas_task": report.twist_meas_task,
+            "task_origin_world_m": report.p_world_task,
+            "task_R_world": report.R_world_task.ravel(),
             "tool_point_true_world_m": truth.tool_point_world_m,
             "T_world_workpiece_true": np.concatenate([T[:3, :3].ravel(), T[:3, 3]]),
             "contact_true": float(truth.contact),
             "contact_force_true_n": truth.contact_force_n,
             "contact_force_true_world_n": truth.contact_force_world_n,
-            "damping": ctl.damping,
-            "task_residual": ctl.task_residual,
-            "arm_twist_along_relative": [ctl.arm_twist_along_relative[a] for a in arms],
-            "tracking_angle_error_rad": ctl.tracker.angle_error_rad if ctl.tracker else 0.0,
+            "damping": report.damping,
+            "task_residual": report.task_residual,
+            "arm_twist_along_relative": report.motion_share,
+            "tracking_angle_error_rad": report.tracking_angle_error_rad,
             "tick_us": tick_us,
             "cutting_force_true_world_n": truth.cutting_force_world_n,
-            "feed_force_n": ctl.feed.force_n if ctl.feed else 0.0,
-            "speed_override": ctl.speed_override,
+            "feed_force_n": report.feed_force_n,
+            "speed_override": report.speed_override,
+            "manipulability": [c.manipulability for c in cond],
+            "min_joint_margin": [c.min_joint_margin for c in cond],
+            "wrist": [c.wrist for c in cond],
+            "elbow": [c.elbow for c in cond],
+            "shoulder_m": [c.shoulder_m for c in cond],
         }
-        if cond:
-            row["manipulability"] = [cond[a].manipulability for a in arms]
-            row["min_joint_margin"] = [cond[a].min_joint_margin for a in arms]
-            row["wrist"] = [cond[a].wrist for a in arms]
-            row["elbow"] = [cond[a].elbow for a in arms]
-            row["shoulder_m"] = [cond[a].shoulder_m for a in arms]
         self.telemetry.append(row)
 
     # --- headless --------------------------------------------------------------------------

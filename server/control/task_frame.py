@@ -1,0 +1,141 @@
+"""The task frame: its pose, the relative Jacobian at its origin, and the measurements in it.
+
+The task frame t is attached to the tool point (it moves with the tool) or to the workpiece. Its
+axes in the attachment frame are R_att_task = Rz(ψ) R0: R0 is set when a move starts, ψ is the
+frame spin — the part of the commanded rotation about the axisymmetric tool's own axis, which
+turns the frame on the tool instead of the wrist (`hybrid_law.split_spin`).
+
+The relative Jacobian maps [q̇_tool_arm; q̇_part_arm] to the twist [v; ω] of the tool relative
+to the workpiece at the task origin, world axes:
+
+    J_rel = shift(J_tool_point, p_t − p_tp) − shift(J_workpiece, p_t − p_wp)      (6, 12)
+
+(the workpiece term only when the part arm holds it). The measured contact wrench, at the
+sensor origin in sensor axes, is moved to the task origin in task axes by
+`spatial.wrench_to_frame`; the sensor frame has the tool point's axes (it sits back along the
+tool's z), so R_task_sensor = R_att_taskᵀ for a tool frame.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal, NamedTuple
+
+import numpy as np
+
+from server.control.spatial import shift_jacobian, wrench_to_frame
+
+
+class TaskPose(NamedTuple):
+    R_world_task: np.ndarray  # (3, 3)
+    p_world_task: np.ndarray  # (3,) task origin [m]
+
+
+class FrameOnAttachment:
+    """Task axes and origin in the attachment frame (tool point or workpiece), spin included."""
+
+    def __init__(
+        self,
+        attached_to: Literal["tool", "workpiece"],
+        R_att_task0: np.ndarray,
+        p_att_task_m: np.ndarray,
+    ) -> None:
+        self.attached_to = attached_to
+        self.R0 = R_att_task0  # (3, 3)
+        self.p_m = p_att_task_m  # (3,)
+        self.has_offset = bool(p_att_task_m.any())  # origin away from the tool point
+        self.spin_rad = 0.0
+        # the tool's z axis in task axes: the spin axis, constant during the move
+        self.z_tool_in_task: tuple[float, float, float] = tuple(R_att_task0[2].tolist())
+
+    @property
+    def R_att_task(self) -> np.ndarray:
+        """(3, 3) Rz(ψ) R0."""
+        if not self.spin_rad:
+            return self.R0
+        c, s = math.cos(self.spin_rad), math.sin(self.spin_rad)
+        return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))) @ self.R0
+
+    def spin(self, rate_rad_s: float, dt: float) -> None:
+        self.spin_rad += rate_rad_s * dt
+
+
+def start_frame(
+    attached_to: Literal["tool", "workpiece"],
+    R_offset: np.ndarray,
+    p_offset: np.ndarray,
+    previous: FrameOnAttachment | None,
+    T_world_tool_point: np.ndarray,
+    T_world_workpiece: np.ndarray,
+) -> FrameOnAttachment:
+    """The frame of a new move: a tool frame continues from the previous tool frame (tracked
+    turn included); a workpiece frame starts where the task frame is now, seen from the
+    workpiece; the move's pose (R_offset, p_offset) is applied on top of either."""
+    R_prev = previous.R_att_task if previous is not None else np.eye(3)
+    p_prev = previous.p_m if previous is not None else np.zeros(3)
+    if attached_to == "tool":
+        if previous is None or previous.attached_to != "tool":
+            R_prev, p_prev = np.eye(3), np.zeros(3)
+    else:
+        R_w_tp, p_w_tp = T_world_tool_point[:3, :3], T_world_tool_point[:3, 3]
+        R_w_wp, p_w_wp = T_world_workpiece[:3, :3], T_world_workpiece[:3, 3]
+        R_prev = R_w_wp.T @ (R_w_tp @ R_prev)
+        p_prev = R_w_wp.T @ (p_w_tp + R_w_tp @ p_prev - p_w_wp)
+    return FrameOnAttachment(attached_to, R_prev @ R_offset, p_prev + R_prev @ p_offset)
+
+
+def task_pose(
+    frame: FrameOnAttachment,
+    R_att_task: np.ndarray,
+    R_world_tp: np.ndarray,
+    p_world_tp: np.ndarray,
+    R_world_wp: np.ndarray,
+    p_world_wp: np.ndarray,
+) -> TaskPose:
+    """Pose of the task frame in world from the attachment frame's pose."""
+    if frame.attached_to == "tool":
+        R = R_world_tp @ R_att_task
+        p = p_world_tp + R_world_tp @ frame.p_m if frame.has_offset else p_world_tp
+        return TaskPose(R, p)
+    return TaskPose(R_world_wp @ R_att_task, p_world_wp + R_world_wp @ frame.p_m)
+
+
+def relative_jacobian(
+    J_tool_point: np.ndarray,
+    J_workpiece: np.ndarray | None,
+    p_task: np.ndarray,
+    p_tool_point: np.ndarray,
+    p_workpiece: np.ndarray,
+    *,
+    at_tool_point: bool,
+) -> np.ndarray:
+    """(6, 12) twist of the tool relative to the workpiece at the task origin, world axes.
+
+    J_tool_point, J_workpiece: (6, 12) frame Jacobians at their origins, world axes (None: the
+    workpiece does not move). at_tool_point: the task origin is the tool point (no shift)."""
+    J = J_tool_point if at_tool_point else shift_jacobian(J_tool_point, p_task - p_tool_point)
+    if J_workpiece is None:
+        return J
+    return J - shift_jacobian(J_workpiece, p_task - p_workpiece)  # (6, 12)
+
+
+def twist_in_task(J_rel: np.ndarray, qd: np.ndarray, R_world_task: np.ndarray) -> np.ndarray:
+    """(2, 3) rows Rᵀv, Rᵀω: the measured relative twist at the task origin, task axes."""
+    return (J_rel @ qd).reshape(2, 3) @ R_world_task
+
+
+def wrench_in_task(
+    wrench_sensor: np.ndarray,
+    R_task_sensor: np.ndarray,
+    p_sensor_in_tool_point: np.ndarray,
+    R_world_task: np.ndarray,
+    p_task_minus_tool_point_world: np.ndarray,
+) -> np.ndarray:
+    """(6,) contact wrench [f; m] at the task origin, task axes, from the sensor's.
+
+    p_sensor_in_tool_point: sensor origin in the tool-point frame [m];
+    p_task_minus_tool_point_world: task origin minus tool point, world axes [m]."""
+    p_task_sensor = R_task_sensor @ p_sensor_in_tool_point - R_world_task.T @ (
+        p_task_minus_tool_point_world
+    )  # sensor origin in task coordinates (tool point = sensor origin + tool length along z)
+    return wrench_to_frame(wrench_sensor, R_task_sensor, p_task_sensor)

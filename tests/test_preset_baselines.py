@@ -1,0 +1,71 @@
+"""Behaviour lock: every shipped preset's metrics stay within 1 % of the recorded baseline.
+
+`data/preset_metrics_baseline.json` holds `duet run NAME` metrics of every preset in
+`task_library/presets/`, recorded before the control tick was split into stages; timing figures
+(wall time, real-time factor, tick cost) are machine-dependent and not compared. A change that
+moves a figure by more than 1 % must come with a new baseline and the reason for it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from server.session.runner import TIMING_KEYS, run_preset
+from task_library.storage import load
+
+pytestmark = pytest.mark.slow
+
+BASELINE = json.loads((Path(__file__).parent / "data" / "preset_metrics_baseline.json").read_text())
+PRESETS_DIR = Path(__file__).resolve().parents[1] / "task_library" / "presets"
+REL_TOL = 0.01
+ABS_TOL = 1e-9  # figures that are 0 in the baseline (no damping, no residual) stay ~0
+
+
+def _leaves(d, prefix=""):
+    if isinstance(d, dict):
+        for k, v in d.items():
+            yield from _leaves(v, f"{prefix}.{k}" if prefix else k)
+    elif isinstance(d, list):
+        for i, v in enumerate(d):
+            yield from _leaves(v, f"{prefix}[{i}]")
+    else:
+        yield prefix, d
+
+
+def differences(baseline: dict, metrics: dict) -> list[str]:
+    """Every leaf of `baseline` that `metrics` misses or moves by more than the tolerance."""
+    got = dict(_leaves({k: v for k, v in metrics.items() if k not in TIMING_KEYS}))
+    out = []
+    for key, want in _leaves({k: v for k, v in baseline.items() if k not in TIMING_KEYS}):
+        have = got.get(key, "<missing>")
+        if isinstance(want, float) and isinstance(have, int | float) and not isinstance(have, bool):
+            if not math.isclose(have, want, rel_tol=REL_TOL, abs_tol=ABS_TOL):
+                out.append(f"{key}: {want} → {have} ({(have - want) / (abs(want) or 1):+.2%})")
+        elif have != want:
+            out.append(f"{key}: {want!r} → {have!r}")
+    return out
+
+
+def test_the_baseline_covers_every_shipped_preset():
+    assert sorted(BASELINE) == sorted(p.stem for p in PRESETS_DIR.glob("*.toml"))
+
+
+def test_the_comparison_sees_a_one_percent_change():
+    base = BASELINE["disc_single"]
+    moved = json.loads(json.dumps(base))
+    moved["tracking"]["force_error_rms_n"] *= 1.011
+    moved["moves"][0]["outcome"] = "timeout"
+    diffs = differences(base, moved)
+    assert len(diffs) == 2, diffs
+    assert differences(base, json.loads(json.dumps(base))) == []
+
+
+@pytest.mark.parametrize("name", sorted(BASELINE))
+def test_preset_metrics_match_the_baseline(name):
+    metrics, _ = run_preset(load(name))
+    diffs = differences(BASELINE[name], metrics)
+    assert not diffs, f"{name} moved beyond {REL_TOL:.0%}:\n" + "\n".join(diffs)
