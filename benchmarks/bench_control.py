@@ -1,19 +1,28 @@
-"""The control tick and the headless real-time factor, measured side by side in one run.
+"""The control tick, MuJoCo's bare physics and the whole run, measured side by side in one run.
 
 For `ring_3d_dual` (two arms, relative mode, every null-space objective on, 3-D tracking) and
-`disc_single`, this runs the preset headless and reports, from the run's own telemetry, the
-controller tick (read → command, the hot path) median and p99 [µs], and the real-time factor.
-Alongside, in the same process and interleaved with the ticks, it times MuJoCo's physics for
-one control period (4 × 1 ms `mj_step`): the ratio tick / physics is what to compare between
-machines; the absolute figures move with the machine's load (these machines are shared).
+`disc_single`, in one process:
 
-Run: `.venv/bin/python benchmarks/bench_control.py` (or `make bench`).
+- the run itself, headless: wall time per control period (read, tick, command, telemetry,
+  physics — everything) and the real-time factor;
+- the controller tick (read → command, the hot path) from the run's own telemetry: median,
+  mean, p99 [µs];
+- the bare physics of one control period (N × `mj_step`, nothing else) timed on the states the
+  run went through while in contact: copies of the cell's `MjData` taken every
+  `CAPTURE_EVERY` periods in contact, each stepped one period from a fresh copy.
+
+The ratios are what to compare between machines (the absolute figures move with the load of
+these shared machines): tick mean / physics, tick p99 / physics, whole-run period / physics.
+The targets: tick mean ≤ 0.5, p99 ≤ 1.5, whole period ≤ 2 × the physics.
+
+Run: `.venv/bin/python benchmarks/bench_control.py [PRESET ...]` (or `make bench`).
 """
 
 from __future__ import annotations
 
 import os
 import statistics
+import sys
 import time
 
 import mujoco
@@ -24,57 +33,78 @@ from server.session.setup import prepare
 from task_library.storage import load
 
 PRESETS = ("ring_3d_dual", "disc_single")
-PHYSICS_SAMPLES = 2000
+CAPTURE_EVERY = 50  # periods between captured in-contact states
+REPEATS = 5  # periods of physics timed per captured state
 
 
-def _physics_period_us(session: Session) -> float:
-    """Median time of one control period's physics (N mj_step) on a copy of the cell's state."""
-    cell = session.run.cell
-    m = cell.model
-    d = mujoco.MjData(m)
-    mujoco.mj_copyData(d, m, cell.data)
-    n = round(cell.control_period_s / m.opt.timestep)
-    times = []
-    for _ in range(PHYSICS_SAMPLES):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            mujoco.mj_step(m, d)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times) * 1e6
+def _physics_period_us(model: mujoco.MjModel, states: list[mujoco.MjData], n: int) -> list[float]:
+    """Time of one control period's physics (n mj_step) from each captured state [µs]."""
+    d = mujoco.MjData(model)
+    out = []
+    for s in states:
+        for _ in range(REPEATS):
+            mujoco.mj_copyData(d, model, s)
+            t0 = time.perf_counter()
+            mujoco.mj_step(model, d, n)
+            out.append((time.perf_counter() - t0) * 1e6)
+    return out
 
 
 def bench(name: str) -> dict[str, float]:
     session = Session(prepare(load(name)))
+    cell = session.run.cell
+    m = cell.model
+    states: list[mujoco.MjData] = []
+    periods = 0
     t0 = time.perf_counter()
-    session.run_headless()
+    session.begin()
+    while not session.state.done:
+        session.step()
+        periods += 1
+        if periods % CAPTURE_EVERY == 0 and cell.truth().contact:
+            d = mujoco.MjData(m)
+            mujoco.mj_copyData(d, m, cell.data)
+            states.append(d)
     wall = time.perf_counter() - t0
     tel = session.telemetry
     tick = tel["tick_us"]
-    sim = float(tel["time_s"][-1] - tel["time_s"][0])
-    physics = _physics_period_us(session)
+    sim = float(tel["time_s"][-1] - tel["time_s"][0]) + cell.control_period_s
+    n = round(cell.control_period_s / m.opt.timestep)
+    physics = statistics.median(_physics_period_us(m, states, n))
+    period_us = wall / periods * 1e6
     return {
         "tick_median_us": float(np.median(tick)),
+        "tick_mean_us": float(np.mean(tick)),
         "tick_p99_us": float(np.percentile(tick, 99)),
         "physics_period_us": physics,
-        "tick_over_physics": float(np.median(tick)) / physics,
+        "states": len(states),
+        "period_us": period_us,
         "realtime_factor": sim / wall,
-        "sim_s": sim,
+        "physics_rtf": cell.control_period_s * 1e6 / physics,
     }
 
 
-def main() -> None:
-    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    head = (
-        f"{'preset':<16}{'tick med':>10}{'tick p99':>10}{'physics':>10}{'tick/phys':>11}{'RTF':>7}"
+def main(argv: list[str]) -> None:
+    names = argv or list(PRESETS)
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (`uptime`)")
+    print(
+        f"{'preset':<14}{'tick med':>9}{'mean':>7}{'p99':>7}{'physics':>9}{'period':>8}"
+        f"{'mean/ph':>9}{'p99/ph':>8}{'run/ph':>8}{'RTF':>6}{'phys RTF':>9}"
     )
-    print(head + "   [µs, µs, µs per 4 ms period, ratio, sim/wall]")
-    for name in PRESETS:
+    for name in names:
         r = bench(name)
+        ph = r["physics_period_us"]
         print(
-            f"{name:<16}{r['tick_median_us']:>10.1f}{r['tick_p99_us']:>10.1f}"
-            f"{r['physics_period_us']:>10.1f}{r['tick_over_physics']:>11.2f}{r['realtime_factor']:>7.1f}"
+            f"{name:<14}{r['tick_median_us']:>9.1f}{r['tick_mean_us']:>7.1f}{r['tick_p99_us']:>7.1f}"
+            f"{ph:>9.1f}{r['period_us']:>8.1f}{r['tick_mean_us'] / ph:>9.2f}"
+            f"{r['tick_p99_us'] / ph:>8.2f}{r['period_us'] / ph:>8.2f}"
+            f"{r['realtime_factor']:>6.1f}{r['physics_rtf']:>9.1f}"
         )
+    print(
+        "µs; physics: one control period of bare mj_step on the run's in-contact states; "
+        "period: whole-run wall time per control period; RTF: sim time / wall time"
+    )
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

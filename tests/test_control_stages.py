@@ -287,7 +287,7 @@ def test_tracking_on_force_turns_the_normal_onto_the_measured_force():
         normal_sign=1.0, rotation_mask=np.ones(3), chord_m=0.002, min_force_n=2.0,
         max_rate_rad_s=1.0,
     )  # fmt: skip
-    out = tr.update([0.0, 0.0, 0.0], np.eye(3), [0.0, 3.0, 4.0], DT)
+    out = tr.update([0.0, 0.0, 0.0], np.eye(3).tolist(), [0.0, 3.0, 4.0], DT)
     # n̂ = (0, 0.6, 0.8); e = ẑ × n̂ = (−0.6, 0, 0); ω = 8 e, clamped to the 1 rad/s limit
     assert out == [-1.0, 0.0, 0.0]
     assert tr.rate_demand == pytest.approx(4.8, abs=1e-12)

@@ -101,6 +101,8 @@ class MujocoCell(RobotCell):
         self._wp_body = m.body("workpiece").id
         self._tip_geom = m.geom("tool_arm/tool_tip").id
         self._truth_adr = m.sensor_adr[m.sensor("truth/tip_on_workpiece").id]
+        if self._torque_adr != self._force_adr + 3:
+            raise RuntimeError("the F/T torque sensor must follow the force sensor (one read)")
         self._compliance_qadr = np.array(
             [m.jnt_qposadr[m.joint(f"tool_arm/compliance_{a}").id] for a in "xyz"]
         )
@@ -117,9 +119,12 @@ class MujocoCell(RobotCell):
         self._truth_contact = False
         alpha = m.opt.timestep / (servo.lag_s + m.opt.timestep)
         self._decay = (1.0 - alpha) ** np.arange(1, self._substeps + 1)  # (N,) lag per step
+        self._decay_col = self._decay[:, None]  # (N, 1)
         if not np.array_equal(self._act, np.arange(12)):
             raise RuntimeError("actuators must be declared in joint order")
         self._cmd_fifo: deque[np.ndarray] = deque()
+        self._neg_vmax = -self._vmax
+        self._truth_rows = np.zeros((self._substeps, 4))  # (N, 4) contact sensor per step
         self.process: CuttingProcess | None = None
         self._cut_world = np.zeros(3)
         if config.cutting is not None and config.cell.tool_spec.kind == "burr":
@@ -156,24 +161,20 @@ class MujocoCell(RobotCell):
 
     def read(self) -> CellReading:
         d = self.data
-        f = d.sensordata[self._force_adr : self._force_adr + 3].copy()
-        t = d.sensordata[self._torque_adr : self._torque_adr + 3].copy()
+        a = self._force_adr
+        wrench = d.sensordata[a : a + 6].copy()  # force then torque: one read of the F/T pair
         noise = self.config.servo.sensor_noise_n
         if noise > 0:
-            f += self._rng.normal(0.0, noise, 3)
-            t += self._rng.normal(0.0, noise * 0.02, 3)
-        return CellReading(
-            float(d.time),
-            d.qpos[self._qadr].copy(),
-            d.qvel[self._dadr].copy(),
-            np.concatenate([f, t]),
-        )
+            wrench[:3] += self._rng.normal(0.0, noise, 3)
+            wrench[3:] += self._rng.normal(0.0, noise * 0.02, 3)
+        # fancy indexing copies: the reading owns its arrays
+        return CellReading(float(d.time), d.qpos[self._qadr], d.qvel[self._dadr], wrench)
 
     def command(self, qd_rad_s: np.ndarray) -> None:
-        qd = np.asarray(qd_rad_s, dtype=float)
-        if qd.shape != (12,) or not np.all(np.isfinite(qd)):
+        qd = np.array(qd_rad_s, dtype=float)  # a copy: the caller may reuse its array
+        if qd.shape != (12,) or not np.isfinite(qd).all():
             raise ValueError(f"joint velocity command must be 12 finite values, got {qd!r}")
-        self._cmd_fifo.append(qd.copy())
+        self._cmd_fifo.append(qd)
         self._qd_cmd = self._cmd_fifo.popleft()
 
     def step(self) -> None:
@@ -185,28 +186,27 @@ class MujocoCell(RobotCell):
         """
         m, d = self.model, self.data
         # np.minimum/np.maximum: np.clip's Python wrapper costs more than both together
-        target = np.minimum(np.maximum(self._qd_cmd, -self._vmax), self._vmax)
-        qd_rows = target + np.outer(self._decay, self._qd_servo - target)  # (N, 12)
+        target = np.minimum(np.maximum(self._qd_cmd, self._neg_vmax), self._vmax)
+        qd_rows = target + self._decay_col * (self._qd_servo - target)  # (N, 12)
         q_rows = np.minimum(
             np.maximum(self._q_ref + np.cumsum(qd_rows, axis=0) * m.opt.timestep, self._lower),
             self._upper,
         )
-        ctrl_rows = q_rows + self._kv_over_kp * qd_rows
-        f_sum = np.zeros(3)
-        in_contact = 0
+        ctrl_rows = q_rows + self._kv_over_kp * qd_rows  # (N, 12)
         cut = self._cutting_wrenches() if self.process is not None else None
+        ctrl, sensors, a, truth = d.ctrl, d.sensordata, self._truth_adr, self._truth_rows
         for k in range(self._substeps):
-            d.ctrl[:] = ctrl_rows[k]  # actuators are declared in joint order
+            ctrl[:] = ctrl_rows[k]  # actuators are declared in joint order
             if cut is not None:
                 d.xfrc_applied[self._tool_body] = cut[0] * cut[2][k]
                 d.xfrc_applied[self._wp_body] = cut[1] * cut[2][k]
             mujoco.mj_step(m, d)
-            f, c = self._tip_contact_force()
-            f_sum += f
-            in_contact += c
+            # the tip's contact with the workpiece from MuJoCo's contact sensor (found, net force
+            # in world axes): reading the contact list from Python costs more than a step
+            truth[k] = sensors[a : a + 4]
         # truth is the period's mean: one physics step alone aliases contact micro-motion
-        self._truth_force = f_sum / self._substeps
-        self._truth_contact = 2 * in_contact >= self._substeps
+        self._truth_force = truth[:, 1:].sum(axis=0) / self._substeps
+        self._truth_contact = 2 * int(np.count_nonzero(truth[:, 0] > 0.0)) >= self._substeps
         self._q_ref = q_rows[-1]
         self._qd_servo = qd_rows[-1]
 
@@ -230,13 +230,6 @@ class MujocoCell(RobotCell):
         tool = np.concatenate([f_w, np.cross(p_tip - d.xipos[self._tool_body], f_w)])
         wp = np.concatenate([-f_w, np.cross(p_tip - d.xipos[self._wp_body], -f_w)])
         return tool, wp, ripple
-
-    def _tip_contact_force(self) -> tuple[np.ndarray, bool]:
-        """Net force [N] (world axes) the tool tip exerts on the workpiece at the last step, from
-        MuJoCo's contact sensor (reading the contact list from Python costs more than a step)."""
-        a = self._truth_adr
-        found_force = self.data.sensordata[a : a + 4]
-        return found_force[1:].copy(), bool(found_force[0] > 0.0)
 
     def truth(self) -> Truth:
         """Ground truth over the last control period (contact force averaged over its steps)."""

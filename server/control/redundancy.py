@@ -147,10 +147,11 @@ class RedundancyResolver:
 
 def motion_share(J_rel: np.ndarray, qd: np.ndarray) -> tuple[float, float]:
     """(tool arm, part arm): each arm's twist J_arm q̇_arm · the relative twist (lever-weighted)."""
-    ta = (J_rel[:, :6] @ qd[:6]).tolist()
-    tb = (J_rel[:, 6:] @ qd[6:]).tolist()
-    ab = [(a + b) * s for a, b, s in zip(ta, tb, _LEVER2, strict=True)]
-    return (
-        sum(a * c for a, c in zip(ta, ab, strict=True)),
-        sum(b * c for b, c in zip(tb, ab, strict=True)),
-    )
+    # (6, 2, 1, 6) @ (2, 6, 1) → (6, 2, 1, 1): [i, a] is row i of arm a's J_a q̇_a
+    per_arm = (J_rel.reshape(6, 2, 1, 6) @ qd.reshape(2, 6, 1)).reshape(6, 2).tolist()
+    sa = sb = 0.0
+    for (a, b), s in zip(per_arm, _LEVER2, strict=True):
+        c = (a + b) * s
+        sa += a * c
+        sb += b * c
+    return sa, sb

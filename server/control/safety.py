@@ -64,6 +64,9 @@ class ArmMonitor:
         self.objectives = objectives
         self.lower, self.upper = kin.lower, kin.upper
         self.inv_span = 1.0 / (kin.upper - kin.lower)  # (12,)
+        self._limits = tuple(
+            zip(self.lower.tolist(), self.upper.tolist(), self.inv_span.tolist(), strict=True)
+        )
         self._wc = {a: f"{a}/wrist_centre" for a in objectives}
         self._base_p = {a: kin.layout.base(a).translation for a in objectives}
         self._base_R = {a: kin.layout.base(a).rotation for a in objectives}
@@ -72,6 +75,12 @@ class ArmMonitor:
     def margins(self, q: np.ndarray) -> np.ndarray:
         """(12,) each joint's distance to its nearer limit, as a fraction of its range."""
         return np.minimum(q - self.lower, self.upper - q) * self.inv_span
+
+    def margins_list(self, q_list: list[float]) -> list[float]:
+        """`margins` as 12 floats, from q as floats (the tick's form: no numpy calls)."""
+        return [
+            min(x - lo, hi - x) * s for x, (lo, hi, s) in zip(q_list, self._limits, strict=True)
+        ]
 
     def condition(self, arm: str, q_list: list[float], margin: float) -> ArmCondition:
         wc = self.kin.position(self._wc[arm]) - self._base_p[arm]

@@ -25,7 +25,8 @@ def norm3(v: np.ndarray) -> float:
 
 def skew(p: np.ndarray) -> np.ndarray:
     """[p]× such that skew(p) @ x == cross(p, x)."""
-    return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+    x, y, z = p.tolist() if isinstance(p, np.ndarray) else p  # floats: no numpy scalars
+    return np.array(((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0)))
 
 
 def shift_jacobian(J: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -39,11 +40,26 @@ def wrench_to_frame(wrench_s: np.ndarray, R_t_s: np.ndarray, p_t_s: np.ndarray) 
     """Wrench [f; m] given at the origin of frame s, in s axes → at the origin of frame t, t axes.
 
     R_t_s rotates s axes into t axes; p_t_s is the origin of s in t. f_t = R f_s,
-    m_t = R m_s + p × (R f_s).
+    m_t = R m_s + p × (R f_s). In plain floats: it runs every control tick, where three
+    `tolist` calls and ~40 float operations cost less than the six numpy calls of the matrix
+    form.
     """
-    f = R_t_s @ wrench_s[:3]
-    m = R_t_s @ wrench_s[3:] + cross3(p_t_s, f)
-    return np.concatenate([f, m])
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_t_s.tolist()
+    a0, a1, a2, b0, b1, b2 = wrench_s.tolist()
+    x, y, z = p_t_s.tolist()
+    f0 = r00 * a0 + r01 * a1 + r02 * a2
+    f1 = r10 * a0 + r11 * a1 + r12 * a2
+    f2 = r20 * a0 + r21 * a1 + r22 * a2
+    return np.array(
+        (
+            f0,
+            f1,
+            f2,
+            r00 * b0 + r01 * b1 + r02 * b2 + (y * f2 - z * f1),
+            r10 * b0 + r11 * b1 + r12 * b2 + (z * f0 - x * f2),
+            r20 * b0 + r21 * b1 + r22 * b2 + (x * f1 - y * f0),
+        )
+    )
 
 
 def rotation_angle(R: np.ndarray) -> float:

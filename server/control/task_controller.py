@@ -189,7 +189,8 @@ class TaskController:
         self._limits = SafetyLimits(
             move.max_force_n, move.joint_margin_stop, move.require_contact, move.contact_threshold_n
         )
-        self._closed_loop = any(isinstance(c, ClosedLoop) for c in move.stop.conditions)
+        closed_loop = any(isinstance(c, ClosedLoop) for c in move.stop.conditions)
+        self._needs_tp_wp = move.tracking is not None or closed_loop
         self._lists = (  # the law's per-direction constants as floats (hot path)
             move.velocity_part.tolist(), move.force_gain.tolist(), move.setpoint.tolist()
         )  # fmt: skip
@@ -206,19 +207,21 @@ class TaskController:
     def tick(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> TickReport:
         move, frame, dt = self.move, self.frame, self.dt
         assert move is not None and frame is not None, "start_move first"
-        if not math.isfinite(float(q.sum() + qd.sum() + wrench_raw.sum())):
+        if not math.isfinite(q.sum() + qd.sum() + wrench_raw.sum()):
             return self._halt(Stop("aborted", "non-finite measurement"))
         self.kin.update(q)
         # 1. task frame: pose, relative Jacobian, measured twist and contact wrench in it
         R_w_tp, p_w_tp, R_w_wp, p_w_wp, J_tp, J_wp = self._attachment_frames()
         R_att = frame.R_att_task
         R, p = task_pose(frame, R_att, R_w_tp, p_w_tp, R_w_wp, p_w_wp)
-        at_tp = frame.attached_to == "tool" and not frame.has_offset  # origin: the tool point
+        on_tool, at_tp = frame.attached_to == "tool", frame.at_tool_point
         J_rel = relative_jacobian(J_tp, J_wp, p, p_w_tp, p_w_wp, at_tool_point=at_tp)  # (6, 12)
         tw_meas = twist_in_task(J_rel, qd, R)  # (2, 3)
-        R_t_s = R_att.T if frame.attached_to == "tool" else R.T @ R_w_tp
+        R_t_s = R_att.T if on_tool else R.T @ R_w_tp
         contact_s = self.estimator.contact_wrench(wrench_raw, R_w_tp)
-        wrench = wrench_in_task(contact_s, R_t_s, self._p_tp_sensor, R, p - p_w_tp)
+        wrench = wrench_in_task(
+            contact_s, R_t_s, self._p_tp_sensor, R, None if at_tp else p - p_w_tp
+        )
         wl = wrench.tolist()
         force_n = math.sqrt(wl[0] ** 2 + wl[1] ** 2 + wl[2] ** 2)
         contact = force_n > move.contact_threshold_n
@@ -231,39 +234,36 @@ class TaskController:
         v = clamp_norm3(t_cmd[:3], move.max_speed_m_s)
         # 3. tracking turns the frame; rate limit; spin about the tool's axis
         w = t_cmd[3:]
+        p_tp_wp = ((p_w_tp - p_w_wp) @ R_w_wp).tolist() if self._needs_tp_wp else None
         if self.tracker is not None:
-            w = self._track(w, R, wl[:3], p_w_tp, R_w_wp, p_w_wp, contact)
+            w = self._track(w, (R_w_wp.T @ R).tolist(), wl[:3], p_tp_wp, contact)
         w = clamp_norm3(w, move.max_rate_rad_s)
-        on_tool = frame.attached_to == "tool"
         w_arm, spin_rate = split_spin(w, frame.z_tool_in_task) if on_tool else (w, 0.0)
         frame.spin(spin_rate, dt)
         # 4. redundancy resolution
-        t_world = np.concatenate((R @ v, R @ w_arm))  # (6,) world axes
+        t_world = (np.array((v, w_arm)) @ R.T).ravel()  # (6,) world axes: R v, R ω
         res = self.redundancy.resolve(J_rel, t_world, q, R_w_wp)
         # 5. safety, velocity limits
-        margins = self.monitor.margins(q)  # (12,)
-        ml = margins.tolist()
+        ql = q.tolist()
+        ml = self.monitor.margins_list(ql)  # (12,) fraction of range to the nearer limit
         m_min = min(ml)
-        single = self.mode == "single"
-        self.conditions = self.monitor.conditions(
-            q.tolist(), ml, self.conditions if single else None
-        )
+        keep = self.conditions if self.mode == "single" else None  # the part arm stands still
+        self.conditions = self.monitor.conditions(ql, ml, keep)
         stop = self.safety.check(
             self._limits, qd_cmd=res.qd, force_n=force_n, q=q, margin_min=m_min,
             conditions=self.conditions, sigma_min=res.sigma_min, contact=self.contact_watch,
             contact_now=contact,
         )  # fmt: skip
         qd_cmd = res.qd
-        if stop is None:
+        if stop is None:  # 6. the move's own stop conditions
             qd_cmd = self.limiter.limit(q, qd_cmd, near_limits=m_min < DAMPER_ZONE)
-            stop = self._stop_conditions(tw_meas, spin_rate, force_n, contact, p, p_w_wp, R_w_wp)
+            p_wp = p_tp_wp if at_tp else ((p - p_w_wp) @ R_w_wp).tolist()
+            stop = self._stop_conditions(tw_meas.tolist(), spin_rate, force_n, contact, p_wp)
         self.progress.time_s += dt
         if stop is not None and stop.outcome != "completed":
             qd_cmd = np.zeros(12)
             self.limiter.stopped()
-        return self._report(
-            qd_cmd, stop, wrench, v + w, tw_meas.ravel(), R, p, res, force_n, contact
-        )
+        return self._report(qd_cmd, stop, wrench, v + w, tw_meas, R, p, res, force_n, contact)
 
     # --- pieces of the tick --------------------------------------------------------------
     def _attachment_frames(self):
@@ -282,31 +282,34 @@ class TaskController:
             kin.jacobian(_TOOL_POINT), J_wp,
         )  # fmt: skip
 
-    def _track(self, w, R, f_task, p_w_tp, R_w_wp, p_w_wp, contact) -> list[float]:
-        """ω + the tracker's turn (in contact); keeps the contact-point filter running."""
-        move = self.move
-        defl_wp = ((R @ np.array(f_task)) @ R_w_wp * move.compliance_m_n).tolist()
-        self.contact_point.update(defl_wp)
+    def _track(self, w, R_wp_task, f_task, p_tp_wp, contact) -> list[float]:
+        """ω + the tracker's turn (in contact); keeps the contact-point filter running.
+        R_wp_task: task axes in the workpiece frame (rows); p_tp_wp: tool point, workpiece frame."""
+        c = self.move.compliance_m_n
+        f0, f1, f2 = f_task
+        # the compliance's deflection F / K_c in the workpiece frame: R_wp_task f
+        self.contact_point.update([(r[0] * f0 + r[1] * f1 + r[2] * f2) * c for r in R_wp_task])
         if not contact:
             self.tracker.reset_trail()
             return w
-        p_contact_wp = self.contact_point.contact_point_wp(((p_w_tp - p_w_wp) @ R_w_wp).tolist())
-        wt = self.tracker.update(p_contact_wp, R_w_wp.T @ R, f_task, self.dt)
-        self.override.update(self.tracker.rate_demand, move.max_rate_rad_s)
-        return [w[i] + wt[i] for i in range(3)]
+        p_contact_wp = self.contact_point.contact_point_wp(p_tp_wp)
+        wt = self.tracker.update(p_contact_wp, R_wp_task, f_task, self.dt)
+        self.override.update(self.tracker.rate_demand, self.move.max_rate_rad_s)
+        return [w[0] + wt[0], w[1] + wt[1], w[2] + wt[2]]
 
-    def _stop_conditions(self, tw_meas, spin_rate, force_n, contact, p, p_w_wp, R_w_wp):
-        """Progress over the workpiece (distance, angle with the frame spin), then the rule."""
+    def _stop_conditions(self, tw_meas, spin_rate, force_n, contact, p_task_wp):
+        """Progress over the workpiece (distance, angle with the frame spin), then the rule.
+        tw_meas: rows v, ω (task axes); p_task_wp: task origin in the workpiece frame."""
         pr, dt = self.progress, self.dt
-        v, w = tw_meas[0].tolist(), tw_meas[1].tolist()
+        (v0, v1, v2), w = tw_meas
         z = self.frame.z_tool_in_task
         wf = [w[i] + spin_rate * z[i] for i in range(3)]  # tool rotation + frame spin
-        advance(pr, math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2),
+        advance(pr, math.sqrt(v0 * v0 + v1 * v1 + v2 * v2),
                 math.sqrt(wf[0] ** 2 + wf[1] ** 2 + wf[2] ** 2), dt)  # fmt: skip
-        p_wp = tuple(((p - p_w_wp) @ R_w_wp).tolist()) if self._closed_loop else None
         chk = check_stop(
-            self.move.stop, force_n=force_n, contact=contact, progress=pr, p_task_wp=p_wp, dt=dt
-        )
+            self.move.stop, force_n=force_n, contact=contact, progress=pr,
+            p_task_wp=p_task_wp, dt=dt,
+        )  # fmt: skip
         return None if chk.outcome is None else Stop(chk.outcome, chk.reason)
 
     def _report(self, qd_cmd, stop, wrench, t_cmd, tw_meas, R, p, res, force_n, contact):
@@ -316,7 +319,7 @@ class TaskController:
             reason="" if stop is None else stop.reason,
             wrench_task=wrench,
             twist_cmd_task=np.array(t_cmd),
-            twist_meas_task=tw_meas,
+            twist_meas_task=tw_meas.ravel(),
             R_world_task=R,
             p_world_task=p,
             conditions=self.conditions,

@@ -23,7 +23,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
-from server.control.spatial import shift_jacobian, wrench_to_frame
+from server.control.spatial import shift_jacobian, skew, wrench_to_frame
 
 
 class TaskPose(NamedTuple):
@@ -43,7 +43,8 @@ class FrameOnAttachment:
         self.attached_to = attached_to
         self.R0 = R_att_task0  # (3, 3)
         self.p_m = p_att_task_m  # (3,)
-        self.has_offset = bool(p_att_task_m.any())  # origin away from the tool point
+        self.has_offset = bool(p_att_task_m.any())  # origin away from the attachment origin
+        self.at_tool_point = attached_to == "tool" and not self.has_offset
         self.spin_rad = 0.0
         # the tool's z axis in task axes: the spin axis, constant during the move
         self.z_tool_in_task: tuple[float, float, float] = tuple(R_att_task0[2].tolist())
@@ -116,7 +117,11 @@ def relative_jacobian(
     J = J_tool_point if at_tool_point else shift_jacobian(J_tool_point, p_task - p_tool_point)
     if J_workpiece is None:
         return J
-    return J - shift_jacobian(J_workpiece, p_task - p_workpiece)  # (6, 12)
+    # J − shift(J_wp, r) without the copy shift_jacobian makes (this runs every tick):
+    # v_wp at the task origin = v_wp + ω_wp × r = v_wp − [r]× ω_wp
+    J = J - J_workpiece  # (6, 12)
+    J[:3] += skew(p_task - p_workpiece) @ J_workpiece[3:]
+    return J
 
 
 def twist_in_task(J_rel: np.ndarray, qd: np.ndarray, R_world_task: np.ndarray) -> np.ndarray:
@@ -129,13 +134,15 @@ def wrench_in_task(
     R_task_sensor: np.ndarray,
     p_sensor_in_tool_point: np.ndarray,
     R_world_task: np.ndarray,
-    p_task_minus_tool_point_world: np.ndarray,
+    p_task_minus_tool_point_world: np.ndarray | None,
 ) -> np.ndarray:
     """(6,) contact wrench [f; m] at the task origin, task axes, from the sensor's.
 
     p_sensor_in_tool_point: sensor origin in the tool-point frame [m];
-    p_task_minus_tool_point_world: task origin minus tool point, world axes [m]."""
-    p_task_sensor = R_task_sensor @ p_sensor_in_tool_point - R_world_task.T @ (
-        p_task_minus_tool_point_world
-    )  # sensor origin in task coordinates (tool point = sensor origin + tool length along z)
+    p_task_minus_tool_point_world: task origin minus tool point, world axes [m] (None: the task
+    origin is the tool point)."""
+    # sensor origin in task coordinates
+    p_task_sensor = R_task_sensor @ p_sensor_in_tool_point
+    if p_task_minus_tool_point_world is not None:
+        p_task_sensor = p_task_sensor - R_world_task.T @ p_task_minus_tool_point_world
     return wrench_to_frame(wrench_sensor, R_task_sensor, p_task_sensor)

@@ -68,12 +68,17 @@ class FrameTracker:
         self._trail.clear()
 
     def update(
-        self, p_contact_wp: list[float], R_wp_task: np.ndarray, f_task: list[float], dt: float
+        self,
+        p_contact_wp: list[float],
+        R_wp_task: list[list[float]],
+        f_task: list[float],
+        dt: float,
     ) -> list[float]:
         """ω_track [3 floats] in task axes.
 
         p_contact_wp: contact-point estimate in the workpiece frame [m]; R_wp_task: task axes in
-        the workpiece frame; f_task: measured contact force (tool on part), task axes [N].
+        the workpiece frame (3 rows of 3 floats); f_task: measured contact force (tool on part),
+        task axes [N].
         Plain floats on purpose: a dozen 3-vector operations cost less than one numpy call each.
         """
         e = [0.0, 0.0, 0.0]
@@ -95,7 +100,7 @@ class FrameTracker:
             n2 = cx * cx + cy * cy + cz * cz
             if n2 >= self.chord2:
                 inv = 1.0 / math.sqrt(n2)
-                (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_wp_task.tolist()
+                (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_wp_task
                 u = (
                     (r00 * cx + r10 * cy + r20 * cz) * inv,  # chord in task axes: Rᵀ c
                     (r01 * cx + r11 * cy + r21 * cz) * inv,

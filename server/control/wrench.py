@@ -14,28 +14,40 @@ from __future__ import annotations
 
 import numpy as np
 
-from server.control.spatial import cross3
-
 GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])
+_G = tuple(GRAVITY_WORLD.tolist())
 
 
 class ContactWrenchEstimator:
     def __init__(self, payload_mass_kg: float, payload_com_in_sensor_m: np.ndarray) -> None:
         self.mass_kg = float(payload_mass_kg)
         self.com_m = np.asarray(payload_com_in_sensor_m, dtype=float)
+        self._com = tuple(self.com_m.tolist())
         self.bias = np.zeros(6)
+        self._bias = [0.0] * 6
         self.has_bias = False
 
     def gravity_reading(self, R_world_sensor: np.ndarray) -> np.ndarray:
         """What the sensor reads for the payload alone: it holds the weight, −m g, at the COM."""
-        f = -self.mass_kg * (GRAVITY_WORLD @ R_world_sensor)  # Rᵀ g as a row product
-        return np.concatenate((f, cross3(self.com_m, f)))
+        return np.array(self._gravity_reading(R_world_sensor.tolist()))
+
+    def _gravity_reading(self, R: list[list[float]]) -> list[float]:
+        # f = −m Rᵀ g, m = c × f in plain floats (a dozen float operations cost less than one
+        # numpy call; this runs every control tick)
+        g0, g1, g2 = _G
+        mk = -self.mass_kg
+        f = [mk * (g0 * R[0][i] + g1 * R[1][i] + g2 * R[2][i]) for i in range(3)]
+        c0, c1, c2 = self._com
+        return [*f, c1 * f[2] - c2 * f[1], c2 * f[0] - c0 * f[2], c0 * f[1] - c1 * f[0]]
 
     def tare(self, wrench_raw: np.ndarray, R_world_sensor: np.ndarray) -> None:
         """Take the bias in free air (no contact): raw minus the payload's weight."""
         self.bias = wrench_raw - self.gravity_reading(R_world_sensor)
+        self._bias = self.bias.tolist()
         self.has_bias = True
 
     def contact_wrench(self, wrench_raw: np.ndarray, R_world_sensor: np.ndarray) -> np.ndarray:
         """(6,) wrench the tool exerts on the environment, at the sensor origin, sensor axes."""
-        return wrench_raw - self.bias - self.gravity_reading(R_world_sensor)
+        g = self._gravity_reading(R_world_sensor.tolist())
+        b = self._bias
+        return np.array([r - b[i] - g[i] for i, r in enumerate(wrench_raw.tolist())])

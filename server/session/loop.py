@@ -143,40 +143,32 @@ class Session:
             report = self.run.controller.last_report or self.run.controller.idle_report()
         truth = self.run.cell.truth()
         move = self.run.moves[self.state.move_index]
-        cond = report.conditions
         T = truth.T_world_workpiece
-        row = {
-            "time_s": reading.time_s,
-            "move_index": self.state.move_index,
-            "q_rad": reading.q_rad,
-            "qd_cmd_rad_s": qd_cmd,
-            "wrench_task": report.wrench_task,
-            "setpoint": move.setpoint,
-            "force_mask": move.force_mask,
-            "twist_cmd_task": report.twist_cmd_task,
-            "twist_meas_task": report.twist_meas_task,
-            "task_origin_world_m": report.p_world_task,
-            "task_R_world": report.R_world_task.ravel(),
-            "tool_point_true_world_m": truth.tool_point_world_m,
-            "T_world_workpiece_true": np.concatenate([T[:3, :3].ravel(), T[:3, 3]]),
-            "contact_true": float(truth.contact),
-            "contact_force_true_n": truth.contact_force_n,
-            "contact_force_true_world_n": truth.contact_force_world_n,
-            "damping": report.damping,
-            "task_residual": report.task_residual,
-            "arm_twist_along_relative": report.motion_share,
-            "tracking_angle_error_rad": report.tracking_angle_error_rad,
-            "tick_us": tick_us,
-            "cutting_force_true_world_n": truth.cutting_force_world_n,
-            "feed_force_n": report.feed_force_n,
-            "speed_override": report.speed_override,
-            "manipulability": [c.manipulability for c in cond],
-            "min_joint_margin": [c.min_joint_margin for c in cond],
-            "wrist": [c.wrist for c in cond],
-            "elbow": [c.elbow for c in cond],
-            "shoulder_m": [c.shoulder_m for c in cond],
-        }
-        self.telemetry.append(row)
+        c0, c1 = report.conditions
+        # flat, in telemetry.COLUMNS order (tests/test_telemetry.py checks the two agree)
+        v = [reading.time_s, float(self.state.move_index)]
+        v += reading.q_rad.tolist()
+        v += qd_cmd.tolist()
+        v += report.wrench_task.tolist()
+        v += move.setpoint_list
+        v += move.force_mask_list
+        v += report.twist_cmd_task.tolist()
+        v += report.twist_meas_task.tolist()
+        v += report.p_world_task.tolist()
+        v += report.R_world_task.ravel().tolist()
+        v += truth.tool_point_world_m.tolist()
+        v += T[:3, :3].ravel().tolist()
+        v += T[:3, 3].tolist()
+        v += (float(truth.contact), truth.contact_force_n)
+        v += truth.contact_force_world_n.tolist()
+        v += (c0.manipulability, c1.manipulability, c0.min_joint_margin, c1.min_joint_margin)
+        v += (c0.wrist, c1.wrist, c0.elbow, c1.elbow, c0.shoulder_m, c1.shoulder_m)
+        v += (report.damping, report.task_residual)
+        v += report.motion_share
+        v.append(report.tracking_angle_error_rad)
+        v += truth.cutting_force_world_n.tolist()
+        v += (report.speed_override, report.feed_force_n, tick_us)
+        self.telemetry.append_values(v)
 
     # --- headless --------------------------------------------------------------------------
     def run_headless(self, progress: Callable[[float], None] | None = None) -> RunState:

@@ -44,20 +44,45 @@ COLUMNS: dict[str, int] = {
 }
 
 
+WIDTH = sum(COLUMNS.values())
+# [start, stop) of each column in a row
+SPANS: dict[str, tuple[int, int]] = {}
+_start = 0
+for _k, _w in COLUMNS.items():
+    SPANS[_k] = (_start, _start + _w)
+    _start += _w
+
+
 class Telemetry:
+    """Rows in one preallocated (capacity, WIDTH) array; `cols[name]` is a (capacity, width)
+    view of it. A row is written with one assignment from a flat list (`append_values`): per
+    control tick that costs a few µs, where one assignment per column costs ~30."""
+
     def __init__(self, capacity: int = 4096) -> None:
         self.n = 0
         self._cap = capacity
-        self.cols = {k: np.zeros((capacity, w)) for k, w in COLUMNS.items()}
+        self._data = np.zeros((capacity, WIDTH))
+        self._views()
+
+    def _views(self) -> None:
+        self.cols = {k: self._data[:, a:b] for k, (a, b) in SPANS.items()}
 
     def _grow(self) -> None:
         self._cap *= 2
-        for k, a in self.cols.items():
-            b = np.zeros((self._cap, a.shape[1]))
-            b[: self.n] = a[: self.n]
-            self.cols[k] = b
+        data = np.zeros((self._cap, WIDTH))
+        data[: self.n] = self._data[: self.n]
+        self._data = data
+        self._views()
+
+    def append_values(self, values: list[float]) -> None:
+        """One row: WIDTH floats in `COLUMNS` order."""
+        if self.n == self._cap:
+            self._grow()
+        self._data[self.n] = values
+        self.n += 1
 
     def append(self, row: dict[str, object]) -> None:
+        """One row by column name (columns left out are 0)."""
         if self.n == self._cap:
             self._grow()
         i = self.n
@@ -73,7 +98,7 @@ class Telemetry:
         header = []
         for k, w in COLUMNS.items():
             header += [k] if w == 1 else [f"{k}_{i}" for i in range(w)]
-        data = np.hstack([self.cols[k][: self.n] for k in COLUMNS])
+        data = self._data[: self.n]
         with open(path, "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(header)
