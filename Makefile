@@ -1,7 +1,7 @@
 # Duet — developer entry points. Needs only python3 (>= 3.11) and make.
 #
 #   make run     start the workbench on http://127.0.0.1:8080
-#   make test    ruff (lint + format check), then pytest
+#   make test    ruff (lint + format check), Debian chromium if missing, then pytest
 #
 # The venv is (re)installed only when pyproject.toml is newer than $(STAMP).
 
@@ -11,12 +11,12 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
 .DEFAULT_GOAL := help
-.PHONY: help venv run test lint format bench clean distclean
+.PHONY: help venv browser run test lint format bench clean distclean
 
 help:
 	@echo "make venv       create/update $(VENV) (pip install -e '.[test]')"
 	@echo "make run        start the workbench (duet serve) on http://127.0.0.1:8080"
-	@echo "make test       ruff check, ruff format --check, pytest -q"
+	@echo "make test       ruff check, ruff format --check, chromium if missing, pytest -q"
 	@echo "make lint       ruff check + ruff format --check"
 	@echo "make format     ruff check --fix + ruff format"
 	@echo "make bench      run every benchmarks/bench_*.py"
@@ -40,7 +40,12 @@ lint: venv
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-test: lint
+# Debian's chromium for the browser tests: installed here when missing (root or sudo -n), or a
+# one-line error naming the command, before any test runs.
+browser:
+	bash .ci/ensure-chromium
+
+test: lint browser
 	$(BIN)/pytest -q
 
 format: venv
