@@ -14,6 +14,7 @@ Also here, because imported meshes need them too: `convex_piece` (a robust conve
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import functools
 import inspect
@@ -42,6 +43,28 @@ class WorkpieceError(ValueError):
 
 class UnknownWorkpieceError(WorkpieceError):
     """No built-in workpiece has that name."""
+
+
+# Ranges of the generators' parameters, checked before any geometry is built so that a request can
+# be refused at once (and no request can ask for a 1e300 m part or a gigabyte mesh): a part an
+# industrial arm holds is at most about a metre across.
+MAX_LENGTH_M = 1.0
+MIN_SEGMENTS, MAX_SEGMENTS = 16, 1024
+MAX_SECTORS = 256
+MIN_CHORD_ERROR_M = 1e-6
+
+_check_only = contextvars.ContextVar("workpiece_check_only", default=False)
+
+
+class _ParamsChecked(Exception):
+    """Raised by `_params_checked()` when a generator runs in check-only mode."""
+
+
+def _params_checked() -> None:
+    """Every generator calls this once its parameters are validated and before it builds anything;
+    `check_params` runs a generator only up to here."""
+    if _check_only.get():
+        raise _ParamsChecked
 
 
 # ---------------------------------------------------------------------------------------------
@@ -259,16 +282,23 @@ def _horizontal_circle_seam(radius_m: float, z_m: float) -> Seam:
     )
 
 
-def _require_positive(**values: float) -> None:
-    for name, value in values.items():
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
-            raise WorkpieceError(f"{name} must be a positive finite number, got {value!r}")
+def _require_positive(**lengths_m: float) -> None:
+    for name, value in lengths_m.items():
+        ok = isinstance(value, int | float) and math.isfinite(value)
+        if not (ok and 0.0 < value <= MAX_LENGTH_M):
+            raise WorkpieceError(
+                f"{name} must be a length in (0, {MAX_LENGTH_M:g}] m, got {value!r}"
+            )
 
 
 def _require_segments(segments: int) -> None:
-    # Fewer than 16 sides would be a polygon, not a circle, as far as the stylus is concerned.
-    if not isinstance(segments, int) or segments < 16:
-        raise WorkpieceError(f"segments must be an integer ≥ 16, got {segments!r}")
+    # Fewer than 16 sides would be a polygon, not a circle, as far as the stylus is concerned; more
+    # than 1024 buys nothing a 5 mm ball can feel (2 µm chord at r = 0.5 m) and costs time and
+    # memory (4096 took 19 s for a disc, 20000 4.4 GB).
+    if not isinstance(segments, int) or not MIN_SEGMENTS <= segments <= MAX_SEGMENTS:
+        raise WorkpieceError(
+            f"segments must be an integer in {MIN_SEGMENTS}…{MAX_SEGMENTS}, got {segments!r}"
+        )
 
 
 def _exact_workpiece(
@@ -344,6 +374,7 @@ def disc(radius_m: float = 0.10, thickness_m: float = 0.03, segments: int = 256)
     """
     _require_positive(radius_m=radius_m, thickness_m=thickness_m)
     _require_segments(segments)
+    _params_checked()
     mesh = _prism(_circle_xy(radius_m, segments), 0.0, thickness_m)
     return _exact_workpiece(
         "disc",
@@ -376,6 +407,10 @@ def rounded_polygon(
     vertices give the shape, not its placement. Convex → one exact collision piece.
     """
     _require_positive(thickness_m=thickness_m, max_chord_error_m=max_chord_error_m)
+    if max_chord_error_m < MIN_CHORD_ERROR_M:  # finer would tessellate into millions of faces
+        raise WorkpieceError(
+            f"max_chord_error_m must be at least {MIN_CHORD_ERROR_M:g} m, got {max_chord_error_m!r}"
+        )
     corners = np.asarray(vertices_m, dtype=np.float64)
     if corners.ndim != 2 or corners.shape[1] != 2 or len(corners) < 3:
         raise WorkpieceError(f"vertices_m must be ≥ 3 (x, y) pairs, got shape {corners.shape}")
@@ -404,6 +439,7 @@ def rounded_polygon(
             f"corner radii too large: the fillets at corners {bad} and {(bad + 1) % k} overlap "
             f"on their shared edge ({edge_len[bad] * 1e3:.1f} mm long)"
         )
+    _params_checked()
     arc_start = corners - u_in * tangent_len[:, None]
     arc_end = corners + u_out * tangent_len[:, None]
     centres = arc_start + _left(u_in) * radii[:, None]
@@ -513,6 +549,7 @@ def ring_3d(
     if seam_below_collar_m >= collar_z_m:
         raise WorkpieceError("seam_below_collar_m must be less than collar_z_m")
     _require_segments(segments)
+    _params_checked()
     cylinder = _prism(_circle_xy(cylinder_radius_m, segments), 0.0, length_m)
     collar = _prism(
         _circle_xy(collar_radius_m, segments), collar_z_m, collar_z_m + collar_thickness_m
@@ -637,6 +674,9 @@ def saddle(
         raise WorkpieceError(f"sectors must be an integer ≥ 3 dividing segments, got {sectors}")
     if segments < 4 * sectors:
         raise WorkpieceError("segments must be at least 4 × sectors (each sector spans ≥ 4)")
+    if sectors > MAX_SECTORS:
+        raise WorkpieceError(f"sectors must be at most {MAX_SECTORS}, got {sectors}")
+    _params_checked()
 
     def z_top(r_over_radius, theta):  # the body's top, extended outwards under the collar
         return height_m + amplitude_m * r_over_radius * np.cos(2.0 * theta)
@@ -767,6 +807,7 @@ def deburr_edge(
         raise WorkpieceError("end_margin_m must be less than half of length_m")
     if burr_thickness_m >= thickness_m:
         raise WorkpieceError("burr_thickness_m must be less than thickness_m")
+    _params_checked()
     plate = trimesh.creation.box(extents=(length_m, width_m, thickness_m))
     plate.apply_translation((0.0, 0.0, 0.5 * thickness_m))
 
@@ -818,18 +859,31 @@ WORKPIECES: dict[str, Callable[..., Workpiece]] = {
 }
 
 
-def build_workpiece(name: str, **params: Any) -> Workpiece:
-    """Build the built-in workpiece `name` with `params` overriding its defaults.
-
-    Raises UnknownWorkpieceError (listing the valid names) for an unknown name, and WorkpieceError
-    for parameters the generator does not take or rejects.
-    """
+def check_params(name: str, params: dict[str, Any]) -> None:
+    """Check `params` for the built-in workpiece `name` without building it (milliseconds): the
+    same errors `build_workpiece` would raise for them."""
+    generator = _generator(name)
+    _bind(name, generator, params)
+    token = _check_only.set(True)
     try:
-        generator = WORKPIECES[name]
+        generator.__wrapped__(**params)  # type: ignore[attr-defined]  (the uncached builder)
+    except _ParamsChecked:
+        return
+    finally:
+        _check_only.reset(token)
+    raise AssertionError(f"{name}: the generator never calls _params_checked()")
+
+
+def _generator(name: str) -> Callable[..., Workpiece]:
+    try:
+        return WORKPIECES[name]
     except KeyError:
         raise UnknownWorkpieceError(
             f"unknown workpiece {name!r}; valid names: {', '.join(sorted(WORKPIECES))}"
         ) from None
+
+
+def _bind(name: str, generator: Callable[..., Workpiece], params: dict[str, Any]) -> None:
     signature = inspect.signature(generator)
     try:
         signature.bind(**params)
@@ -837,4 +891,14 @@ def build_workpiece(name: str, **params: Any) -> Workpiece:
         raise WorkpieceError(
             f"{name}: {exc}; accepted parameters: {', '.join(signature.parameters)}"
         ) from None
+
+
+def build_workpiece(name: str, **params: Any) -> Workpiece:
+    """Build the built-in workpiece `name` with `params` overriding its defaults.
+
+    Raises UnknownWorkpieceError (listing the valid names) for an unknown name, and WorkpieceError
+    for parameters the generator does not take or rejects.
+    """
+    generator = _generator(name)
+    _bind(name, generator, params)
     return generator(**params)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from server.api.options import add_api_arguments
+from server.api.options import add_api_arguments, add_token_arguments
 from task_library.schema import Preset, json_schema
 from task_library.storage import PresetError, list_presets, load, locate, to_toml
 
@@ -242,7 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--port", type=int, default=8080)
     s.add_argument("--api-port", type=int, default=8000)
     s.add_argument("--preset", default=None)
-    s.add_argument("--token", default=None)
+    add_token_arguments(s)
     s.set_defaults(func=cmd_serve)
 
     s = sub.add_parser("api", help="headless HTTP API only (runs in worker processes)")

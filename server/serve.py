@@ -104,6 +104,7 @@ def start_workbench(
     speed: float = 1.0,
     out_root: Path | None = None,
     verbose: bool = False,
+    token: str | None = None,
 ) -> tuple[Any, LiveSession]:
     """Start a live session and its workbench; returns (workbench, session). Caller closes both
     (`workbench.close()` then `session.close()`)."""
@@ -121,6 +122,7 @@ def start_workbench(
             data_dir=out_root,
             verbose=verbose,
             calibration=CalibrationRunner(speed=speed),  # paced like the live session
+            token=token,
         )
     except BaseException:
         live.close()
@@ -141,17 +143,29 @@ def _start_api(host: str, port: int, token: str | None, data_dir: Path | None) -
 
 
 def serve(args: argparse.Namespace) -> int:
-    host, port, token = args.host, int(args.port), getattr(args, "token", None)
+    from server.api.options import TokenError, resolve_token
+
+    host, port = args.host, int(args.port)
+    try:
+        token = resolve_token(getattr(args, "token", None), getattr(args, "token_file", None))
+    except TokenError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_INVALID
     if not is_loopback(host) and not token:
         print(
-            f"error: refusing to listen on {host} (not loopback) without --token: anyone on the "
-            "network could drive the robots. Pass --token SECRET, or use --host 127.0.0.1.",
+            f"error: refusing to listen on {host} (not loopback) without a token: anyone on the "
+            "network could drive the robots. Pass --token-file FILE (or set $DUET_API_TOKEN), "
+            "or use --host 127.0.0.1 and reach it through an SSH tunnel.",
             file=sys.stderr,
         )
         return EXIT_INVALID
     try:
         wb, live = start_workbench(
-            args.preset, host=host, port=port, speed=float(getattr(args, "speed", 1.0) or 1.0)
+            args.preset,
+            host=host,
+            port=port,
+            speed=float(getattr(args, "speed", 1.0) or 1.0),
+            token=token,
         )
     except PresetError as e:
         print(f"error: {e}", file=sys.stderr)
@@ -159,7 +173,8 @@ def serve(args: argparse.Namespace) -> int:
     except OSError as e:  # port in use, cannot bind
         print(f"error: cannot serve on {host}:{port}: {e}", file=sys.stderr)
         return EXIT_INVALID
-    print(f"workbench: {wb.url}  (preset {live.preset.name}; Ctrl-C stops)")
+    door = "; open it once as URL/?token=TOKEN" if token else ""
+    print(f"workbench: {wb.url}  (preset {live.preset.name}{door}; Ctrl-C stops)")
     api = None
     try:
         api_port = getattr(args, "api_port", None)

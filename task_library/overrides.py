@@ -17,10 +17,20 @@ from task_library.storage import PresetError, validate
 
 
 def parse_value(text: str) -> Any:
+    """One TOML value. A bare word that is no TOML literal is a string; text that would parse as
+    more than one value (a line break, then more TOML) is refused, never cut to its first line."""
+    if "\n" in text or "\r" in text:
+        raise PresetError(
+            f"--set value {text[:40]!r}: a value is one line (got a line break); write a table "
+            "as an inline TOML table or use one --set per key"
+        )
     try:
-        return tomllib.loads(f"v = {text}")["v"]
+        doc = tomllib.loads(f"v = {text}")
     except tomllib.TOMLDecodeError:
         return text
+    if set(doc) != {"v"}:  # one line holds one key = value; kept as a guard, not a parser rule
+        raise PresetError(f"--set value {text[:40]!r}: not a single TOML value")
+    return doc["v"]
 
 
 def _targets(node: Any, key: str, path: str) -> list[Any]:

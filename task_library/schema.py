@@ -26,9 +26,32 @@ TRANSLATIONS = ("x", "y", "z")
 ROTATIONS = ("rx", "ry", "rz")
 AXES = TRANSLATIONS + ROTATIONS
 
+# Bounds on everything that sizes work or reaches the physics: a preset (or an API request) must
+# not be able to ask for hours of simulation, gigabytes of telemetry or a 1e300 m part. They are
+# wide enough for any real cell; the error of a value outside them names the bound.
+MAX_MOVES = 50
+MAX_MOVE_DURATION_S = 900.0
+MAX_RUN_DURATION_S = 900.0  # the sum of the moves' max_duration_s: a run's simulated time
+MAX_TELEMETRY_ROWS = 300_000  # sum of max_duration_s / control period (one row per period)
+MAX_WORKPIECE_PARAMS = 16
+MAX_WORKPIECE_PARAM_ABS = 1e4  # generic; each generator narrows its own (scenes.workpieces)
+MAX_SEED = 2**32 - 1
+MAX_POSITION_MM = 5000.0  # the cell is ~3 m across
+MAX_SPEED_MM_S = 2000.0
+MAX_ANGULAR_SPEED_DEG_S = 720.0
+MAX_FORCE_N = 2000.0
+MAX_TORQUE_NM = 200.0
+MAX_GAIN = 1000.0
+
 Vec3 = tuple[float, float, float]
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegFloat = Annotated[float, Field(ge=0)]
+Gain = Annotated[float, Field(ge=0, le=MAX_GAIN)]
+PositionMM = Annotated[float, Field(ge=-MAX_POSITION_MM, le=MAX_POSITION_MM)]
+AngleDeg = Annotated[float, Field(ge=-720, le=720)]
+Vec3mm = tuple[PositionMM, PositionMM, PositionMM]
+Vec3deg = tuple[AngleDeg, AngleDeg, AngleDeg]
+Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
 
 
 class _Spec(BaseModel):
@@ -46,18 +69,18 @@ class BaseOffsetSpec(_Spec):
     the MuJoCo plant stands there; the controller starts from the nominal pose (or a calibration).
     """
 
-    xyz_mm: Vec3 = (0.0, 0.0, 0.0)
-    rpy_deg: Vec3 = (0.0, 0.0, 0.0)
+    xyz_mm: Vec3mm = (0.0, 0.0, 0.0)
+    rpy_deg: Vec3deg = (0.0, 0.0, 0.0)
     random_mm: Annotated[float, Field(ge=0, le=100)] = 0.0
     random_deg: Annotated[float, Field(ge=0, le=10)] = 0.0
-    random_seed: int = 0
+    random_seed: Seed = 0
 
 
 class PoseSpec(_Spec):
     """A pose: position [mm] and fixed-axis roll-pitch-yaw [deg] (R = Rz·Ry·Rx)."""
 
-    xyz_mm: Vec3 = (0.0, 0.0, 0.0)
-    rpy_deg: Vec3 = (0.0, 0.0, 0.0)
+    xyz_mm: Vec3mm = (0.0, 0.0, 0.0)
+    rpy_deg: Vec3deg = (0.0, 0.0, 0.0)
 
 
 class CuttingSpec(_Spec):
@@ -85,7 +108,15 @@ class CellSpec(_Spec):
         description="built-in workpiece name (see `duet scenes`) or a mesh path (STL/OBJ/GLB) "
         "relative to the preset file"
     )
-    workpiece_params: dict[str, int | float] = Field(default_factory=dict)
+    workpiece_params: dict[
+        Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]{0,63}$")],
+        Annotated[int | float, Field(ge=-MAX_WORKPIECE_PARAM_ABS, le=MAX_WORKPIECE_PARAM_ABS)],
+    ] = Field(
+        default_factory=dict,
+        max_length=MAX_WORKPIECE_PARAMS,
+        description="a built-in workpiece's parameters (see `duet scenes`); each generator "
+        "checks its own ranges",
+    )
     holder: Literal["table", "part_arm"] = "table"
     workpiece_pose: PoseSpec = Field(
         default_factory=PoseSpec, description="workpiece frame in the holder frame"
@@ -100,13 +131,13 @@ class CellSpec(_Spec):
         "this cell (the nominal pose when none is stored), or always the nominal pose",
     )
     tool: Literal["stylus", "burr"] = "stylus"
-    compliance_n_mm: PositiveFloat = 5.0
-    friction: NonNegFloat = 0.1
+    compliance_n_mm: Annotated[float, Field(gt=0, le=1000)] = 5.0
+    friction: Annotated[float, Field(ge=0, le=2)] = 0.1
     control_period_ms: Annotated[int, Field(ge=1, le=20)] = 4
     servo_delay_samples: Annotated[int, Field(ge=0, le=5)] = 1
     servo_lag_ms: Annotated[float, Field(ge=0, le=50)] = 4.0
-    sensor_noise_n: NonNegFloat = 0.0
-    seed: int = 0
+    sensor_noise_n: Annotated[float, Field(ge=0, le=100)] = 0.0
+    seed: Seed = 0
     cutting: CuttingSpec = Field(default_factory=CuttingSpec)
 
 
@@ -114,7 +145,7 @@ class StartSpec(_Spec):
     """Where the run starts: the tool point's pose in the workpiece frame (solved by IK)."""
 
     tool_in_workpiece: PoseSpec
-    part_arm_deg: tuple[float, float, float, float, float, float] | None = Field(
+    part_arm_deg: tuple[AngleDeg, AngleDeg, AngleDeg, AngleDeg, AngleDeg, AngleDeg] | None = Field(
         default=None, description="part-arm joints A1..A6 at the start; the home pose if absent"
     )
 
@@ -122,8 +153,8 @@ class StartSpec(_Spec):
 class TranslationDirection(_Spec):
     """One translational direction: exactly one of a velocity [mm/s] or a force [N]."""
 
-    velocity_mm_s: float | None = None
-    force_n: float | None = None
+    velocity_mm_s: Annotated[float, Field(ge=-MAX_SPEED_MM_S, le=MAX_SPEED_MM_S)] | None = None
+    force_n: Annotated[float, Field(ge=-MAX_FORCE_N, le=MAX_FORCE_N)] | None = None
 
     @model_validator(mode="after")
     def _exactly_one(self) -> TranslationDirection:
@@ -142,8 +173,10 @@ class TranslationDirection(_Spec):
 class RotationDirection(_Spec):
     """One rotational direction: exactly one of a velocity [deg/s] or a torque [N·m]."""
 
-    velocity_deg_s: float | None = None
-    torque_nm: float | None = None
+    velocity_deg_s: (
+        Annotated[float, Field(ge=-MAX_ANGULAR_SPEED_DEG_S, le=MAX_ANGULAR_SPEED_DEG_S)] | None
+    ) = None
+    torque_nm: Annotated[float, Field(ge=-MAX_TORQUE_NM, le=MAX_TORQUE_NM)] | None = None
 
     @model_validator(mode="after")
     def _exactly_one(self) -> RotationDirection:
@@ -201,7 +234,7 @@ class TrackingSpec(_Spec):
         "task xy plane, more for 3-D",
         min_length=1,
     )
-    gain_per_s: PositiveFloat = 8.0  # = the default force gain (K_tr ≈ k_f)
+    gain_per_s: Annotated[float, Field(gt=0, le=100)] = 8.0  # = the default force gain (K_tr ≈ k_f)
     chord_mm: Annotated[float, Field(gt=0, le=20)] = Field(
         default=1.5, description="travel over which the tangent is measured (noise vs lag)"
     )
@@ -215,9 +248,9 @@ class GainsSpec(_Spec):
     compliance_n_mm is the controller's *model* of the tool compliance (K_c)."""
 
     force_gain_per_s: Annotated[float, Field(gt=0, le=100)] = 8.0
-    compliance_n_mm: PositiveFloat = 5.0
+    compliance_n_mm: Annotated[float, Field(gt=0, le=1000)] = 5.0
     torque_gain_per_s: Annotated[float, Field(gt=0, le=100)] = 4.0
-    rotational_compliance_nm_deg: PositiveFloat = 0.5
+    rotational_compliance_nm_deg: Annotated[float, Field(gt=0, le=1000)] = 0.5
 
 
 class FeedAdaptationSpec(_Spec):
@@ -227,13 +260,13 @@ class FeedAdaptationSpec(_Spec):
 
     enabled: bool = False
     axis: Literal["x", "y", "z"] = "x"
-    cutting_force_n: PositiveFloat = 4.0
+    cutting_force_n: Annotated[float, Field(gt=0, le=MAX_FORCE_N)] = 4.0
     gain_per_s: Annotated[float, Field(gt=0, le=50)] = Field(
         default=3.0, description="γ: the feed loop closes at about this rate [1/s]"
     )
-    min_feed_mm_s: PositiveFloat = 1.0
-    max_feed_mm_s: PositiveFloat = 30.0
-    max_feed_accel_mm_s2: PositiveFloat = 50.0
+    min_feed_mm_s: Annotated[float, Field(gt=0, le=MAX_SPEED_MM_S)] = 1.0
+    max_feed_mm_s: Annotated[float, Field(gt=0, le=MAX_SPEED_MM_S)] = 30.0
+    max_feed_accel_mm_s2: Annotated[float, Field(gt=0, le=1e5)] = 50.0
     filter_ms: Annotated[float, Field(ge=0, le=1000)] = Field(
         default=30.0, description="low-pass of the measured force (sensor and tooth ripple)"
     )
@@ -246,9 +279,9 @@ class FeedAdaptationSpec(_Spec):
 
 
 class LimitsSpec(_Spec):
-    max_force_n: PositiveFloat = 60.0
-    max_speed_mm_s: PositiveFloat = 100.0
-    max_angular_speed_deg_s: PositiveFloat = 60.0
+    max_force_n: Annotated[float, Field(gt=0, le=MAX_FORCE_N)] = 60.0
+    max_speed_mm_s: Annotated[float, Field(gt=0, le=MAX_SPEED_MM_S)] = 100.0
+    max_angular_speed_deg_s: Annotated[float, Field(gt=0, le=MAX_ANGULAR_SPEED_DEG_S)] = 60.0
     joint_margin_stop: Annotated[float, Field(ge=0, lt=0.5)] = Field(
         default=0.01,
         description="stop when a joint comes this close to a limit (fraction of range)",
@@ -263,14 +296,14 @@ class StopSpec(_Spec):
     """
 
     combine: Literal["any", "all"] = "any"
-    force_above_n: PositiveFloat | None = None
-    force_below_n: PositiveFloat | None = None
-    distance_mm: PositiveFloat | None = None
-    angle_deg: PositiveFloat | None = None
+    force_above_n: Annotated[float, Field(gt=0, le=MAX_FORCE_N)] | None = None
+    force_below_n: Annotated[float, Field(gt=0, le=MAX_FORCE_N)] | None = None
+    distance_mm: Annotated[float, Field(gt=0, le=1e5)] | None = None
+    angle_deg: Annotated[float, Field(gt=0, le=36000)] | None = None
     closed_loop: bool = Field(
         default=False, description="back near the start point after turning at least 270°"
     )
-    time_s: PositiveFloat | None = None
+    time_s: Annotated[float, Field(gt=0, le=MAX_MOVE_DURATION_S)] | None = None
     contact_lost: bool = False
 
     @property
@@ -290,8 +323,8 @@ class MoveSpec(_Spec):
     require_contact: bool = Field(
         default=False, description="losing contact during this move ends the run: contact_lost"
     )
-    contact_threshold_n: PositiveFloat = 2.0
-    max_duration_s: Annotated[float, Field(gt=0, le=3600)] = 60.0
+    contact_threshold_n: Annotated[float, Field(gt=0, le=MAX_FORCE_N)] = 2.0
+    max_duration_s: Annotated[float, Field(gt=0, le=MAX_MOVE_DURATION_S)] = 60.0
 
     @model_validator(mode="after")
     def _check(self) -> MoveSpec:
@@ -320,25 +353,31 @@ class MoveSpec(_Spec):
 class ObjectivesSpec(_Spec):
     """Secondary objectives in the null space, each a gain (0 = off)."""
 
-    joint_limits: NonNegFloat = 1.0
-    posture: NonNegFloat = Field(
+    joint_limits: Gain = 1.0
+    posture: Gain = Field(
         default=0.0,
         description="pull A1, A2, A3, A5 of each arm back towards the start configuration: "
         "keeps the pair from drifting in the relative task's null space (A4/A6 may wind)",
     )
-    shoulder: NonNegFloat = 0.0
-    elbow: NonNegFloat = 0.0
-    wrist: NonNegFloat = 0.0
-    manipulability: NonNegFloat = 0.0
+    shoulder: Gain = 0.0
+    elbow: Gain = 0.0
+    wrist: Gain = 0.0
+    manipulability: Gain = 0.0
 
 
 class PartMotionSpec(_Spec):
     """Feedforward mode: the part arm turns the part about an axis given in the workpiece frame,
     through `pivot_in_workpiece_mm` (e.g. the gripper's axis when the part sits off-centre)."""
 
-    axis_in_workpiece: Vec3 = (0.0, 0.0, 1.0)
-    pivot_in_workpiece_mm: Vec3 = (0.0, 0.0, 0.0)
-    speed_deg_s: float = 0.0
+    axis_in_workpiece: tuple[
+        Annotated[float, Field(ge=-1e3, le=1e3)],
+        Annotated[float, Field(ge=-1e3, le=1e3)],
+        Annotated[float, Field(ge=-1e3, le=1e3)],
+    ] = (0.0, 0.0, 1.0)
+    pivot_in_workpiece_mm: Vec3mm = (0.0, 0.0, 0.0)
+    speed_deg_s: Annotated[
+        float, Field(ge=-MAX_ANGULAR_SPEED_DEG_S, le=MAX_ANGULAR_SPEED_DEG_S)
+    ] = 0.0
     feedforward_to_tool: bool = Field(
         default=True,
         description="add the part's twist to the tool arm's command (off: the force loop absorbs it)",
@@ -366,7 +405,7 @@ class RedundancySpec(_Spec):
     part_arm_weight: Annotated[float, Field(gt=0, le=1000)] = 1.0
     damping_max: Annotated[float, Field(ge=0, le=1)] = 0.05
     singular_value_threshold: Annotated[float, Field(gt=0, le=1)] = 0.05
-    min_manipulability: NonNegFloat = Field(
+    min_manipulability: Annotated[float, Field(ge=0, le=10)] = Field(
         default=0.0, description="stop with outcome `singularity` below this (per arm); 0 = off"
     )
     objectives: ObjectivesSpec = Field(default_factory=ObjectivesSpec)
@@ -378,11 +417,11 @@ class Preset(_Spec):
 
     schema_version: Literal[1] = SCHEMA_VERSION
     name: str = Field(pattern=NAME_PATTERN)
-    description: str = ""
+    description: str = Field(default="", max_length=4000)
     cell: CellSpec
     start: StartSpec
     redundancy: RedundancySpec = Field(default_factory=RedundancySpec)
-    moves: list[MoveSpec] = Field(min_length=1, max_length=50)
+    moves: list[MoveSpec] = Field(min_length=1, max_length=MAX_MOVES)
 
     @model_validator(mode="after")
     def _unique_moves(self) -> Preset:
@@ -390,6 +429,23 @@ class Preset(_Spec):
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ValueError(f"moves: names must be unique, repeated: {dup}")
+        return self
+
+    @model_validator(mode="after")
+    def _bounded_run(self) -> Preset:
+        total_s = sum(m.max_duration_s for m in self.moves)
+        if total_s > MAX_RUN_DURATION_S:
+            raise ValueError(
+                f"moves: the moves' max_duration_s add up to {total_s:g} s; a run may last at "
+                f"most {MAX_RUN_DURATION_S:g} s of simulated time"
+            )
+        rows = total_s / (self.cell.control_period_ms * 1e-3)
+        if rows > MAX_TELEMETRY_ROWS:
+            raise ValueError(
+                f"moves: {total_s:g} s at cell.control_period_ms={self.cell.control_period_ms} "
+                f"would record {rows:.0f} telemetry rows; at most {MAX_TELEMETRY_ROWS} (shorten "
+                "the moves' max_duration_s or lengthen the control period)"
+            )
         return self
 
 

@@ -23,6 +23,9 @@ from task_library.schema import NAME_PATTERN, Preset
 
 SHIPPED_DIR = Path(__file__).resolve().parent / "presets"
 MAX_PRESET_BYTES = 256 * 1024
+# User presets a folder may hold (each up to MAX_PRESET_BYTES): listing reads every one of them.
+DEFAULT_MAX_USER_PRESETS = 500
+MAX_USER_PRESETS_ENV = "DUET_MAX_USER_PRESETS"
 
 
 class PresetError(ValueError):
@@ -162,6 +165,7 @@ def save_user_preset(preset: Preset | dict[str, Any], name: str | None = None) -
     validate(parse_toml(text))  # what we write must read back
     folder = user_dir()
     folder.mkdir(parents=True, exist_ok=True)
+    _check_quota(folder, name)
     fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
@@ -173,6 +177,27 @@ def save_user_preset(preset: Preset | dict[str, Any], name: str | None = None) -
         Path(tmp).unlink(missing_ok=True)
         raise
     return folder / f"{name}.toml"
+
+
+def max_user_presets() -> int:
+    raw = os.environ.get(MAX_USER_PRESETS_ENV)
+    try:
+        return int(raw) if raw else DEFAULT_MAX_USER_PRESETS
+    except ValueError:
+        return DEFAULT_MAX_USER_PRESETS
+
+
+def _check_quota(folder: Path, name: str) -> None:
+    """Replacing a preset is always fine; a new one must fit under the quota."""
+    if (folder / f"{name}.toml").is_file():
+        return
+    limit = max_user_presets()
+    count = sum(1 for _ in folder.glob("*.toml"))
+    if count >= limit:
+        raise PresetError(
+            f"the user preset folder holds {count} presets, the limit is {limit} "
+            f"(${MAX_USER_PRESETS_ENV}); delete some or replace one"
+        )
 
 
 def delete_user_preset(name: str) -> None:

@@ -25,6 +25,7 @@ from starlette.testclient import WebSocketDenialResponse
 from websockets.sync.client import connect as ws_connect
 
 from server.api.app import DataDirBusyError, create_app
+from server.api.options import resolve_token
 from server.api.server import api_main, check_bind, is_loopback, start_api_background
 from server.api.store import RunStore
 from server.api.testing import REPO, ApiProcess, free_port, pid_alive, worker_pids
@@ -32,7 +33,7 @@ from server.session.runner import TIMING_KEYS
 from task_library.storage import load
 
 SHORT = ["moves.track.max_duration_s=1.0"]  # ~2 s simulated: ends `timeout`, fine for plumbing
-TOKEN = "test-token-123"
+TOKEN = "test-token-123-abcdef"  # ≥ MIN_TOKEN_CHARS
 
 
 def _wait(client: httpx.Client, run_id: str, until: set[str], timeout: float = 60.0) -> dict:
@@ -321,7 +322,7 @@ def test_background_server_as_duet_serve_starts_it(
 ) -> None:
     monkeypatch.setenv("DUET_API_TOKEN", TOKEN)  # `duet serve` without --token takes it too
     port = free_port()
-    handle = start_api_background("127.0.0.1", port, None, tmp_path / "a")
+    handle = start_api_background("127.0.0.1", port, resolve_token(None, None), tmp_path / "a")
     try:
         assert handle.url == f"http://127.0.0.1:{port}"
         with httpx.Client(base_url=handle.url, trust_env=False, timeout=5) as c:

@@ -41,7 +41,9 @@ def _run(tmp_path: Path, *, present: bool, uid: int, sudo_ok: bool | None, dry: 
         env["PATH"] = str(shims)
         for tool in ("bash", "sh"):
             (shims / tool).symlink_to(Path("/bin") / tool)
-    args = [str(shims / "bash") if sudo_ok is None else "bash", str(SCRIPT)] + (["--dry-run"] if dry else [])
+    args = [str(shims / "bash") if sudo_ok is None else "bash", str(SCRIPT)] + (
+        ["--dry-run"] if dry else []
+    )
     return subprocess.run(args, env=env, capture_output=True, text=True, timeout=30)
 
 

@@ -19,6 +19,7 @@ import numpy as np
 import viser
 
 from scenes.workpiece import Workpiece
+from web_panels import http_gate
 from web_panels.arms_panel import ArmsPanel
 from web_panels.burr_overlay import BurrOverlay
 from web_panels.calibration_panel import SHOWN_STATES, CalibrationPanel
@@ -57,8 +58,12 @@ class Workbench:
         data_dir: Path = Path("runs"),
         verbose: bool = False,
         calibration: CalibrationPort | None = None,
+        token: str | None = None,
     ) -> None:
+        """`token`: every page and websocket request must carry it (see `http_gate`); without
+        one only this server's loopback names and same-origin websockets are answered."""
         self.session = session
+        http_gate.register(port, http_gate.GatePolicy.for_bind(host, token))
         self.server = viser.ViserServer(host=host, port=port, label="Duet", verbose=verbose)
         server = self.server
         server.gui.configure_theme(control_width="medium", show_share_button=False)

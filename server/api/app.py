@@ -18,16 +18,16 @@ from fastapi import FastAPI, Security
 from fastapi.concurrency import run_in_threadpool
 from fastapi.security import HTTPBearer
 
-from server.api.context import ApiContext, DataDirBusyError
+from server.api.context import ApiContext, DataDirBusyError, Retention, WorkerLimits
 from server.api.errors import install_error_handlers
-from server.api.middleware import BearerAuth, BodyLimit
+from server.api.middleware import BearerAuth, BodyLimit, HostGuard
 from server.api.models import patch_openapi
 from server.api.options import DEFAULT_QUEUE_SIZE
 from server.api.routes_catalogue import catalogue_router
 from server.api.routes_runs import runs_router
 from server.api.runs import default_workers
 
-__all__ = ["DataDirBusyError", "create_app"]
+__all__ = ["DataDirBusyError", "Retention", "WorkerLimits", "create_app"]
 
 MAX_BODY_BYTES = 256 * 1024
 
@@ -39,8 +39,21 @@ def create_app(
     workers: int | None = None,
     queue_size: int = DEFAULT_QUEUE_SIZE,
     max_body_bytes: int = MAX_BODY_BYTES,
+    limits: WorkerLimits = WorkerLimits(),
+    retention: Retention = Retention(),
+    allowed_hosts: frozenset[str] | None = None,
 ) -> FastAPI:
-    ctx = ApiContext(Path(data_dir), workers=workers or default_workers(), queue_size=queue_size)
+    """`allowed_hosts`: the `Host` values (name:port) a request may carry; None accepts any (a
+    token guards the server instead). Serving without a token, `server.api.server` passes the
+    loopback names of the bound port, so a page on another site cannot reach the API through a
+    name that resolves to 127.0.0.1 (DNS rebinding)."""
+    ctx = ApiContext(
+        Path(data_dir),
+        workers=workers or default_workers(),
+        queue_size=queue_size,
+        limits=limits,
+        retention=retention,
+    )
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -71,7 +84,9 @@ def create_app(
     app.openapi = openapi  # type: ignore[method-assign]
     app.add_middleware(BodyLimit, max_bytes=max_body_bytes)
     if token:
-        app.add_middleware(BearerAuth, token=token)  # outermost: nothing runs unauthorised
+        app.add_middleware(BearerAuth, token=token)  # nothing runs unauthorised
+    if allowed_hosts is not None:
+        app.add_middleware(HostGuard, allowed=allowed_hosts)  # outermost: wrong Host, no answer
 
     install_error_handlers(app)
     app.include_router(catalogue_router(ctx))

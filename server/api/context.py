@@ -4,12 +4,39 @@ from __future__ import annotations
 
 import fcntl
 import os
+import shutil
+import threading
+import time
+from dataclasses import dataclass
 from pathlib import Path
 
+from server.api.options import (
+    DEFAULT_KEEP_DAYS,
+    DEFAULT_KEEP_RUNS,
+    DEFAULT_RUN_WALL_CLOCK_S,
+    DEFAULT_WORKER_MEMORY_MB,
+)
 from server.api.runs import RunManager
 from server.api.store import RunRecord, RunStore
 
 INTERRUPTED = "interrupted: the API server stopped while the run was queued or running"
+
+
+@dataclass(frozen=True)
+class Retention:
+    """Finished runs kept: the newest `keep_runs`, none older than `keep_days` (None: no age
+    limit). Older records and their result folders are deleted, so listing stays fast and the
+    data folder does not grow without end."""
+
+    keep_runs: int = DEFAULT_KEEP_RUNS
+    keep_days: float | None = DEFAULT_KEEP_DAYS
+    prune_every_s: float = 60.0
+
+
+@dataclass(frozen=True)
+class WorkerLimits:
+    run_wall_clock_s: float = DEFAULT_RUN_WALL_CLOCK_S
+    memory_mb: int | None = DEFAULT_WORKER_MEMORY_MB
 
 
 class DataDirBusyError(RuntimeError):
@@ -27,9 +54,18 @@ class Conflict(Exception):
 class ApiContext:
     """What one app instance owns: the data folder (locked), the run store, the run manager."""
 
-    def __init__(self, data_dir: Path, *, workers: int, queue_size: int) -> None:
+    def __init__(
+        self,
+        data_dir: Path,
+        *,
+        workers: int,
+        queue_size: int,
+        limits: WorkerLimits = WorkerLimits(),
+        retention: Retention = Retention(),
+    ) -> None:
         self.data_dir = Path(data_dir)
-        (self.data_dir / "runs").mkdir(parents=True, exist_ok=True)
+        self.runs_dir = self.data_dir / "runs"
+        self.runs_dir.mkdir(parents=True, exist_ok=True)
         # One server per data folder: a second one would mark the first one's runs failed.
         self._lock_fd = os.open(self.data_dir / "api.lock", os.O_RDWR | os.O_CREAT, 0o644)
         try:
@@ -40,10 +76,48 @@ class ApiContext:
         self.store = RunStore(self.data_dir / "runs.sqlite")
         # Nobody can be running these any more: their server (maybe killed) is gone.
         self.recovered = self.store.fail_all_active(INTERRUPTED)
+        self.retention = retention
+        self._pruned_at = 0.0
+        self._prune_lock = threading.Lock()
+        self.remove_orphaned_results()
+        self.prune()
         self.manager = RunManager(
-            self.store, self.data_dir / "runs", workers=workers, queue_size=queue_size
+            self.store,
+            self.runs_dir,
+            workers=workers,
+            queue_size=queue_size,
+            run_wall_clock_s=limits.run_wall_clock_s,
+            worker_memory_mb=limits.memory_mb,
         )
         self._closed = False
+
+    def remove_orphaned_results(self) -> list[str]:
+        """Result folders that no finished run owns: those of runs marked failed (a half-written
+        result of a killed worker or server) and those with no record at all."""
+        keep = self.store.ids("done")
+        active = self.store.ids("queued") | self.store.ids("running")
+        gone = [
+            d.name
+            for d in self.runs_dir.iterdir()
+            if d.is_dir() and d.name not in keep and d.name not in active
+        ]
+        for name in gone:
+            shutil.rmtree(self.runs_dir / name, ignore_errors=True)
+        return gone
+
+    def prune(self, *, force: bool = True) -> list[str]:
+        """Apply the retention rule (at most every `prune_every_s` unless forced)."""
+        now = time.monotonic()
+        with self._prune_lock:
+            if not force and now - self._pruned_at < self.retention.prune_every_s:
+                return []
+            self._pruned_at = now
+            max_age = None if self.retention.keep_days is None else self.retention.keep_days * 86400
+            ids = self.store.expired(keep=self.retention.keep_runs, max_age_s=max_age)
+            self.store.delete(ids)
+        for run_id in ids:
+            shutil.rmtree(self.runs_dir / run_id, ignore_errors=True)
+        return ids
 
     def close(self) -> None:
         if self._closed:
@@ -56,7 +130,7 @@ class ApiContext:
     def run_file(self, r: RunRecord, name: str) -> Path:
         if r.status != "done":
             raise Conflict(f"run {r.id} is {r.status}; {name} exists once it is done")
-        path = self.data_dir / "runs" / r.id / name
+        path = self.runs_dir / r.id / name
         if not path.is_file():
             raise NotFound(f"run {r.id} has no {name}")
         return path

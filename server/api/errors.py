@@ -11,6 +11,8 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
 from server.api.context import Conflict, NotFound
 from server.api.models import Problem
@@ -43,7 +45,53 @@ def request_problems(exc: RequestValidationError) -> list[str]:
     return out
 
 
+# FastAPI's 400 for a body it could not decode (invalid UTF-8, nesting past the recursion limit,
+# an integer over Python's 4300-digit limit): ours is the documented 422 with `problems`.
+_FASTAPI_BODY_ERROR = "There was an error parsing the body"
+
+
+def _body_problem(cause: BaseException | None) -> str:
+    if isinstance(cause, UnicodeDecodeError):
+        return "body: not UTF-8 text (JSON must be UTF-8)"
+    if isinstance(cause, RecursionError):
+        return "body: nested too deeply to read"
+    if isinstance(cause, ValueError) and "digits" in str(cause):
+        return "body: an integer has too many digits (at most 4300)"
+    return "body: not valid JSON"
+
+
+def allowed_methods(app: Any, scope: dict[str, Any]) -> list[str]:
+    """Every method some route serves at this path (Starlette's own 405 names only the first
+    route's, and GET /runs and POST /runs are two routes)."""
+    probe = {**scope, "method": "GET", "type": "http"}
+    methods: set[str] = set()
+
+    def walk(routes: Any) -> None:
+        for route in routes:
+            inner = getattr(route, "original_router", None)  # an included router (FastAPI)
+            if inner is not None:
+                walk(inner.routes)
+            elif getattr(route, "methods", None) and route.matches(probe)[0] != Match.NONE:
+                methods.update(route.methods)
+
+    walk(app.router.routes)
+    return sorted(methods)
+
+
 def install_error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, e: StarletteHTTPException) -> JSONResponse:
+        if e.status_code == 400 and e.detail == _FASTAPI_BODY_ERROR:
+            return problem(422, "the request body is not valid JSON", [_body_problem(e.__cause__)])
+        if e.status_code == 405:
+            methods = allowed_methods(request.app, dict(request.scope))
+            return problem(
+                405,
+                f"method {request.method} is not allowed here; allowed: {', '.join(methods)}",
+                headers={"Allow": ", ".join(methods)},
+            )
+        return problem(e.status_code, str(e.detail), headers=getattr(e, "headers", None))
+
     @app.exception_handler(PresetError)
     async def _preset_error(_: Request, e: PresetError) -> JSONResponse:
         status = 404 if isinstance(e, PresetNotFoundError) else 422

@@ -1,4 +1,4 @@
-"""Pure ASGI middleware: bearer-token access and a request-body size limit.
+"""Pure ASGI middleware: the Host/Origin check, bearer-token access and a request-body size limit.
 
 Pure ASGI (not Starlette's BaseHTTPMiddleware) so that both also cover websockets, the docs and
 404s, and so that the size limit can count the body as it streams in.
@@ -12,6 +12,8 @@ from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Any
 
 from fastapi import HTTPException
+
+from server.bind import host_allowed, origin_allowed
 
 Scope = MutableMapping[str, Any]
 Message = MutableMapping[str, Any]
@@ -27,6 +29,58 @@ async def _send_json(send: Send, status: int, body: dict, headers: list | None =
     hdrs = [(b"content-type", b"application/json"), (b"content-length", str(len(data)).encode())]
     await send({"type": "http.response.start", "status": status, "headers": hdrs + (headers or [])})
     await send({"type": "http.response.body", "body": data})
+
+
+def _header(scope: Scope, name: bytes) -> str | None:
+    for k, v in scope.get("headers", []):
+        if k == name:
+            return v.decode("latin-1")
+    return None
+
+
+async def _refuse_websocket(send: Send, status: int, body: dict, headers: list) -> None:
+    """Answer a websocket handshake with a real HTTP status where the server supports it."""
+    data = json.dumps(body).encode()
+    await send(
+        {
+            "type": "websocket.http.response.start",
+            "status": status,
+            "headers": [(b"content-type", b"application/json"), *headers],
+        }
+    )
+    await send({"type": "websocket.http.response.body", "body": data})
+
+
+class HostGuard:
+    """Only requests whose `Host` is one of `allowed` (name:port), and websockets whose `Origin`
+    (when a browser sends one) is too; 403 otherwise. Without a token this is what keeps a page
+    on another site, reaching 127.0.0.1 through a rebound DNS name, away from the API."""
+
+    def __init__(self, app: ASGIApp, allowed: frozenset[str]) -> None:
+        self.app = app
+        self.allowed = allowed
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] not in ("http", "websocket"):
+            return await self.app(scope, receive, send)
+        host = _header(scope, b"host")
+        why = None
+        if not host_allowed(host, self.allowed):
+            why = (
+                f"Host {host!r} is not this server's; use one of {', '.join(sorted(self.allowed))}"
+            )
+        elif scope["type"] == "websocket" and not origin_allowed(
+            _header(scope, b"origin"), self.allowed
+        ):
+            why = f"websocket Origin {_header(scope, b'origin')!r} is not this server's"
+        if why is None:
+            return await self.app(scope, receive, send)
+        body = {"detail": why, "problems": []}
+        if scope["type"] == "http":
+            return await _send_json(send, 403, body)
+        if "websocket.http.response" in scope.get("extensions", {}):
+            return await _refuse_websocket(send, 403, body, [])
+        await send({"type": "websocket.close", "code": 1008})
 
 
 class BearerAuth:
@@ -53,17 +107,8 @@ class BearerAuth:
         challenge = [(b"www-authenticate", b"Bearer")]
         if scope["type"] == "http":
             return await _send_json(send, 401, body, challenge)
-        # websocket: answer the handshake with a real 401 where the server supports it
         if "websocket.http.response" in scope.get("extensions", {}):
-            data = json.dumps(body).encode()
-            await send(
-                {
-                    "type": "websocket.http.response.start",
-                    "status": 401,
-                    "headers": [(b"content-type", b"application/json"), *challenge],
-                }
-            )
-            await send({"type": "websocket.http.response.body", "body": data})
+            await _refuse_websocket(send, 401, body, challenge)
         else:
             await send({"type": "websocket.close", "code": 1008})
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
+from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema, model_validator
 
 from server.api.store import RunRecord, Status
 
@@ -49,10 +49,27 @@ class Problem(BaseModel):
 class RunRequest(BaseModel):
     """Exactly one of `preset` (a stored preset's name) or `spec` (a whole preset)."""
 
-    model_config = ConfigDict(extra="forbid")
+    # The schema says "exactly one" itself (oneOf of the two `required`s), so a client or a fuzzer
+    # reading it knows that `{}` and `{preset, spec}` are refused; absent and null are one thing
+    # to the server, so the schema offers neither field as nullable.
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"oneOf": [{"required": ["preset"]}, {"required": ["spec"]}]},
+    )
 
-    preset: str | None = Field(default=None, max_length=64, examples=["disc_single"])
-    spec: PresetJSON | None = None
+    preset: Annotated[
+        str | None, WithJsonSchema({"type": "string", "maxLength": 64, "minLength": 1})
+    ] = Field(default=None, max_length=64, examples=["disc_single"])
+    spec: Annotated[PresetJSON | None, WithJsonSchema({"type": "object", PRESET_MARKER: True})] = (
+        None
+    )
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> RunRequest:
+        if (self.preset is None) == (self.spec is None):
+            raise ValueError("give exactly one of 'preset' (a stored preset's name) or 'spec'")
+        return self
+
     overrides: list[Annotated[str, Field(max_length=MAX_OVERRIDE_CHARS)]] = Field(
         default_factory=list,
         max_length=MAX_OVERRIDES,

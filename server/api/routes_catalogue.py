@@ -25,6 +25,7 @@ from server.api.models import (
     WorkpieceInfo,
 )
 from server.api.preset_cache import PresetListCache
+from server.api.run_requests import check_workpiece
 from server.api.worker import json_safe
 from task_library.schema import NAME_PATTERN, CellSpec, Preset
 from task_library.storage import (
@@ -116,7 +117,9 @@ def catalogue_router(ctx: ApiContext) -> APIRouter:
 
         def save() -> bool:
             existed = (user_dir() / f"{name}.toml").is_file()
-            save_user_preset(validate(body, source="preset"), name)
+            preset = validate(body, source="preset")
+            check_workpiece(preset)  # what POST /runs would refuse is not stored either
+            save_user_preset(preset, name)
             preset_list.invalidate()
             return not existed
 

@@ -71,6 +71,7 @@ def runs_router(ctx: ApiContext) -> APIRouter:
             overrides=list(req.overrides),
             base_dir=base_dir,
         )
+        ctx.prune(force=False)
         body = RunAccepted(id=run_id, status="queued", url=f"/runs/{run_id}")
         return JSONResponse(body.model_dump(), 202, headers={"Location": body.url})
 
@@ -150,7 +151,10 @@ def runs_router(ctx: ApiContext) -> APIRouter:
         try:
             while not gone.is_set():
                 r = await run_in_threadpool(ctx.store.get, run_id)
-                assert r is not None  # runs are never deleted
+                if r is None:  # removed by the retention rule while we watched
+                    await ws.send_json({"error": f"run {run_id!r} was removed"})
+                    await ws.close(code=4404)
+                    return
                 msg = {
                     "id": r.id,
                     "status": r.status,

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
 from typing import Any
 
 # Imported up front (trimesh, ~0.5 s) rather than at the first run request: under load that first
 # import took 8 s, with 50 polling clients holding the GIL.
-from scenes.workpieces import WORKPIECES
+from scenes.workpieces import WORKPIECES, WorkpieceError, check_params
 from server.api.models import RunRequest
 from task_library.overrides import apply_overrides
 from task_library.schema import Preset
@@ -26,17 +25,16 @@ MESH_SUFFIXES = (".stl", ".obj", ".glb")
 
 
 def check_workpiece(preset: Preset) -> str | None:
-    """Only built-in workpieces or meshes inside the user preset folder: an API client must not
-    make the server read arbitrary files. Returns the base folder for mesh paths."""
+    """Only built-in workpieces with parameters in range, or meshes inside the user preset folder:
+    an API client must not make the server read arbitrary files or build a gigabyte part. The same
+    rule for every door that stores or runs a preset (POST /runs, PUT /presets). Returns the base
+    folder for mesh paths."""
     name = preset.cell.workpiece
     if name in WORKPIECES:
-        sig = inspect.signature(WORKPIECES[name])
         try:
-            sig.bind(**preset.cell.workpiece_params)
-        except TypeError as e:
-            raise PresetError(
-                f"cell.workpiece_params: {e} (workpiece {name!r} takes {', '.join(sig.parameters)})"
-            ) from None
+            check_params(name, dict(preset.cell.workpiece_params))
+        except WorkpieceError as e:
+            raise PresetError(f"cell.workpiece_params: {e} (workpiece {name!r})") from None
         return None
     path = Path(name)
     if path.suffix.lower() in MESH_SUFFIXES:
@@ -45,7 +43,7 @@ def check_workpiece(preset: Preset) -> str | None:
         if path.is_absolute() or not full.is_relative_to(base) or not full.is_file():
             raise PresetError(
                 f"cell.workpiece: mesh {name!r} not found; over the API a mesh must be a path "
-                f"relative to the user preset folder ({base})"
+                "relative to the user preset folder, inside it"
             )
         return str(base)
     raise PresetError(

@@ -21,6 +21,7 @@ from multiprocessing.process import BaseProcess
 from pathlib import Path
 from typing import Any
 
+from server.api.options import DEFAULT_RUN_WALL_CLOCK_S, DEFAULT_WORKER_MEMORY_MB
 from server.api.store import RunStore
 from server.api.worker import Job, json_safe, worker_main
 
@@ -28,6 +29,9 @@ SHUTDOWN_REASON = "the API server shut down while the run was queued or running"
 # A worker that dies before it is ready (broken install, no memory) is replaced after a growing
 # pause instead of at once, and after a few such deaths in a row the waiting runs fail: no spin.
 MAX_START_FAILURES = 3
+# Per run: a worker that exceeds either limit is ended and the run is `failed` with the reason.
+# The schema bounds a run to 900 s of simulated time, which takes ~1.5 min of wall time here; the
+# memory cap is address space (imports and thread stacks included), far above a bounded run's use.
 
 
 class QueueFullError(RuntimeError):
@@ -50,12 +54,24 @@ class _Worker:
     ready: bool = False  # imports done and not being terminated
     was_ready: bool = False
     run_id: str | None = None
+    started_at: float = 0.0  # monotonic time the current run was dispatched
 
 
 class RunManager:
-    def __init__(self, store: RunStore, runs_dir: Path, *, workers: int, queue_size: int) -> None:
+    def __init__(
+        self,
+        store: RunStore,
+        runs_dir: Path,
+        *,
+        workers: int,
+        queue_size: int,
+        run_wall_clock_s: float = DEFAULT_RUN_WALL_CLOCK_S,
+        worker_memory_mb: int | None = DEFAULT_WORKER_MEMORY_MB,
+    ) -> None:
         if workers < 1 or queue_size < 1:
             raise ValueError("workers and queue_size must be at least 1")
+        self.run_wall_clock_s = run_wall_clock_s
+        self.worker_memory_mb = worker_memory_mb
         self.store = store
         self.runs_dir = Path(runs_dir)
         self.n_workers = workers
@@ -83,7 +99,10 @@ class RunManager:
     def _spawn(self) -> _Worker:
         parent, child = self._ctx.Pipe(duplex=True)
         proc = self._ctx.Process(
-            target=worker_main, args=(child, os.getpid()), name="duet-api-worker", daemon=True
+            target=worker_main,
+            args=(child, os.getpid(), self.worker_memory_mb),
+            name="duet-api-worker",
+            daemon=True,
         )
         proc.start()
         child.close()  # the child has its copy; ours would keep EOF from ever arriving
@@ -175,7 +194,7 @@ class RunManager:
                 w.ready = False
                 continue
             self._pending.popleft()
-            w.run_id = job.run_id
+            w.run_id, w.started_at = job.run_id, time.monotonic()
             self.store.mark_running(job.run_id)
             self._live[job.run_id] = {}
 
@@ -205,7 +224,12 @@ class RunManager:
         w.proc.join(timeout=5.0)
         if w.run_id is not None:
             code = w.proc.exitcode
-            self.store.mark_failed(w.run_id, f"the worker process died (exit code {code})")
+            why = f"the worker process died (exit code {code})"
+            if code in (-6, -9, -11) and self.worker_memory_mb:  # abort / kill / segfault
+                why += (
+                    f"; a run that needs more than the worker's {self.worker_memory_mb} MB dies so"
+                )
+            self.store.mark_failed(w.run_id, why)
             self._live.pop(w.run_id, None)
         w.conn.close()
         delay = 0.0
@@ -227,9 +251,23 @@ class RunManager:
         for _ in due:
             self._workers.append(self._spawn())
 
+    def _end_overdue_locked(self) -> None:
+        now = time.monotonic()
+        for w in self._workers:
+            if w.run_id is not None and now - w.started_at > self.run_wall_clock_s:
+                self.store.mark_failed(
+                    w.run_id,
+                    f"the run exceeded the wall-clock limit of {self.run_wall_clock_s:g} s "
+                    "and was stopped",
+                )
+                self._live.pop(w.run_id, None)
+                w.run_id, w.ready = None, False  # the monitor reaps and replaces it
+                w.proc.kill()
+
     def _monitor(self) -> None:
         while not self._stop.is_set():
             with self._lock:
+                self._end_overdue_locked()
                 self._respawn_due_locked()
                 by_conn = {w.conn: w for w in self._workers}
                 by_sentinel = {w.proc.sentinel: w for w in self._workers}

@@ -152,7 +152,31 @@ class RunStore:
             )
         return ids
 
+    def delete(self, ids: list[str]) -> None:
+        with self._lock, self._db:
+            self._db.executemany("DELETE FROM runs WHERE id = ?", [(i,) for i in ids])
+
     # --- reads -----------------------------------------------------------------------------
+    def ids(self, status: Status | None = None) -> set[str]:
+        where, args = ("WHERE status = ?", (status,)) if status else ("", ())
+        with self._lock:
+            return {r[0] for r in self._db.execute(f"SELECT id FROM runs {where}", args)}
+
+    def expired(self, *, keep: int, max_age_s: float | None) -> list[str]:
+        """Finished runs past the retention rule: all but the newest `keep`, and any that finished
+        more than `max_age_s` ago."""
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT id, finished_at FROM runs WHERE status IN ('done', 'failed', 'cancelled')"
+                " ORDER BY seq DESC"
+            ).fetchall()
+        cutoff = time.time() - max_age_s if max_age_s is not None else None
+        return [
+            r["id"]
+            for i, r in enumerate(rows)
+            if i >= keep or (cutoff is not None and (r["finished_at"] or 0.0) < cutoff)
+        ]
+
     def get(self, run_id: str) -> RunRecord | None:
         with self._lock:
             row = self._db.execute("SELECT * FROM runs WHERE id = ?", (run_id,)).fetchone()

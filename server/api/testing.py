@@ -69,6 +69,7 @@ class ApiProcess:
         queue_size: int | None = None,
         env: dict[str, str] | None = None,
         log_path: Path | None = None,
+        extra_args: list[str] | None = None,
     ) -> None:
         self.data_dir = Path(data_dir)
         self.token = token
@@ -90,6 +91,7 @@ class ApiProcess:
             args += ["--workers", str(workers)]
         if queue_size is not None:
             args += ["--queue-size", str(queue_size)]
+        args += extra_args or []
         child_env = {**os.environ, **(env or {})}
         child_env.pop("DUET_API_TOKEN", None)
         if token:

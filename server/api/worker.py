@@ -13,9 +13,13 @@ The job carries the preset exactly as it was read (the TOML table or the request
 
 from __future__ import annotations
 
+import ctypes
 import math
 import os
+import re
+import resource
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -25,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 PROGRESS_HZ = 10.0
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 @dataclass(frozen=True)
@@ -37,8 +42,16 @@ class Job:
 
 
 def _exit_with_parent(parent_pid: int) -> None:
-    """A SIGKILLed server cannot stop its workers; they notice being orphaned and exit, so no run
-    keeps going (and writing files) behind a restarted server's back."""
+    """A SIGKILLed server cannot stop its workers: the kernel kills them with it (PDEATHSIG), so
+    no run keeps going (and writing files) behind a restarted server's back. Where prctl is not
+    available, a thread notices being orphaned within 0.5 s."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(3)
 
     def watch() -> None:
         while os.getppid() == parent_pid:
@@ -82,7 +95,29 @@ def live_summary(session: Any) -> dict[str, Any]:
     return json_safe(summary)
 
 
-def _run(job: Job, conn: Connection) -> None:
+_ABS_PATH = re.compile(r"(?<![\w.])/(?:[^\s'\"/]+/)+([^\s'\"/]*)")
+
+
+def user_message(e: BaseException, memory_mb: int | None = None) -> str:
+    """One line for the user: the error's kind and first line, server paths cut to file names
+    (the traceback goes to the server's log, not to the client)."""
+    if isinstance(e, MemoryError):
+        limit = f" of {memory_mb} MB" if memory_mb else ""
+        return f"the run ran out of memory (the worker's limit{limit}); make the task smaller"
+    first = (str(e).strip().splitlines() or [""])[0]
+    first = _ABS_PATH.sub(lambda m: m.group(1) or "…", first)
+    return f"{type(e).__name__}: {first}" if first else type(e).__name__
+
+
+def _limit_memory(memory_mb: int | None) -> None:
+    """Cap the worker's address space: an oversize run fails with MemoryError in this process
+    instead of pushing the host into swap or the OOM killer."""
+    if memory_mb:
+        limit = memory_mb * 2**20
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+
+def _run(job: Job, conn: Connection, memory_mb: int | None = None) -> None:
     from server.session.runner import run_preset
     from task_library.overrides import apply_overrides
     from task_library.storage import PresetError, validate
@@ -111,19 +146,23 @@ def _run(job: Job, conn: Connection) -> None:
             preset, Path(job.out_dir), base_dir=base, progress=progress, on_session=keep_session
         )
     except PresetError as e:
-        conn.send(("failed", job.run_id, str(e)))
-    except Exception as e:
-        tb = traceback.format_exc(limit=4)
-        conn.send(("failed", job.run_id, f"{type(e).__name__}: {e}\n{tb}"))
+        conn.send(("failed", job.run_id, "; ".join([str(e).splitlines()[0], *e.problems])))
+    except Exception as e:  # any failure of a run is reported to the server, never raised
+        print(f"run {job.run_id} failed:\n{traceback.format_exc()}", file=sys.stderr, flush=True)
+        conn.send(("failed", job.run_id, user_message(e, memory_mb)))
+        if isinstance(e, MemoryError):
+            os._exit(4)  # a fresh process for the next run: this one's heap may be in pieces
     else:
         conn.send(("done", job.run_id, metrics))
 
 
-def worker_main(conn: Connection, parent_pid: int) -> None:
+def worker_main(conn: Connection, parent_pid: int, memory_mb: int | None = None) -> None:
     # Ctrl-C in a terminal reaches the whole process group; the server decides when we stop.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _exit_with_parent(parent_pid)
     import server.session.runner  # noqa: F401  (MuJoCo, pinocchio, matplotlib: once, up front)
+
+    _limit_memory(memory_mb)  # after the imports: their address space is not the run's
 
     conn.send(("ready",))
     while True:
@@ -133,4 +172,4 @@ def worker_main(conn: Connection, parent_pid: int) -> None:
             return
         if job is None:
             return
-        _run(job, conn)
+        _run(job, conn, memory_mb)

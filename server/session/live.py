@@ -341,12 +341,17 @@ class LiveSession:
         last_snap = 0.0
         wall0, sim0 = time.perf_counter(), 0.0
         rtf_wall, rtf_sim = time.perf_counter(), 0.0
+        running_since: float | None = None  # wall time of the last iteration that ran the task
         while not self._stop_thread.is_set():
             self._drain()
             self._collect_results()
             s = self._loaded.session
             now = time.perf_counter()
             if self._state == "running" and not s.state.done:
+                # the run's wall time: time spent running, pauses excluded (metrics' RTF)
+                if running_since is not None:
+                    s.wall_time_s += now - running_since
+                running_since = now
                 sim = s.run.cell.read().time_s
                 if sim0 == 0.0 or sim < sim0:
                     wall0, sim0 = now, sim
@@ -359,10 +364,13 @@ class LiveSession:
                     if ahead < -MAX_CATCH_UP_S:  # far behind: do not try to catch up
                         wall0, sim0 = now, s.run.cell.read().time_s
             elif self._pending_steps > 0 and not s.state.done:
+                running_since = None
                 self._tick()
+                s.wall_time_s += time.perf_counter() - now
                 self._pending_steps -= 1
                 sim0 = 0.0
             else:
+                running_since = None
                 sim0 = 0.0
                 time.sleep(0.005)
             if now - rtf_wall >= 1.0:

@@ -7,6 +7,7 @@ as `name_0, name_1, …`. Units: SI (m, rad, N, N·m, s), times in s, tick cost 
 from __future__ import annotations
 
 import csv
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -44,16 +45,32 @@ COLUMNS: dict[str, int] = {
 }
 
 
+ROW_BYTES = 8 * sum(COLUMNS.values())
+# Telemetry kept in RAM up to this; past it the columns live in memory-mapped temporary files
+# (already unlinked, so nothing is left behind) and the kernel pages them out as it needs. 64 MiB
+# is ~4.3 min of ticks at 4 ms; the schema caps a run at 300 000 rows (~300 MiB on disk).
+MEMORY_BUDGET_BYTES = 64 * 2**20
+
+
+def _column(rows: int, width: int, on_disk: bool) -> np.ndarray:
+    if not on_disk:
+        return np.zeros((rows, width))
+    return np.memmap(tempfile.TemporaryFile(), dtype=np.float64, mode="w+", shape=(rows, width))
+
+
 class Telemetry:
-    def __init__(self, capacity: int = 4096) -> None:
+    def __init__(self, capacity: int = 4096, *, memory_budget_bytes: int = MEMORY_BUDGET_BYTES):
         self.n = 0
         self._cap = capacity
-        self.cols = {k: np.zeros((capacity, w)) for k, w in COLUMNS.items()}
+        self._budget = memory_budget_bytes
+        self.on_disk = capacity * ROW_BYTES > memory_budget_bytes
+        self.cols = {k: _column(capacity, w, self.on_disk) for k, w in COLUMNS.items()}
 
     def _grow(self) -> None:
         self._cap *= 2
+        self.on_disk = self.on_disk or self._cap * ROW_BYTES > self._budget
         for k, a in self.cols.items():
-            b = np.zeros((self._cap, a.shape[1]))
+            b = _column(self._cap, a.shape[1], self.on_disk)
             b[: self.n] = a[: self.n]
             self.cols[k] = b
 
