@@ -19,11 +19,11 @@ import requests  # a schemathesis dependency
 import schemathesis
 from hypothesis import HealthCheck, Phase, given, settings
 from schemathesis import GenerationMode
-from schemathesis.checks import not_a_server_error
+from schemathesis.checks import not_a_server_error, status_code_conformance
 
 from server.api.testing import ApiProcess
 
-TOKEN = "fuzz-token"
+TOKEN = "fuzz-token-0123456789"  # ≥ MIN_TOKEN_CHARS
 MAX_EXAMPLES = 20
 # no shrinking on the happy path; a failure is still reported with its generated case
 PHASES = (Phase.explicit, Phase.generate, Phase.target)
@@ -49,7 +49,7 @@ def fuzz_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ApiProcess
 def _fuzz_operation(
     srv: ApiProcess, session: requests.Session, op, mode: GenerationMode, seen: Counter
 ) -> None:
-    """MAX_EXAMPLES cases of one operation; fails on the first 5xx."""
+    """MAX_EXAMPLES cases of one operation; fails on the first 5xx or undocumented status."""
 
     @given(case=op.as_strategy(generation_mode=mode))
     @settings(
@@ -64,12 +64,27 @@ def _fuzz_operation(
             base_url=srv.url,
             session=session,
             headers=srv.headers,
-            checks=[not_a_server_error],
+            checks=[not_a_server_error, status_code_conformance],
             timeout=15,
         )
         seen[(op.label, r.status_code)] += 1
 
     run()
+
+
+def _replay_documented_examples(srv: ApiProcess, session: requests.Session, seen: Counter) -> None:
+    """Every request-body example of the OpenAPI document, sent as documented (the generator
+    does not replay them under the run request's oneOf): the accepted path is reached for real."""
+    doc = session.get(f"{srv.url}/openapi.json", headers=srv.headers, timeout=10).json()
+    for path, ops in doc["paths"].items():
+        for method, op in ops.items():
+            media = op.get("requestBody", {}).get("content", {}).get("application/json", {})
+            for example in media.get("examples", {}).values():
+                r = session.request(
+                    method, srv.url + path, json=example["value"], headers=srv.headers, timeout=15
+                )
+                assert r.status_code < 500, r.text
+                seen[(f"{method.upper()} {path}", r.status_code)] += 1
 
 
 def _fuzz(srv: ApiProcess, mode: GenerationMode) -> Counter:
@@ -80,6 +95,8 @@ def _fuzz(srv: ApiProcess, mode: GenerationMode) -> Counter:
     seen: Counter = Counter()
     with requests.Session() as session:
         session.trust_env = False  # loopback only: never through a proxy from the environment
+        if mode == GenerationMode.POSITIVE:
+            _replay_documented_examples(srv, session, seen)
         for result in schema.get_all_operations():
             op = result.ok()
             _fuzz_operation(srv, session, op, mode, seen)
@@ -98,7 +115,7 @@ def test_no_server_errors(fuzz_server: ApiProcess, mode: GenerationMode) -> None
     )
     assert len({label for label, _ in seen}) >= 12  # every operation was exercised
     assert not [k for k in seen if k[1] >= 500]
-    if mode == GenerationMode.POSITIVE:  # from the documented example: a real run was accepted
+    if mode == GenerationMode.POSITIVE:  # the documented example: a real run was accepted
         assert seen[("POST /runs", 202)] >= 1, seen
 
 

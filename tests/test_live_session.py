@@ -6,6 +6,7 @@ as it can; nothing here measures wall time.
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -55,3 +56,24 @@ def test_a_run_that_stops_on_a_limit_is_done_at_once_while_its_results_are_writt
     assert last.metrics["outcome"] == last.outcome == first_done.outcome
     assert last.metrics["sim_time_s"] >= first_done.sim_time_s - 1e-9
     assert last.last_error is None
+
+
+def test_a_live_runs_metrics_have_its_wall_time_and_real_time_factor(tmp_path):
+    from task_library.overrides import apply_overrides
+
+    preset = apply_overrides(load("disc_single"), ["moves.track.max_duration_s=1.0"])
+    live = LiveSession(preset, out_root=tmp_path, speed=FAST)
+    live.start()
+    t0 = time.perf_counter()
+    try:
+        live.submit(Run())
+        seen = _poll(live, lambda s: s.metrics is not None, 240, "the run's metrics")
+    finally:
+        live.close()
+    elapsed = time.perf_counter() - t0
+    m = seen[-1].metrics
+    assert 0.0 < m["wall_time_s"] <= elapsed
+    assert m["realtime_factor"] == m["sim_time_s"] / m["wall_time_s"]
+    assert 1.0 < m["realtime_factor"] <= FAST * 1.05  # paced at FAST × real time at most
+    on_disk = json.loads((Path(seen[-1].report_path).parent / "metrics.json").read_text())
+    assert on_disk["wall_time_s"] == m["wall_time_s"]

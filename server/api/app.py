@@ -20,7 +20,7 @@ from fastapi.security import HTTPBearer
 
 from server.api.context import ApiContext, DataDirBusyError, Retention, WorkerLimits
 from server.api.errors import install_error_handlers
-from server.api.middleware import BearerAuth, BodyLimit, HostGuard
+from server.api.middleware import OPEN_PATHS, BearerAuth, BodyLimit, HostGuard
 from server.api.models import patch_openapi
 from server.api.options import DEFAULT_QUEUE_SIZE
 from server.api.routes_catalogue import catalogue_router
@@ -73,11 +73,32 @@ def create_app(
     app.state.ctx = ctx
     plain_openapi = app.openapi
 
+    # Answers the middleware gives before any route runs, documented on every operation they
+    # can reach (a client and the schema fuzzer see every status the server really sends).
+    door = {"413": "request body too large"}
+    if token:
+        door["401"] = "missing or wrong bearer token"
+    if allowed_hosts is not None:
+        door["403"] = "the Host (or websocket Origin) is not this server's"
+
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
             doc = patch_openapi(plain_openapi())
             for name in ("HTTPValidationError", "ValidationError"):
                 doc["components"]["schemas"].pop(name, None)
+            problem_ref = {"$ref": "#/components/schemas/Problem"}
+            for path, ops in doc["paths"].items():
+                for op in ops.values():
+                    for code, why in door.items():
+                        if code == "401" and path in OPEN_PATHS:
+                            continue
+                        op["responses"].setdefault(
+                            code,
+                            {
+                                "description": why,
+                                "content": {"application/json": {"schema": problem_ref}},
+                            },
+                        )
             app.openapi_schema = doc
         return app.openapi_schema
 

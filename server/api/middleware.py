@@ -103,7 +103,10 @@ class BearerAuth:
             return await self.app(scope, receive, send)
         if self._authorized(scope):
             return await self.app(scope, receive, send)
-        body = {"detail": "missing or wrong bearer token (header 'Authorization: Bearer <token>')"}
+        body = {
+            "detail": "missing or wrong bearer token (header 'Authorization: Bearer <token>')",
+            "problems": [],
+        }
         challenge = [(b"www-authenticate", b"Bearer")]
         if scope["type"] == "http":
             return await _send_json(send, 401, body, challenge)
@@ -135,10 +138,12 @@ class BodyLimit:
         for k, v in scope.get("headers", []):
             if k == b"content-length":
                 if not v.isdigit():
-                    return await _send_json(send, 400, {"detail": "invalid Content-Length"})
+                    return await _send_json(
+                        send, 422, {"detail": "invalid Content-Length", "problems": []}
+                    )
                 if int(v) > self.max_bytes:
                     return await _send_json(
-                        send, 413, {"detail": BodyTooLarge(self.max_bytes).detail}
+                        send, 413, {"detail": BodyTooLarge(self.max_bytes).detail, "problems": []}
                     )
         seen = 0
         started = False
@@ -161,4 +166,4 @@ class BodyLimit:
             await self.app(scope, limited_receive, tracking_send)
         except BodyTooLarge as e:  # raised outside FastAPI's handlers (e.g. a route not reading)
             if not started:
-                await _send_json(send, 413, {"detail": e.detail})
+                await _send_json(send, 413, {"detail": e.detail, "problems": []})
