@@ -398,3 +398,16 @@ def test_workers_die_with_a_killed_server_and_restart_clears_failed_results(
         assert not (tmp_path / "data" / "runs" / rid).exists()
     finally:
         srv2.stop()
+
+
+def test_a_failure_message_is_one_line_without_server_paths() -> None:
+    from server.api.worker import user_message
+
+    e = FileNotFoundError(
+        "[Errno 2] No such file: '/home/op/.local/share/duet/api/runs/x/report.html'\nmore"
+    )
+    msg = user_message(e)
+    assert msg == "FileNotFoundError: [Errno 2] No such file: 'report.html'", msg
+    assert "out of memory" in user_message(MemoryError(), 650) and "650 MB" in user_message(
+        MemoryError(), 650
+    )
