@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
+from fastapi.testclient import TestClient
 
 from scenes.workpiece import Workpiece
+from server.api.app import create_app
 
 
 def _plate() -> Workpiece:
@@ -30,3 +35,18 @@ def rng() -> np.random.Generator:
 def _isolated_calibration_store(tmp_path_factory, monkeypatch):
     """Runs never read the developer's accepted base calibrations (`$DUET_CONFIG_DIR`)."""
     monkeypatch.setenv("DUET_CONFIG_DIR", str(tmp_path_factory.mktemp("duet_config")))
+
+
+@pytest.fixture
+def user_presets(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A user preset folder of the test's own (API modules use it for every test)."""
+    folder = tmp_path / "user_presets"
+    monkeypatch.setenv("DUET_USER_PRESETS", str(folder))
+    return folder
+
+
+@pytest.fixture
+def client(tmp_path: Path) -> Iterator[TestClient]:
+    """The app in-process, without entering its queue: no worker process starts."""
+    with TestClient(create_app(data_dir=tmp_path / "data", workers=1)) as c:
+        yield c

@@ -33,6 +33,7 @@ from server.session.runner import TIMING_KEYS
 from task_library.storage import load
 
 SHORT = ["moves.track.max_duration_s=1.0"]  # ~2 s simulated: ends `timeout`, fine for plumbing
+pytestmark = pytest.mark.usefixtures("user_presets")  # each test: its own user presets
 TOKEN = "test-token-123-abcdef"  # ≥ MIN_TOKEN_CHARS
 
 
@@ -65,19 +66,6 @@ def _short_spec(name: str = "tiny") -> dict[str, Any]:
     for m in spec["moves"]:
         m["max_duration_s"] = 1.0
     return spec
-
-
-@pytest.fixture(autouse=True)
-def user_presets(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    folder = tmp_path / "user_presets"
-    monkeypatch.setenv("DUET_USER_PRESETS", str(folder))
-    return folder
-
-
-@pytest.fixture
-def client(tmp_path: Path) -> Iterator[TestClient]:
-    with TestClient(create_app(data_dir=tmp_path / "data", workers=1)) as c:
-        yield c
 
 
 # --- in-process: catalogue, presets, validation -------------------------------------------

@@ -29,20 +29,8 @@ from server.api.store import RunStore
 from server.api.testing import REPO, ApiProcess, pid_alive, worker_pids
 from task_library.storage import load
 
+pytestmark = pytest.mark.usefixtures("user_presets")  # each test: its own user presets
 TOKEN = "hardening-token-0123456789"
-
-
-@pytest.fixture(autouse=True)
-def user_presets(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    folder = tmp_path / "user_presets"
-    monkeypatch.setenv("DUET_USER_PRESETS", str(folder))
-    return folder
-
-
-@pytest.fixture
-def client(tmp_path: Path) -> Iterator[TestClient]:
-    with TestClient(create_app(data_dir=tmp_path / "data", workers=1)) as c:
-        yield c
 
 
 def _spec(**changes) -> dict:
