@@ -7,6 +7,7 @@ as `name_0, name_1, …`. Units: SI (m, rad, N, N·m, s), times in s, tick cost 
 from __future__ import annotations
 
 import csv
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,13 @@ COLUMNS: dict[str, int] = {
 }
 
 
+ROW_BYTES = 8 * sum(COLUMNS.values())  # one row of float64
+# Telemetry kept in RAM up to this; past it the columns live in memory-mapped temporary files
+# (already unlinked, so nothing is left behind) and the kernel pages them out as it needs. 64 MiB
+# is ~4.3 min of ticks at 4 ms; the schema caps a run at 300 000 rows (~300 MiB on disk).
+MEMORY_BUDGET_BYTES = 64 * 2**20
+
+
 WIDTH = sum(COLUMNS.values())
 # [start, stop) of each column in a row
 SPANS: dict[str, tuple[int, int]] = {}
@@ -53,15 +61,23 @@ for _k, _w in COLUMNS.items():
     _start += _w
 
 
+def _rows(rows: int, on_disk: bool) -> np.ndarray:
+    if not on_disk:
+        return np.zeros((rows, WIDTH))
+    return np.memmap(tempfile.TemporaryFile(), dtype=np.float64, mode="w+", shape=(rows, WIDTH))
+
+
 class Telemetry:
     """Rows in one preallocated (capacity, WIDTH) array; `cols[name]` is a (capacity, width)
     view of it. A row is written with one assignment from a flat list (`append_values`): per
     control tick that costs a few µs, where one assignment per column costs ~30."""
 
-    def __init__(self, capacity: int = 4096) -> None:
+    def __init__(self, capacity: int = 4096, *, memory_budget_bytes: int = MEMORY_BUDGET_BYTES):
         self.n = 0
         self._cap = capacity
-        self._data = np.zeros((capacity, WIDTH))
+        self._budget = memory_budget_bytes
+        self.on_disk = capacity * ROW_BYTES > memory_budget_bytes
+        self._data = _rows(capacity, self.on_disk)
         self._views()
 
     def _views(self) -> None:
@@ -69,7 +85,8 @@ class Telemetry:
 
     def _grow(self) -> None:
         self._cap *= 2
-        data = np.zeros((self._cap, WIDTH))
+        self.on_disk = self.on_disk or self._cap * ROW_BYTES > self._budget
+        data = _rows(self._cap, self.on_disk)
         data[: self.n] = self._data[: self.n]
         self._data = data
         self._views()
