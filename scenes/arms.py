@@ -18,51 +18,11 @@ from typing import Literal
 
 import numpy as np
 
+from scenes.rotations import rot_y, rpy_to_matrix
+
 Axis = Literal["x", "y", "z"]
 ARM_NAMES = ("tool_arm", "part_arm")
 JOINT_NAMES = ("A1", "A2", "A3", "A4", "A5", "A6")
-
-
-def rot_x(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def rot_y(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
-
-def rot_z(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-
-
-def rpy_to_matrix(rpy_rad) -> np.ndarray:
-    """Fixed-axis roll-pitch-yaw (x, then y, then z about the fixed frame): R = Rz Ry Rx."""
-    r, p, y = rpy_rad
-    return rot_z(y) @ rot_y(p) @ rot_x(r)
-
-
-def matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
-    """Rotation matrix → unit quaternion (w, x, y, z), w ≥ 0."""
-    R = np.asarray(R, dtype=float)
-    t = np.trace(R)
-    if t > 0:
-        s = np.sqrt(t + 1.0) * 2
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k]) * 2
-        q = [0.0, 0.0, 0.0, 0.0]
-        q[0] = (R[k, j] - R[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (R[j, i] + R[i, j]) / s
-        q[1 + k] = (R[k, i] + R[i, k]) / s
-    q = np.array(q)
-    q /= np.linalg.norm(q)
-    return q if q[0] >= 0 else -q
 
 
 @dataclass(frozen=True)

@@ -23,8 +23,8 @@ from scenes.arms import (
     CellLayout,
     Pose,
     ToolSpec,
-    matrix_to_quat_wxyz,
 )
+from scenes.rotations import matrix_to_quat_wxyz
 from scenes.workpiece import Workpiece
 
 Holder = Literal["table", "part_arm"]

@@ -8,7 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from scenes.arms import DEFAULT_LAYOUT, rpy_to_matrix
+from scenes.arms import DEFAULT_LAYOUT
+from scenes.rotations import rotation_angle, rpy_to_matrix
 from server.control.base_calibration import (
     CalibrationError,
     DegenerateCalibrationError,
@@ -16,7 +17,6 @@ from server.control.base_calibration import (
     fit_sphere_centre,
     kabsch,
     pose_error,
-    rotation_angle_rad,
 )
 from server.session.calibration_store import (
     CalibrationStoreError,
@@ -140,8 +140,8 @@ def test_sphere_fit_refuses_touches_from_one_direction(rng):
 
 
 def test_rotation_angle():
-    assert rotation_angle_rad(rpy_to_matrix((0.0, 0.0, 0.3))) == pytest.approx(0.3)
-    assert rotation_angle_rad(rpy_to_matrix((0.0, 0.0, np.pi))) == pytest.approx(np.pi)
+    assert rotation_angle(rpy_to_matrix((0.0, 0.0, 0.3))) == pytest.approx(0.3)
+    assert rotation_angle(rpy_to_matrix((0.0, 0.0, np.pi))) == pytest.approx(np.pi)
 
 
 # --- where the bases stand ------------------------------------------------------------------
@@ -154,11 +154,11 @@ def _cell(**offset) -> CellSpec:
 def test_offset_moves_only_the_plant_and_random_offsets_have_their_size():
     fixed = offset_pose(BaseOffsetSpec(xyz_mm=(3, 4, 0), rpy_deg=(0, 0, 1)))
     assert np.linalg.norm(fixed.translation) == pytest.approx(0.005)
-    assert np.degrees(rotation_angle_rad(fixed.rotation)) == pytest.approx(1.0)
+    assert np.degrees(rotation_angle(fixed.rotation)) == pytest.approx(1.0)
     for seed in range(3):
         rand = offset_pose(BaseOffsetSpec(random_mm=5, random_deg=1, random_seed=seed))
         assert np.linalg.norm(rand.translation) == pytest.approx(0.005)
-        assert np.degrees(rotation_angle_rad(rand.rotation)) == pytest.approx(1.0)
+        assert np.degrees(rotation_angle(rand.rotation)) == pytest.approx(1.0)
     a = offset_pose(BaseOffsetSpec(random_mm=5, random_seed=1)).translation
     b = offset_pose(BaseOffsetSpec(random_mm=5, random_seed=2)).translation
     assert not np.allclose(a, b)

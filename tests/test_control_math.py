@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from scenes.arms import PART_ARM, TOOL_ARM, rpy_to_matrix
+from scenes.arms import PART_ARM, TOOL_ARM
+from scenes.rotations import rpy_to_matrix
 from server.control.kinematics import DualArmModel
 from server.control.objectives import ArmObjectives
 from server.control.resolution import resolve

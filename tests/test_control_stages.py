@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from scenes.arms import rpy_to_matrix
+from scenes.rotations import rpy_to_matrix
 from server.control.hybrid_law import clamp_norm3, hybrid_twist, split_spin
 from server.control.kinematics import DualArmModel
 from server.control.move import compile_move, normal_axis, normal_sign, tangent_axis

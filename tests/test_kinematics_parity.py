@@ -6,8 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from scenes.arms import Pose, rpy_to_matrix
+from scenes.arms import Pose
 from scenes.cell_mjcf import CellOptions
+from scenes.rotations import rpy_to_matrix
 from server.cell.mujoco_cell import CellConfig, MujocoCell
 from server.control.kinematics import DualArmModel
 

@@ -9,16 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 import trimesh
-from scipy.spatial.transform import Rotation
 
-from scenes.arms import matrix_to_quat_wxyz, rpy_to_matrix
+from scenes.rotations import matrix_to_quat_wxyz, matrix_to_rpy, quat_wxyz_to_matrix, rpy_to_matrix
 
 
 def pose_matrix(xyz_wxyz: np.ndarray) -> np.ndarray:
     """(7,) xyz + quaternion wxyz → 4×4."""
     T = np.eye(4)
-    w, x, y, z = xyz_wxyz[3:7]
-    T[:3, :3] = Rotation.from_quat([x, y, z, w]).as_matrix()
+    T[:3, :3] = quat_wxyz_to_matrix(xyz_wxyz[3:7])
     T[:3, 3] = xyz_wxyz[:3]
     return T
 
@@ -69,7 +67,7 @@ def pick_on_mesh(
 
 def matrix_to_pose_mm_deg(T: np.ndarray) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """4×4 → (xyz_mm, rpy_deg) as the preset writes poses (R = Rz·Ry·Rx, fixed axes)."""
-    rpy = Rotation.from_matrix(T[:3, :3]).as_euler("xyz", degrees=True)  # lowercase: extrinsic
+    rpy = np.rad2deg(matrix_to_rpy(T[:3, :3]))
     xyz = tuple(round(float(v) * 1000.0, 4) for v in T[:3, 3])
     return xyz, tuple(round(float(v), 4) for v in rpy)
 

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scenes.rotations import rotation_angle
+
 # Below this spread of the points about their best line [m] the rotation about that line is not
 # determined by the data (it would be fitted to the noise).
 MIN_SPREAD_M = 0.02
@@ -48,18 +50,13 @@ def spread_off_line_m(points: np.ndarray) -> float:
     return float(np.sqrt(np.sum(s[1:] ** 2) / len(points)))
 
 
-def rotation_angle_rad(R: np.ndarray) -> float:
-    """Angle of a rotation matrix (robust near 0 and π)."""
-    return float(np.arctan2(np.linalg.norm(_vee(R - R.T)) / 2.0, (np.trace(R) - 1.0) / 2.0))
-
-
 def _vee(S: np.ndarray) -> np.ndarray:
     return np.array([S[2, 1], S[0, 2], S[1, 0]])
 
 
 def _log_rotation(R: np.ndarray) -> np.ndarray:
     """Rotation vector (axis · angle) of R; adequate away from π (calibration errors are small)."""
-    angle = rotation_angle_rad(R)
+    angle = rotation_angle(R)
     if angle < 1e-12:
         return _vee(R - R.T) / 2.0
     return angle / (2.0 * np.sin(angle)) * _vee(R - R.T)
@@ -190,7 +187,7 @@ def fit_rigid_transform(a, b, *, min_spread_m: float = MIN_SPREAD_M) -> RigidFit
 def pose_error(T_est: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
     """(translation error [m], rotation error [rad]) between two poses of the same frame."""
     dt = float(np.linalg.norm(T_est[:3, 3] - T_true[:3, 3]))
-    return dt, rotation_angle_rad(T_est[:3, :3] @ T_true[:3, :3].T)
+    return dt, rotation_angle(T_est[:3, :3] @ T_true[:3, :3].T)
 
 
 # --- step 1: a sphere's centre from touches -------------------------------------------------

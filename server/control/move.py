@@ -17,7 +17,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
-from scenes.arms import rpy_to_matrix
+from scenes.rotations import rpy_to_matrix
 from server.control.stop_conditions import StopRule, compile_stop
 from task_library.schema import AXES, FeedAdaptationSpec, MoveSpec
 

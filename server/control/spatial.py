@@ -60,28 +60,3 @@ def wrench_to_frame(wrench_s: np.ndarray, R_t_s: np.ndarray, p_t_s: np.ndarray) 
             r20 * b0 + r21 * b1 + r22 * b2 + (x * f1 - y * f0),
         )
     )
-
-
-def rotation_angle(R: np.ndarray) -> float:
-    """Angle [rad] of a rotation matrix, robust near 0 and π."""
-    c = (np.trace(R) - 1.0) / 2.0
-    return float(np.arccos(min(1.0, max(-1.0, c))))
-
-
-def exp_so3(w: np.ndarray) -> np.ndarray:
-    """Rodrigues: rotation by angle |w| about w/|w|."""
-    th = norm3(w)
-    if th < 1e-12:
-        return np.eye(3) + skew(w)
-    k = skew(w / th)
-    return np.eye(3) + np.sin(th) * k + (1.0 - np.cos(th)) * (k @ k)
-
-
-def orthonormalize(R: np.ndarray) -> np.ndarray:
-    """Nearest rotation (SVD), to remove drift from integrated frame orientations."""
-    u, _, vt = np.linalg.svd(R)
-    Rn = u @ vt
-    if np.linalg.det(Rn) < 0:
-        u[:, -1] *= -1
-        Rn = u @ vt
-    return Rn

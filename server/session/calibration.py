@@ -35,6 +35,7 @@ import numpy as np
 from scenes.arms import TOOLS, CellLayout
 from scenes.calibration_artifact import calibration_sphere
 from scenes.cell_mjcf import CellOptions
+from scenes.rotations import matrix_to_rpy
 from server.cell.mujoco_cell import CellConfig, MujocoCell
 from server.control.base_calibration import (
     CalibrationError,
@@ -122,12 +123,6 @@ class CalibrationPoint:
     residual_mm: float
 
 
-def _rpy_deg(R: np.ndarray) -> np.ndarray:
-    """Fixed-axis roll-pitch-yaw [deg] of R = Rz Ry Rx (the convention of PoseSpec)."""
-    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
-    return np.rad2deg([math.atan2(R[2, 1], R[2, 2]), pitch, math.atan2(R[1, 0], R[0, 0])])
-
-
 @dataclass
 class CalibrationResult:
     """A solved calibration, pending the operator's decision."""
@@ -184,7 +179,7 @@ class CalibrationResult:
             "cell": self.cell_key,
             "T_toolbase_partbase": self.fit.T.tolist(),
             "xyz_mm": (self.fit.p * 1000.0).tolist(),
-            "rpy_deg": _rpy_deg(self.fit.R).tolist(),
+            "rpy_deg": np.rad2deg(matrix_to_rpy(self.fit.R)).tolist(),
             "residual_rms_mm": self.residual_rms_mm,
             "residual_max_mm": float(self.fit.residuals_m.max() * 1000.0),
             "uncertainty": {
@@ -213,7 +208,7 @@ class CalibrationResult:
         if err is not None:
             out["translation_error_mm"], out["rotation_error_deg"] = err
             out["true_xyz_mm"] = (self.T_true[:3, 3] * 1000.0).tolist()
-            out["true_rpy_deg"] = _rpy_deg(self.T_true[:3, :3]).tolist()
+            out["true_rpy_deg"] = np.rad2deg(matrix_to_rpy(self.T_true[:3, :3])).tolist()
         return out
 
 

@@ -27,6 +27,7 @@ from server.session.calibration import (
     ResultEvent,
     TouchEvent,
 )
+from server.session.pacing import Pacer
 from task_library.calibration import CalibrationSpec, validate_calibration
 from task_library.overrides import apply_to_data
 from task_library.storage import PresetError
@@ -74,7 +75,7 @@ def _frozen(a: Any) -> np.ndarray:
 
 class CalibrationRunner:
     def __init__(self, speed: float = 1.0) -> None:
-        self.speed = speed
+        self.pacer = Pacer(speed)
         self._lock = threading.Lock()  # start/accept/reject come from viser's thread pool
         self._thread: threading.Thread | None = None
         self._routine: CalibrationRoutine | None = None
@@ -106,7 +107,8 @@ class CalibrationRunner:
             self._contacts, self._centres = [], []
             self._geometry = routine.cell.geometry()
             self._version += 1
-            self._wall0, self._sim0, self._last_view = time.perf_counter(), 0.0, 0.0
+            self.pacer.restart()
+            self._last_view = 0.0
             self._publish("running", f"pose 1/{len(spec.poses_deg)}: approaching the sphere")
             self._thread = threading.Thread(
                 target=self._run, args=(routine,), name="duet-calibration", daemon=True
@@ -129,7 +131,7 @@ class CalibrationRunner:
 
     def close(self, timeout_s: float = 5.0) -> None:
         if self._thread is not None:
-            self.speed = float("inf")  # finish without pacing
+            self.pacer.speed = float("inf")  # finish without pacing
             self._thread.join(timeout=timeout_s)
 
     # --- the worker thread -------------------------------------------------------------------
@@ -174,9 +176,8 @@ class CalibrationRunner:
             self._last_view = now
             self._publish(self._view.state, self._view.message)
         sim = routine.cell.read().time_s
-        ahead = (sim - self._sim0) / self.speed - (now - self._wall0)
-        if ahead > 0.002:
-            time.sleep(min(ahead, 0.05))
+        while self.pacer.wait(sim):  # the routine steps again when this returns
+            pass
 
     def _publish(self, state: State, message: str, result: CalibrationResult | None = None) -> None:
         routine = self._routine

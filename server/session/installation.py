@@ -10,15 +10,9 @@ from __future__ import annotations
 import numpy as np
 
 from scenes.arms import DEFAULT_LAYOUT, CellLayout, Pose
+from scenes.rotations import axis_angle_to_matrix
 from server.session.calibration_store import CalibrationStoreError, cell_key, load_calibration
 from task_library.schema import BaseOffsetSpec, CellSpec
-
-
-def _rotation_about(axis: np.ndarray, angle_rad: float) -> np.ndarray:
-    """Rodrigues: rotation by angle_rad about the unit vector axis."""
-    k = axis / np.linalg.norm(axis)
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(angle_rad) * K + (1.0 - np.cos(angle_rad)) * (K @ K)
 
 
 def offset_pose(offset: BaseOffsetSpec) -> Pose:
@@ -30,7 +24,7 @@ def offset_pose(offset: BaseOffsetSpec) -> Pose:
     direction, axis = rng.normal(size=3), rng.normal(size=3)  # isotropic directions
     T = np.eye(4)
     T[:3, 3] = offset.random_mm / 1000.0 * direction / np.linalg.norm(direction)
-    T[:3, :3] = _rotation_about(axis, np.deg2rad(offset.random_deg))
+    T[:3, :3] = axis_angle_to_matrix(axis, np.deg2rad(offset.random_deg))
     return fixed @ Pose.from_matrix(T)
 
 

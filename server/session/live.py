@@ -15,7 +15,6 @@ worker's answer up and is still the only one to set the session's fields.
 
 from __future__ import annotations
 
-import json
 import logging
 import queue
 import threading
@@ -30,7 +29,8 @@ import numpy as np
 from server.cell.mujoco_cell import GeomInfo
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
-from server.session.report import write_report
+from server.session.pacing import Pacer
+from server.session.runner import write_results
 from server.session.setup import prepare
 from task_library.schema import Preset
 
@@ -39,12 +39,6 @@ log = logging.getLogger("duet.live")
 SNAPSHOT_HZ = 30.0  # snapshots for viewers; the loop itself ticks every control period
 TRACE_POINTS = 2000  # recent tool-path points kept for drawing
 SHARE_RECENT_TAU_S = 0.5  # time constant of the recent motion share (shows a weight change)
-# Behind wall time by less than this, the loop ticks back to back until it has caught up: on a
-# shared 2-core machine with a browser rendering WebGL in software the loop thread is sometimes
-# not scheduled for 0.1-0.3 s (seen: 297 ms), and a gap over the old 0.25 s limit was lost for
-# good (one measured run: real-time factor 0.87). A longer lag (a really slow machine, a
-# debugger) is dropped rather than replayed as a fast-forward.
-MAX_CATCH_UP_S = 1.0
 BURR_HZ = 2.0  # the burr map changes slowly (mm/s feed): viewers get a fresh copy this often
 
 State = Literal["idle", "running", "paused", "done"]
@@ -339,7 +333,7 @@ class LiveSession:
 
     def _run(self) -> None:
         last_snap = 0.0
-        wall0, sim0 = time.perf_counter(), 0.0
+        pacer = Pacer(self.speed)
         rtf_wall, rtf_sim = time.perf_counter(), 0.0
         running_since: float | None = None  # wall time of the last iteration that ran the task
         while not self._stop_thread.is_set():
@@ -352,26 +346,18 @@ class LiveSession:
                 if running_since is not None:
                     s.wall_time_s += now - running_since
                 running_since = now
-                sim = s.run.cell.read().time_s
-                if sim0 == 0.0 or sim < sim0:
-                    wall0, sim0 = now, sim
-                # pace: simulated time may not run ahead of wall time × speed
-                ahead = (sim - sim0) - (now - wall0) * self.speed
-                if ahead > 0:
-                    time.sleep(min(ahead, 0.01))
-                else:
+                pacer.speed = self.speed
+                if not pacer.wait(s.run.cell.read().time_s):
                     self._tick()
-                    if ahead < -MAX_CATCH_UP_S:  # far behind: do not try to catch up
-                        wall0, sim0 = now, s.run.cell.read().time_s
             elif self._pending_steps > 0 and not s.state.done:
                 running_since = None
                 self._tick()
                 s.wall_time_s += time.perf_counter() - now
                 self._pending_steps -= 1
-                sim0 = 0.0
+                pacer.restart()
             else:
                 running_since = None
-                sim0 = 0.0
+                pacer.restart()
                 time.sleep(0.005)
             if now - rtf_wall >= 1.0:
                 sim = s.run.cell.read().time_s
@@ -457,10 +443,7 @@ class LiveSession:
 def _write_results(session: Session, preset_name: str, out: Path) -> tuple[dict[str, Any], str]:
     """metrics.json, telemetry.csv and the report of a finished run (worker thread; reads only)."""
     m = compute_metrics(session, preset_name=preset_name)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(m, indent=2), encoding="utf-8")
-    session.telemetry.write_csv(out / "telemetry.csv")
-    return m, str(write_report(session, m, out))
+    return m, str(write_results(session, m, out))
 
 
 def _burr_view(cell: Any, last: BurrView | None = None) -> BurrView | None:

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from scenes.workpiece import Seam
+from server.control.move import normal_axis as control_normal_axis
 from server.session.deburr_metrics import deburring_metrics, deburring_phase
 from server.session.loop import Session
 from server.session.telemetry import tool_points_in_workpiece
@@ -89,8 +90,9 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
     if mask.any():
         sp = tel["setpoint"][mask]
         fmask = tel["force_mask"][mask] > 0.5
-        # the normal: the force-controlled translational direction with the largest setpoint
-        normal_axis = int(np.argmax(np.abs(sp[0, :3]) * fmask[0, :3]))
+        # the normal: the one rule the controller's tracker uses (a tracking move has one)
+        normal = control_normal_axis(fmask[0].tolist(), sp[0].tolist())
+        normal_axis = 0 if normal is None else normal
         f_set = float(abs(sp[0, normal_axis]))
         # the part's real contact force along the task normal (other contacts, e.g. against a
         # collar, are other directions of the same task and not part of this error)

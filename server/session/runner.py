@@ -35,9 +35,14 @@ def run_preset(
     session.run_headless(progress)
     metrics = compute_metrics(session, preset_name=preset.name)
     if out_dir is not None:
-        out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2), encoding="utf-8")
-        session.telemetry.write_csv(out_dir / "telemetry.csv")
-        write_report(session, metrics, out_dir)
+        write_results(session, metrics, Path(out_dir))
     return metrics, session
+
+
+def write_results(session: Session, metrics: dict[str, Any], out_dir: Path) -> Path:
+    """The one writer of a run's results (CLI, API workers, the live workbench): metrics.json,
+    telemetry.csv and report.html in out_dir (created). Returns the report's path."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2), encoding="utf-8")
+    session.telemetry.write_csv(out_dir / "telemetry.csv")
+    return write_report(session, metrics, out_dir)
