@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from server.bind import is_loopback
-from server.cell.mujoco_cell import GeomInfo
+from server.cell.geometry import GeomInfo
 from server.session.calibration_runner import CalibrationRunner
 from server.session.live import (
     LiveSession,

@@ -56,6 +56,8 @@ else:
         else:
             record(info.name)
 report["loaded"] = loaded()
+project = ("scenes", "server", "task_library", "web_panels")
+report["project"] = sorted(m for m in sys.modules if m.partition(".")[0] in project)
 print(json.dumps(report))
 """
 
@@ -83,6 +85,49 @@ def test_layer_imports_only_downward(package):
     assert not report["loaded"], (
         f"{package} pulls in {report['loaded']}; first pulled by: {report['pulled']}"
     )
+
+
+# The project's own layers: what each may import of the others (a module is allowed when it is
+# one of these or inside one; the empty package modules `server`, `server.cell`, ... on the way
+# to an allowed module are allowed too). The panels get the loops' snapshot and geometry types
+# from their MuJoCo-free modules, never the loops themselves.
+PROJECT_LAYERS: dict[str, tuple[str, ...]] = {
+    "scenes": ("scenes",),
+    "task_library": ("task_library", "scenes"),
+    "server.control": ("server.control", "scenes", "task_library"),
+    "web_panels": (
+        "web_panels", "scenes", "task_library",
+        "server.bind", "server.session.views", "server.cell.geometry",
+    ),
+}  # fmt: skip
+
+
+def _allowed(module: str, allowed: tuple[str, ...]) -> bool:
+    return any(
+        module == a or module.startswith(a + ".") or a.startswith(module + ".") for a in allowed
+    )
+
+
+def _project_violations(package: str) -> list[str]:
+    report = _probe(package, ("mujoco",))
+    assert not report["errors"], report["errors"]
+    return [m for m in report["project"] if not _allowed(m, PROJECT_LAYERS.get(package, ()))]
+
+
+@pytest.mark.parametrize("package", sorted(PROJECT_LAYERS))
+def test_layer_imports_only_the_project_layers_below_it(package):
+    assert _project_violations(package) == []
+
+
+def test_the_project_layer_check_sees_a_violation():
+    """The session layer imports the cell and the controller: checked against the panels' rule
+    it must fail."""
+    PROJECT_LAYERS["server.session"] = PROJECT_LAYERS["web_panels"]
+    try:
+        bad = _project_violations("server.session")
+    finally:
+        del PROJECT_LAYERS["server.session"]
+    assert "server.cell.mujoco_cell" in bad and "server.control.task_controller" in bad
 
 
 def test_probe_detects_a_violation():

@@ -7,13 +7,10 @@ percentage of the best possible (mid-range = 100 %), red under 10 %.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 import viser
 
-if TYPE_CHECKING:
-    from server.session.live import Snapshot
+from server.session.views import Snapshot
 
 ARMS = ("tool_arm", "part_arm")
 LOW = 10.0  # % of the best margin

@@ -8,15 +8,13 @@ there) to green (cut away); a stretch that was clean to begin with shows no bar.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import viser
 
+from server.session.views import BurrView, Snapshot
 from web_panels.scene_view import WORKPIECE_BODY, node
-
-if TYPE_CHECKING:
-    from server.session.live import BurrView, Snapshot
 
 BURR_SCALE = 10.0  # bars are 10× the burr height: a 2 mm burr shows as 20 mm
 MAX_BARS = 140  # every update resends all bars; 2 mm apart on a 280 mm edge they read as bars

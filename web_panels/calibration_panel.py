@@ -10,17 +10,15 @@ pose, its 1σ uncertainty and the error against the simulated truth.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import viser
 
+from server.session.views import CalibrationView
 from web_panels.guard import Guard
 from web_panels.scene_view import SceneView
 from web_panels.session_port import CalibrationPort, SessionPort
-
-if TYPE_CHECKING:
-    from server.session.calibration_runner import CalibrationView
 
 CONTACT_RGB, CENTRE_RGB = (230, 30, 30), (30, 180, 60)
 SHOWN_STATES = ("running", "pending")  # the calibration cell replaces the live one in 3-D

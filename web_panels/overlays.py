@@ -8,18 +8,16 @@ the ground-truth seam of built-in workpieces (toggle; it is never an input to th
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import viser
 
 from scenes.workpiece import Workpiece
+from server.session.views import Snapshot
 from web_panels.burr_overlay import BURR_SCALE
 from web_panels.picking import wxyz
 from web_panels.scene_view import WORKPIECE_BODY, node
-
-if TYPE_CHECKING:
-    from server.session.live import Snapshot
 
 AXIS_LEN_M = 0.06
 FORCE_SCALE_M_PER_N = 0.003

@@ -10,13 +10,12 @@ history) and hidden plots are not sent at all.
 from __future__ import annotations
 
 from collections import deque
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import viser
 
-if TYPE_CHECKING:
-    from server.session.live import Snapshot
+from server.session.views import Snapshot
 
 PLOT_POINTS = 300
 DIRECTIONS = ("x", "y", "z", "rx", "ry", "rz")

@@ -8,16 +8,14 @@ one (only while no run is in progress: a preset never changes under a running lo
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import viser
 
+from server.session.views import Snapshot
 from web_panels.editor import PresetEditor
 from web_panels.guard import Guard
 from web_panels.session_port import SessionPort
-
-if TYPE_CHECKING:
-    from server.session.live import Snapshot
 
 BUTTONS = ("Run", "Pause", "Stop", "Reset", "Step")
 OUTCOME_COLOR = {"completed": "green", "aborted": "yellow"}

@@ -9,17 +9,15 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import trimesh
 import viser
 
 from scenes.workpiece import Workpiece
-
-if TYPE_CHECKING:  # GeomInfo's module imports mujoco: types only
-    from server.cell.mujoco_cell import GeomInfo
-    from server.session.live import Snapshot
+from server.cell.geometry import GeomInfo
+from server.session.views import Snapshot
 
 log = logging.getLogger("duet.web")
 

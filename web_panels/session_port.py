@@ -1,22 +1,19 @@
 """What the workbench needs from the live session, as a protocol.
 
-The live session's module imports MuJoCo (its geometry type comes from the cell), and this layer
-must not; so the workbench is handed an object with these methods (`server.serve` adapts
-`LiveSession` to it) and reads snapshots and geoms by duck typing.
+The live session's module imports MuJoCo and this layer must not; so the workbench is handed an
+object with these methods (`server.serve` adapts `LiveSession` to it). What they return are the
+plain data types of `server.session.views` and `server.cell.geometry`, which pull in no MuJoCo.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
+from server.cell.geometry import GeomInfo
+from server.session.views import CalibrationView, Snapshot
 from task_library.schema import Preset
-
-if TYPE_CHECKING:
-    from server.cell.mujoco_cell import GeomInfo
-    from server.session.calibration_runner import CalibrationView
-    from server.session.live import Snapshot
 
 
 class SessionPort(Protocol):

@@ -14,7 +14,7 @@ import re
 import threading
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import viser
@@ -22,6 +22,7 @@ import viser
 from scenes.arms import TOOLS
 from scenes.mesh_import import MeshImportError, load_mesh_workpiece
 from scenes.workpiece import Workpiece
+from server.session.views import Snapshot
 from task_library.schema import Preset
 from web_panels.editor import PresetEditor
 from web_panels.form import Form
@@ -34,9 +35,6 @@ from web_panels.picking import (
 )
 from web_panels.scene_view import WORKPIECE_BODY, node
 from web_panels.workpiece_source import MAX_FILE_BYTES, SUPPORTED_SUFFIXES, WORKPIECES
-
-if TYPE_CHECKING:
-    from server.session.live import Snapshot
 
 TOOL_BODY = "tool_arm/tool"  # the tool point is tool_length along this body's z
 MESH_LABEL = "(uploaded mesh)"

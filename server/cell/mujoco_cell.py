@@ -23,6 +23,7 @@ from scenes.arms import ARM_NAMES, JOINT_NAMES
 from scenes.cell_mjcf import CellOptions, build_cell_xml, servo_gains
 from scenes.workpiece import Workpiece
 from server.cell.cutting import BurrMap, CuttingParams, CuttingProcess
+from server.cell.geometry import GeomInfo
 from server.cell.robot_cell import CellReading, RobotCell
 
 _EYE4 = np.eye(4)
@@ -45,22 +46,6 @@ class CellConfig:
     # the burr cutter's process (spindle on); used when the tool is the burr cutter and the
     # workpiece has a seam (its burr map)
     cutting: CuttingParams | None = None
-
-
-@dataclass(frozen=True)
-class GeomInfo:
-    """A geom in its body's frame. kind: sphere, capsule, cylinder, box, plane or mesh; size is
-    MuJoCo's (radius / half-lengths); mesh vertices and faces in the geom frame."""
-
-    name: str
-    body: str
-    kind: str
-    size: np.ndarray
-    pos: np.ndarray
-    quat_wxyz: np.ndarray
-    rgba: np.ndarray
-    vertices: np.ndarray | None = None
-    faces: np.ndarray | None = None
 
 
 class Truth(NamedTuple):

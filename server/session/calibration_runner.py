@@ -14,12 +14,11 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
-from server.cell.mujoco_cell import GeomInfo
+from server.cell.geometry import GeomInfo
 from server.session.calibration import (
     CalibrationResult,
     CalibrationRoutine,
@@ -28,6 +27,8 @@ from server.session.calibration import (
     TouchEvent,
 )
 from server.session.pacing import Pacer
+from server.session.views import CalibrationState as State
+from server.session.views import CalibrationView
 from task_library.calibration import CalibrationSpec, validate_calibration
 from task_library.overrides import apply_to_data
 from task_library.storage import PresetError
@@ -35,25 +36,6 @@ from task_library.storage import PresetError
 log = logging.getLogger("duet.calibration")
 
 VIEW_HZ = 30.0  # body poses for the 3-D view; the routine itself ticks every control period
-
-State = Literal["idle", "running", "pending", "accepted", "rejected", "failed"]
-
-
-@dataclass(frozen=True)
-class CalibrationView:
-    """What a viewer may read about the current calibration. Arrays are read-only copies."""
-
-    seq: int
-    state: State
-    message: str  # progress, the failure, or what happened to the result
-    geometry_version: int  # changes with each new routine (its own cell)
-    body_names: tuple[str, ...] = ()
-    body_poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))  # xyz + wxyz, world
-    contacts_world_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    centres_world_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    poses_done: int = 0
-    poses_total: int = 0
-    summary: dict[str, Any] | None = None  # CalibrationResult.summary() once solved
 
 
 def calibration_spec(settings: list[str], poses: int | None, touches_per_pose: int | None):

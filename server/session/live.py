@@ -22,16 +22,17 @@ import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
-from server.cell.mujoco_cell import GeomInfo
+from server.cell.geometry import GeomInfo
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
 from server.session.pacing import Pacer
 from server.session.runner import write_results
 from server.session.setup import prepare
+from server.session.views import BurrView, Snapshot, State
 from task_library.schema import Preset
 
 log = logging.getLogger("duet.live")
@@ -40,8 +41,6 @@ SNAPSHOT_HZ = 30.0  # snapshots for viewers; the loop itself ticks every control
 TRACE_POINTS = 2000  # recent tool-path points kept for drawing
 SHARE_RECENT_TAU_S = 0.5  # time constant of the recent motion share (shows a weight change)
 BURR_HZ = 2.0  # the burr map changes slowly (mm/s feed): viewers get a fresh copy this often
-
-State = Literal["idle", "running", "paused", "done"]
 
 
 # --- commands (immutable) ------------------------------------------------------------------
@@ -83,56 +82,6 @@ class LoadPreset:
 
 
 Command = Run | Pause | Stop | Reset | StepOnce | SetWeights | LoadPreset
-
-
-@dataclass(frozen=True)
-class Snapshot:
-    """What a viewer may read. Arrays are copies owned by the snapshot (read-only)."""
-
-    seq: int
-    preset_name: str
-    state: State
-    sim_time_s: float
-    move_index: int
-    move_name: str
-    outcome: str | None
-    reason: str
-    body_names: tuple[str, ...]
-    body_poses: np.ndarray  # (nbody, 7) xyz + wxyz, world
-    T_world_task: np.ndarray  # (4, 4)
-    force_mask: np.ndarray  # (6,) bool
-    wrench_task: np.ndarray  # (6,) measured, tool on workpiece, task frame
-    setpoint: np.ndarray  # (6,) current move's setpoints (SI)
-    twist_cmd_task: np.ndarray  # (6,)
-    tangential_speed_m_s: float
-    tracking_error_deg: float
-    joint_margins: np.ndarray  # (12,) distance to the nearer limit, fraction of range
-    manipulability: np.ndarray  # (2,) tool_arm, part_arm
-    motion_share: np.ndarray  # (2,) cumulative over the run
-    trace_world_m: np.ndarray  # (n, 3) recent tool points (sim truth)
-    trace_force_error_n: np.ndarray  # (n,)
-    realtime_factor: float
-    geometry_version: int
-    metrics: dict[str, Any] | None = None
-    report_path: str | None = None
-    last_error: str | None = None
-    weights: tuple[float, float] = (1.0, 1.0)
-    motion_share_recent: tuple[float, float] = (1.0, 0.0)  # like motion_share, last ~TAU only
-    writing_results: bool = False  # the run is done; its metrics and report are being written
-    burr: BurrView | None = None  # deburring cells: the burr along the edge
-
-
-@dataclass(frozen=True)
-class BurrView:
-    """The plant's burr map as plain arrays, in the workpiece frame (read-only copies).
-
-    `points_m` and `normals` (outward, away from the material) stay the same for a loaded cell;
-    `height_m` is refreshed at BURR_HZ while a run cuts."""
-
-    points_m: np.ndarray  # (n, 3)
-    normals: np.ndarray  # (n, 3)
-    initial_m: np.ndarray  # (n,)
-    height_m: np.ndarray  # (n,)
 
 
 @dataclass
