@@ -12,6 +12,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import viser
 from browser_helpers import chromium, free_port, open_workbench
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect as ws_connect
@@ -19,6 +20,7 @@ from websockets.sync.client import connect as ws_connect
 from server.serve import start_workbench
 
 TOKEN = "workbench-door-token-0123"
+VISER = [f"viser-v{viser.__version__}"]  # the subprotocol viser's own client offers
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +74,7 @@ def test_the_token_in_the_url_becomes_an_httponly_cookie(benches) -> None:
     with ws_connect(
         f"ws://127.0.0.1:{port}/",
         additional_headers={"Cookie": value},
-        subprotocols=["viser-v1"],
+        subprotocols=VISER,
         open_timeout=5,
     ) as ws:
         assert ws.protocol.state.name == "OPEN"
@@ -89,9 +91,26 @@ def test_without_a_token_only_this_servers_names_and_origin(benches) -> None:
     with ws_connect(
         f"ws://127.0.0.1:{port}/",
         origin=f"http://127.0.0.1:{port}",
-        subprotocols=["viser-v1"],
+        subprotocols=VISER,
         open_timeout=5,
     ) as ws:
+        assert ws.protocol.state.name == "OPEN"
+
+
+def test_clients_beyond_the_limit_get_503(benches) -> None:
+    from web_panels.http_gate import MAX_CLIENTS
+
+    port = _port(benches["open"])
+    url, proto = f"ws://127.0.0.1:{port}/", VISER
+    open_ = [ws_connect(url, subprotocols=proto, open_timeout=5) for _ in range(MAX_CLIENTS)]
+    try:
+        with pytest.raises(InvalidStatus) as denied:
+            ws_connect(url, subprotocols=proto, open_timeout=5)
+        assert denied.value.response.status_code == 503
+    finally:
+        for ws in open_:
+            ws.close()
+    with ws_connect(url, subprotocols=proto, open_timeout=5) as ws:  # room again
         assert ws.protocol.state.name == "OPEN"
 
 

@@ -8,6 +8,7 @@ The workbench drives the robots, so it must not answer just anyone:
   `Authorization: Bearer …`, or once in the URL (`/?token=…`), which is exchanged for an HttpOnly
   cookie by a redirect so the token leaves the address bar; the websocket handshake carries the
   cookie. Anything else gets 401 and a line saying how to get in.
+At most MAX_CLIENTS websockets are served at once (503 beyond).
 
 viser serves its page and websocket itself (websockets' `serve`) and offers no hook on the
 handshake, so `install()` wraps the `serve` call viser makes: every request passes `GatePolicy`
@@ -32,6 +33,9 @@ from websockets.http11 import Request, Response
 from server.bind import bracketed, host_allowed, origin_allowed
 
 COOKIE = "duet_token"
+# Browsers (websockets) connected at once: each gets the whole scene streamed, so a few dozen
+# would starve the simulation. A slow client's handshake is cut by websockets' open_timeout (10 s).
+MAX_CLIENTS = 8
 _lock = threading.Lock()
 _policies: dict[int, GatePolicy] = {}
 _original_serve: Callable[..., Any] | None = None
@@ -144,6 +148,12 @@ def _gated_serve(handler: Callable[..., Any], host: str, port: int, *args: Any, 
         refusal = policy.check(connection.local_address[1], request)
         if refusal is not None:
             return refusal
+        upgrade = request.headers.get("Upgrade", "").lower() == "websocket"
+        if upgrade and len(connection.server.connections) >= MAX_CLIENTS:
+            return _text(
+                HTTPStatus.SERVICE_UNAVAILABLE,
+                f"the workbench already has {MAX_CLIENTS} browsers connected; close one",
+            )
         return inner(connection, request) if inner is not None else None
 
     kw["process_request"] = process_request
