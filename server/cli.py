@@ -237,6 +237,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--accept", action="store_true", help="save it: later runs of this cell use it")
     s.set_defaults(func=cmd_calibrate)
 
+    from server.sweep.commands import add_parsers as add_sweep_parsers
+
+    add_sweep_parsers(sub)  # sweep, tune
+
     s = sub.add_parser("serve", help="live workbench (viser) and HTTP API")
     s.add_argument("--host", default="127.0.0.1")
     s.add_argument("--port", type=int, default=8080)
