@@ -1,7 +1,9 @@
 """Where variants run: a Dask `LocalCluster` on 127.0.0.1, or an existing scheduler by address.
 
-The local cluster binds its scheduler and workers to loopback and has no dashboard, so a sweep
-on one machine opens no socket any other machine could reach. One thread per worker process: a
+The local cluster binds its scheduler and workers to loopback, so a sweep on one machine opens
+no socket any other machine could reach. (Dask's scheduler starts its HTTP server — health and
+metrics routes — even with the dashboard off, on ':8787', i.e. every interface, when given no
+address; hence an explicit loopback address on an ephemeral port.) One thread per worker process: a
 run is single-threaded Python and MuJoCo, so processes, not threads, give the parallelism.
 """
 
@@ -55,7 +57,7 @@ def open_client(*, address: str | None = None, workers: int | None = None) -> It
         processes=True,
         host="127.0.0.1",
         scheduler_port=0,
-        dashboard_address=None,
+        dashboard_address="127.0.0.1:0",
         silence_logs=logging.WARNING,
     )
     try:

@@ -134,7 +134,7 @@ def format_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, float):
-        return f"{v:.10g}" if "e" in f"{v:.10g}" or "." in f"{v:.10g}" else f"{v:.10g}.0"
+        return repr(v)  # the shortest text that reads back as the same float (TOML reads it)
     if isinstance(v, int):
         return str(v)
     if isinstance(v, str):
