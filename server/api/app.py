@@ -25,7 +25,9 @@ from server.api.models import patch_openapi
 from server.api.options import DEFAULT_QUEUE_SIZE
 from server.api.routes_catalogue import catalogue_router
 from server.api.routes_runs import runs_router
+from server.api.routes_sweeps import sweeps_router
 from server.api.runs import default_workers
+from server.sweep.service import SweepService
 
 __all__ = ["DataDirBusyError", "create_app"]
 
@@ -41,10 +43,12 @@ def create_app(
     max_body_bytes: int = MAX_BODY_BYTES,
 ) -> FastAPI:
     ctx = ApiContext(Path(data_dir), workers=workers or default_workers(), queue_size=queue_size)
+    sweeps = SweepService(Path(data_dir) / "sweeps", workers=workers or default_workers())
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         yield
+        await run_in_threadpool(sweeps.close)
         await run_in_threadpool(ctx.close)
 
     # The token is enforced by BearerAuth; this only documents it in the OpenAPI schema.
@@ -76,4 +80,5 @@ def create_app(
     install_error_handlers(app)
     app.include_router(catalogue_router(ctx))
     app.include_router(runs_router(ctx))
+    app.include_router(sweeps_router(sweeps))
     return app

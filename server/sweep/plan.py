@@ -117,7 +117,7 @@ def make_plan(
     try:
         based = apply_overrides(preset, list(base_sets)) if base_sets else preset
     except PresetError as e:
-        raise SweepError(f"--set: {e}") from None
+        raise SweepError(f"--set: {str(e).splitlines()[0]}", e.problems) from None
     mode, combos = combinations(axes, samples=samples, seed=seed)
     if len(combos) > max_variants:
         raise SweepError(f"the sweep has {len(combos)} variants; at most {max_variants}")
@@ -129,7 +129,7 @@ def make_plan(
             apply_overrides(preset, list(sets))
         except PresetError as e:
             keys = ", ".join(f"{k}={format_value(v)}" for k, v in combo.items())
-            raise SweepError(f"--vary ({keys}): {e}") from None
+            raise SweepError(f"--vary ({keys}): {str(e).splitlines()[0]}", e.problems) from None
         variants.append(Variant(i, combo, sets, _variant_id(data, sets)))
     return SweepPlan(
         preset_ref=preset_ref,
