@@ -27,6 +27,8 @@ from server.session.live import (
     StepOnce,
     Stop,
 )
+from server.sweep.port import WorkbenchSweeps
+from server.sweep.service import SweepService
 from task_library.schema import Preset
 from task_library.storage import PresetError, load, locate
 
@@ -121,6 +123,7 @@ def start_workbench(
             data_dir=out_root,
             verbose=verbose,
             calibration=CalibrationRunner(speed=speed),  # paced like the live session
+            sweeps=WorkbenchSweeps(SweepService(out_root / "sweeps", write_runs=True)),
         )
     except BaseException:
         live.close()

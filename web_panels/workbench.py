@@ -32,6 +32,7 @@ from web_panels.overlays import Overlays
 from web_panels.plots_panel import PlotsPanel
 from web_panels.presets_panel import PresetsPanel
 from web_panels.redundancy_panel import RedundancyPanel
+from web_panels.robustness_panel import RobustnessPanel, SweepPort
 from web_panels.run_panel import RunPanel
 from web_panels.scene_view import WORKPIECE_BODY, SceneView
 from web_panels.session_port import CalibrationPort, SessionPort
@@ -57,6 +58,7 @@ class Workbench:
         data_dir: Path = Path("runs"),
         verbose: bool = False,
         calibration: CalibrationPort | None = None,
+        sweeps: SweepPort | None = None,
     ) -> None:
         self.session = session
         self.server = viser.ViserServer(host=host, port=port, label="Duet", verbose=verbose)
@@ -92,6 +94,9 @@ class Workbench:
         self.calibration = (
             CalibrationPanel(server, self.guard, session, calibration) if calibration else None
         )
+        self.robustness = (
+            RobustnessPanel(server, self.guard, self.editor, sweeps) if sweeps else None
+        )
         self.editor.subscribe(self._follow_cell)
 
         self._stop = threading.Event()
@@ -117,6 +122,8 @@ class Workbench:
         self._pusher.join(timeout=5)
         if self.calibration is not None:
             self.calibration.calibration.close()
+        if self.robustness is not None:
+            self.robustness.sweeps.close()
         self.server.stop()
 
     # --- the session follows the editor's cell while idle ----------------------------------
@@ -188,6 +195,8 @@ class Workbench:
                     self.burr.update(snap)
                     if cal is not None:
                         self.calibration.update_slow(cal)
+                    if self.robustness is not None:
+                        self.robustness.update()
             except Exception:  # the display may glitch; it must not stop
                 log.exception("pushing a frame failed")
                 self._stop.wait(1.0)

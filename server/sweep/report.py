@@ -186,3 +186,13 @@ def outcome_map_png(plan: SweepPlan, rows: list[dict[str, Any]], objective: Obje
     fig.savefig(buf, format="png", dpi=80, bbox_inches="tight")
     plt.close(fig)
     return buf.getvalue()
+
+
+def outcome_map_rgb(plan: SweepPlan, rows: list[dict[str, Any]], objective: Objective):
+    """The outcome map as an (H, W, 3) uint8 image (the workbench shows it as a GUI image)."""
+    fig = outcome_map(plan, rows, map_keys(plan, None), objective)
+    fig.set_dpi(70)
+    fig.canvas.draw()
+    rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    return rgb

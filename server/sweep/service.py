@@ -113,14 +113,15 @@ class SweepService:
             job = self._jobs.get(sweep_id)
             return job.plan if job else None
 
-    def outcome_map_png(self, sweep_id: str) -> bytes | None:
-        from server.sweep.report import outcome_map_png
+    def outcome_map(self, sweep_id: str) -> Any:
+        """The outcome map of the rows so far as an (H, W, 3) uint8 image, None without rows."""
+        from server.sweep.report import outcome_map_rgb
 
         with self._lock:
             job = self._jobs.get(sweep_id)
         if job is None or not job.view.rows:
             return None
-        return outcome_map_png(job.plan, list(job.view.rows), job.objective)
+        return outcome_map_rgb(job.plan, list(job.view.rows), job.objective)
 
     def close(self) -> None:
         with self._lock:
