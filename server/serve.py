@@ -27,6 +27,8 @@ from server.session.live import (
     StepOnce,
     Stop,
 )
+from server.sweep.port import WorkbenchSweeps
+from server.sweep.service import SweepService
 from task_library.schema import Preset
 from task_library.storage import PresetError, load, locate
 
@@ -123,6 +125,7 @@ def start_workbench(
             verbose=verbose,
             calibration=CalibrationRunner(speed=speed),  # paced like the live session
             token=token,
+            sweeps=WorkbenchSweeps(SweepService(out_root / "sweeps", write_runs=True)),
         )
     except BaseException:
         live.close()

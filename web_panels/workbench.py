@@ -33,6 +33,7 @@ from web_panels.overlays import Overlays
 from web_panels.plots_panel import PlotsPanel
 from web_panels.presets_panel import PresetsPanel
 from web_panels.redundancy_panel import RedundancyPanel
+from web_panels.robustness_panel import RobustnessPanel, SweepPort
 from web_panels.run_panel import RunPanel
 from web_panels.scene_view import WORKPIECE_BODY, SceneView
 from web_panels.session_port import CalibrationPort, SessionPort
@@ -59,6 +60,7 @@ class Workbench:
         verbose: bool = False,
         calibration: CalibrationPort | None = None,
         token: str | None = None,
+        sweeps: SweepPort | None = None,
     ) -> None:
         """`token`: every page and websocket request must carry it (see `http_gate`); without
         one only this server's loopback names and same-origin websockets are answered."""
@@ -97,6 +99,9 @@ class Workbench:
         self.calibration = (
             CalibrationPanel(server, self.guard, session, calibration) if calibration else None
         )
+        self.robustness = (
+            RobustnessPanel(server, self.guard, self.editor, sweeps) if sweeps else None
+        )
         self.editor.subscribe(self._follow_cell)
 
         self._stop = threading.Event()
@@ -122,6 +127,8 @@ class Workbench:
         self._pusher.join(timeout=5)
         if self.calibration is not None:
             self.calibration.calibration.close()
+        if self.robustness is not None:
+            self.robustness.sweeps.close()
         self.server.stop()
 
     # --- the session follows the editor's cell while idle ----------------------------------
@@ -193,6 +200,8 @@ class Workbench:
                     self.burr.update(snap)
                     if cal is not None:
                         self.calibration.update_slow(cal)
+                    if self.robustness is not None:
+                        self.robustness.update()
             except Exception:  # the display may glitch; it must not stop
                 log.exception("pushing a frame failed")
                 self._stop.wait(1.0)
