@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from scenes.rotations import rpy_to_matrix
+from server.control.feed import FeedSettings
 from server.control.hybrid_law import clamp_norm3, hybrid_twist, split_spin
 from server.control.kinematics import DualArmModel
 from server.control.move import compile_move, normal_axis, normal_sign, tangent_axis
@@ -51,6 +52,7 @@ from server.control.task_frame import (
 from server.control.tracking import ContactPointFilter, FrameTracker, SpeedOverride
 from task_library.schema import (
     DirectionsSpec,
+    FeedAdaptationSpec,
     GainsSpec,
     LimitsSpec,
     MoveSpec,
@@ -490,3 +492,14 @@ def test_a_tick_stops_on_force_and_on_bad_input(kin):
     bad = ctl.tick(q, np.full(12, np.nan), push)
     assert tuple(bad[:3]) == (bad.qd_cmd, "aborted", "non-finite measurement")
     assert bad.qd_cmd.tolist() == [0.0] * 12
+
+
+def test_the_feed_law_is_compiled_in_si():
+    spec = _track_move(
+        feed=FeedAdaptationSpec(
+            enabled=True, axis="x", cutting_force_n=4.0, gain_per_s=3.0, min_feed_mm_s=2.0,
+            max_feed_mm_s=10.0, max_feed_accel_mm_s2=20.0, filter_ms=50.0,
+        )
+    )  # fmt: skip
+    assert compile_move(spec).feed == FeedSettings(0, 4.0, 3.0, 0.002, 0.01, 0.02, 0.05)
+    assert compile_move(_track_move()).feed is None

@@ -16,7 +16,7 @@ from pydantic import ValidationError
 from scenes.workpieces import build_workpiece
 from server.cell.cutting import BurrMap, CuttingParams, CuttingProcess
 from server.cli import main
-from server.control.feed import FeedAdapter
+from server.control.feed import FeedAdapter, FeedSettings
 from task_library.schema import FeedAdaptationSpec, MoveSpec
 
 CUTTER_R = 0.006
@@ -153,8 +153,9 @@ def test_a_cutter_held_off_the_edge_leaves_the_burr():
 
 def test_feed_law_settles_at_the_same_rate_whatever_the_burr():
     """Static plant F = c·v: the normalised law converges at the same rate γ for any c."""
-    spec = FeedAdaptationSpec(enabled=True, cutting_force_n=4.0, gain_per_s=3.0, min_feed_mm_s=0.1,
-                              max_feed_mm_s=100.0, max_feed_accel_mm_s2=1e6, filter_ms=0.0)  # fmt: skip
+    # in SI, with no acceleration limit to speak of (the preset schema caps it at 1e5 mm/s²)
+    spec = FeedSettings(axis=0, cutting_force_n=4.0, gain_per_s=3.0, min_feed_m_s=1e-4,
+                        max_feed_m_s=0.1, max_feed_accel_m_s2=1e3, filter_s=0.0)  # fmt: skip
     f_d = spec.cutting_force_n
     f0 = 0.4 * f_d
     target = f_d - (f_d - f0) * np.exp(-1.0)  # one time constant

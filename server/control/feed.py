@@ -11,23 +11,50 @@ the arms' response ≈ 50 ms in all) γ ≈ 3/s keeps γ·τ ≈ 0.15, well damp
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 from task_library.schema import FeedAdaptationSpec
 
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
 
 
+class FeedSettings(NamedTuple):
+    """The feed law of a move in SI (`FeedAdaptationSpec` in the preset's units)."""
+
+    axis: int  # 0..2, a velocity-controlled translation of the task frame
+    cutting_force_n: float  # F_d
+    gain_per_s: float  # γ
+    min_feed_m_s: float
+    max_feed_m_s: float
+    max_feed_accel_m_s2: float
+    filter_s: float  # time constant of the force low-pass
+
+    @staticmethod
+    def from_spec(spec: FeedAdaptationSpec) -> FeedSettings:
+        return FeedSettings(
+            axis=AXIS_INDEX[spec.axis],
+            cutting_force_n=spec.cutting_force_n,
+            gain_per_s=spec.gain_per_s,
+            min_feed_m_s=spec.min_feed_mm_s / 1000.0,
+            max_feed_m_s=spec.max_feed_mm_s / 1000.0,
+            max_feed_accel_m_s2=spec.max_feed_accel_mm_s2 / 1000.0,
+            filter_s=spec.filter_ms / 1000.0,
+        )
+
+
 class FeedAdapter:
-    def __init__(self, spec: FeedAdaptationSpec, initial_feed_m_s: float, dt_s: float) -> None:
-        self.axis = AXIS_INDEX[spec.axis]
+    def __init__(
+        self, settings: FeedSettings | FeedAdaptationSpec, initial_feed_m_s: float, dt_s: float
+    ) -> None:
+        s = settings if isinstance(settings, FeedSettings) else FeedSettings.from_spec(settings)
+        self.axis = s.axis
         self.sign = -1.0 if initial_feed_m_s < 0 else 1.0
-        self.v_min = spec.min_feed_mm_s / 1000.0
-        self.v_max = spec.max_feed_mm_s / 1000.0
-        self.f_set = spec.cutting_force_n
-        self._k = spec.gain_per_s * dt_s / spec.cutting_force_n
-        self._dv_max = spec.max_feed_accel_mm_s2 / 1000.0 * dt_s
-        tau = spec.filter_ms / 1000.0
-        self._alpha = dt_s / (tau + dt_s)
+        self.v_min = s.min_feed_m_s
+        self.v_max = s.max_feed_m_s
+        self.f_set = s.cutting_force_n
+        self._k = s.gain_per_s * dt_s / s.cutting_force_n
+        self._dv_max = s.max_feed_accel_m_s2 * dt_s
+        self._alpha = dt_s / (s.filter_s + dt_s)
         self.feed_m_s = min(max(abs(initial_feed_m_s), self.v_min), self.v_max)
         self.force_n = 0.0  # filtered force resisting the feed
 

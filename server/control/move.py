@@ -18,8 +18,9 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from scenes.rotations import rpy_to_matrix
+from server.control.feed import FeedSettings
 from server.control.stop_conditions import StopRule, compile_stop
-from task_library.schema import AXES, FeedAdaptationSpec, MoveSpec
+from task_library.schema import AXES, MoveSpec
 
 TrackingMode = Literal["velocity", "force", "both"]
 
@@ -74,7 +75,7 @@ class CompiledMove:
     tangent_axis: int  # 0..2, see `tangent_axis`
     normal_axis: int | None  # 0..2, see `normal_axis`
     tracking: TrackingSettings | None
-    feed: FeedAdaptationSpec | None  # deburring's feed law (built in `FeedAdapter`), or None
+    feed: FeedSettings | None  # deburring's feed law (run by `feed.FeedAdapter`), or None
     stop: StopRule
     spec: MoveSpec  # the source, for the session's reports; the controller never reads it
     setpoint_list: tuple[float, ...]  # setpoint and force_mask as floats, for telemetry rows
@@ -138,7 +139,7 @@ def compile_move(move: MoveSpec) -> CompiledMove:
         tangent_axis=tangent_axis(mask, sp),
         normal_axis=normal_axis(mask, sp),
         tracking=tracking,
-        feed=move.feed if move.feed.enabled else None,
+        feed=FeedSettings.from_spec(move.feed) if move.feed.enabled else None,
         stop=compile_stop(move.stop, move.max_duration_s),
         spec=move,
         setpoint_list=tuple(sp.tolist()),

@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from scenes.arms import ToolSpec
-from server.control.feed import AXIS_INDEX, FeedAdapter
+from server.control.feed import FeedAdapter
 from server.control.hybrid_law import clamp_norm3, hybrid_twist, split_spin
 from server.control.kinematics import DualArmModel
 from server.control.move import CompiledMove, normal_sign
@@ -169,7 +169,7 @@ class TaskController:
         )
         self.feed = None
         if move.feed is not None:
-            self.feed = FeedAdapter(move.feed, float(move.setpoint[AXIS_INDEX[move.feed.axis]]), dt)
+            self.feed = FeedAdapter(move.feed, float(move.setpoint[move.feed.axis]), dt)
         self.tracker = None
         if (tr := move.tracking) is not None:
             self.tracker = FrameTracker(
