@@ -11,6 +11,9 @@ For `ring_3d_dual` (two arms, relative mode, every null-space objective on, 3-D 
   run went through while in contact: copies of the cell's `MjData` taken every
   `CAPTURE_EVERY` periods in contact, each stepped one period from a fresh copy.
 
+On a shared machine the whole-run period also counts the time other processes held the cores;
+`cpu/ph` (the run's CPU time per period over the physics) does not.
+
 The ratios are what to compare between machines (the absolute figures move with the load of
 these shared machines): tick mean / physics, tick p99 / physics, whole-run period / physics.
 The targets: tick mean ≤ 0.5, p99 ≤ 1.5, whole period ≤ 2 × the physics.
@@ -56,7 +59,7 @@ def bench(name: str) -> dict[str, float]:
     m = cell.model
     states: list[mujoco.MjData] = []
     periods = 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     session.begin()
     while not session.state.done:
         session.step()
@@ -65,7 +68,7 @@ def bench(name: str) -> dict[str, float]:
             d = mujoco.MjData(m)
             mujoco.mj_copyData(d, m, cell.data)
             states.append(d)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     tel = session.telemetry
     tick = tel["tick_us"]
     sim = float(tel["time_s"][-1] - tel["time_s"][0]) + cell.control_period_s
@@ -79,6 +82,8 @@ def bench(name: str) -> dict[str, float]:
         "physics_period_us": physics,
         "states": len(states),
         "period_us": period_us,
+        # CPU time per period: what the run costs when other processes take turns on the cores
+        "period_cpu_us": cpu / periods * 1e6,
         "realtime_factor": sim / wall,
         "physics_rtf": cell.control_period_s * 1e6 / physics,
     }
@@ -89,7 +94,7 @@ def main(argv: list[str]) -> None:
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (`uptime`)")
     print(
         f"{'preset':<14}{'tick med':>9}{'mean':>7}{'p99':>7}{'physics':>9}{'period':>8}"
-        f"{'mean/ph':>9}{'p99/ph':>8}{'run/ph':>8}{'RTF':>6}{'phys RTF':>9}"
+        f"{'mean/ph':>9}{'p99/ph':>8}{'run/ph':>8}{'RTF':>6}{'phys RTF':>9}{'cpu/ph':>8}"
     )
     for name in names:
         r = bench(name)
@@ -98,11 +103,12 @@ def main(argv: list[str]) -> None:
             f"{name:<14}{r['tick_median_us']:>9.1f}{r['tick_mean_us']:>7.1f}{r['tick_p99_us']:>7.1f}"
             f"{ph:>9.1f}{r['period_us']:>8.1f}{r['tick_mean_us'] / ph:>9.2f}"
             f"{r['tick_p99_us'] / ph:>8.2f}{r['period_us'] / ph:>8.2f}"
-            f"{r['realtime_factor']:>6.1f}{r['physics_rtf']:>9.1f}"
+            f"{r['realtime_factor']:>6.1f}{r['physics_rtf']:>9.1f}{r['period_cpu_us'] / ph:>8.2f}"
         )
     print(
         "µs; physics: one control period of bare mj_step on the run's in-contact states; "
-        "period: whole-run wall time per control period; RTF: sim time / wall time"
+        "period: whole-run wall time per control period; RTF: sim time / wall time; "
+        "cpu/ph: the run's CPU time per period / physics (robust to other processes' load)"
     )
 
 

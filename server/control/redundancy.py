@@ -63,8 +63,8 @@ class RedundancyResolver:
         self._needs_wc_jacobian = "shoulder" in self.gains or "manipulability" in self.gains
         self.q_posture = kin.home()
         self.set_weights(redundancy.tool_arm_weight, redundancy.part_arm_weight)
-        self._z: np.ndarray | None = None
-        self._z_age = 0
+        self._qd_null: np.ndarray | None = None
+        self._qd_null_age = 0
 
     def set_weights(self, tool_arm_weight: float, part_arm_weight: float) -> None:
         self.w_inv = np.concatenate(
@@ -77,7 +77,7 @@ class RedundancyResolver:
 
     def restart(self) -> None:
         """A new move: the null-space preference is recomputed at its first tick."""
-        self._z = None
+        self._qd_null = None
 
     def resolve(
         self, J_rel: np.ndarray, t_world: np.ndarray, q: np.ndarray, R_world_wp: np.ndarray
@@ -108,15 +108,15 @@ class RedundancyResolver:
         return RedundancyResult(qd, res.damping, res.sigma_min, res.task_residual, share)
 
     def _nullspace_preference(self, q: np.ndarray) -> np.ndarray:
-        self._z_age += 1
-        if self._z_age >= NULLSPACE_EVERY or self._z is None:
-            self._z = self.nullspace_velocity(q)
-            self._z_age = 0
-        return self._z
+        self._qd_null_age += 1
+        if self._qd_null_age >= NULLSPACE_EVERY or self._qd_null is None:
+            self._qd_null = self.nullspace_velocity(q)
+            self._qd_null_age = 0
+        return self._qd_null
 
     def nullspace_velocity(self, q: np.ndarray) -> np.ndarray:
         """(12,) z = −Σ kᵢ ∇Hᵢ over both arms, scaled down to `MAX_NULLSPACE_RATE`."""
-        z = np.zeros(12)
+        qd_null = np.zeros(12)
         kin = self.kin
         for arm, obj in self.objectives.items():
             cols = self.cols[arm]
@@ -126,12 +126,12 @@ class RedundancyResolver:
                 Jwc = Rb.T @ kin.jacobian(_WRIST_CENTRE[arm])[:3, cols]  # (3, 6)
             else:
                 Jwc = _ZERO_3x6  # the only objectives that need it are off
-            z[cols] = obj.weighted_gradient(
+            qd_null[cols] = obj.weighted_gradient(
                 q[cols].tolist(), wc, Jwc, self.q_posture[cols], self.gains
             )
-        z *= -1.0
-        n = float(np.abs(z).max())
-        return z * (MAX_NULLSPACE_RATE / n) if n > MAX_NULLSPACE_RATE else z
+        qd_null *= -1.0
+        n = float(np.abs(qd_null).max())
+        return qd_null * (MAX_NULLSPACE_RATE / n) if n > MAX_NULLSPACE_RATE else qd_null
 
     def part_motion(self, R_world_wp: np.ndarray) -> np.ndarray:
         """(6,) feedforward mode: part-arm joint velocities that turn the part about its axis."""

@@ -95,9 +95,6 @@ class TickReport(NamedTuple):
     force_n: float  # |contact force| [N]
 
 
-Tick = TickReport  # the loop's name for it
-
-
 class TaskController:
     """Runs moves one after another on a `DualArmModel`; the caller owns the loop."""
 
@@ -302,8 +299,8 @@ class TaskController:
         tw_meas: rows v, ω (task axes); p_task_wp: task origin in the workpiece frame."""
         pr, dt = self.progress, self.dt
         (v0, v1, v2), w = tw_meas
-        z = self.frame.z_tool_in_task
-        wf = [w[i] + spin_rate * z[i] for i in range(3)]  # tool rotation + frame spin
+        axis = self.frame.z_tool_in_task
+        wf = [w[i] + spin_rate * axis[i] for i in range(3)]  # tool rotation + frame spin
         advance(pr, math.sqrt(v0 * v0 + v1 * v1 + v2 * v2),
                 math.sqrt(wf[0] ** 2 + wf[1] ** 2 + wf[2] ** 2), dt)  # fmt: skip
         chk = check_stop(
