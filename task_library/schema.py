@@ -19,7 +19,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: task-frame poses are absolute (task_library.migration reads 1)
 
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
 TRANSLATIONS = ("x", "y", "z")
@@ -179,8 +179,20 @@ class DirectionsSpec(_Spec):
 
 
 class TaskFrameSpec(_Spec):
-    """The task frame: attached to the tool (moves with it) or to the workpiece; `pose` is its
-    offset in the tool-point frame or the workpiece frame."""
+    """The task frame of a move, and the one meaning of its pose.
+
+    `pose` is the task frame's pose, absolute, in the frame it is attached to:
+    - `workpiece`: in the workpiece frame. The frame stays where it was taught on the part (and
+      moves with the part when the part arm moves it): at the move's start the controller runs
+      exactly this frame. This is what clicking on the part in the workbench gives.
+    - `tool`: in the tool-point frame (the ball's / cutter's centre, z along the tool's axis).
+      The frame moves with the tool; tracking turns it with the tool, and a turn about the
+      tool's own axis (which an axisymmetric tool does not need to make) turns only the frame —
+      that turn (the frame spin) is kept from move to move, as a turn of A6 would be.
+
+    It is never an offset applied on top of whatever frame was running before the move
+    (schema version 1 did that; `task_library.migration` rewrites such files).
+    """
 
     attached_to: Literal["tool", "workpiece"] = "tool"
     pose: PoseSpec = Field(default_factory=PoseSpec)
@@ -303,6 +315,12 @@ class MoveSpec(_Spec):
                 "velocity-controlled direction"
             )
         if self.tracking.mode != "off":
+            if self.task_frame.attached_to != "tool":
+                raise ValueError(
+                    "tracking turns the task frame with the tool along the contour: attach the "
+                    "frame to the tool (task_frame.attached_to = 'tool'), or set tracking.mode = "
+                    "'off' for a frame that stays where it was taught on the workpiece"
+                )
             d = self.directions
             if not any(getattr(d, a).is_force for a in TRANSLATIONS):
                 raise ValueError(
@@ -376,7 +394,7 @@ class RedundancySpec(_Spec):
 class Preset(_Spec):
     """One task: a file in the task library."""
 
-    schema_version: Literal[1] = SCHEMA_VERSION
+    schema_version: Literal[2] = SCHEMA_VERSION
     name: str = Field(pattern=NAME_PATTERN)
     description: str = ""
     cell: CellSpec

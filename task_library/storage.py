@@ -8,6 +8,7 @@ is atomic (temporary file in the same folder, then `os.replace`).
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 import tempfile
@@ -19,7 +20,10 @@ from typing import Any, Literal
 import tomli_w
 from pydantic import ValidationError
 
-from task_library.schema import NAME_PATTERN, Preset
+from task_library.migration import migrate
+from task_library.schema import NAME_PATTERN, SCHEMA_VERSION, Preset
+
+log = logging.getLogger("duet.presets")
 
 SHIPPED_DIR = Path(__file__).resolve().parent / "presets"
 MAX_PRESET_BYTES = 256 * 1024
@@ -68,7 +72,7 @@ def validation_problems(err: ValidationError) -> list[str]:
         loc = tuple(p for p in e["loc"] if not (isinstance(p, str) and p.startswith("function-")))
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
-            msg = "unknown field (not part of schema version 1)"
+            msg = f"unknown field (not part of schema version {SCHEMA_VERSION})"
         got = e.get("input")
         got_s = repr(got) if not isinstance(got, dict) else "{…}"
         if len(got_s) > 60:
@@ -78,6 +82,11 @@ def validation_problems(err: ValidationError) -> list[str]:
 
 
 def validate(data: dict[str, Any], *, source: str = "preset") -> Preset:
+    """The preset `data` describes. Files of an older schema version are migrated first
+    (`task_library.migration`); each change is logged, naming the field."""
+    data, notes = migrate(data)
+    for note in notes:
+        log.warning("%s migrated: %s", source, note)
     try:
         return Preset.model_validate(data)
     except ValidationError as e:

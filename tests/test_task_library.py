@@ -63,7 +63,7 @@ def test_invalid_moves_name_the_field_and_what_is_allowed(change, field, words):
 
 def test_unknown_top_level_field_and_version():
     d = _data()
-    d["schema_version"] = 2
+    d["schema_version"] = 3
     with pytest.raises(PresetError, match="schema_version"):
         validate(d)
 

@@ -82,8 +82,8 @@ class CompiledMove:
 
     name: str
     attached_to: Literal["tool", "workpiece"]
-    R_offset: np.ndarray  # (3, 3) task frame axes in the tool-point / workpiece frame
-    p_offset: np.ndarray  # (3,) task origin in that frame [m]
+    R_offset: np.ndarray  # (3, 3) task frame axes in the tool-point / workpiece frame (absolute)
+    p_offset: np.ndarray  # (3,) task origin in that frame [m] (absolute)
     force_mask: np.ndarray  # (6,) bool: force-controlled directions
     setpoint: np.ndarray  # (6,) m/s, rad/s for velocity; N, N·m for force
     velocity_part: np.ndarray  # (6,) setpoint where velocity-controlled, else 0
@@ -176,8 +176,10 @@ class TaskController:
         self._holder_on_arm = kin.holder == "part_arm"
         self._f_alpha = control_period_s / (_FORCE_FILTER_S + control_period_s)
         self.set_weights(redundancy.tool_arm_weight, redundancy.part_arm_weight)
-        # task frame state, relative to the tool point (or the workpiece): R = Rz(ψ) R0
+        # task frame state, in the tool-point frame (or the workpiece frame): R = Rz(ψ) R0, where
+        # ψ (tool frames only) is the tracking turn about the tool's axis, kept for the whole run
         self._R0 = np.eye(3)
+        self._spins = True
         self._p_att = np.zeros(3)
         self.spin_rad = 0.0
         self.move: CompiledMove | None = None
@@ -210,33 +212,24 @@ class TaskController:
     @property
     def R_att_task(self) -> np.ndarray:
         """Task axes in the attachment frame (tool point or workpiece), spin included."""
-        if not self.spin_rad:
+        if not self.spin_rad or not self._spins:
             return self._R0
         c, s = math.cos(self.spin_rad), math.sin(self.spin_rad)
         return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))) @ self._R0  # Rz(ψ) R0
 
     def start_move(self, move: CompiledMove, q: np.ndarray) -> None:
-        """Begin `move` from configuration q. The task frame continues from the previous move's
-        (tracked) frame when both are attached to the tool; the move's pose is applied on top."""
-        kin = self.kin
-        kin.update(q)
-        prev = self.move
-        R_prev = self.R_att_task if prev is not None else np.eye(3)
-        p_prev = self._p_att if prev is not None else np.zeros(3)
-        if move.attached_to == "tool":
-            if prev is None or prev.attached_to != "tool":
-                R_prev, p_prev = np.eye(3), np.zeros(3)
-        else:
-            # a workpiece frame starts where the task frame is now, as seen from the workpiece
-            T_w_tp = kin.pose("tool_arm/tool_point")
-            T_w_wp = kin.pose("workpiece")
-            R_w_t = T_w_tp[:3, :3] @ R_prev
-            p_w_t = T_w_tp[:3, 3] + T_w_tp[:3, :3] @ p_prev
-            R_prev = T_w_wp[:3, :3].T @ R_w_t
-            p_prev = T_w_wp[:3, :3].T @ (p_w_t - T_w_wp[:3, 3])
-        self._R0 = R_prev @ move.R_offset
-        self._p_att = p_prev + R_prev @ move.p_offset
-        self.spin_rad = 0.0
+        """Begin `move` from configuration q.
+
+        The move's task frame is its pose, absolute in the frame it is attached to (one meaning,
+        `task_library.schema.TaskFrameSpec`): in the workpiece frame, or in the tool-point frame.
+        It is never composed with the frame that ran before. The one thing a tool frame carries
+        from move to move is the frame spin ψ: the turn about the (axisymmetric) tool's own axis
+        that tracking gives the frame instead of A6 — it stands for a turn of the tool, so the
+        tool frame keeps it, as it would keep a turn of A6."""
+        self.kin.update(q)
+        self._R0 = move.R_offset
+        self._p_att = move.p_offset
+        self._spins = move.attached_to == "tool"  # a workpiece frame stays as taught
         self._has_offset = bool(self._p_att.any())
         # spin axis (the tool's z in task axes), constant during the move
         self._z_tool_in_task = self._R0.T[:, 2].tolist()
