@@ -27,6 +27,8 @@ ROTATIONS = ("rx", "ry", "rz")
 AXES = TRANSLATIONS + ROTATIONS
 
 Vec3 = tuple[float, float, float]
+MESH_SUFFIXES = (".stl", ".obj", ".glb")
+MESH_UNIT_M = {"m": 1.0, "mm": 1e-3, "inch": 0.0254}
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegFloat = Annotated[float, Field(ge=0)]
 
@@ -77,6 +79,23 @@ class CuttingSpec(_Spec):
     )
 
 
+class SeamPlaneSpec(_Spec):
+    """Metrics only: a mesh has no seam of its own; its section by this plane (the loop nearest
+    `point_mm`) is taken as the seam. The taught contour task sets it: the plane through the
+    click, square to the axis the contour turns about (workpiece frame)."""
+
+    point_mm: Vec3
+    normal: Vec3
+
+    @field_validator("normal")
+    @classmethod
+    def _unit(cls, v: Vec3) -> Vec3:
+        n = math.sqrt(sum(c * c for c in v))
+        if n < 1e-9:
+            raise ValueError("normal must be non-zero")
+        return (v[0] / n, v[1] / n, v[2] / n)
+
+
 class CellSpec(_Spec):
     """The physical set-up. `compliance_n_mm` here is the *real* spring of the tool mount."""
 
@@ -86,6 +105,12 @@ class CellSpec(_Spec):
         "relative to the preset file"
     )
     workpiece_params: dict[str, int | float] = Field(default_factory=dict)
+    mesh_unit: Literal["m", "mm", "inch"] = Field(
+        default="m", description="length unit of a mesh file's coordinates (mesh workpieces only)"
+    )
+    seam_plane: SeamPlaneSpec | None = Field(
+        default=None, description="metrics only: the seam of a mesh workpiece, as a section"
+    )
     holder: Literal["table", "part_arm"] = "table"
     workpiece_pose: PoseSpec = Field(
         default_factory=PoseSpec, description="workpiece frame in the holder frame"
@@ -108,6 +133,20 @@ class CellSpec(_Spec):
     sensor_noise_n: NonNegFloat = 0.0
     seed: int = 0
     cutting: CuttingSpec = Field(default_factory=CuttingSpec)
+
+    @model_validator(mode="after")
+    def _mesh_unit_for_meshes(self) -> CellSpec:
+        if self.mesh_unit != "m" and not self.workpiece.lower().endswith(MESH_SUFFIXES):
+            raise ValueError(
+                f"mesh_unit {self.mesh_unit!r} applies to a mesh file ({', '.join(MESH_SUFFIXES)}); "
+                f"{self.workpiece!r} is a built-in workpiece: leave mesh_unit at 'm'"
+            )
+        return self
+
+    @property
+    def mesh_scale(self) -> float:
+        """Metres per unit of the mesh file."""
+        return MESH_UNIT_M[self.mesh_unit]
 
 
 class StartSpec(_Spec):

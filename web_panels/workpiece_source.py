@@ -9,7 +9,10 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
+import numpy as np
+
 from scenes.mesh_import import MAX_FILE_BYTES, SUPPORTED_SUFFIXES, load_mesh_workpiece
+from scenes.mesh_seam import with_section_seam
 from scenes.workpiece import Workpiece
 from scenes.workpieces import WORKPIECES, WorkpieceError, build_workpiece
 from task_library.schema import Preset
@@ -23,9 +26,9 @@ def mesh_path(name: str, base_dir: Path | None) -> Path:
 
 
 @functools.lru_cache(maxsize=8)
-def _mesh(path: Path, mtime: float) -> Workpiece:
+def _mesh(path: Path, mtime: float, scale: float) -> Workpiece:
     del mtime  # part of the cache key: a re-uploaded file is read again
-    return load_mesh_workpiece(path)
+    return load_mesh_workpiece(path, scale=scale)
 
 
 def resolve(preset: Preset, base_dir: Path | None = None) -> Workpiece:
@@ -36,4 +39,8 @@ def resolve(preset: Preset, base_dir: Path | None = None) -> Workpiece:
     path = mesh_path(name, base_dir)
     if path.suffix.lower() not in SUPPORTED_SUFFIXES:
         raise WorkpieceError(f"cell.workpiece: unknown workpiece {name!r}")
-    return _mesh(path, path.stat().st_mtime if path.exists() else 0.0)
+    wp = _mesh(path, path.stat().st_mtime if path.exists() else 0.0, preset.cell.mesh_scale)
+    plane = preset.cell.seam_plane
+    if plane is None:
+        return wp
+    return with_section_seam(wp, np.array(plane.point_mm) / 1000.0, np.array(plane.normal))

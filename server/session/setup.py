@@ -21,7 +21,7 @@ from server.control.kinematics import DualArmModel
 from server.control.task_controller import CompiledMove, TaskController
 from server.control.wrench import GRAVITY_WORLD
 from server.session.installation import controller_layout, true_layout
-from task_library.schema import CellSpec, PoseSpec, Preset
+from task_library.schema import CellSpec, PoseSpec, Preset, SeamPlaneSpec
 from task_library.storage import PresetError
 
 
@@ -43,14 +43,28 @@ def resolve_workpiece(preset: Preset, base_dir: Path | None = None) -> Workpiece
 
         path = Path(name) if Path(name).is_absolute() or base_dir is None else base_dir / name
         try:
-            return load_mesh_workpiece(path)
+            wp = load_mesh_workpiece(path, scale=preset.cell.mesh_scale)
         except MeshImportError as e:
             raise PresetError(f"cell.workpiece: {e}") from None
+        return with_seam_plane(wp, preset.cell.seam_plane)
     try:
         build_workpiece(name)
     except UnknownWorkpieceError as e:
         raise PresetError(f"cell.workpiece: {e}") from None
     raise PresetError(f"cell.workpiece: unknown workpiece {name!r}")  # pragma: no cover
+
+
+def with_seam_plane(wp: Workpiece, plane: SeamPlaneSpec | None) -> Workpiece:
+    """A mesh's seam from `cell.seam_plane` (metrics only), or the mesh as it is."""
+    if plane is None:
+        return wp
+    from scenes.mesh_seam import with_section_seam
+    from scenes.workpieces import WorkpieceError
+
+    try:
+        return with_section_seam(wp, np.array(plane.point_mm) / 1000.0, np.array(plane.normal))
+    except WorkpieceError as e:
+        raise PresetError(f"cell.seam_plane: {e}") from None
 
 
 @dataclass

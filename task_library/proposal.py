@@ -1,0 +1,190 @@
+"""A complete contour task proposed from one click on the part (the workbench's new-task flow).
+
+Input: the clicked point P with its outward normal n̂, in the workpiece frame, and the part's axis
+â (the workpiece z unless told otherwise: built-in parts and imported meshes stand on their base).
+The contour through P runs round â, so it turns about the binormal b̂ = â with its component along
+n̂ removed, and its tangent is t̂ = b̂ × n̂. The taught frame C at P has x = t̂ (travel), y = b̂ (the
+axis the contour turns about), z = n̂ (out of the surface) — z along the normal, as every clicked
+frame in the workbench. The proposal, each piece editable afterwards:
+
+1. start: the tool point (ball centre) standing off along n̂ by tip radius + clearance;
+2. `approach`: guarded, along −n̂ in the taught frame C (attached to the workpiece: at its start
+   the controller runs exactly C), until the contact force exceeds a few newtons;
+3. `track`: a tool frame with the axes of C — z force-controlled at −F (the tool pushes into the
+   part along −n̂), x velocity-controlled at the feed, tracking on velocity about y (b̂, the axis
+   the contour turns about), stop on a closed loop;
+4. `retract`: the same tool frame, +z (away from the part) by 20 mm.
+
+How the stylus stands follows from who can make the turn about b̂. On the table one 6-joint arm
+cannot turn a full circle about b̂ (ring_3d_single stops at a joint limit), so the stylus stands
+along −b̂ and the turn is the frame spin about its own axis (disc_single). Held by the part arm,
+the part hangs from the flange with b̂ down, where a stylus along b̂ would have to reach up under
+it; there the stylus points along −n̂ and both arms share the turn in relative mode
+(ring_3d_dual), with that preset's gains: K_tr = k_f/2 since the turn closes through both servos.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+
+from task_library.migration import matrix_to_rpy_deg
+from task_library.schema import MESH_SUFFIXES, SCHEMA_VERSION, Preset
+from task_library.storage import validate
+
+Holder = Literal["table", "part_arm"]
+
+APPROACH_SPEED_MM_S = 10.0
+CONTACT_FORCE_N = 5.0  # the guarded approach stops here (well above sensor noise, below F)
+RETRACT_MM = 20.0
+PART_ARM_START_DEG = (0.0, 0.0, 10.0, 0.0, 75.0, 180.0)  # the part hangs, axis vertical
+# below this the clicked normal is along the part's axis (a top or bottom face): no contour
+# round the axis passes there
+_MIN_SIDE = math.sin(math.radians(20.0))
+
+
+class ProposalError(ValueError):
+    """The click cannot start a contour task; the message says what to click instead."""
+
+
+class Proposal(NamedTuple):
+    preset: Preset
+    T_wp_taught: np.ndarray  # (4, 4) the taught frame C in the workpiece frame [m]
+
+
+def taught_frame(
+    point_wp_m: np.ndarray, normal_wp: np.ndarray, part_axis_wp: np.ndarray = (0.0, 0.0, 1.0)
+) -> np.ndarray:
+    """C at the click: x = t̂ (tangent), y = b̂ (the contour's turn axis), z = n̂ (outward)."""
+    n = np.asarray(normal_wp, float)
+    n = n / np.linalg.norm(n)
+    a = np.asarray(part_axis_wp, float)
+    a = a / np.linalg.norm(a)
+    b = a - n * float(a @ n)
+    if np.linalg.norm(b) < _MIN_SIDE:
+        raise ProposalError(
+            "the clicked face is square to the part's axis (a top or bottom face): click the "
+            "side wall where the contour runs round the part"
+        )
+    b /= np.linalg.norm(b)
+    t = np.cross(b, n)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([t, b, n])
+    T[:3, 3] = np.asarray(point_wp_m, float)
+    return T
+
+
+def _pose(T: np.ndarray) -> dict[str, list[float]]:
+    rpy = matrix_to_rpy_deg(tuple(tuple(float(v) for v in row) for row in T[:3, :3]))
+    return {
+        "xyz_mm": [round(float(v) * 1000.0, 4) for v in T[:3, 3]],
+        "rpy_deg": [round(v, 4) for v in rpy],
+    }
+
+
+def propose_contour_task(
+    *,
+    name: str,
+    workpiece: str,
+    workpiece_params: dict[str, float] | None = None,
+    mesh_unit: Literal["m", "mm", "inch"] = "m",
+    holder: Holder,
+    tool: Literal["stylus", "burr"] = "stylus",
+    tip_radius_m: float,
+    T_wp_taught: np.ndarray,
+    clearance_mm: float = 10.0,
+    force_n: float = 20.0,
+    speed_mm_s: float = 20.0,
+    description: str = "",
+) -> Proposal:
+    """The task of the module docstring for the taught frame C (`taught_frame`).
+
+    Raises ProposalError for a clearance, force or speed out of range, and PresetError (from
+    validation) if the result would not be a valid preset."""
+    if not 1.0 <= clearance_mm <= 200.0:
+        raise ProposalError(f"clearance {clearance_mm!r} mm: use 1–200 mm")
+    if not 1.0 <= force_n <= 50.0:
+        raise ProposalError(f"contact force {force_n!r} N: use 1–50 N (the force limit is 60 N)")
+    if not 1.0 <= speed_mm_s <= 100.0:
+        raise ProposalError(f"speed {speed_mm_s!r} mm/s: use 1–100 mm/s")
+    C = np.asarray(T_wp_taught, float)
+    t, b, n = C[:3, 0], C[:3, 1], C[:3, 2]
+    standoff_m = tip_radius_m + clearance_mm / 1000.0
+    start = np.eye(4)
+    start[:3, 3] = C[:3, 3] + n * standoff_m
+    if holder == "table":
+        start[:3, :3] = np.column_stack([t, n, -b])  # stylus along −b̂: the turn is its spin
+    else:
+        start[:3, :3] = np.column_stack([t, -b, -n])  # stylus along −n̂: both arms turn it
+    tool_frame = np.eye(4)
+    tool_frame[:3, :3] = start[:3, :3].T @ C[:3, :3]  # C's axes seen from the tool
+    two_arms = holder == "part_arm"
+    track: dict[str, Any] = {
+        "name": "track",
+        "task_frame": {"attached_to": "tool", "pose": _pose(tool_frame)},
+        "require_contact": True,
+        "max_duration_s": 300.0,
+        "directions": {"x": {"velocity_mm_s": speed_mm_s}, "z": {"force_n": -force_n}},
+        "tracking": {
+            "mode": "velocity",
+            "axes": ["ry"],  # y = b̂, the axis the contour turns about
+            "gain_per_s": 4.0 if two_arms else 8.0,
+            "chord_mm": 3.0 if two_arms else 1.5,
+        },
+        "stop": {"closed_loop": True},
+    }
+    if two_arms:
+        track["limits"] = {"max_angular_speed_deg_s": 30.0}
+    approach_s = (standoff_m * 1000.0 + 10.0) / APPROACH_SPEED_MM_S
+    data: dict[str, Any] = {
+        "schema_version": SCHEMA_VERSION,
+        "name": name,
+        "description": description or f"Contour round {workpiece} ({holder}), taught by a click",
+        "cell": {
+            "workpiece": workpiece,
+            "workpiece_params": dict(workpiece_params or {}),
+            "mesh_unit": mesh_unit,
+            **(
+                {}  # a built-in part has its own seam
+                if not workpiece.lower().endswith(MESH_SUFFIXES)
+                else {"seam_plane": {"point_mm": _pose(C)["xyz_mm"], "normal": b.tolist()}}
+            ),
+            "holder": holder,
+            "tool": tool,
+        },
+        "start": {"tool_in_workpiece": _pose(start)},
+        "redundancy": {"mode": "single"},
+        "moves": [
+            {
+                "name": "approach",
+                "task_frame": {"attached_to": "workpiece", "pose": _pose(C)},
+                "directions": {"z": {"velocity_mm_s": -APPROACH_SPEED_MM_S}},
+                "stop": {"force_above_n": CONTACT_FORCE_N},
+                "max_duration_s": round(approach_s + 1.0, 3),
+            },
+            track,
+            {
+                "name": "retract",
+                "task_frame": {"attached_to": "tool", "pose": _pose(tool_frame)},
+                "directions": {"z": {"velocity_mm_s": 20.0}},
+                "stop": {"distance_mm": RETRACT_MM},
+                "max_duration_s": 5.0,
+            },
+        ],
+    }
+    if two_arms:
+        data["start"]["part_arm_deg"] = list(PART_ARM_START_DEG)
+        data["redundancy"] = {
+            "mode": "relative",
+            "min_manipulability": 0.02,
+            "objectives": {
+                "joint_limits": 1.0,
+                "posture": 1.0,
+                "wrist": 0.2,
+                "elbow": 0.2,
+                "shoulder": 0.2,
+            },
+        }
+    return Proposal(validate(data, source="proposed task"), C)

@@ -1,0 +1,73 @@
+"""The proposed contour task (issue 12, item 2) without a browser: geometry and refusals.
+
+The proposal's closed-loop runs are in tests/test_browser.py (taught by clicks, run, re-run
+headless); here the pieces that need no simulation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from scenes.mesh_seam import section_seam
+from task_library.proposal import ProposalError, propose_contour_task, taught_frame
+from task_library.storage import PresetError, load, validate
+
+
+def test_taught_frame_is_tangent_binormal_normal():
+    a = np.deg2rad(30.0)
+    n = np.array([np.cos(a), np.sin(a), 0.0])
+    C = taught_frame(np.array([0.1 * np.cos(a), 0.1 * np.sin(a), 0.01]), n)
+    np.testing.assert_allclose(C[:3, :3].T @ C[:3, :3], np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(C[:3, 2], n, atol=1e-12)  # z: the clicked normal
+    np.testing.assert_allclose(C[:3, 1], [0, 0, 1], atol=1e-12)  # y: the axis it turns about
+    np.testing.assert_allclose(np.linalg.det(C[:3, :3]), 1.0)
+    with pytest.raises(ProposalError, match="side wall"):
+        taught_frame(np.zeros(3), np.array([0.0, 0.05, 1.0]))  # a top face
+
+
+@pytest.mark.parametrize("holder", ["table", "part_arm"])
+def test_proposal_starts_off_the_surface_along_the_normal(holder):
+    C = taught_frame(np.array([-0.1, 0.0, 0.015]), np.array([-1.0, 0.0, 0.0]))
+    p = propose_contour_task(
+        name="t", workpiece="disc", holder=holder, tip_radius_m=0.005, T_wp_taught=C,
+        clearance_mm=12.0,
+    )  # fmt: skip
+    start = np.array(p.preset.start.tool_in_workpiece.xyz_mm) / 1000
+    np.testing.assert_allclose(start, [-0.1 - 0.017, 0.0, 0.015], atol=1e-9)
+    approach, track, retract = p.preset.moves
+    assert approach.task_frame.attached_to == "workpiece"
+    np.testing.assert_allclose(np.array(approach.task_frame.pose.xyz_mm) / 1000, C[:3, 3])
+    assert approach.directions.z.velocity_mm_s < 0  # towards the part
+    assert track.directions.z.force_n == -20.0 and track.directions.x.velocity_mm_s == 20.0
+    assert track.tracking.axes == ["ry"]
+    assert retract.directions.z.velocity_mm_s > 0
+    assert p.preset.redundancy.mode == ("relative" if holder == "part_arm" else "single")
+
+
+def test_proposal_refuses_out_of_range_numbers():
+    C = taught_frame(np.array([-0.1, 0.0, 0.015]), np.array([-1.0, 0.0, 0.0]))
+    with pytest.raises(ProposalError, match="clearance"):
+        propose_contour_task(
+            name="t", workpiece="disc", holder="table", tip_radius_m=0.005, T_wp_taught=C,
+            clearance_mm=0.0,
+        )  # fmt: skip
+
+
+def test_mesh_unit_only_for_meshes():
+    d = load("disc_single").model_dump(mode="json", exclude_none=True)
+    d["cell"]["mesh_unit"] = "mm"
+    with pytest.raises(PresetError, match="mesh_unit"):
+        validate(d)
+
+
+def test_section_seam_of_a_cylinder_is_its_circle():
+    cyl = trimesh.creation.cylinder(radius=0.05, height=0.06, sections=256)
+    cyl.apply_translation((0, 0, 0.03))
+    seam = section_seam(cyl, np.array([0.0, 0.05, 0.02]), np.array([0.0, 0.0, 1.0]))
+    r = np.linalg.norm(seam.points_m[:, :2], axis=1)
+    assert np.all(np.abs(r - 0.05) < 1e-4) and np.allclose(seam.points_m[:, 2], 0.02)
+    radial = seam.points_m[:, :2] / r[:, None]
+    assert np.all(np.sum(seam.normals[:, :2] * radial, axis=1) > 0.999)  # outward
+    assert abs(seam.length_m - 2 * np.pi * 0.05) < 1e-3
