@@ -79,7 +79,8 @@ def choose(page: Page, label: str, option: str) -> None:
 
 
 def set_number(page: Page, label: str, value: float | str) -> None:
-    box = page.get_by_label(label, exact=True)
+    """Type `value` (the exact string) into the number field labelled `label`, then Enter."""
+    box = text_box(page, label)
     box.fill(str(value))
     box.press("Enter")
 

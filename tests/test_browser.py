@@ -236,7 +236,7 @@ def test_click_on_workpiece_places_task_frame_on_surface(bench: Bench, page) -> 
 def test_force_direction_saved_as_user_preset_and_reloaded(bench: Bench, page) -> None:
     load_preset(page, bench, "disc_single")
     choose(page, "z mode", "force")
-    page.get_by_label("z [N]", exact=True).wait_for()  # the unit follows the mode
+    text_box(page, "z [N]").wait_for()  # the unit follows the mode
     set_number(page, "z [N]", 15)
     wait_until(
         page,
@@ -269,7 +269,7 @@ def test_force_direction_saved_as_user_preset_and_reloaded(bench: Bench, page) -
         5,
         "z shown as force",
     )
-    assert float(page.get_by_label("z [N]", exact=True).input_value()) == 15.0
+    assert float(text_box(page, "z [N]").input_value()) == 15.0
     assert load("z_force_15") == bench.wb.editor.preset  # exact round trip through the file
 
 
@@ -285,14 +285,16 @@ def test_second_browser_sees_edits_within_1s(bench: Bench, browser, page) -> Non
             "the other browser to select the track move",
         )
         set_number(page, "gain [1/s]", 6.5)
-        took = wait_until(
+        took = wait_until(  # committed (on Enter) and shown in the other browser
             other,
-            lambda: other.get_by_label("gain [1/s]", exact=True).input_value() == "6.5",
+            lambda: (
+                bench.wb.editor.preset.moves[1].tracking.gain_per_s == 6.5
+                and text_box(other, "gain [1/s]").input_value() == "6.5"
+            ),
             1.0,
             "the edit in the second browser",
         )
         print(f"edit visible in the second browser after {took * 1000:.0f} ms")
-        assert bench.wb.editor.preset.moves[1].tracking.gain_per_s == 6.5
     finally:
         other.close()
     # the loop is undisturbed by a browser leaving

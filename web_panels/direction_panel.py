@@ -12,6 +12,7 @@ import viser
 
 from task_library.schema import AXES, TRANSLATIONS, Preset
 from web_panels.form import Form
+from web_panels.number_field import NumberField
 
 MODES = ("velocity", "force")
 
@@ -44,7 +45,7 @@ class DirectionPanel:
     def _row(self, gui: Any, form: Form, axis: str) -> None:
         ks = keys(axis)
         mode = gui.add_dropdown(f"{axis} mode", MODES, hint=f"{axis}: velocity or force control")
-        value = gui.add_number(f"{axis} [{ks['velocity'][1]}]", 0.0, step=0.1)
+        value = NumberField(gui, form.guard, f"{axis} [{ks['velocity'][1]}]", 0.0)
 
         def write_mode(d: dict[str, Any], i: int, v: str) -> None:
             current = d["moves"][i]["directions"][axis]

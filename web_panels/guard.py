@@ -27,8 +27,8 @@ log = logging.getLogger("duet.web")
 
 
 def _message(e: BaseException) -> str:
-    if isinstance(e, PresetError):
-        return str(e)  # already lists `field: problem` lines
+    if isinstance(e, (PresetError, ValueError)):
+        return str(e)  # input problems: the message names the field (no exception class names)
     return f"{type(e).__name__}: {e}"
 
 
@@ -36,6 +36,35 @@ class Guard:
     def __init__(self, server: viser.ViserServer) -> None:
         self.server = server
         self._local = threading.local()
+        self._drafts: dict[int, Any] = {}  # id → number field with a typed, uncommitted value
+        self._drafts_lock = threading.Lock()
+
+    # --- typed but not yet committed numbers (web_panels.number_field) ----------------------
+    def add_draft(self, field: Any) -> None:
+        with self._drafts_lock:
+            self._drafts[id(field)] = field
+
+    def discard_draft(self, field: Any) -> None:
+        with self._drafts_lock:
+            self._drafts.pop(id(field), None)
+
+    def has_draft(self, field: Any) -> bool:
+        with self._drafts_lock:
+            return id(field) in self._drafts
+
+    @property
+    def drafts(self) -> list[Any]:
+        with self._drafts_lock:
+            return list(self._drafts.values())
+
+    def flush_drafts(self, client: viser.ClientHandle | None = None) -> None:
+        """Commit every pending draft (the operator has left the field: they act elsewhere);
+        a refused one is reported and the others still commit."""
+        for field in self.drafts:
+            try:
+                field.commit()
+            except Exception as e:
+                self.report(e, client, field.label)
 
     # --- notifications ---------------------------------------------------------------------
     def notify(
@@ -82,10 +111,13 @@ class Guard:
         def callback(event: Any) -> None:
             if self.is_quiet:
                 return
+            client = getattr(event, "client", None)
             try:
+                if self._drafts:
+                    self.flush_drafts(client)
                 fn(event)
             except Exception as e:
-                self.report(e, getattr(event, "client", None), what)
+                self.report(e, client, what)
 
         return callback
 

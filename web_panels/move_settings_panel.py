@@ -11,17 +11,18 @@ import viser
 
 from task_library.schema import ROTATIONS, Preset
 from web_panels.form import Form, none_as_zero, zero_as_none
+from web_panels.number_field import NumberField
 
-# (path in the move, label, step)
+# (path in the move, label)
 GAINS = (
-    (("gains", "force_gain_per_s"), "force gain k_f [1/s]", 0.5),
-    (("gains", "compliance_n_mm"), "compliance model [N/mm]", 0.1),
-    (("gains", "torque_gain_per_s"), "torque gain [1/s]", 0.5),
-    (("gains", "rotational_compliance_nm_deg"), "rot. compliance [N·m/°]", 0.05),
-    (("limits", "max_force_n"), "max force [N]", 1.0),
-    (("limits", "max_speed_mm_s"), "max speed [mm/s]", 1.0),
-    (("limits", "max_angular_speed_deg_s"), "max ang. speed [°/s]", 1.0),
-    (("limits", "joint_margin_stop"), "joint margin stop [frac]", 0.005),
+    (("gains", "force_gain_per_s"), "force gain k_f [1/s]"),
+    (("gains", "compliance_n_mm"), "compliance model [N/mm]"),
+    (("gains", "torque_gain_per_s"), "torque gain [1/s]"),
+    (("gains", "rotational_compliance_nm_deg"), "rot. compliance [N·m/°]"),
+    (("limits", "max_force_n"), "max force [N]"),
+    (("limits", "max_speed_mm_s"), "max speed [mm/s]"),
+    (("limits", "max_angular_speed_deg_s"), "max ang. speed [°/s]"),
+    (("limits", "joint_margin_stop"), "joint margin stop [frac]"),
 )
 STOPS = (
     ("force_above_n", "force above [N]"),
@@ -40,17 +41,17 @@ class MoveSettingsPanel:
     def __init__(self, server: viser.ViserServer, form: Form) -> None:
         gui = server.gui
         p = form.editor.preset
+
+        def num(label: str, value: float) -> NumberField:
+            return NumberField(gui, form.guard, label, value)
+
         with gui.add_folder("Tracking"):
             form.bind_move(
                 gui.add_dropdown("tracking", ("off", "velocity", "force", "both")),
                 ("tracking", "mode"),
             )
-            form.bind_move(
-                gui.add_number("gain [1/s]", 5.0, min=0.0, step=0.5), ("tracking", "gain_per_s")
-            )
-            form.bind_move(
-                gui.add_number("chord [mm]", 1.5, min=0.0, step=0.1), ("tracking", "chord_mm")
-            )
+            form.bind_move(num("gain [1/s]", 5.0), ("tracking", "gain_per_s"))
+            form.bind_move(num("chord [mm]", 1.5), ("tracking", "chord_mm"))
             form.bind_move(
                 gui.add_checkbox("curvature feed-forward", True), ("tracking", "feedforward")
             )
@@ -60,25 +61,23 @@ class MoveSettingsPanel:
             form.bind_move(gui.add_dropdown("combine", ("any", "all")), ("stop", "combine"))
             for key, label in STOPS:
                 form.bind_move(
-                    gui.add_number(f"{label} (0 = off)", 0.0, min=0.0, step=0.5),
+                    num(f"{label} (0 = off)", 0.0),
                     ("stop", key),
                     to_widget=none_as_zero,
                     from_widget=zero_as_none,
                 )
             form.bind_move(gui.add_checkbox("closed loop", False), ("stop", "closed_loop"))
             form.bind_move(gui.add_checkbox("contact lost", False), ("stop", "contact_lost"))
-            form.bind_move(
-                gui.add_number("max duration [s]", 60.0, min=0.0, step=1.0), ("max_duration_s",)
-            )
+            form.bind_move(num("max duration [s]", 60.0), ("max_duration_s",))
             form.bind_move(gui.add_checkbox("require contact", False), ("require_contact",))
             form.bind_move(
-                gui.add_number("contact threshold [N]", 2.0, min=0.0, step=0.5),
+                num("contact threshold [N]", 2.0),
                 ("contact_threshold_n",),
             )
         with gui.add_folder("Gains & limits", expand_by_default=False):
-            for path, label, step in GAINS:
+            for path, label in GAINS:
                 value = float(p.moves[0].model_dump()[path[0]][path[1]])
-                form.bind_move(gui.add_number(label, value, min=0.0, step=step), path)
+                form.bind_move(num(label, value), path)
 
     @staticmethod
     def _tracking_axis(gui: Any, form: Form, axis: str) -> None:

@@ -15,6 +15,7 @@ import viser
 from task_library.schema import ObjectivesSpec, Preset
 from web_panels.form import Form
 from web_panels.guard import Guard
+from web_panels.number_field import NumberField
 from web_panels.session_port import SessionPort
 
 OBJECTIVES = tuple(ObjectivesSpec.model_fields)  # one source of truth: the schema
@@ -49,7 +50,7 @@ class RedundancyPanel:
             form.bind(self.share, lambda p, _i: tool_share(p), None, "motion share")
             self.share.on_update(guard.wrap(self._on_share, "motion share"))
             form.bind_preset(
-                gui.add_number("min manipulability (0 = off)", 0.0, min=0.0, step=0.01),
+                NumberField(gui, guard, "min manipulability (0 = off)", 0.0),
                 ("redundancy", "min_manipulability"),
             )
             for name in OBJECTIVES:
@@ -75,7 +76,7 @@ class RedundancyPanel:
 
     def _objective(self, gui: Any, form: Form, name: str) -> None:
         on = gui.add_checkbox(f"{name} objective", False)
-        gain = gui.add_number(f"{name} gain", 0.0, min=0.0, step=0.1)
+        gain = NumberField(gui, form.guard, f"{name} gain", 0.0)
 
         def write_on(d: dict[str, Any], _i: int, v: bool) -> None:
             obj = d["redundancy"]["objectives"]

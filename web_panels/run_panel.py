@@ -14,6 +14,7 @@ import viser
 
 from web_panels.editor import PresetEditor
 from web_panels.guard import Guard
+from web_panels.number_field import NumberField
 from web_panels.session_port import SessionPort
 
 if TYPE_CHECKING:
@@ -63,7 +64,9 @@ class RunPanel:
         with gui.add_folder("Run"):
             self.buttons = gui.add_button_group("Control", BUTTONS)
             self.buttons.on_click(guard.wrap(self._on_button, "run control"))
-            self.step_ticks = gui.add_number("step ticks", 1, min=1, max=10_000, step=1)
+            self.step_ticks = NumberField(
+                gui, guard, "step ticks", 1, lo=1, hi=10_000, integer=True
+            )
             self.status = gui.add_markdown("idle")
             self.metrics = gui.add_markdown("")
             self.report = gui.add_button("Download report", disabled=True, icon=viser.Icon.DOWNLOAD)

@@ -1,0 +1,202 @@
+"""A number the operator types, committed as a whole: on Enter, or when they act elsewhere.
+
+viser's number input sends every keystroke, and its formatter drops what it does not expect:
+typing 1000 where the limit is 100 stored 1 on the way, "1e-3" stored 1, 1e9 stored 19. Here the
+field is a text input inside its own (headerless) viser form: keystrokes are a *draft* only;
+Enter submits the form and the whole string is parsed (`parse_number`: scientific notation
+accepted, half-typed input such as "1e" or "-" refused), range-checked, then passed on. The
+browser tells the server nothing when a field loses focus, so "leaving the field" is taken to be
+the operator's next action that reaches the server: every guarded callback commits the pending
+drafts first (`Guard.flush_drafts`), so a typed value is never silently left behind a Run.
+
+A refused value leaves the stored value as it was and puts it back in the field; the message
+names the field, what was typed and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from web_panels.guard import Guard
+
+
+class NumberInputError(ValueError):
+    """A typed number was refused; the message names the field and what is allowed."""
+
+
+def parse_number(
+    text: str,
+    label: str,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    integer: bool = False,
+) -> float:
+    """The whole of `text` as a finite number within [lo, hi], or NumberInputError."""
+    s = str(text).strip().replace("\u2212", "-")  # a typographic minus pasted from a document
+    allowed = _allowed(lo, hi, integer)
+    try:
+        v = float(s)
+    except ValueError:
+        raise NumberInputError(
+            f"{label}: {text!r} is not a number (type digits, an optional sign, '.', and an "
+            f"exponent such as 1e-3); {allowed}"
+        ) from None
+    if not math.isfinite(v):
+        raise NumberInputError(f"{label}: {text!r} is not a finite number; {allowed}")
+    if integer and v != round(v):
+        raise NumberInputError(f"{label}: {text!r} is not a whole number; {allowed}")
+    if (lo is not None and v < lo) or (hi is not None and v > hi):
+        raise NumberInputError(f"{label}: {text!r} is out of range; {allowed}")
+    return float(round(v)) if integer else v
+
+
+def _allowed(lo: float | None, hi: float | None, integer: bool) -> str:
+    kind = "a whole number" if integer else "a number"
+    if lo is not None and hi is not None:
+        return f"allowed: {kind} from {lo:g} to {hi:g}"
+    if lo is not None:
+        return f"allowed: {kind} ≥ {lo:g}"
+    if hi is not None:
+        return f"allowed: {kind} ≤ {hi:g}"
+    return f"allowed: {kind}"
+
+
+def format_number(v: float) -> str:
+    """Shortest text that reads back as v (1e-3 stays 0.001, 1e9 stays 1e+09)."""
+    return repr(float(v)) if not float(v).is_integer() or abs(v) >= 1e16 else f"{v:.1f}"
+
+
+@dataclass(frozen=True)
+class Commit:
+    """What `on_update` callbacks receive (the shape of a viser event where they need it)."""
+
+    target: NumberField
+    client: Any
+
+
+class NumberField:
+    """Duck-types the viser handle attributes the panels use: value, label, visible,
+    disabled, on_update (called on commit only)."""
+
+    def __init__(
+        self,
+        gui: Any,
+        guard: Guard,
+        label: str,
+        value: float,
+        *,
+        lo: float | None = None,
+        hi: float | None = None,
+        integer: bool = False,
+        hint: str | None = None,
+    ) -> None:
+        self.guard = guard
+        self._label = label
+        self.lo, self.hi, self.integer = lo, hi, integer
+        self._value = float(value)
+        self._lock = threading.Lock()
+        self._callbacks: list[Callable[[Any], None]] = []
+        self._client: Any = None
+        self._form = gui.add_form(None)
+        with self._form:
+            self._text = gui.add_text(label, format_number(value), hint=hint)
+        self._text.on_update(self._on_draft)  # not guarded: a draft must not flush itself
+        self._form.on_submit(guard.wrap(self._on_submit, label))
+
+    # --- the handle interface --------------------------------------------------------------
+    @property
+    def value(self) -> float:
+        return int(self._value) if self.integer else self._value  # type: ignore[return-value]
+
+    @value.setter
+    def value(self, v: float) -> None:
+        """Set by the workbench (a refresh): replaces any draft."""
+        with self._lock:
+            self._value = float(v)
+            self.guard.discard_draft(self)
+            with self.guard.quiet():
+                self._text.value = format_number(v)
+
+    @property
+    def label(self) -> str:
+        return self._label
+
+    @label.setter
+    def label(self, text: str) -> None:
+        self._label = text
+        self._text.label = text
+
+    @property
+    def visible(self) -> bool:
+        return self._form.visible
+
+    @visible.setter
+    def visible(self, v: bool) -> None:
+        self._form.visible = v
+
+    @property
+    def disabled(self) -> bool:
+        return self._text.disabled
+
+    @disabled.setter
+    def disabled(self, v: bool) -> None:
+        self._text.disabled = v
+
+    @property
+    def text(self) -> str:
+        """What the field shows now (a draft while one is pending)."""
+        return self._text.value
+
+    @property
+    def dirty(self) -> bool:
+        return self.guard.has_draft(self)
+
+    def on_update(self, fn: Callable[[Any], None]) -> Callable[[Any], None]:
+        self._callbacks.append(fn)
+        return fn
+
+    # --- drafts and commits ----------------------------------------------------------------
+    def _on_draft(self, event: Any) -> None:
+        if self.guard.is_quiet:
+            return
+        self._client = getattr(event, "client", None)
+        if self._text.value != format_number(self._value):
+            self.guard.add_draft(self)
+        else:
+            self.guard.discard_draft(self)
+
+    def _on_submit(self, event: Any) -> None:
+        self._client = getattr(event, "client", None) or self._client
+        self.commit()
+
+    def commit(self) -> None:
+        """Parse the draft and pass it on; a refusal restores the stored value and raises."""
+        with self._lock:
+            self.guard.discard_draft(self)
+            text = self._text.value
+            if text == format_number(self._value):
+                return
+            try:
+                v = parse_number(text, self._label, lo=self.lo, hi=self.hi, integer=self.integer)
+            except NumberInputError:
+                with self.guard.quiet():
+                    self._text.value = format_number(self._value)
+                raise
+            old = self._value
+            self._value = v
+        event = Commit(self, self._client)
+        try:
+            for fn in self._callbacks:
+                fn(event)
+        except Exception:
+            with self._lock:
+                if self._value == v:  # nobody refreshed it meanwhile: put the old value back
+                    self._value = old
+                    with self.guard.quiet():
+                        self._text.value = format_number(old)
+            raise
