@@ -35,8 +35,10 @@ from browser_helpers import (
 )
 
 from scenes.workpieces import build_workpiece
+from server.cli import main
 from server.serve import start_workbench
 from task_library.overrides import apply_overrides
+from task_library.proposal import taught_frame
 from task_library.storage import load, save_user_preset
 from web_panels.burr_overlay import bars
 from web_panels.picking import pose_matrix
@@ -413,6 +415,7 @@ def test_uploaded_mesh_becomes_the_workpiece(bench: Bench, page) -> None:
     box = trimesh.creation.box(extents=(0.12, 0.12, 0.03))
     box.apply_translation((0.0, 0.0, 0.015))  # +z up, resting on z = 0, in metres
     version = bench.live.geometry()[0]
+    choose(page, "Mesh units", "m")
     upload(page, "block.stl", box.export(file_type="stl"))
     wait_until(
         page,
@@ -555,3 +558,184 @@ def test_calibration_panel_runs_shows_residuals_and_accepts(bench: Bench, page) 
     np.testing.assert_allclose(stored["T_toolbase_partbase"], summary["T_toolbase_partbase"])
     assert stored["details"]["residual_rms_mm"] == summary["residual_rms_mm"]
     wait_until(page, lambda: bench.wb.scene.visible, 5, "the live cell back in view")
+
+
+# --- issue 12: teach a new task by clicks alone, and run what was taught ----------------------
+def _aim_and_click(page, bench: Bench, target_wp: np.ndarray, out_wp: np.ndarray) -> np.ndarray:
+    """Point the camera at `target_wp` (workpiece frame) from outside along `out_wp` and a bit
+    above, click the view centre; returns the placed frame (workpiece frame)."""
+    snap = bench.live.snapshot()
+    T_world_wp = pose_matrix(snap.body_poses[snap.body_names.index("workpiece")])
+    look_at = T_world_wp[:3, :3] @ target_wp + T_world_wp[:3, 3]
+    out = T_world_wp[:3, :3] @ out_wp
+    set_panel_minimized(page, True)
+    client = newest_client(bench)
+    with client.atomic():
+        client.camera.position = look_at + 0.7 * out + np.array([0.0, 0.0, 0.25])
+        client.camera.look_at = look_at  # after the position: viser moves look_at with it
+    page.wait_for_timeout(1500)
+    bench.wb.teach.placed_T_wp = None
+    screenshot_rgb(page, ARTIFACTS / "teach_click.png")
+    page.mouse.click(320, 200)  # the view centre
+    wait_until(page, lambda: bench.wb.teach.placed_T_wp is not None, 10, "a placed task frame")
+    set_panel_minimized(page, False)
+    return bench.wb.teach.placed_T_wp.copy()
+
+
+def _drawn(bench: Bench) -> bool:
+    """The 3-D view shows the session's current cell (the click handler is on its part)."""
+    return bench.wb.drawn_version == bench.live.geometry()[0] and bench.wb.workpiece is not None
+
+
+def _proposed_and_loaded(bench: Bench, **cell) -> bool:
+    p = bench.live.preset
+    return (
+        p == bench.wb.editor.preset
+        and bench.live.snapshot().state == "idle"
+        and all(getattr(p.cell, k) == v for k, v in cell.items())
+    )
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return float(
+        np.degrees(np.arccos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1)))
+    )
+
+
+def _teach_run_check(page, bench: Bench, T_click: np.ndarray, save_as: str, tmp: Path) -> dict:
+    """Propose at the click, Run, and check what the controller ran against the click; save the
+    preset, re-run it headless and compare. Returns the live run's metrics."""
+    click_button(page, "Propose task at the click")
+    wait_until(
+        page,
+        lambda: (
+            bench.wb.new_task.proposed_T_wp is not None
+            and np.allclose(bench.wb.new_task.proposed_T_wp[:3, 3], T_click[:3, 3])
+            and _proposed_and_loaded(bench)
+        ),
+        60,
+        "the proposed task loaded",
+    )
+    taught = taught_frame(T_click[:3, 3], T_click[:3, 2])  # what the click means (pure)
+    click_button(page, "Run")
+    wait_until(
+        page,
+        lambda: (
+            bench.live.snapshot().state == "done"
+            and (bench.live.snapshot().outcome != "completed" or bench.live.snapshot().report_path)
+        ),
+        240,
+        "the run to end and its results written",
+    )
+    snap = bench.live.snapshot()
+    assert snap.outcome == "completed", (snap.outcome, snap.last_error)
+    out = Path(snap.report_path).parent
+    m = json.loads((out / "metrics.json").read_text())
+    tel = np.genfromtxt(out / "telemetry.csv", delimiter=",", names=True)
+    move = tel["move_index"].astype(int)
+
+    def frame_at_start(k: int) -> tuple[np.ndarray, np.ndarray]:
+        """The controller's task frame at move k's first tick, in the workpiece frame of that
+        tick (the part arm may have moved the part since the start)."""
+        i = int(np.flatnonzero(move == k)[0])
+        p = np.array([tel[f"task_origin_world_m_{j}"][i] for j in range(3)])
+        R = np.array([tel[f"task_R_world_{j}"][i] for j in range(9)]).reshape(3, 3)
+        T = np.array([tel[f"T_world_workpiece_true_{j}"][i] for j in range(12)])
+        R_w_wp, p_w_wp = T[:9].reshape(3, 3), T[9:]
+        return R_w_wp.T @ (p - p_w_wp), R_w_wp.T @ R
+
+    # the approach runs the taught frame itself: on the click, z along the clicked normal
+    p0, R0 = frame_at_start(0)
+    p_click, n_click, R_taught = T_click[:3, 3], T_click[:3, 2], taught[:3, :3]
+    assert np.linalg.norm(p0 - p_click) <= 1e-3, f"frame {np.linalg.norm(p0 - p_click)} m off"
+    assert _angle_deg(R0[:, 2], n_click) <= 2.0
+    for j in range(3):
+        assert _angle_deg(R0[:, j], R_taught[:, j]) <= 2.0, (j, R0, R_taught)
+    # the track move runs the taught axes on the tool, which now touches the click
+    p1, R1 = frame_at_start(1)
+    for j in range(3):
+        assert _angle_deg(R1[:, j], R_taught[:, j]) <= 2.0, (j, R1, R_taught)
+    # its origin is the rigid model's ball centre: the ball radius out along the normal, less
+    # the compliance's give under the contact, and m·g/K_c above the sagging real ball
+    off = p1 - p_click
+    assert abs(off @ R_taught[:, 0]) <= 1e-3, off  # not along the contour: it starts at the click
+    assert np.linalg.norm(off) <= 0.005 + 0.0015, off
+    tr = m["tracking"]
+    assert [mv["outcome"] for mv in m["moves"]] == ["completed"] * 3
+    assert tr["coverage"] >= 0.99, tr
+    assert tr["force_error_rms_n"] <= 0.05 * tr["force_setpoint_n"], tr
+
+    # save through the Presets panel, then `duet run` the file: the same figures
+    save = text_box(page, "Save as")
+    save.fill(save_as)
+    save.press("Enter")
+    click_button(page, "Save user preset")
+    path = bench.user_dir / f"{save_as}.toml"
+    wait_until(page, path.is_file, 10, "the saved preset")
+    headless_out = tmp / f"{save_as}-headless"
+    assert main(["run", save_as, "--out", str(headless_out), "--quiet"]) == 0
+    h = json.loads((headless_out / "metrics.json").read_text())
+    assert h["outcome"] == "completed"
+    assert h["tracking"]["coverage"] == pytest.approx(tr["coverage"], abs=1e-3)
+    assert h["tracking"]["force_error_rms_n"] == pytest.approx(tr["force_error_rms_n"], rel=0.05)
+    print(
+        f"{save_as}: coverage {tr['coverage']:.3f}, force RMS {tr['force_error_rms_n']:.3f} N "
+        f"(headless {h['tracking']['force_error_rms_n']:.3f} N), approach frame "
+        f"{np.linalg.norm(p0 - p_click) * 1e3:.3f} mm / {_angle_deg(R0[:, 2], n_click):.3f}° off"
+    )
+    return m
+
+
+def test_teach_contour_tasks_by_clicks_and_run_them(bench: Bench, page) -> None:
+    """A built-in part on the table and an uploaded millimetre mesh held by the part arm: taught
+    by clicks and typed numbers only (no preset file written by the test), each run reaches
+    `completed` with coverage ≥ 0.99 and force error RMS ≤ 5 %, and the saved preset re-runs
+    headless to the same figures. Starts from ring_3d_dual, so the part and holder really change."""
+    load_preset(page, bench, "ring_3d_dual")
+    choose(page, "Part", "disc")
+    choose(page, "Holder", "table")
+    wait_until(
+        page,
+        lambda: _proposed_and_loaded(bench, workpiece="disc", holder="table"),
+        60,
+        "the disc on the table",
+    )
+    wait_until(page, lambda: _drawn(bench), 30, "the disc drawn")
+    a = np.deg2rad(60.0)  # away from the tool, which the first proposal put at −x
+    T_click = _aim_and_click(
+        page, bench, np.array([0.1 * np.cos(a), 0.1 * np.sin(a), 0.015]),
+        np.array([np.cos(a), np.sin(a), 0.0]),
+    )  # fmt: skip
+    set_number(page, "clearance [mm]", "12")
+    wait_until(page, lambda: bench.wb.new_task.clearance.value == 12.0, 5, "clearance 12 mm")
+    _teach_run_check(page, bench, T_click, "taught_disc", bench.tmp)
+    assert bench.wb.editor.preset.start.tool_in_workpiece.xyz_mm[0] == pytest.approx(
+        1000 * (T_click[0, 3] + T_click[0, 2] * 0.017), abs=1e-3
+    )  # 12 mm clearance + the 5 mm ball
+
+    cyl = trimesh.creation.cylinder(radius=50.0, height=60.0, sections=128)
+    cyl.apply_translation((0.0, 0.0, 30.0))  # standing on its base, in millimetres
+    choose(page, "Mesh units", "mm")
+    upload(page, "cylinder_mm.stl", cyl.export(file_type="stl"))
+    wait_until(
+        page,
+        lambda: (
+            _proposed_and_loaded(bench, holder="table")
+            and bench.live.preset.cell.workpiece.endswith(".stl")
+        ),
+        60,
+        "the uploaded cylinder",
+    )
+    choose(page, "Holder", "part_arm")
+    wait_until(
+        page, lambda: _proposed_and_loaded(bench, holder="part_arm", mesh_unit="mm"), 60,
+        "the cylinder on the part arm",
+    )  # fmt: skip
+    wait_until(page, lambda: _drawn(bench), 30, "the cylinder drawn")
+    np.testing.assert_allclose(bench.wb.workpiece.mesh.extents, [0.1, 0.1, 0.06], atol=1e-3)
+    a = np.deg2rad(50.0)  # beside the stylus, which the proposal put at +y (90°)
+    T_click = _aim_and_click(
+        page, bench, np.array([0.05 * np.cos(a), 0.05 * np.sin(a), 0.03]),
+        np.array([np.cos(a), np.sin(a), 0.0]),
+    )  # fmt: skip
+    _teach_run_check(page, bench, T_click, "taught_cylinder", bench.tmp)

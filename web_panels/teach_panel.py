@@ -1,4 +1,6 @@
-"""Teach: choose the workpiece, place a task frame on it by clicking, refine, apply to a move.
+"""Teach: place a task frame on the part by clicking, refine it, apply it to a move.
+
+(The part itself is chosen in New task, which proposes a whole task for it.)
 
 A click on the drawn workpiece gives a world ray; it is intersected with the true mesh in the
 workpiece frame (`picking.pick_on_mesh`) so the frame sits on the surface with z along the
@@ -9,22 +11,16 @@ or to the tool (pose relative to the tool point where it is now).
 
 from __future__ import annotations
 
-import hashlib
-import re
 import threading
 from collections.abc import Callable
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import viser
 
 from scenes.arms import TOOLS
-from scenes.mesh_import import MeshImportError, load_mesh_workpiece
 from scenes.workpiece import Workpiece
-from task_library.schema import Preset
 from web_panels.editor import PresetEditor
-from web_panels.form import Form
 from web_panels.guard import Guard
 from web_panels.picking import (
     matrix_to_pose_mm_deg,
@@ -33,23 +29,11 @@ from web_panels.picking import (
     wxyz,
 )
 from web_panels.scene_view import WORKPIECE_BODY, node
-from web_panels.workpiece_source import MAX_FILE_BYTES, SUPPORTED_SUFFIXES, WORKPIECES
 
 if TYPE_CHECKING:
     from server.session.live import Snapshot
 
 TOOL_BODY = "tool_arm/tool"  # the tool point is tool_length along this body's z
-MESH_LABEL = "(uploaded mesh)"
-
-
-def _workpiece_choice(p: Preset, _i: int) -> str:
-    return p.cell.workpiece if p.cell.workpiece in WORKPIECES else MESH_LABEL
-
-
-def _set_workpiece(d: dict[str, Any], _i: int, v: str) -> None:
-    if v in WORKPIECES and v != d["cell"]["workpiece"]:
-        d["cell"]["workpiece"] = v
-        d["cell"]["workpiece_params"] = {}
 
 
 class TeachPanel:
@@ -58,30 +42,16 @@ class TeachPanel:
         server: viser.ViserServer,
         guard: Guard,
         editor: PresetEditor,
-        form: Form,
-        upload_dir: Path,
         snapshot: Callable[[], Snapshot],
         workpiece: Callable[[], Workpiece | None],
     ) -> None:
         self.server, self.guard, self.editor = server, guard, editor
-        self.upload_dir = upload_dir
         self._snapshot, self._workpiece = snapshot, workpiece
         self._lock = threading.Lock()
         self.placed_T_wp: np.ndarray | None = None  # task frame in the workpiece frame (tests)
         self.gizmo: Any = None
         gui = server.gui
         with gui.add_folder("Teach"):
-            self.workpiece = gui.add_dropdown(
-                "Workpiece", [*WORKPIECES, MESH_LABEL], hint="built-in part, or upload a mesh"
-            )
-            form.bind(self.workpiece, _workpiece_choice, _set_workpiece, "workpiece")
-            self.upload = gui.add_upload_button(
-                "Upload mesh (STL/OBJ/GLB, metres)",
-                icon=viser.Icon.UPLOAD,
-                mime_type=".stl,.obj,.glb",
-                hint=f"watertight, ≤ {MAX_FILE_BYTES // 2**20} MB, +z up, in metres",
-            )
-            self.upload.on_upload(guard.wrap(self._on_upload, "mesh upload"))
             self.placed = gui.add_markdown("Click the workpiece to place a task frame.")
             self.attach = gui.add_dropdown("Attach to", ("workpiece", "tool"))
             self.apply = gui.add_button("Apply to selected move", disabled=True)
@@ -158,32 +128,3 @@ class TeachPanel:
             m["task_frame"] = {"attached_to": attach, "pose": {"xyz_mm": xyz, "rpy_deg": rpy}}
 
         self.editor.edit_move(change)
-
-    # --- upload ----------------------------------------------------------------------------
-    def _on_upload(self, event: Any) -> None:
-        f = self.upload.value
-        suffix = Path(f.name).suffix.lower()
-        if suffix not in SUPPORTED_SUFFIXES:
-            raise MeshImportError(f"{f.name}: use one of {', '.join(SUPPORTED_SUFFIXES)}")
-        if len(f.content) > MAX_FILE_BYTES:
-            raise MeshImportError(
-                f"{f.name}: {len(f.content) / 2**20:.1f} MB; the limit is {MAX_FILE_BYTES // 2**20} MB"
-            )
-        stem = re.sub(r"[^A-Za-z0-9_-]", "_", Path(f.name).stem)[:40] or "mesh"
-        digest = hashlib.sha256(f.content).hexdigest()[:10]
-        self.upload_dir.mkdir(parents=True, exist_ok=True)
-        path = (self.upload_dir / f"{stem}-{digest}{suffix}").resolve()
-        path.write_bytes(f.content)
-        self.guard.notify("Mesh", f"Importing {f.name}…", client=event.client, seconds=4.0)
-        try:
-            wp = load_mesh_workpiece(path)  # validates and decomposes (cached by content)
-        except Exception:
-            path.unlink(missing_ok=True)
-            raise
-
-        def change(d: dict[str, Any]) -> None:
-            d["cell"]["workpiece"] = str(path)
-            d["cell"]["workpiece_params"] = {}
-
-        self.editor.edit(change)
-        self.guard.notify("Mesh", f"{f.name}: {wp.description}", client=event.client)

@@ -28,6 +28,7 @@ from web_panels.form import Form
 from web_panels.guard import Guard
 from web_panels.move_settings_panel import MoveSettingsPanel
 from web_panels.moves_panel import MovesPanel
+from web_panels.new_task_panel import NewTaskPanel
 from web_panels.overlays import Overlays
 from web_panels.plots_panel import PlotsPanel
 from web_panels.presets_panel import PresetsPanel
@@ -70,6 +71,9 @@ class Workbench:
         self._requested_cell = (session.preset.cell, session.base_dir)
 
         self.scene = SceneView(server)
+        self.new_task = NewTaskPanel(  # first: the entry point, at the top of the panel
+            server, self.guard, self.editor, session, data_dir / "uploads", lambda: self.teach
+        )
         self.run = RunPanel(server, self.guard, self.editor, session)
         self.plots = PlotsPanel(server)
         self.presets = PresetsPanel(server, self.guard, self.editor, self.form, session)
@@ -81,8 +85,6 @@ class Workbench:
             server,
             self.guard,
             self.editor,
-            self.form,
-            data_dir / "uploads",
             session.snapshot,
             lambda: self._workpiece,
         )

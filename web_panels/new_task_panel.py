@@ -1,0 +1,211 @@
+"""New task: pick a part and its holder, click where the tool should touch, get a task that runs.
+
+The one entry point for teaching a new task, at the top of the panel. Picking a part (built-in,
+or an uploaded mesh in the chosen units) or a holder proposes a whole task at once, touching the
+part's side that faces the tool arm at mid-height, so the cell, start pose and moves always belong
+together (a part swapped under an old preset's start pose and moves ran into an approach timeout).
+A click on the part places the taught frame (Teach); "Propose task at the click" re-proposes
+the task there (`task_library.proposal`). Every piece of the proposal stays editable in the
+other panels.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import viser
+
+from scenes.arms import TOOLS
+from scenes.mesh_import import MeshImportError, load_mesh_workpiece
+from scenes.workpiece import Workpiece
+from scenes.workpieces import build_workpiece
+from task_library.proposal import ProposalError, propose_contour_task, taught_frame
+from task_library.schema import MESH_UNIT_M
+from web_panels.editor import PresetEditor
+from web_panels.guard import Guard
+from web_panels.number_field import NumberField
+from web_panels.picking import pick_on_mesh
+from web_panels.session_port import SessionPort
+from web_panels.workpiece_source import MAX_FILE_BYTES, SUPPORTED_SUFFIXES, WORKPIECES
+
+if TYPE_CHECKING:
+    from web_panels.teach_panel import TeachPanel
+
+UPLOADED = "(uploaded mesh)"
+HOLDERS = ("table", "part_arm")
+UNITS = tuple(MESH_UNIT_M)
+# The side of the part that faces the tool arm in duet_cell, in the workpiece frame: on the table
+# the part stands at +x of the tool arm (disc_single starts at −x of the part); held by the part
+# arm it hangs with its +y towards the tool arm (ring_3d_dual starts at +y).
+FACING_TOOL_ARM_WP = {"table": np.array([-1.0, 0.0, 0.0]), "part_arm": np.array([0.0, 1.0, 0.0])}
+
+
+def side_touch(wp: Workpiece, holder: str) -> np.ndarray | None:
+    """The taught frame where a level ray from the tool arm's side meets the part at half its
+    height, or None when it misses."""
+    lo, hi = wp.mesh.bounds
+    centre = 0.5 * (lo + hi)
+    facing = FACING_TOOL_ARM_WP[holder]
+    origin = centre + facing * (float(np.linalg.norm(hi - lo)) + 0.1)
+    T = pick_on_mesh(wp.mesh, np.eye(4), origin, -facing)
+    return None if T is None else taught_frame(T[:3, 3], T[:3, 2])
+
+
+class NewTaskPanel:
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        guard: Guard,
+        editor: PresetEditor,
+        session: SessionPort,
+        upload_dir: Path,
+        teach: Callable[[], TeachPanel],
+    ) -> None:
+        self.guard, self.editor, self.session = guard, editor, session
+        self.upload_dir = upload_dir
+        self._teach = teach
+        self._mesh_path: Path | None = None
+        self._display_names: dict[str, str] = {}  # stored path → the operator's file name
+        self.proposed_T_wp: np.ndarray | None = None  # the taught frame of the last proposal
+        gui = server.gui
+        with gui.add_folder("New task"):
+            self.intro = gui.add_markdown(
+                "1. pick the part and its holder  2. click on the part where the tool should "
+                "touch  3. **Propose task at the click**, then Run."
+            )
+            cell = editor.preset.cell
+            shown = cell.workpiece if cell.workpiece in WORKPIECES else UPLOADED
+            self.part = gui.add_dropdown("Part", (*WORKPIECES, UPLOADED), initial_value=shown)
+            self.part.on_update(guard.wrap(self._on_part, "choose part"))
+            self.units = gui.add_dropdown(
+                "Mesh units", UNITS, initial_value="mm", hint="the length unit of the mesh file"
+            )
+            self.upload = gui.add_upload_button(
+                "Upload part (STL/OBJ/GLB)",
+                icon=viser.Icon.UPLOAD,
+                mime_type=".stl,.obj,.glb",
+                hint=f"watertight, ≤ {MAX_FILE_BYTES // 2**20} MB, standing on its base (+z up)",
+            )
+            self.upload.on_upload(guard.wrap(self._on_upload, "mesh upload"))
+            self.holder = gui.add_dropdown("Holder", HOLDERS, initial_value=cell.holder)
+            self.holder.on_update(guard.wrap(self._on_holder, "choose holder"))
+            self.clearance = NumberField(gui, guard, "clearance [mm]", 10.0, lo=1.0, hi=200.0)
+            self.force = NumberField(gui, guard, "contact force [N]", 20.0, lo=1.0, hi=50.0)
+            self.speed = NumberField(gui, guard, "speed [mm/s]", 20.0, lo=1.0, hi=100.0)
+            self.propose = gui.add_button("Propose task at the click", icon=viser.Icon.WAND)
+            self.propose.on_click(guard.wrap(self._on_propose, "propose task"))
+            self.status = gui.add_markdown("")
+        editor.subscribe(self._follow_editor)
+
+    def _follow_editor(self, editor: PresetEditor) -> None:
+        """A loaded preset shows its part and holder here (no proposal: nothing is changed)."""
+        cell = editor.preset.cell
+        with self.guard.quiet():
+            if cell.workpiece in WORKPIECES:
+                self.part.value = cell.workpiece
+            else:
+                self.part.value = UPLOADED
+                self._mesh_path = Path(cell.workpiece)
+                self.units.value = cell.mesh_unit
+            self.holder.value = cell.holder
+
+    # --- callbacks -------------------------------------------------------------------------
+    def _on_part(self, event: Any) -> None:
+        if self.part.value == UPLOADED:
+            if self._mesh_path is None:
+                self.status.content = "Upload a mesh file (choose its units first)."
+                return
+        self._propose_default(event.client)
+
+    def _on_holder(self, event: Any) -> None:
+        self._propose_default(event.client)
+
+    def _on_upload(self, event: Any) -> None:
+        f = self.upload.value
+        suffix = Path(f.name).suffix.lower()
+        if suffix not in SUPPORTED_SUFFIXES:
+            raise MeshImportError(f"{f.name}: use one of {', '.join(SUPPORTED_SUFFIXES)}")
+        if len(f.content) > MAX_FILE_BYTES:
+            raise MeshImportError(
+                f"{f.name}: {len(f.content) / 2**20:.1f} MB; the limit is {MAX_FILE_BYTES // 2**20} MB"
+            )
+        stem = re.sub(r"[^A-Za-z0-9_-]", "_", Path(f.name).stem)[:40] or "mesh"
+        digest = hashlib.sha256(f.content).hexdigest()[:10]  # same content, same file
+        self.upload_dir.mkdir(parents=True, exist_ok=True)
+        path = (self.upload_dir / f"{stem}-{digest}{suffix}").resolve()
+        path.write_bytes(f.content)
+        unit = self.units.value
+        self.guard.notify("Mesh", f"Importing {f.name} ({unit})…", client=event.client, seconds=4.0)
+        try:
+            wp = load_mesh_workpiece(path, scale=MESH_UNIT_M[unit])  # validates, decomposes
+        except Exception:
+            path.unlink(missing_ok=True)
+            raise
+        self._mesh_path = path
+        self._display_names[str(path)] = f.name
+        with self.guard.quiet():
+            self.part.value = UPLOADED
+        self._propose(wp, None, event.client)
+        self.guard.notify("Mesh", f"{f.name}: {wp.description}", client=event.client)
+
+    def _on_propose(self, event: Any) -> None:
+        T = self._teach().placed_T_wp
+        if T is None:
+            raise ProposalError("click on the part first: where should the tool touch it?")
+        self._propose(self._workpiece(), T, event.client)
+
+    # --- proposing -------------------------------------------------------------------------
+    def _workpiece(self) -> Workpiece:
+        if self.part.value == UPLOADED:
+            if self._mesh_path is None:
+                raise ProposalError("upload a mesh file first (Upload part)")
+            return load_mesh_workpiece(self._mesh_path, scale=MESH_UNIT_M[self.units.value])
+        return build_workpiece(self.part.value)
+
+    def _propose_default(self, client: Any) -> None:
+        self._propose(self._workpiece(), None, client)
+
+    def _propose(self, wp: Workpiece, T_click: np.ndarray | None, client: Any) -> None:
+        holder = self.holder.value
+        if T_click is None:
+            C = side_touch(wp, holder)
+            if C is None:
+                raise ProposalError(f"no side of {wp.name!r} faces the tool arm: click on it")
+            where = "its side facing the tool arm"
+        else:
+            C = taught_frame(T_click[:3, 3], T_click[:3, 2])
+            where = "the click"
+        mesh = self.part.value == UPLOADED
+        tool = self.editor.preset.cell.tool if not mesh else "stylus"
+        tool = "stylus" if tool == "burr" else tool  # a contour task tracks with the stylus
+        proposal = propose_contour_task(
+            name="taught_task" if not mesh else "taught_mesh_task",
+            workpiece=str(self._mesh_path) if mesh else wp.name,
+            mesh_unit=self.units.value if mesh else "m",
+            holder=holder,
+            tool=tool,
+            tip_radius_m=TOOLS[tool].tip_radius_m,
+            T_wp_taught=C,
+            clearance_mm=self.clearance.value,
+            force_n=self.force.value,
+            speed_mm_s=self.speed.value,
+        )
+        self.editor.replace(proposal.preset, None)
+        self.proposed_T_wp = C
+        if self.session.snapshot().state in ("idle", "done"):
+            self.session.load(proposal.preset, None)
+            ran = "Run it, or edit any move first."
+        else:
+            ran = "It runs at the next Run (a run is in progress)."
+        name = self._display_names.get(str(self._mesh_path), "the mesh") if mesh else wp.name
+        x, y, z = (1000.0 * C[:3, 3]).tolist()
+        self.status.content = (
+            f"Proposed: contour round **{name}** on the {holder.replace('_', ' ')}, touching at "
+            f"{where} ({x:.1f}, {y:.1f}, {z:.1f}) mm — approach, track, retract. {ran}"
+        )
+        self.guard.notify("New task", f"proposed at {where}. {ran}", client=client, seconds=5.0)
