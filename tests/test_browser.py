@@ -739,3 +739,67 @@ def test_teach_contour_tasks_by_clicks_and_run_them(bench: Bench, page) -> None:
         np.array([np.cos(a), np.sin(a), 0.0]),
     )  # fmt: skip
     _teach_run_check(page, bench, T_click, "taught_cylinder", bench.tmp)
+
+
+def test_number_fields_commit_whole_strings_and_refuse_bad_ones(bench: Bench, page) -> None:
+    """Issue 12, item 5: the exact strings that corrupted tasks before, typed into the fields."""
+    load_preset(page, bench, QUICK)
+    choose(page, "Move", "2. track")
+    open_folder(page, "Gains & limits")
+    open_folder(page, "Stop conditions")
+
+    def track():
+        return bench.wb.editor.preset.moves[1]
+
+    # 1000 where k_f ≤ 100: refused whole (it used to store 1 on the way), 8 kept
+    set_number(page, "force gain k_f [1/s]", "1000")
+    wait_until(page, lambda: "less than or equal to 100" in body_text(page), 5, "the refusal")
+    assert "moves.1.gains.force_gain_per_s" in body_text(page)  # names the field
+    assert track().gains.force_gain_per_s == 8.0
+    wait_until(page, lambda: text_box(page, "force gain k_f [1/s]").input_value() == "8.0", 5, "8")
+    # half-typed: refused, nothing stored
+    set_number(page, "force gain k_f [1/s]", "1e")
+    wait_until(page, lambda: "'1e' is not a number" in body_text(page), 5, "the refusal")
+    assert track().gains.force_gain_per_s == 8.0
+    # "1e-3" is 0.001 s (it used to turn on a 1 s stop)
+    set_number(page, "time [s] (0 = off)", "1e-3")
+    wait_until(page, lambda: track().stop.time_s == 0.001, 5, "time_s = 0.001")
+    # 1e9 s where the limit is 3600 s: refused (it used to become 19)
+    set_number(page, "max duration [s]", "1e9")
+    wait_until(page, lambda: "less than or equal to 3600" in body_text(page), 5, "the refusal")
+    assert track().max_duration_s == 60.0
+    wait_until(page, lambda: "unsaved edits" in body_text(page), 5, "the unsaved-edits mark")
+
+    # typed without Enter: a draft; the operator's next action commits it
+    box = text_box(page, "gain [1/s]")
+    box.fill("6.5")
+    page.wait_for_timeout(500)
+    assert track().tracking.gain_per_s == 8.0, "a keystroke committed the value"
+    click_button(page, "Redo")  # any action that reaches the server (nothing to redo here)
+    wait_until(page, lambda: track().tracking.gain_per_s == 6.5, 5, "the draft committed")
+    wait_until(
+        page, lambda: "last change: gain [1/s] = 6.5 by browser" in body_text(page), 5, "presence"
+    )
+    click_button(page, "Undo")
+    wait_until(page, lambda: track().tracking.gain_per_s == 8.0, 5, "the edit undone")
+    click_button(page, "Redo")
+    wait_until(page, lambda: track().tracking.gain_per_s == 6.5, 5, "the edit redone")
+
+    # loading over unsaved edits asks; Cancel keeps them
+    choose(page, "Preset", QUICK)
+    click_button(page, "Load into editor")
+    click_button(page, "Cancel")
+    page.wait_for_timeout(300)
+    assert track().tracking.gain_per_s == 6.5 and track().stop.time_s == 0.001
+    # saving over an existing user preset asks; Overwrite writes it
+    save = text_box(page, "Save as")
+    save.fill(QUICK)
+    save.press("Enter")
+    click_button(page, "Save user preset")
+    click_button(page, "Overwrite")
+    path = bench.user_dir / f"{QUICK}.toml"
+    wait_until(page, lambda: load(QUICK).moves[1].tracking.gain_per_s == 6.5, 5, "overwritten")
+    wait_until(page, lambda: "unsaved edits" not in body_text(page), 5, "saved: no mark")
+    assert load(QUICK).moves[1].stop.time_s == 0.001 and path.is_file()
+    # restore the module's quick preset for the other tests
+    save_user_preset(apply_overrides(load("disc_single"), QUICK_OVERRIDES))

@@ -76,13 +76,18 @@ class Form:
         self._bindings.append(Binding(handle, read, decorate))
         if write is not None:
 
-            def changed(_event: Any) -> None:
+            def changed(event: Any) -> None:
                 # viser runs callbacks concurrently on its pool: reading the value under the
                 # editor's lock makes the last callback to run apply the latest value.
+                client = getattr(event, "client", None)
                 with self.editor.lock:
                     value = handle.value
                     try:
-                        self.editor.edit(lambda d: write(d, self.editor.selected, value))
+                        self.editor.edit(
+                            lambda d: write(d, self.editor.selected, value),
+                            what=f"{getattr(handle, 'label', what)} = {value}",
+                            client_id=getattr(client, "client_id", None),
+                        )
                     except PresetError:
                         self.editor.refresh()  # put the last valid value back
                         raise

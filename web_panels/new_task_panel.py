@@ -195,7 +195,10 @@ class NewTaskPanel:
             force_n=self.force.value,
             speed_mm_s=self.speed.value,
         )
-        self.editor.replace(proposal.preset, None)
+        self.editor.replace(  # not saved: no file holds it yet (Undo brings the last task back)
+            proposal.preset, None, saved=False, what=f"new task at {where}",
+            client_id=getattr(client, "client_id", None),
+        )  # fmt: skip
         self.proposed_T_wp = C
         if self.session.snapshot().state in ("idle", "done"):
             self.session.load(proposal.preset, None)

@@ -33,10 +33,11 @@ def key_numbers(m: dict[str, Any]) -> list[tuple[str, str]]:
         ("force_error_rms_n", "force error RMS", "{:.2f} N"),
         ("force_error_max_n", "force error max", "{:.2f} N"),
         ("orientation_error_rms_deg", "orientation error RMS", "{:.2f}°"),
-        ("speed_mean_m_s", "mean speed", "{:.4f} m/s"),
+        ("speed_mean_m_s", "mean speed", "{:.1f} mm/s"),
     ):
         if tr.get(key) is not None:
-            rows.append((label, fmt.format(tr[key])))
+            scale = 1000.0 if key.endswith("_m_s") else 1.0  # the operator reads mm/s
+            rows.append((label, fmt.format(tr[key] * scale)))
     for arm in ("tool_arm", "part_arm"):
         if arm in arms:
             a = arms[arm]
@@ -122,6 +123,11 @@ class RunPanel:
             f"t = {snap.sim_time_s:.1f} s · RTF {snap.realtime_factor:.2f}"
             + (f" · outcome **{snap.outcome}**" if snap.outcome and snap.state == "done" else "")
             + (" · writing results…" if snap.writing_results else "")
+            + (
+                " · *edits apply at the next Run* (the motion share applies now)"
+                if snap.state in ("running", "paused") and self.editor.preset != self.session.preset
+                else ""
+            )
         )
         if snap.last_error and snap.last_error != self._last_error:
             self.guard.notify("Session", snap.last_error, color="red", seconds=15.0)
@@ -140,7 +146,7 @@ class RunPanel:
                 f"Run {outcome}",
                 f"{snap.preset_name}: {outcome} — {snap.metrics.get('reason', '')}",
                 color=OUTCOME_COLOR.get(outcome, "red"),
-                seconds=None,
+                seconds=30.0,  # the outcome stays in the Run panel; the toast need not
             )
         elif snap.state != "done" and self._last_state == "done":
             self.metrics.content = ""
