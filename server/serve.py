@@ -74,6 +74,9 @@ class LiveSessionPort:
     def set_weights(self, tool_arm_weight: float, part_arm_weight: float) -> None:
         self.live.submit(SetWeights(float(tool_arm_weight), float(part_arm_weight)))
 
+    def check(self, preset: Preset, base_dir: Path | None) -> None:
+        self.live.check(preset, base_dir)
+
     def load(self, preset: Preset, base_dir: Path | None) -> None:
         with self._lock:
             self._base_dir = base_dir

@@ -618,6 +618,15 @@ def _teach_run_check(page, bench: Bench, T_click: np.ndarray, save_as: str, tmp:
     )
     taught = taught_frame(T_click[:3, 3], T_click[:3, 2])  # what the click means (pure)
     click_button(page, "Run")
+    # the 3-D frame shows where the tool pushes: −z of the taught frame, into the part
+    wait_until(
+        page,
+        lambda: bench.live.snapshot().move_name == "track" and bench.wb.overlays.pushes,
+        60,
+        "the track move's push arrow",
+    )
+    ((axis, push, text),) = bench.wb.overlays.pushes
+    assert axis == "z" and push.tolist() == [0.0, 0.0, -1.0] and text.startswith("pushes 20 N")
     wait_until(
         page,
         lambda: (
@@ -709,6 +718,16 @@ def test_teach_contour_tasks_by_clicks_and_run_them(bench: Bench, page) -> None:
     set_number(page, "clearance [mm]", "12")
     wait_until(page, lambda: bench.wb.new_task.clearance.value == 12.0, 5, "clearance 12 mm")
     _teach_run_check(page, bench, T_click, "taught_disc", bench.tmp)
+    # a sign that pulls the tool off the surface is flagged before Run, and Run refuses it
+    choose(page, "Move", "2. track")
+    set_number(page, "z [N]", "20")
+    wait_until(page, lambda: "pulls the tool away" in body_text(page), 20, "the flagged sign")
+    assert "moves.1.directions.z.force_n" in body_text(page) and "use -20 N" in body_text(page)
+    click_button(page, "Run")
+    wait_until(page, lambda: "not started" in body_text(page), 10, "Run refused")
+    page.wait_for_timeout(300)
+    snap = bench.live.snapshot()
+    assert snap.state == "idle" and snap.sim_time_s == 0.0  # loaded, checked, not started
     assert bench.wb.editor.preset.start.tool_in_workpiece.xyz_mm[0] == pytest.approx(
         1000 * (T_click[0, 3] + T_click[0, 2] * 0.017), abs=1e-3
     )  # 12 mm clearance + the 5 mm ball

@@ -1,8 +1,11 @@
 """Task-level overlays in the 3-D view: task frame, measured force, tool path, seam.
 
 The task frame shows its axes with each translational axis labelled by its control mode
-(force-controlled axes in magenta with their setpoint), the measured force as an arrow from the
-task origin, the recent tool path coloured by force error (green 0 N → red ≥ ERR_RED_N), and
+(force-controlled axes in magenta with their setpoint); each force-controlled axis also has an
+arrow in the direction the tool pushes on the part (the setpoint's sign along its axis: setpoints
+are the force the tool exerts on the part), labelled with the setpoint — so a sign that would pull
+the tool off the surface shows as an arrow pointing out of it (the check before Run flags it
+too). The measured force is an arrow from the task origin, the recent tool path coloured by force error (green 0 N → red ≥ ERR_RED_N), and
 the ground-truth seam of built-in workpieces (toggle; it is never an input to the controller).
 """
 
@@ -28,6 +31,21 @@ ERR_RED_N = 5.0
 FORCE_COLOR = (220, 0, 200)
 AXES = ("x", "y", "z")
 UNITS = {True: "N", False: "mm/s"}
+PUSH_LEN_M = 0.045
+PUSH_COLOR = (255, 140, 0)
+
+
+def push_arrows(force_mask: np.ndarray, setpoint: np.ndarray) -> list[tuple[str, np.ndarray, str]]:
+    """(axis, unit push direction in task axes, label) per force-controlled translation with a
+    non-zero setpoint: the direction the tool pushes on the part."""
+    out = []
+    for k, a in enumerate(AXES):
+        f = float(setpoint[k])
+        if force_mask[k] and f != 0.0:
+            out.append(
+                (a, np.sign(f) * np.eye(3)[k], f"pushes {abs(f):g} N ({'+' if f > 0 else '−'}{a})")
+            )
+    return out
 
 
 def error_colors(err_n: np.ndarray) -> np.ndarray:
@@ -60,6 +78,20 @@ class Overlays:
         self.force_axes = scene.add_line_segments(
             "/overlay/task/force_axes", np.zeros((1, 2, 3)), FORCE_COLOR, thickness=0.005
         )
+        self.push = scene.add_arrows(
+            "/overlay/task/push",
+            np.zeros((1, 2, 3)),
+            PUSH_COLOR,
+            shaft_radius=0.0025,
+            head_radius=0.006,
+            head_length=0.012,
+            visible=False,
+        )
+        self.push_labels = [
+            scene.add_label(f"/overlay/task/push_{a}", "", font_screen_scale=0.5, visible=False)
+            for a in AXES
+        ]
+        self.pushes: list[tuple[str, np.ndarray, str]] = []  # what the arrows show (tests)
         self.labels = [
             scene.add_label(
                 f"/overlay/task/label_{a}",
@@ -140,6 +172,18 @@ class Overlays:
                 np.array([[0.0, 0.0, 0.0], AXIS_LEN_M * np.eye(3)[k]]) for k in range(3) if mask[k]
             ]
             self.force_axes.points = np.array(ends) if ends else np.zeros((1, 2, 3))
+            self.pushes = push_arrows(snap.force_mask, snap.setpoint)
+            if self.pushes:
+                self.push.points = np.array(
+                    [[np.zeros(3), PUSH_LEN_M * d] for _, d, _ in self.pushes]
+                )
+            self.push.visible = bool(self.pushes)
+            shown = {a: (d, text) for a, d, text in self.pushes}
+            for a, label in zip(AXES, self.push_labels, strict=True):
+                label.visible = a in shown
+                if a in shown:
+                    label.position = tuple(PUSH_LEN_M * 1.25 * shown[a][0])
+                    label.text = shown[a][1]
         pts = snap.trace_world_m
         if len(pts) >= 2 and self.show_trace.value:
             step = max(1, len(pts) // TRACE_MAX_POINTS)

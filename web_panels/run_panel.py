@@ -7,6 +7,7 @@ one (only while no run is in progress: a preset never changes under a running lo
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -21,6 +22,7 @@ if TYPE_CHECKING:
     from server.session.live import Snapshot
 
 BUTTONS = ("Run", "Pause", "Stop", "Reset", "Step")
+CHECK_AFTER_S = 0.5
 OUTCOME_COLOR = {"completed": "green", "aborted": "yellow"}
 
 
@@ -69,6 +71,7 @@ class RunPanel:
                 gui, guard, "step ticks", 1, lo=1, hi=10_000, integer=True
             )
             self.status = gui.add_markdown("idle")
+            self.check = gui.add_markdown("")  # the check before Run (the session's)
             self.metrics = gui.add_markdown("")
             self.report = gui.add_button("Download report", disabled=True, icon=viser.Icon.DOWNLOAD)
             self.report.on_click(guard.wrap(self._on_report, "report download"))
@@ -76,6 +79,9 @@ class RunPanel:
         self._last_report: str | None = None
         self._last_error: str | None = None
         self.last_metrics: dict[str, Any] | None = None  # what is shown (tests compare)
+        self._check_requested: Any = None
+        self._edited_at: float | None = None
+        self._edited_preset: Any = None
 
     def _sync_preset(self) -> None:
         if (
@@ -115,6 +121,38 @@ class RunPanel:
             f"{path.parent.name}-{path.name}", path.read_bytes(), save_immediately=True
         )
 
+    def _request_check(self) -> None:
+        """Check the editor's preset once it has stood for CHECK_AFTER_S unloaded (a load or a
+        proposal loads it at once and is checked then; the check's IK shares the CPU and the
+        interpreter with the loop, so it is not run for nothing)."""
+        preset = self.editor.preset
+        if preset == self.session.preset or preset == self._check_requested:
+            self._edited_at = None
+            return
+        now = time.monotonic()
+        if self._edited_at is None or self._edited_preset != preset:
+            self._edited_at, self._edited_preset = now, preset
+        elif now - self._edited_at >= CHECK_AFTER_S:
+            self._check_requested = preset
+            self.session.check(preset, self.editor.base_dir)
+
+    def _show_check(self, snap: Snapshot) -> None:
+        preset = self.editor.preset
+        if preset == self.session.preset:
+            found: tuple[str, ...] | None = snap.problems
+        elif snap.checked is not None and snap.checked[0] == preset:
+            found = snap.checked[1]
+        else:
+            found = None
+        if found is None:
+            text = "checking the edited task…"
+        elif found:
+            text = "**Before Run, change:**\n" + "\n".join(f"- {p}" for p in found)
+        else:
+            text = "✓ checked: start reachable, clear of the part, forces within limits"
+        if text != self.check.content:
+            self.check.content = text
+
     def update(self, snap: Snapshot) -> None:
         """Status line every call; a notification and the metrics when a run ends."""
         n = len(self.session.preset.moves)
@@ -129,6 +167,8 @@ class RunPanel:
                 else ""
             )
         )
+        self._request_check()
+        self._show_check(snap)
         if snap.last_error and snap.last_error != self._last_error:
             self.guard.notify("Session", snap.last_error, color="red", seconds=15.0)
         self._last_error = snap.last_error

@@ -44,6 +44,10 @@ class SessionPort(Protocol):
 
     def load(self, preset: Preset, base_dir: Path | None) -> None: ...
 
+    def check(self, preset: Preset, base_dir: Path | None) -> None:
+        """Check `preset` before Run without loading it (the result arrives in a snapshot)."""
+        ...
+
 
 class CalibrationPort(Protocol):
     """A base calibration run beside the live session (`server.session.calibration_runner`).

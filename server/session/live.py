@@ -30,6 +30,7 @@ import numpy as np
 from server.cell.mujoco_cell import GeomInfo
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
+from server.session.precheck import precheck, precheck_preset
 from server.session.report import write_report
 from server.session.setup import prepare
 from task_library.schema import Preset
@@ -126,6 +127,8 @@ class Snapshot:
     motion_share_recent: tuple[float, float] = (1.0, 0.0)  # like motion_share, last ~TAU only
     writing_results: bool = False  # the run is done; its metrics and report are being written
     burr: BurrView | None = None  # deburring cells: the burr along the edge
+    problems: tuple[str, ...] = ()  # the check before Run (server.session.precheck); Run refuses
+    checked: tuple[Preset, tuple[str, ...]] | None = None  # the last `check()`: preset, problems
 
 
 @dataclass(frozen=True)
@@ -168,6 +171,11 @@ class LiveSession:
         self._run_id = 0  # which run a result being written belongs to
         self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="duet-results")
         self._writing: tuple[int, Future] | None = None
+        # the check before Run of a preset not loaded yet (the editor's): its own thread, since
+        # the start IK takes ~0.1 s and must not hold up the loop; the result is an immutable
+        # (preset, problems) pair, replaced whole
+        self._checker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="duet-check")
+        self._checked: tuple[Preset, tuple[str, ...]] | None = None
         self._load(preset, base_dir)
         self._snapshot = self._make_snapshot()
         self._lock = threading.Lock()
@@ -182,6 +190,20 @@ class LiveSession:
         if self._thread is not None:
             self._thread.join(timeout=5)
         self._writer.shutdown(wait=True)  # a run's files are not left half-written
+        self._checker.shutdown(wait=False, cancel_futures=True)
+
+    def check(self, preset: Preset, base_dir: Path | None = None) -> None:
+        """Check `preset` before Run without loading it (result in `Snapshot.checked`)."""
+
+        def work() -> None:
+            try:
+                found = precheck_preset(preset, base_dir)
+            except Exception as e:  # the check must never take the workbench down
+                log.exception("checking a preset failed")
+                found = (f"the check failed: {e}",)
+            self._checked = (preset, found)
+
+        self._checker.submit(work)
 
     def submit(self, command: Command) -> None:
         """Enqueue a command for the loop (never blocks the caller for long)."""
@@ -201,6 +223,7 @@ class LiveSession:
     # --- the loop thread -------------------------------------------------------------------
     def _load(self, preset: Preset, base_dir: Path | None) -> None:
         run = prepare(preset, base_dir=base_dir)
+        self._problems = precheck(run)
         session = Session(run)
         if run.reachable:
             run.cell.reset(run.q_start)
@@ -221,6 +244,8 @@ class LiveSession:
         s = self._loaded.session
         if isinstance(cmd, Run):
             if self._state in ("idle", "done"):
+                if self._problems:
+                    raise ValueError("not started — " + "; ".join(self._problems))
                 if self._state == "done":
                     self._load(self._loaded.preset, self._loaded.base_dir)
                     s = self._loaded.session
@@ -263,6 +288,9 @@ class LiveSession:
             try:
                 self._apply(cmd)
                 self._last_error = None
+            except ValueError as e:  # refused input (e.g. the check before Run): no trace
+                log.warning("command %s refused: %s", type(cmd).__name__, e)
+                self._last_error = f"{type(cmd).__name__}: {e}"
             except Exception as e:  # a bad command must never kill the loop
                 log.exception("command %r failed", cmd)
                 self._last_error = f"{type(cmd).__name__}: {e}"
@@ -442,6 +470,8 @@ class LiveSession:
             ),
             writing_results=self._writing is not None and self._writing[0] == self._run_id,
             burr=self._burr,
+            problems=self._problems,
+            checked=self._checked,
         )
         for a in (snap.body_poses, snap.T_world_task, snap.joint_margins, snap.trace_world_m):
             a.setflags(write=False)

@@ -1,0 +1,124 @@
+"""The check before Run: what would make a prepared task fail for a reason the operator can fix.
+
+Each problem is one line naming the field to change and how. Checked:
+- the start pose is reachable within the joint limits (IK, `setup.start_configuration`);
+- every force setpoint is below its move's force limit (the safety stop would end the move);
+- no force setpoint pulls the tool away from the part. Where the tool first meets the part the
+  push direction of each force-controlled axis (the setpoint's sign along its task axis — the
+  force the tool exerts on the part) must not point out of the surface: a tool pulling away can
+  never build that force, and the move ends with `contact_lost` or runs off.
+
+The pull-away check looks at the moves up to and including the first tracking move, with the task
+frame as it stands at the start pose (tracking turns it after that). The surface normal is that of
+the part's true mesh at the point nearest to the frame's origin (workpiece frame). Clearance of
+the start pose is checked when the task is prepared (`setup.check_start_clear`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from scenes.arms import TOOLS, rpy_to_matrix
+from scenes.workpiece import Workpiece
+from server.control.kinematics import DualArmModel
+from server.session.installation import controller_layout
+from server.session.setup import (
+    PreparedRun,
+    check_start_clear,
+    pose_from_spec,
+    resolve_workpiece,
+    start_configuration,
+)
+from task_library.schema import TRANSLATIONS, MoveSpec, Preset
+from task_library.storage import PresetError
+
+_PULL_COS = 0.5  # a push within 60° of the outward normal pulls the tool off the surface
+
+
+def _frame_in_workpiece(move: MoveSpec, T_wp_tool: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    pose = move.task_frame.pose
+    R = rpy_to_matrix(np.deg2rad(pose.rpy_deg))
+    p = np.array(pose.xyz_mm) / 1000.0
+    if move.task_frame.attached_to == "workpiece":
+        return R, p
+    return T_wp_tool[:3, :3] @ R, T_wp_tool[:3, :3] @ p + T_wp_tool[:3, 3]
+
+
+def precheck(run: PreparedRun) -> tuple[str, ...]:
+    """The problems of a prepared run (the live session checks what it loads)."""
+    return problems(run.preset, run.workpiece, run.reachable, run.unreachable_reason)
+
+
+def precheck_preset(preset: Preset, base_dir: Path | None = None) -> tuple[str, ...]:
+    """The same for a preset not loaded yet (the editor's, while the operator edits): the
+    workpiece, the controller's kinematic model and the start IK, but no simulated cell."""
+    try:
+        workpiece = resolve_workpiece(preset, base_dir)
+        check_start_clear(preset, workpiece)
+    except PresetError as e:
+        return (str(e),)
+    layout, _note = controller_layout(preset.cell)
+    kin = DualArmModel(
+        layout=layout,
+        tool=TOOLS[preset.cell.tool],
+        holder=preset.cell.holder,
+        workpiece_in_holder=pose_from_spec(preset.cell.workpiece_pose),
+    )
+    _q, ok, why = start_configuration(preset, kin)
+    return problems(preset, workpiece, ok, why)
+
+
+def problems(preset: Preset, workpiece: Workpiece, reachable: bool, why: str) -> tuple[str, ...]:
+    import trimesh
+
+    problems: list[str] = []
+    if not reachable:
+        problems.append(
+            f"start.tool_in_workpiece: {why} — move the start pose towards "
+            "the tool arm (New task: click a point on the side facing it)"
+            + (
+                ", or turn the part with start.part_arm_deg"
+                if preset.cell.holder == "part_arm"
+                else ""
+            )
+        )
+    T_wp_tool = np.eye(4)
+    start = preset.start.tool_in_workpiece
+    T_wp_tool[:3, :3] = rpy_to_matrix(np.deg2rad(start.rpy_deg))
+    T_wp_tool[:3, 3] = np.array(start.xyz_mm) / 1000.0
+    pull_check = True
+    for i, move in enumerate(preset.moves):
+        label = f"move {i + 1} ({move.name})"
+        limit = move.limits.max_force_n
+        forces = {a: getattr(move.directions, a).force_n for a in TRANSLATIONS}
+        forces = {a: f for a, f in forces.items() if f is not None}
+        for axis, f in forces.items():
+            if abs(f) >= limit:
+                problems.append(
+                    f"moves.{i}.directions.{axis}.force_n: {label} sets {f:g} N, not below its "
+                    f"force limit {limit:g} N — lower the setpoint or raise "
+                    f"moves.{i}.limits.max_force_n"
+                )
+        total = float(np.linalg.norm(list(forces.values()))) if forces else 0.0
+        if len(forces) > 1 and total >= limit:
+            problems.append(
+                f"moves.{i}.directions: {label} asks for {total:.1f} N in all (the sum of its "
+                f"force setpoints), not below its force limit {limit:g} N"
+            )
+        if pull_check and forces:
+            R, p = _frame_in_workpiece(move, T_wp_tool)
+            _, _, tri = trimesh.proximity.closest_point(workpiece.mesh, p[None, :])
+            n_out = workpiece.mesh.face_normals[tri[0]]
+            for axis, f in forces.items():
+                push = np.sign(f) * R[:, TRANSLATIONS.index(axis)]
+                if f and float(push @ n_out) > _PULL_COS:
+                    problems.append(
+                        f"moves.{i}.directions.{axis}.force_n: {label}'s {f:+g} N pulls the tool "
+                        f"away from the part (task {axis} points out of its surface here) — "
+                        f"use {-f:+g} N to push on it"
+                    )
+        if move.tracking.mode != "off":
+            pull_check = False
+    return tuple(problems)
