@@ -19,7 +19,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: task-frame poses are absolute (task_library.migration reads 1)
 
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
 TRANSLATIONS = ("x", "y", "z")
@@ -44,6 +44,8 @@ MAX_TORQUE_NM = 200.0
 MAX_GAIN = 1000.0
 
 Vec3 = tuple[float, float, float]
+MESH_SUFFIXES = (".stl", ".obj", ".glb")
+MESH_UNIT_M = {"m": 1.0, "mm": 1e-3, "inch": 0.0254}
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegFloat = Annotated[float, Field(ge=0)]
 Gain = Annotated[float, Field(ge=0, le=MAX_GAIN)]
@@ -51,6 +53,8 @@ PositionMM = Annotated[float, Field(ge=-MAX_POSITION_MM, le=MAX_POSITION_MM)]
 AngleDeg = Annotated[float, Field(ge=-720, le=720)]
 Vec3mm = tuple[PositionMM, PositionMM, PositionMM]
 Vec3deg = tuple[AngleDeg, AngleDeg, AngleDeg]
+_DirectionComponent = Annotated[float, Field(ge=-1e3, le=1e3)]
+Direction3 = tuple[_DirectionComponent, _DirectionComponent, _DirectionComponent]  # normalised
 Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
 
 
@@ -100,6 +104,23 @@ class CuttingSpec(_Spec):
     )
 
 
+class SeamPlaneSpec(_Spec):
+    """Metrics only: a mesh has no seam of its own; its section by this plane (the loop nearest
+    `point_mm`) is taken as the seam. The taught contour task sets it: the plane through the
+    click, square to the axis the contour turns about (workpiece frame)."""
+
+    point_mm: Vec3mm
+    normal: Direction3
+
+    @field_validator("normal")
+    @classmethod
+    def _unit(cls, v: Vec3) -> Vec3:
+        n = math.sqrt(sum(c * c for c in v))
+        if n < 1e-9:
+            raise ValueError("normal must be non-zero")
+        return (v[0] / n, v[1] / n, v[2] / n)
+
+
 class CellSpec(_Spec):
     """The physical set-up. `compliance_n_mm` here is the *real* spring of the tool mount."""
 
@@ -116,6 +137,12 @@ class CellSpec(_Spec):
         max_length=MAX_WORKPIECE_PARAMS,
         description="a built-in workpiece's parameters (see `duet scenes`); each generator "
         "checks its own ranges",
+    )
+    mesh_unit: Literal["m", "mm", "inch"] = Field(
+        default="m", description="length unit of a mesh file's coordinates (mesh workpieces only)"
+    )
+    seam_plane: SeamPlaneSpec | None = Field(
+        default=None, description="metrics only: the seam of a mesh workpiece, as a section"
     )
     holder: Literal["table", "part_arm"] = "table"
     workpiece_pose: PoseSpec = Field(
@@ -139,6 +166,20 @@ class CellSpec(_Spec):
     sensor_noise_n: Annotated[float, Field(ge=0, le=100)] = 0.0
     seed: Seed = 0
     cutting: CuttingSpec = Field(default_factory=CuttingSpec)
+
+    @model_validator(mode="after")
+    def _mesh_unit_for_meshes(self) -> CellSpec:
+        if self.mesh_unit != "m" and not self.workpiece.lower().endswith(MESH_SUFFIXES):
+            raise ValueError(
+                f"mesh_unit {self.mesh_unit!r} applies to a mesh file ({', '.join(MESH_SUFFIXES)}); "
+                f"{self.workpiece!r} is a built-in workpiece: leave mesh_unit at 'm'"
+            )
+        return self
+
+    @property
+    def mesh_scale(self) -> float:
+        """Metres per unit of the mesh file."""
+        return MESH_UNIT_M[self.mesh_unit]
 
 
 class StartSpec(_Spec):
@@ -212,8 +253,20 @@ class DirectionsSpec(_Spec):
 
 
 class TaskFrameSpec(_Spec):
-    """The task frame: attached to the tool (moves with it) or to the workpiece; `pose` is its
-    offset in the tool-point frame or the workpiece frame."""
+    """The task frame of a move, and the one meaning of its pose.
+
+    `pose` is the task frame's pose, absolute, in the frame it is attached to:
+    - `workpiece`: in the workpiece frame. The frame stays where it was taught on the part (and
+      moves with the part when the part arm moves it): at the move's start the controller runs
+      exactly this frame. This is what clicking on the part in the workbench gives.
+    - `tool`: in the tool-point frame (the ball's / cutter's centre, z along the tool's axis).
+      The frame moves with the tool; tracking turns it with the tool, and a turn about the
+      tool's own axis (which an axisymmetric tool does not need to make) turns only the frame —
+      that turn (the frame spin) is kept from move to move, as a turn of A6 would be.
+
+    It is never an offset applied on top of whatever frame was running before the move
+    (schema version 1 did that; `task_library.migration` rewrites such files).
+    """
 
     attached_to: Literal["tool", "workpiece"] = "tool"
     pose: PoseSpec = Field(default_factory=PoseSpec)
@@ -336,6 +389,12 @@ class MoveSpec(_Spec):
                 "velocity-controlled direction"
             )
         if self.tracking.mode != "off":
+            if self.task_frame.attached_to != "tool":
+                raise ValueError(
+                    "tracking turns the task frame with the tool along the contour: attach the "
+                    "frame to the tool (task_frame.attached_to = 'tool'), or set tracking.mode = "
+                    "'off' for a frame that stays where it was taught on the workpiece"
+                )
             d = self.directions
             if not any(getattr(d, a).is_force for a in TRANSLATIONS):
                 raise ValueError(
@@ -369,11 +428,7 @@ class PartMotionSpec(_Spec):
     """Feedforward mode: the part arm turns the part about an axis given in the workpiece frame,
     through `pivot_in_workpiece_mm` (e.g. the gripper's axis when the part sits off-centre)."""
 
-    axis_in_workpiece: tuple[
-        Annotated[float, Field(ge=-1e3, le=1e3)],
-        Annotated[float, Field(ge=-1e3, le=1e3)],
-        Annotated[float, Field(ge=-1e3, le=1e3)],
-    ] = (0.0, 0.0, 1.0)
+    axis_in_workpiece: Direction3 = (0.0, 0.0, 1.0)
     pivot_in_workpiece_mm: Vec3mm = (0.0, 0.0, 0.0)
     speed_deg_s: Annotated[
         float, Field(ge=-MAX_ANGULAR_SPEED_DEG_S, le=MAX_ANGULAR_SPEED_DEG_S)
@@ -415,7 +470,7 @@ class RedundancySpec(_Spec):
 class Preset(_Spec):
     """One task: a file in the task library."""
 
-    schema_version: Literal[1] = SCHEMA_VERSION
+    schema_version: Literal[2] = SCHEMA_VERSION
     name: str = Field(pattern=NAME_PATTERN)
     description: str = Field(default="", max_length=4000)
     cell: CellSpec
