@@ -9,11 +9,11 @@ import time
 
 import pytest
 from fastapi.testclient import TestClient
+from sweep_helpers import SHORT
 
 from server.api.app import create_app
 from server.api.routes_sweeps import MAX_API_VARIANTS
 from server.api.testing import ApiProcess
-from tests.sweep_helpers import SHORT
 
 
 @pytest.fixture

@@ -14,9 +14,9 @@ from browser_helpers import (
     text_box,
     wait_until,
 )
+from sweep_helpers import SHORT
 
 from server.serve import start_workbench
-from tests.sweep_helpers import SHORT
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

@@ -8,13 +8,13 @@ import re
 import shutil
 
 import pytest
+from sweep_helpers import SHORT, loopback_cluster, non_loopback_sockets
 
 from server.cli import main
 from server.sweep.table import read_csv
 from server.sweep.task import TIMING_COLUMNS
 from task_library.overrides import apply_overrides
 from task_library.storage import load, to_toml, validate
-from tests.sweep_helpers import SHORT, loopback_cluster, non_loopback_sockets
 
 pytestmark = pytest.mark.slow
 
