@@ -241,15 +241,17 @@ def test_frame_spin_turns_the_task_axes_about_the_tool_axis():
     np.testing.assert_allclose(frame.R_att_task, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-15)
 
 
-def test_a_workpiece_frame_starts_where_the_task_frame_is():
-    prev = FrameOnAttachment("tool", np.eye(3), np.zeros(3))
-    T_tp, T_wp = np.eye(4), np.eye(4)
-    T_tp[:3, 3] = [0.3, 0.2, 0.1]
-    T_wp[:3, 3] = [0.1, 0.0, 0.0]
-    f = start_frame("workpiece", np.eye(3), np.zeros(3), prev, T_tp, T_wp)
-    np.testing.assert_allclose(f.p_m, [0.2, 0.2, 0.1], atol=1e-15)
-    g = start_frame("tool", np.eye(3), np.array([0.0, 0.0, 0.01]), f, T_tp, T_wp)
-    assert g.p_m.tolist() == [0.0, 0.0, 0.01] and g.has_offset  # not continued from a wp frame
+def test_a_move_frame_is_its_taught_pose_and_only_the_spin_carries_over():
+    R90 = rpy_to_matrix((0.0, 0.0, math.pi / 2))
+    first = start_frame("tool", np.eye(3), np.zeros(3), None)
+    assert first.spin_rad == 0.0 and first.at_tool_point
+    first.spin(0.25 / DT, DT)  # tracking turned the frame by 0.25 rad about the tool axis
+    wp = start_frame("workpiece", R90, np.array([0.1, 0.0, 0.0]), first)
+    np.testing.assert_array_equal(wp.R_att_task, R90)  # as taught: a workpiece frame never spins
+    assert wp.p_m.tolist() == [0.1, 0.0, 0.0] and not wp.at_tool_point
+    tool = start_frame("tool", np.eye(3), np.array([0.0, 0.0, 0.01]), wp)
+    assert tool.p_m.tolist() == [0.0, 0.0, 0.01] and tool.spin_rad == 0.25  # the turn is kept
+    np.testing.assert_allclose(tool.R_att_task, rpy_to_matrix((0.0, 0.0, 0.25)), atol=1e-15)
 
 
 def test_relative_jacobian_subtracts_the_workpiece_at_the_task_origin():

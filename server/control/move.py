@@ -59,8 +59,8 @@ class CompiledMove:
 
     name: str
     attached_to: Literal["tool", "workpiece"]
-    R_offset: np.ndarray  # (3, 3) task frame axes in the tool-point / workpiece frame
-    p_offset: np.ndarray  # (3,) task origin in that frame [m]
+    R_offset: np.ndarray  # (3, 3) task frame axes in the tool-point / workpiece frame (absolute)
+    p_offset: np.ndarray  # (3,) task origin in that frame [m] (absolute)
     force_mask: np.ndarray  # (6,) bool: force-controlled directions
     setpoint: np.ndarray  # (6,) m/s, rad/s for velocity; N, N·m for force
     velocity_part: np.ndarray  # (6,) setpoint where velocity-controlled, else 0

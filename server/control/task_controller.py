@@ -147,14 +147,10 @@ class TaskController:
         return self.monitor.conditions(q.tolist(), self.monitor.margins(q).tolist())
 
     def start_move(self, move: CompiledMove, q: np.ndarray) -> None:
-        """Begin `move` from configuration q (see `task_frame.start_frame` for its frame)."""
-        kin = self.kin
-        kin.update(q)
-        previous = self.frame if self.move is not None else None
-        self.frame = start_frame(
-            move.attached_to, move.R_offset, move.p_offset, previous,
-            kin.pose(_TOOL_POINT), kin.pose("workpiece"),
-        )  # fmt: skip
+        """Begin `move` from configuration q. Its task frame is its pose, absolute in the frame it
+        is attached to; only the frame spin carries over (`task_frame.start_frame`)."""
+        self.kin.update(q)
+        self.frame = start_frame(move.attached_to, move.R_offset, move.p_offset, self.frame)
         self.move = move
         self.redundancy.restart()
         dt = self.dt

@@ -12,6 +12,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from task_library.schema import Preset
+
 __all__ = ["BurrView", "CalibrationState", "CalibrationView", "Snapshot", "State"]
 
 State = Literal["idle", "running", "paused", "done"]
@@ -52,6 +54,8 @@ class Snapshot:
     motion_share_recent: tuple[float, float] = (1.0, 0.0)  # like motion_share, last ~TAU only
     writing_results: bool = False  # the run is done; its metrics and report are being written
     burr: BurrView | None = None  # deburring cells: the burr along the edge
+    problems: tuple[str, ...] = ()  # the check before Run (server.session.precheck); Run refuses
+    checked: tuple[Preset, tuple[str, ...]] | None = None  # the last `check()`: preset, problems
 
 
 @dataclass(frozen=True)
