@@ -14,12 +14,11 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
-from server.cell.mujoco_cell import GeomInfo
+from server.cell.geometry import GeomInfo
 from server.session.calibration import (
     CalibrationResult,
     CalibrationRoutine,
@@ -27,6 +26,9 @@ from server.session.calibration import (
     ResultEvent,
     TouchEvent,
 )
+from server.session.pacing import Pacer
+from server.session.views import CalibrationState as State
+from server.session.views import CalibrationView
 from task_library.calibration import CalibrationSpec, validate_calibration
 from task_library.overrides import apply_to_data
 from task_library.storage import PresetError
@@ -34,25 +36,6 @@ from task_library.storage import PresetError
 log = logging.getLogger("duet.calibration")
 
 VIEW_HZ = 30.0  # body poses for the 3-D view; the routine itself ticks every control period
-
-State = Literal["idle", "running", "pending", "accepted", "rejected", "failed"]
-
-
-@dataclass(frozen=True)
-class CalibrationView:
-    """What a viewer may read about the current calibration. Arrays are read-only copies."""
-
-    seq: int
-    state: State
-    message: str  # progress, the failure, or what happened to the result
-    geometry_version: int  # changes with each new routine (its own cell)
-    body_names: tuple[str, ...] = ()
-    body_poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))  # xyz + wxyz, world
-    contacts_world_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    centres_world_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    poses_done: int = 0
-    poses_total: int = 0
-    summary: dict[str, Any] | None = None  # CalibrationResult.summary() once solved
 
 
 def calibration_spec(settings: list[str], poses: int | None, touches_per_pose: int | None):
@@ -74,7 +57,7 @@ def _frozen(a: Any) -> np.ndarray:
 
 class CalibrationRunner:
     def __init__(self, speed: float = 1.0) -> None:
-        self.speed = speed
+        self.pacer = Pacer(speed)
         self._lock = threading.Lock()  # start/accept/reject come from viser's thread pool
         self._thread: threading.Thread | None = None
         self._routine: CalibrationRoutine | None = None
@@ -106,7 +89,8 @@ class CalibrationRunner:
             self._contacts, self._centres = [], []
             self._geometry = routine.cell.geometry()
             self._version += 1
-            self._wall0, self._sim0, self._last_view = time.perf_counter(), 0.0, 0.0
+            self.pacer.restart()
+            self._last_view = 0.0
             self._publish("running", f"pose 1/{len(spec.poses_deg)}: approaching the sphere")
             self._thread = threading.Thread(
                 target=self._run, args=(routine,), name="duet-calibration", daemon=True
@@ -129,7 +113,7 @@ class CalibrationRunner:
 
     def close(self, timeout_s: float = 5.0) -> None:
         if self._thread is not None:
-            self.speed = float("inf")  # finish without pacing
+            self.pacer.speed = float("inf")  # finish without pacing
             self._thread.join(timeout=timeout_s)
 
     # --- the worker thread -------------------------------------------------------------------
@@ -174,9 +158,8 @@ class CalibrationRunner:
             self._last_view = now
             self._publish(self._view.state, self._view.message)
         sim = routine.cell.read().time_s
-        ahead = (sim - self._sim0) / self.speed - (now - self._wall0)
-        if ahead > 0.002:
-            time.sleep(min(ahead, 0.05))
+        while self.pacer.wait(sim):  # the routine steps again when this returns
+            pass
 
     def _publish(self, state: State, message: str, result: CalibrationResult | None = None) -> None:
         routine = self._routine

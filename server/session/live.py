@@ -15,7 +15,6 @@ worker's answer up and is still the only one to set the session's fields.
 
 from __future__ import annotations
 
-import json
 import logging
 import queue
 import threading
@@ -23,16 +22,18 @@ import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
-from server.cell.mujoco_cell import GeomInfo
+from server.cell.geometry import GeomInfo
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
+from server.session.pacing import Pacer
 from server.session.precheck import precheck, precheck_preset
-from server.session.report import write_report
+from server.session.runner import write_results
 from server.session.setup import prepare
+from server.session.views import BurrView, Snapshot, State
 from task_library.schema import Preset
 
 log = logging.getLogger("duet.live")
@@ -40,15 +41,7 @@ log = logging.getLogger("duet.live")
 SNAPSHOT_HZ = 30.0  # snapshots for viewers; the loop itself ticks every control period
 TRACE_POINTS = 2000  # recent tool-path points kept for drawing
 SHARE_RECENT_TAU_S = 0.5  # time constant of the recent motion share (shows a weight change)
-# Behind wall time by less than this, the loop ticks back to back until it has caught up: on a
-# shared 2-core machine with a browser rendering WebGL in software the loop thread is sometimes
-# not scheduled for 0.1-0.3 s (seen: 297 ms), and a gap over the old 0.25 s limit was lost for
-# good (one measured run: real-time factor 0.87). A longer lag (a really slow machine, a
-# debugger) is dropped rather than replayed as a fast-forward.
-MAX_CATCH_UP_S = 1.0
 BURR_HZ = 2.0  # the burr map changes slowly (mm/s feed): viewers get a fresh copy this often
-
-State = Literal["idle", "running", "paused", "done"]
 
 
 # --- commands (immutable) ------------------------------------------------------------------
@@ -90,58 +83,6 @@ class LoadPreset:
 
 
 Command = Run | Pause | Stop | Reset | StepOnce | SetWeights | LoadPreset
-
-
-@dataclass(frozen=True)
-class Snapshot:
-    """What a viewer may read. Arrays are copies owned by the snapshot (read-only)."""
-
-    seq: int
-    preset_name: str
-    state: State
-    sim_time_s: float
-    move_index: int
-    move_name: str
-    outcome: str | None
-    reason: str
-    body_names: tuple[str, ...]
-    body_poses: np.ndarray  # (nbody, 7) xyz + wxyz, world
-    T_world_task: np.ndarray  # (4, 4)
-    force_mask: np.ndarray  # (6,) bool
-    wrench_task: np.ndarray  # (6,) measured, tool on workpiece, task frame
-    setpoint: np.ndarray  # (6,) current move's setpoints (SI)
-    twist_cmd_task: np.ndarray  # (6,)
-    tangential_speed_m_s: float
-    tracking_error_deg: float
-    joint_margins: np.ndarray  # (12,) distance to the nearer limit, fraction of range
-    manipulability: np.ndarray  # (2,) tool_arm, part_arm
-    motion_share: np.ndarray  # (2,) cumulative over the run
-    trace_world_m: np.ndarray  # (n, 3) recent tool points (sim truth)
-    trace_force_error_n: np.ndarray  # (n,)
-    realtime_factor: float
-    geometry_version: int
-    metrics: dict[str, Any] | None = None
-    report_path: str | None = None
-    last_error: str | None = None
-    weights: tuple[float, float] = (1.0, 1.0)
-    motion_share_recent: tuple[float, float] = (1.0, 0.0)  # like motion_share, last ~TAU only
-    writing_results: bool = False  # the run is done; its metrics and report are being written
-    burr: BurrView | None = None  # deburring cells: the burr along the edge
-    problems: tuple[str, ...] = ()  # the check before Run (server.session.precheck); Run refuses
-    checked: tuple[Preset, tuple[str, ...]] | None = None  # the last `check()`: preset, problems
-
-
-@dataclass(frozen=True)
-class BurrView:
-    """The plant's burr map as plain arrays, in the workpiece frame (read-only copies).
-
-    `points_m` and `normals` (outward, away from the material) stay the same for a loaded cell;
-    `height_m` is refreshed at BURR_HZ while a run cuts."""
-
-    points_m: np.ndarray  # (n, 3)
-    normals: np.ndarray  # (n, 3)
-    initial_m: np.ndarray  # (n,)
-    height_m: np.ndarray  # (n,)
 
 
 @dataclass
@@ -367,7 +308,7 @@ class LiveSession:
 
     def _run(self) -> None:
         last_snap = 0.0
-        wall0, sim0 = time.perf_counter(), 0.0
+        pacer = Pacer(self.speed)
         rtf_wall, rtf_sim = time.perf_counter(), 0.0
         running_since: float | None = None  # wall time of the last iteration that ran the task
         while not self._stop_thread.is_set():
@@ -380,26 +321,18 @@ class LiveSession:
                 if running_since is not None:
                     s.wall_time_s += now - running_since
                 running_since = now
-                sim = s.run.cell.read().time_s
-                if sim0 == 0.0 or sim < sim0:
-                    wall0, sim0 = now, sim
-                # pace: simulated time may not run ahead of wall time × speed
-                ahead = (sim - sim0) - (now - wall0) * self.speed
-                if ahead > 0:
-                    time.sleep(min(ahead, 0.01))
-                else:
+                pacer.speed = self.speed
+                if not pacer.wait(s.run.cell.read().time_s):
                     self._tick()
-                    if ahead < -MAX_CATCH_UP_S:  # far behind: do not try to catch up
-                        wall0, sim0 = now, s.run.cell.read().time_s
             elif self._pending_steps > 0 and not s.state.done:
                 running_since = None
                 self._tick()
                 s.wall_time_s += time.perf_counter() - now
                 self._pending_steps -= 1
-                sim0 = 0.0
+                pacer.restart()
             else:
                 running_since = None
-                sim0 = 0.0
+                pacer.restart()
                 time.sleep(0.005)
             if now - rtf_wall >= 1.0:
                 sim = s.run.cell.read().time_s
@@ -428,7 +361,7 @@ class LiveSession:
         move = run.moves[idx]
         q = run.cell.read().q_rad
         margins = np.minimum(q - run.kin.lower, run.kin.upper - q) / (run.kin.upper - run.kin.lower)
-        cond = ctl.conditions or ctl.arm_conditions(q)
+        cond = ctl.last_report.conditions if ctl.last_report else ctl.arm_conditions(q)
         total = float(self._share.sum())
         recent = float(self._share_recent.sum())
         self._seq += 1
@@ -461,9 +394,7 @@ class LiveSession:
             if i >= 0
             else 0.0,
             joint_margins=margins,
-            manipulability=np.array(
-                [cond["tool_arm"].manipulability, cond["part_arm"].manipulability]
-            ),
+            manipulability=np.array([cond.tool_arm.manipulability, cond.part_arm.manipulability]),
             motion_share=self._share / total if total > 0 else np.array([1.0, 0.0]),
             trace_world_m=np.array(self._trace) if self._trace else np.zeros((0, 3)),
             trace_force_error_n=np.array(self._trace_err),
@@ -472,7 +403,7 @@ class LiveSession:
             metrics=self._metrics,
             report_path=self._report,
             last_error=self._last_error,
-            weights=(1.0 / float(ctl.w_inv[0]), 1.0 / float(ctl.w_inv[6])),
+            weights=ctl.redundancy.weights,
             motion_share_recent=(
                 tuple(float(v) for v in self._share_recent / recent) if recent > 0 else (1.0, 0.0)
             ),
@@ -489,10 +420,7 @@ class LiveSession:
 def _write_results(session: Session, preset_name: str, out: Path) -> tuple[dict[str, Any], str]:
     """metrics.json, telemetry.csv and the report of a finished run (worker thread; reads only)."""
     m = compute_metrics(session, preset_name=preset_name)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(m, indent=2), encoding="utf-8")
-    session.telemetry.write_csv(out / "telemetry.csv")
-    return m, str(write_report(session, m, out))
+    return m, str(write_results(session, m, out))
 
 
 def _burr_view(cell: Any, last: BurrView | None = None) -> BurrView | None:

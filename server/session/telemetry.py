@@ -45,36 +45,61 @@ COLUMNS: dict[str, int] = {
 }
 
 
-ROW_BYTES = 8 * sum(COLUMNS.values())
+ROW_BYTES = 8 * sum(COLUMNS.values())  # one row of float64
 # Telemetry kept in RAM up to this; past it the columns live in memory-mapped temporary files
 # (already unlinked, so nothing is left behind) and the kernel pages them out as it needs. 64 MiB
 # is ~4.3 min of ticks at 4 ms; the schema caps a run at 300 000 rows (~300 MiB on disk).
 MEMORY_BUDGET_BYTES = 64 * 2**20
 
 
-def _column(rows: int, width: int, on_disk: bool) -> np.ndarray:
+WIDTH = sum(COLUMNS.values())
+# [start, stop) of each column in a row
+SPANS: dict[str, tuple[int, int]] = {}
+_start = 0
+for _k, _w in COLUMNS.items():
+    SPANS[_k] = (_start, _start + _w)
+    _start += _w
+
+
+def _rows(rows: int, on_disk: bool) -> np.ndarray:
     if not on_disk:
-        return np.zeros((rows, width))
-    return np.memmap(tempfile.TemporaryFile(), dtype=np.float64, mode="w+", shape=(rows, width))
+        return np.zeros((rows, WIDTH))
+    return np.memmap(tempfile.TemporaryFile(), dtype=np.float64, mode="w+", shape=(rows, WIDTH))
 
 
 class Telemetry:
+    """Rows in one preallocated (capacity, WIDTH) array; `cols[name]` is a (capacity, width)
+    view of it. A row is written with one assignment from a flat list (`append_values`): per
+    control tick that costs a few µs, where one assignment per column costs ~30."""
+
     def __init__(self, capacity: int = 4096, *, memory_budget_bytes: int = MEMORY_BUDGET_BYTES):
         self.n = 0
         self._cap = capacity
         self._budget = memory_budget_bytes
         self.on_disk = capacity * ROW_BYTES > memory_budget_bytes
-        self.cols = {k: _column(capacity, w, self.on_disk) for k, w in COLUMNS.items()}
+        self._data = _rows(capacity, self.on_disk)
+        self._views()
+
+    def _views(self) -> None:
+        self.cols = {k: self._data[:, a:b] for k, (a, b) in SPANS.items()}
 
     def _grow(self) -> None:
         self._cap *= 2
         self.on_disk = self.on_disk or self._cap * ROW_BYTES > self._budget
-        for k, a in self.cols.items():
-            b = _column(self._cap, a.shape[1], self.on_disk)
-            b[: self.n] = a[: self.n]
-            self.cols[k] = b
+        data = _rows(self._cap, self.on_disk)
+        data[: self.n] = self._data[: self.n]
+        self._data = data
+        self._views()
+
+    def append_values(self, values: list[float]) -> None:
+        """One row: WIDTH floats in `COLUMNS` order."""
+        if self.n == self._cap:
+            self._grow()
+        self._data[self.n] = values
+        self.n += 1
 
     def append(self, row: dict[str, object]) -> None:
+        """One row by column name (columns left out are 0)."""
         if self.n == self._cap:
             self._grow()
         i = self.n
@@ -90,7 +115,7 @@ class Telemetry:
         header = []
         for k, w in COLUMNS.items():
             header += [k] if w == 1 else [f"{k}_{i}" for i in range(w)]
-        data = np.hstack([self.cols[k][: self.n] for k in COLUMNS])
+        data = self._data[: self.n]
         with open(path, "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(header)
