@@ -5,8 +5,15 @@ actuators, gravity compensated links, large reflected motor inertia as `armature
 the cell integrates from joint-velocity commands. Only the tool's passive compliance (three damped
 slide joints) and the contacts are "soft".
 
-Collision bits: 1 = tool tip ↔ workpiece / table, 2 = tool-arm links, 4 = part-arm links; the two
-arms collide with each other, never with themselves (neighbouring capsules overlap by design).
+Collision classes (contype bits; a pair collides when one's contype meets the other's
+conaffinity): 1 = the tool tip, 2 = the tool arm (links, sensor housing, compliance carrier, tool
+shank), 4 = the part arm (links, holder), 8 = the table top, 16 = the workpiece. The tip touches
+the workpiece (the planned contact), the table and the part arm; the tool arm touches the part
+arm, the table and the workpiece; the part arm the table and a workpiece on the table. No arm
+collides with itself (neighbouring capsules overlap by design), and the part arm's wrist never
+with the part it holds (`<exclude>`). Arm geoms carry margin = gap = `clearance_margin_m`: MuJoCo
+then lists every pair closer than that as an *inactive* contact (no force until they touch), which
+is how the cell measures clearances without a distance query per pair.
 """
 
 from __future__ import annotations
@@ -29,6 +36,11 @@ from scenes.workpiece import Workpiece
 
 Holder = Literal["table", "part_arm"]
 
+TIP_BIT, TOOL_ARM_BIT, PART_ARM_BIT, TABLE_BIT, WORKPIECE_BIT = 1, 2, 4, 8, 16
+_TIP_AFFINITY = PART_ARM_BIT | TABLE_BIT | WORKPIECE_BIT
+_TOOL_ARM_AFFINITY = PART_ARM_BIT | TABLE_BIT | WORKPIECE_BIT
+SHANK_RADIUS_M = 0.003  # a 6 mm stem: thinner than the ball or cutter, as on real styli / burrs
+
 # Servo tuning. Reflected motor inertia dominates an industrial joint (gear ratios ~100+), which
 # makes the joint inertia nearly configuration independent and lets one kp/kv pair hold everywhere:
 # ω_servo ≈ 150 rad/s, ζ ≈ 0.8–1 with the link inertia on top (DESIGN §4: stiff inner servo).
@@ -49,6 +61,10 @@ class CellOptions:
     friction: float = 0.1
     timestep_s: float = 0.001
     layout: CellLayout = DEFAULT_LAYOUT
+    # mass the tool's catalogue data does not list (cable, clamp screws), in the tool body frame
+    tool_extra_mass_kg: float = 0.0
+    tool_extra_mass_in_tool_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    clearance_margin_m: float = 0.05
 
     @property
     def tool_spec(self) -> ToolSpec:
@@ -71,7 +87,13 @@ def _pose_attrs(p: Pose) -> str:
 _AXIS = {"x": "1 0 0", "y": "0 1 0", "z": "0 0 1"}
 
 
-def _arm_xml(arm: ArmSpec, base: Pose, tool_xml: str, bit: int, other_bit: int) -> str:
+def _margin(m: float) -> str:
+    return f'margin="{m:.9g}" gap="{m:.9g}"'
+
+
+def _arm_xml(
+    arm: ArmSpec, base: Pose, tool_xml: str, bit: int, affinity: int, margin_m: float
+) -> str:
     """Nested bodies of one arm; `tool_xml` goes inside the last link, in the flange frame."""
     p = arm.name
     rgba = "0.95 0.55 0.1 1" if p == "tool_arm" else "0.2 0.45 0.8 1"
@@ -93,7 +115,7 @@ def _arm_xml(arm: ArmSpec, base: Pose, tool_xml: str, bit: int, other_bit: int) 
             geom = f'type="capsule" size="{j.link_radius_m}" fromto="{_v(a)} {_v(b)}"'
         open_tags.append(
             f'<geom name="{p}/link{i + 1}" {geom} mass="{j.link_mass_kg}" rgba="{rgba}" '
-            f'contype="{bit}" conaffinity="{other_bit}"/>'
+            f'contype="{bit}" conaffinity="{affinity}" {_margin(margin_m)}/>'
         )
     flange = arm.flange_in_a6
     open_tags.append(f'<site name="{p}/flange" {_pose_attrs(flange)} size="0.01"/>')
@@ -118,29 +140,46 @@ def _tool_xml(tool: ToolSpec, opts: CellOptions) -> str:
         tool.tip_radius_m,
     )
     tip_rgba = "0.8 0.8 0.85 1" if tool.kind == "stylus" else "0.9 0.75 0.2 1"
+    arm_col = f'contype="{TOOL_ARM_BIT}" conaffinity="{_TOOL_ARM_AFFINITY}" ' + _margin(
+        opts.clearance_margin_m
+    )
+    # the stem's collision capsule ends where the ball / cutter begins (its cap inside the tip)
+    stem_end = tl - r - SHANK_RADIUS_M + 1e-4
+    extra = ""
+    if opts.tool_extra_mass_kg > 0:
+        extra = (
+            f'<geom name="tool_arm/tool_extra_mass" type="sphere" size="0.01" '
+            f'pos="{_v(opts.tool_extra_mass_in_tool_m)}" rgba="0.2 0.2 0.2 1" contype="0" '
+            f'conaffinity="0" mass="{opts.tool_extra_mass_kg:.9g}"/>'
+        )
     return f"""
 <geom name="tool_arm/ft_housing" type="cylinder" size="0.045 {so / 2:.9g}" pos="0 0 {so / 2:.9g}"
-      rgba="0.15 0.15 0.15 1" contype="0" conaffinity="0" mass="0.6"/>
+      rgba="0.15 0.15 0.15 1" {arm_col} mass="0.6"/>
 <body name="tool_arm/ft_sensor" pos="0 0 {so:.9g}">
   <site name="tool_arm/ft_site" size="0.012" rgba="1 0 0 1"/>
   <body name="tool_arm/compliance" pos="0 0 0">
     {slides}
     <geom name="tool_arm/compliance_carrier" type="cylinder" size="0.04 {co / 2:.9g}"
-          pos="0 0 {co / 2:.9g}" rgba="0.5 0.5 0.5 1" contype="0" conaffinity="0"
+          pos="0 0 {co / 2:.9g}" rgba="0.5 0.5 0.5 1" {arm_col}
           mass="{tool.carrier_mass_kg:.9g}"/>
     <body name="tool_arm/tool" pos="0 0 {co:.9g}">
       <geom name="tool_arm/tool_shank" type="capsule" size="0.008" fromto="0 0 0 0 0 {tl - r:.9g}"
             rgba="0.6 0.6 0.65 1" contype="0" conaffinity="0" mass="{tool.tool_mass_kg * tool.shank_mass_fraction:.9g}"/>
+      <geom name="tool_arm/tool_stem" type="capsule" size="{SHANK_RADIUS_M}"
+            fromto="0 0 0 0 0 {stem_end:.9g}" rgba="0 0 0 0" {arm_col} mass="0"/>
       <geom name="tool_arm/tool_tip" type="sphere" size="{r:.9g}" pos="0 0 {tl:.9g}"
-            rgba="{tip_rgba}" contype="1" conaffinity="1" friction="{opts.friction:.9g} 0.005 0.0001"
+            rgba="{tip_rgba}" contype="{TIP_BIT}" conaffinity="{_TIP_AFFINITY}" friction="{opts.friction:.9g} 0.005 0.0001"
             condim="3" solref="0.004 1" mass="{tool.tool_mass_kg * (1 - tool.shank_mass_fraction):.9g}"/>
       <site name="tool_arm/tool_point" pos="0 0 {tl:.9g}" size="0.004"/>
+      {extra}
     </body>
   </body>
 </body>"""
 
 
-def _workpiece_xml(wp: Workpiece, pose: Pose, friction: float) -> tuple[str, str]:
+def _workpiece_xml(
+    wp: Workpiece, pose: Pose, friction: float, affinity: int
+) -> tuple[str, str]:
     """(assets, body) for the workpiece: one mesh asset + geom per convex collision piece."""
     assets, geoms = [], []
     for k, piece in enumerate(wp.collision_pieces):
@@ -150,7 +189,8 @@ def _workpiece_xml(wp: Workpiece, pose: Pose, friction: float) -> tuple[str, str
         )
         geoms.append(
             f'<geom name="workpiece/piece{k}" type="mesh" mesh="workpiece/piece{k}" '
-            f'rgba="0.75 0.75 0.7 1" contype="1" conaffinity="1" solref="0.004 1" '
+            f'rgba="0.75 0.75 0.7 1" contype="{WORKPIECE_BIT}" conaffinity="{affinity}" '
+            f'solref="0.004 1" '
             # MuJoCo takes the larger friction of the two geoms: set it on both sides
             f'friction="{friction:.9g} 0.005 0.0001"/>'
         )
@@ -168,11 +208,19 @@ def build_cell_xml(workpiece: Workpiece, opts: CellOptions = CellOptions()) -> s
     """The whole cell as MJCF text. Names are prefixed `tool_arm/`, `part_arm/`, `workpiece/`."""
     lay = opts.layout
     tool = opts.tool_spec
-    wp_assets, wp_body = _workpiece_xml(workpiece, opts.workpiece_in_holder, opts.friction)
+    # a part the part arm holds can crash into the table; one clamped on the table rests on it
+    wp_affinity = TABLE_BIT if opts.holder == "part_arm" else 0
+    wp_assets, wp_body = _workpiece_xml(
+        workpiece, opts.workpiece_in_holder, opts.friction, wp_affinity
+    )
+    margin = opts.clearance_margin_m
+    part_col = f'contype="{PART_ARM_BIT}" conaffinity="{TABLE_BIT | WORKPIECE_BIT}" ' + _margin(
+        margin
+    )
     holder_xml = (
         f'<geom name="part_arm/holder" type="cylinder" size="0.06 {lay.holder_length_m / 2:.9g}" '
-        f'pos="0 0 {lay.holder_length_m / 2:.9g}" rgba="0.25 0.25 0.3 1" contype="0" '
-        f'conaffinity="0" mass="2"/>'
+        f'pos="0 0 {lay.holder_length_m / 2:.9g}" rgba="0.25 0.25 0.3 1" {part_col} '
+        f'mass="2"/>'
         f'<body name="part_arm/holder" pos="0 0 {lay.holder_length_m:.9g}">'
         f'<site name="part_arm/holder" size="0.01"/>'
         + (wp_body if opts.holder == "part_arm" else "")
@@ -184,7 +232,7 @@ def build_cell_xml(workpiece: Workpiece, opts: CellOptions = CellOptions()) -> s
     table_xml = (
         f'<body name="table" {_pose_attrs(top)}>'
         f'<geom name="table/top" type="box" size="{tx / 2} {ty / 2} 0.02" pos="0 0 -0.02" '
-        f'rgba="0.55 0.45 0.35 1" contype="8" conaffinity="1"/>'
+        f'rgba="0.55 0.45 0.35 1" contype="{TABLE_BIT}" conaffinity="0"/>'
         f'<geom name="table/leg" type="box" size="{tx / 2 - 0.05} {ty / 2 - 0.05} {(tz - 0.04) / 2}" '
         f'pos="0 0 {-(tz + 0.04) / 2}" rgba="0.4 0.35 0.3 1" contype="0" conaffinity="0"/>'
         f'<geom name="table/fixture" type="cylinder" size="0.05 {lay.fixture_height_m / 2}" '
@@ -194,8 +242,26 @@ def build_cell_xml(workpiece: Workpiece, opts: CellOptions = CellOptions()) -> s
         + (wp_body if opts.holder == "table" else "")
         + "</body></body>"
     )
-    tool_arm = _arm_xml(lay.tool_arm, lay.tool_arm_base, _tool_xml(tool, opts), 2, 4)
-    part_arm = _arm_xml(lay.part_arm, lay.part_arm_base, holder_xml, 4, 2)
+    tool_arm = _arm_xml(
+        lay.tool_arm,
+        lay.tool_arm_base,
+        _tool_xml(tool, opts),
+        TOOL_ARM_BIT,
+        _TOOL_ARM_AFFINITY,
+        margin,
+    )
+    part_arm = _arm_xml(
+        lay.part_arm, lay.part_arm_base, holder_xml, PART_ARM_BIT, TABLE_BIT | WORKPIECE_BIT, margin
+    )
+    # the gripper holds the part: its wrist and holder touch it by design
+    excludes = (
+        "".join(
+            f'<exclude body1="{b}" body2="workpiece"/>'
+            for b in ("part_arm/link5", "part_arm/link6", "part_arm/flange_body", "part_arm/holder")
+        )
+        if opts.holder == "part_arm"
+        else ""
+    )
     actuators = []
     for arm in (lay.tool_arm, lay.part_arm):
         for i, j in enumerate(arm.joints):
@@ -219,6 +285,7 @@ def build_cell_xml(workpiece: Workpiece, opts: CellOptions = CellOptions()) -> s
     {tool_arm}
     {part_arm}
   </worldbody>
+  <contact>{excludes}</contact>
   <actuator>{"".join(actuators)}</actuator>
   <sensor>
     <force name="tool_arm/ft_force" site="tool_arm/ft_site"/>

@@ -100,6 +100,33 @@ class CuttingSpec(_Spec):
     )
 
 
+class SensorSpec(_Spec):
+    """The F/T sensor's imperfections (simulation only; defaults: an ATI Gamma SI-130-10 class
+    sensor, see server/cell/ft_sensor.py). `scale` multiplies bias, drift and noise together."""
+
+    scale: Annotated[float, Field(ge=0, le=10)] = 1.0
+    bandwidth_hz: Annotated[float, Field(ge=0, le=10000)] = Field(
+        default=200.0, description="first-order low-pass of the sensor electronics; 0 = none"
+    )
+
+
+class ModelErrorSpec(_Spec):
+    """Simulation only: how far the real cell differs from what the controller is told.
+
+    The plant's spring is `compliance_n_mm` × (1 + compliance_fraction); its servo lags
+    `servo_lag_ms` + extra_lag_ms and delays `servo_delay_samples` + extra_delay_samples, while
+    the controller assumes the nominal figures. Each joint's encoder zero is off by a random
+    angle of RMS `joint_offset_deg` (a mastering error). The tool carries an extra mass the
+    tool's catalogue data does not list (cable, clamp screws) at `tool_extra_mass_in_tool_mm`."""
+
+    compliance_fraction: Annotated[float, Field(ge=-0.5, le=0.5)] = 0.1
+    extra_lag_ms: Annotated[float, Field(ge=0, le=20)] = 2.0
+    extra_delay_samples: Annotated[int, Field(ge=0, le=3)] = 1
+    joint_offset_deg: Annotated[float, Field(ge=0, le=0.5)] = 0.01
+    tool_extra_mass_g: Annotated[float, Field(ge=0, le=2000)] = 120.0
+    tool_extra_mass_in_tool_mm: Vec3 = (20.0, 0.0, 30.0)
+
+
 class CellSpec(_Spec):
     """The physical set-up. `compliance_n_mm` here is the *real* spring of the tool mount."""
 
@@ -136,9 +163,24 @@ class CellSpec(_Spec):
     control_period_ms: Annotated[int, Field(ge=1, le=20)] = 4
     servo_delay_samples: Annotated[int, Field(ge=0, le=5)] = 1
     servo_lag_ms: Annotated[float, Field(ge=0, le=50)] = 4.0
-    sensor_noise_n: Annotated[float, Field(ge=0, le=100)] = 0.0
+    sensor_noise_n: Annotated[float, Field(ge=0, le=100)] = Field(
+        default=0.0, description="extra white noise [N] on top of the sensor model's own"
+    )
     seed: Seed = 0
     cutting: CuttingSpec = Field(default_factory=CuttingSpec)
+    ideal: bool = Field(
+        default=False,
+        description="the ideal cell: a perfect sensor, no model error, and a controller that "
+        "knows the plant's payload exactly (for comparison with the realistic default)",
+    )
+    sensor: SensorSpec = Field(default_factory=SensorSpec)
+    model_error: ModelErrorSpec = Field(default_factory=ModelErrorSpec)
+    payload_model: Literal["identified", "nominal"] = Field(
+        default="identified",
+        description="the controller's tool mass and centre of mass: the accepted identification "
+        "stored for this cell (identified before the run when none is stored), or the tool's "
+        "catalogue data",
+    )
 
 
 class StartSpec(_Spec):

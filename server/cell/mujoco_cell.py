@@ -22,8 +22,10 @@ import numpy as np
 from scenes.arms import ARM_NAMES, JOINT_NAMES
 from scenes.cell_mjcf import CellOptions, build_cell_xml, servo_gains
 from scenes.workpiece import Workpiece
+from server.cell.clearance import ClearanceMonitor
 from server.cell.cutting import BurrMap, CuttingParams, CuttingProcess
-from server.cell.robot_cell import CellReading, RobotCell
+from server.cell.ft_sensor import FTSensor, FTSensorOptions
+from server.cell.robot_cell import CellReading, Collision, RobotCell
 
 _EYE4 = np.eye(4)
 
@@ -33,8 +35,11 @@ class ServoOptions:
     control_period_s: float = 0.004
     delay_samples: int = 1  # like RSI/EGM: a command acts one period after it is sent
     lag_s: float = 0.004  # first-order lag of the velocity loop
-    sensor_noise_n: float = 0.0  # RMS per force component; torque noise = this × 0.02 m
+    sensor_noise_n: float = 0.0  # extra RMS per force component; torque noise = this × 0.02 m
     seed: int = 0
+    ft_sensor: FTSensorOptions = field(default_factory=FTSensorOptions.ideal)
+    # (12,) encoder zero errors [rad]: the reported angle is the true one plus this
+    joint_offset_rad: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -73,6 +78,7 @@ class Truth(NamedTuple):
     contact_force_world_n: np.ndarray  # (3,) that force, world axes
     compliance_deflection_m: np.ndarray  # (3,) slide joint positions in the sensor frame
     cutting_force_world_n: np.ndarray  # (3,) cutting force on the tool, world axes (period mean)
+    clearance_m: np.ndarray  # (K,) clearance per kind of pair (clearance.KIND_NAMES), ≤ margin
 
 
 class MujocoCell(RobotCell):
@@ -113,6 +119,13 @@ class MujocoCell(RobotCell):
                 f"timestep {m.opt.timestep}"
             )
         self._rng = np.random.default_rng(servo.seed)
+        self.ft = FTSensor(servo.ft_sensor)
+        self._q_offset = (
+            np.asarray(servo.joint_offset_rad, dtype=float)
+            if len(servo.joint_offset_rad)
+            else np.zeros(12)
+        )
+        self.clearance = ClearanceMonitor(m, margin_m=config.cell.clearance_margin_m)
         self._truth_force = np.zeros(3)
         self._truth_contact = False
         alpha = m.opt.timestep / (servo.lag_s + m.opt.timestep)
@@ -139,7 +152,8 @@ class MujocoCell(RobotCell):
     def reset(self, q_rad: np.ndarray, *, settle_s: float = 0.2) -> None:
         m, d = self.model, self.data
         mujoco.mj_resetDataKeyframe(m, d, 0)
-        q = np.clip(np.asarray(q_rad, dtype=float), self._lower, self._upper)
+        # q_rad is in encoder angles; the joints stand at q − offset
+        q = np.clip(np.asarray(q_rad, dtype=float) - self._q_offset, self._lower, self._upper)
         d.qpos[self._qadr] = q
         d.ctrl[self._act] = q
         self._q_ref = q.copy()
@@ -150,24 +164,48 @@ class MujocoCell(RobotCell):
         for _ in range(max(0, round(settle_s / m.opt.timestep))):
             mujoco.mj_step(m, d)
         d.time = 0.0
+        self.ft.reset()
+        self.ft.sample(self._ideal_wrench(), m.opt.timestep)
+        self.clearance.reset()
+        self.clearance.scan(d)
         if self.process is not None:
             self.process.reset()
             self._cut_world = np.zeros(3)
 
     def read(self) -> CellReading:
         d = self.data
-        f = d.sensordata[self._force_adr : self._force_adr + 3].copy()
-        t = d.sensordata[self._torque_adr : self._torque_adr + 3].copy()
+        w = self.ft.reading(self._ideal_wrench())
         noise = self.config.servo.sensor_noise_n
         if noise > 0:
-            f += self._rng.normal(0.0, noise, 3)
-            t += self._rng.normal(0.0, noise * 0.02, 3)
+            w[:3] += self._rng.normal(0.0, noise, 3)
+            w[3:] += self._rng.normal(0.0, noise * 0.02, 3)
         return CellReading(
             float(d.time),
-            d.qpos[self._qadr].copy(),
+            d.qpos[self._qadr] + self._q_offset,
             d.qvel[self._dadr].copy(),
-            np.concatenate([f, t]),
+            w,
         )
+
+    def _ideal_wrench(self) -> np.ndarray:
+        """MuJoCo's exact wrench across the sensor's measuring plane (sensor site frame)."""
+        sd = self.data.sensordata
+        return np.concatenate(
+            (
+                sd[self._force_adr : self._force_adr + 3],
+                sd[self._torque_adr : self._torque_adr + 3],
+            )
+        )
+
+    def collision(self) -> Collision | None:
+        return self.clearance.collision
+
+    def brake(self) -> None:
+        """A collision stop: the servo holds where the joints are now, every queued command and
+        the velocity loop's state dropped (what a robot's own collision reaction does)."""
+        self._q_ref = self.data.qpos[self._qadr].copy()
+        self._qd_servo = np.zeros(12)
+        self._qd_cmd = np.zeros(12)
+        self._cmd_fifo = deque(np.zeros(12) for _ in range(len(self._cmd_fifo)))
 
     def command(self, qd_rad_s: np.ndarray) -> None:
         qd = np.asarray(qd_rad_s, dtype=float)
@@ -201,6 +239,7 @@ class MujocoCell(RobotCell):
                 d.xfrc_applied[self._tool_body] = cut[0] * cut[2][k]
                 d.xfrc_applied[self._wp_body] = cut[1] * cut[2][k]
             mujoco.mj_step(m, d)
+            self.ft.sample(self._ideal_wrench(), m.opt.timestep)
             f, c = self._tip_contact_force()
             f_sum += f
             in_contact += c
@@ -209,6 +248,9 @@ class MujocoCell(RobotCell):
         self._truth_contact = 2 * in_contact >= self._substeps
         self._q_ref = q_rows[-1]
         self._qd_servo = qd_rows[-1]
+        self.ft.advance(self.control_period_s)
+        if self.clearance.scan(d):
+            self.brake()
 
     # --- simulation only ---------------------------------------------------------------------
     def _cutting_wrenches(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -253,6 +295,7 @@ class MujocoCell(RobotCell):
             force,
             d.qpos[self._compliance_qadr].copy(),
             self._cut_world.copy(),
+            self.clearance.now_m.copy(),
         )
 
     def geometry(self) -> list[GeomInfo]:

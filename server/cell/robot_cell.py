@@ -29,6 +29,16 @@ class CellReading(NamedTuple):
     wrench_sensor: np.ndarray
 
 
+class Collision(NamedTuple):
+    """An unplanned contact the cell detected (a real robot: its collision detection)."""
+
+    body_a: str
+    body_b: str
+    geom_a: str
+    geom_b: str
+    time_s: float
+
+
 class RobotCell(ABC):
     """Two arms, one F/T sensor, joint-velocity commands every `control_period_s`."""
 
@@ -50,3 +60,7 @@ class RobotCell(ABC):
     @abstractmethod
     def reset(self, q_rad: np.ndarray) -> None:
         """Bring the arms to q_rad at rest (a real cell: a point-to-point move)."""
+
+    def collision(self) -> Collision | None:
+        """The first unplanned contact, once the cell has detected one (it then holds still)."""
+        return None

@@ -109,12 +109,16 @@ class TaskController:
         control_period_s: float,
         *,
         delay_samples: int = 1,
+        payload: tuple[float, np.ndarray] | None = None,
     ) -> None:
+        """payload: (mass [kg], centre of mass in the sensor frame [m]) for gravity compensation,
+        e.g. from a load identification; the tool's catalogue data when None."""
         self.kin = kin
         self.tool = tool
         self.dt = control_period_s
         self.mode = redundancy.mode
-        self.estimator = ContactWrenchEstimator(tool.payload_mass_kg, tool.payload_com_in_sensor_m)
+        mass, com = payload or (tool.payload_mass_kg, tool.payload_com_in_sensor_m)
+        self.estimator = ContactWrenchEstimator(mass, com)
         self.redundancy = RedundancyResolver(kin, redundancy)
         self.monitor = ArmMonitor(kin, self.redundancy.objectives)
         self.safety = SafetyMonitor(

@@ -115,6 +115,19 @@ class Session:
         r.cell.command(qd_cmd)
         self._record(reading, qd_cmd, report, tick_us)
         r.cell.step()
+        hit = r.cell.collision()
+        if hit is not None and self._settle_left == 0:
+            # the cell's collision detection stopped the arms; the run ends like any stop
+            move = r.moves[self.state.move_index]
+            now = r.cell.read().time_s
+            reason = f"{hit.body_a} ({hit.geom_a}) touched {hit.body_b} ({hit.geom_b})"
+            self.state.moves.append(
+                MoveRecord(move.name, "collision", reason, self._move_start_s, now)
+            )
+            self.state.outcome = "collision"
+            self.state.reason = reason
+            self._settle_left = max(1, round(STOP_SETTLE_S / r.cell.control_period_s))
+            return
         if self._settle_left > 0:
             self._settle_left -= 1
             if self._settle_left == 0:
@@ -168,6 +181,7 @@ class Session:
             "tracking_angle_error_rad": report.tracking_angle_error_rad,
             "tick_us": tick_us,
             "cutting_force_true_world_n": truth.cutting_force_world_n,
+            "clearance_true_m": truth.clearance_m,
             "feed_force_n": report.feed_force_n,
             "speed_override": report.speed_override,
             "manipulability": [c.manipulability for c in cond],

@@ -6,6 +6,7 @@ an unreachable start pose is not an error but a run outcome (`unreachable`).
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,6 +16,7 @@ from scenes.arms import TOOLS, Pose
 from scenes.cell_mjcf import CellOptions
 from scenes.workpiece import Workpiece
 from server.cell.cutting import CuttingParams
+from server.cell.ft_sensor import FTSensorOptions
 from server.cell.mujoco_cell import CellConfig, MujocoCell, ServoOptions
 from server.control.ik import solve_frame_ik
 from server.control.kinematics import DualArmModel
@@ -65,29 +67,53 @@ class PreparedRun:
     reachable: bool
     unreachable_reason: str = ""
     notes: list[str] = field(default_factory=list)
+    payload: tuple[float, np.ndarray] | None = None  # the controller's (mass, COM in sensor)
+    payload_source: str = ""
 
 
 def servo_options(c: CellSpec) -> ServoOptions:
-    """The industrial servo and sensor of the cell, from its spec."""
+    """The industrial servo and sensor of the *plant*, from its spec: the nominal figures plus
+    the model error (`cell.model_error`) unless the cell is ideal."""
+    err = c.model_error
+    ideal = c.ideal
+    rng = np.random.default_rng([c.seed, 15])  # encoder zeros: one draw per cell seed
+    offsets = () if ideal else tuple(np.deg2rad(err.joint_offset_deg) * rng.normal(size=12))
+    sensor = (
+        FTSensorOptions.ideal()
+        if ideal
+        else FTSensorOptions(scale=c.sensor.scale, bandwidth_hz=c.sensor.bandwidth_hz, seed=c.seed)
+    )
     return ServoOptions(
         control_period_s=c.control_period_ms / 1000.0,
-        delay_samples=c.servo_delay_samples,
-        lag_s=c.servo_lag_ms / 1000.0,
+        delay_samples=c.servo_delay_samples + (0 if ideal else err.extra_delay_samples),
+        lag_s=(c.servo_lag_ms + (0.0 if ideal else err.extra_lag_ms)) / 1000.0,
         sensor_noise_n=c.sensor_noise_n,
         seed=c.seed,
+        ft_sensor=sensor,
+        joint_offset_rad=offsets,
     )
+
+
+def plant_compliance_n_m(c: CellSpec) -> float:
+    """The real spring: the spec's value, off by `model_error.compliance_fraction` (the
+    controller's model is each move's `gains.compliance_n_mm`)."""
+    frac = 0.0 if c.ideal else c.model_error.compliance_fraction
+    return c.compliance_n_mm * 1000.0 * (1.0 + frac)
 
 
 def cell_config(preset: Preset, workpiece: Workpiece) -> CellConfig:
     c = preset.cell
+    err = c.model_error
     opts = CellOptions(
         tool=c.tool,
         # the plant stands where it really is; the controller's model is built in `prepare`
         layout=true_layout(c),
         holder=c.holder,
         workpiece_in_holder=pose_from_spec(c.workpiece_pose),
-        compliance_n_m=c.compliance_n_mm * 1000.0,
+        compliance_n_m=plant_compliance_n_m(c),
         friction=c.friction,
+        tool_extra_mass_kg=0.0 if c.ideal else err.tool_extra_mass_g / 1000.0,
+        tool_extra_mass_in_tool_m=tuple(np.array(err.tool_extra_mass_in_tool_mm) / 1000.0),
     )
     servo = servo_options(c)
     cut = c.cutting
@@ -102,7 +128,9 @@ def cell_config(preset: Preset, workpiece: Workpiece) -> CellConfig:
     return CellConfig(workpiece, opts, servo, cutting)
 
 
-def start_configuration(preset: Preset, kin: DualArmModel) -> tuple[np.ndarray, bool, str]:
+def start_configuration(
+    preset: Preset, kin: DualArmModel, payload_mass_kg: float | None = None
+) -> tuple[np.ndarray, bool, str]:
     """IK for the tool point at `start.tool_in_workpiece`, the part arm at its start joints."""
     q = kin.home()
     if preset.start.part_arm_deg is not None:
@@ -111,9 +139,9 @@ def start_configuration(preset: Preset, kin: DualArmModel) -> tuple[np.ndarray, 
     T_w_target = kin.forward(q, "workpiece") @ T_wp_tool
     # The start pose is where the *loaded* tool point should be: the compliance sags under the
     # tool's weight by m·g/K_c (the controller's model of it), so aim the rigid model that high.
-    tool = TOOLS[preset.cell.tool]
+    mass = TOOLS[preset.cell.tool].payload_mass_kg if payload_mass_kg is None else payload_mass_kg
     k_c = preset.moves[0].gains.compliance_n_mm * 1000.0
-    T_w_target[:3, 3] -= tool.payload_mass_kg * GRAVITY_WORLD / k_c
+    T_w_target[:3, 3] -= mass * GRAVITY_WORLD / k_c
     best = None
     # seeds: home, and home turned towards the target about A1 (either elbow posture)
     yaw = float(np.arctan2(T_w_target[1, 3], T_w_target[0, 3]))
@@ -152,27 +180,67 @@ def check_start_clear(preset: Preset, workpiece: Workpiece) -> None:
         )
 
 
-def prepare(preset: Preset, *, base_dir: Path | None = None) -> PreparedRun:
-    workpiece = resolve_workpiece(preset, base_dir)
-    check_start_clear(preset, workpiece)
-    config = cell_config(preset, workpiece)
-    cell = MujocoCell(config)
-    layout, layout_note = controller_layout(preset.cell)
-    kin = DualArmModel(
+def controller_model(preset: Preset, config: CellConfig) -> DualArmModel:
+    """The controller's kinematics: the nominal (or calibrated) layout, never the plant's."""
+    layout, _ = controller_layout(preset.cell)
+    return DualArmModel(
         layout=layout,
         tool=TOOLS[preset.cell.tool],
         holder=preset.cell.holder,
         workpiece_in_holder=config.cell.workpiece_in_holder,
     )
+
+
+_IDENTIFIED: dict[str, tuple[float, np.ndarray]] = {}  # per process: one identification per cell
+
+
+def controller_payload(preset: Preset, cell: MujocoCell) -> tuple[tuple[float, np.ndarray], str]:
+    """The payload the controller compensates, and where it comes from.
+
+    ideal cell: the plant's own (the controller knows it exactly); `payload_model = nominal`: the
+    tool's catalogue data; `identified`: the accepted identification stored for this cell, or,
+    when none is stored, one identification run on this cell's settings before the run."""
+    from server.session import identification as ident
+
+    c = preset.cell
+    if c.ideal:
+        return ident.plant_payload(cell), "plant (ideal cell)"
+    if c.payload_model == "nominal":
+        return ident.catalogue_payload(preset), "tool catalogue (no identification)"
+    key = ident.store_key(preset)
+    stored = ident.load_identification(key)
+    if stored is not None:
+        com = np.array(stored["com_in_sensor_mm"], dtype=float) / 1000.0
+        return (float(stored["mass_kg"]), com), f"identification accepted {stored['accepted_at']}"
+    cache = key + json.dumps(c.model_dump(mode="json"), sort_keys=True)
+    if cache not in _IDENTIFIED:
+        res = ident.identify(preset)
+        _IDENTIFIED[cache] = (res.estimate.mass_kg, res.estimate.com_in_sensor_m)
+    return _IDENTIFIED[cache], "identified before the run (none stored for this cell)"
+
+
+def prepare(preset: Preset, *, base_dir: Path | None = None) -> PreparedRun:
+    workpiece = resolve_workpiece(preset, base_dir)
+    check_start_clear(preset, workpiece)
+    config = cell_config(preset, workpiece)
+    cell = MujocoCell(config)
+    _, layout_note = controller_layout(preset.cell)
+    kin = controller_model(preset, config)
+    payload, source = controller_payload(preset, cell)
+    c = preset.cell
     controller = TaskController(
         kin,
-        TOOLS[preset.cell.tool],
+        TOOLS[c.tool],
         preset.redundancy,
         config.servo.control_period_s,
-        delay_samples=config.servo.delay_samples,
+        # the controller's belief: the nominal servo delay, not the plant's
+        delay_samples=c.servo_delay_samples,
+        payload=payload,
     )
     moves = [CompiledMove.from_spec(m) for m in preset.moves]
-    q_start, ok, why = start_configuration(preset, kin)
+    q_start, ok, why = start_configuration(preset, kin, payload[0])
     run = PreparedRun(preset, workpiece, cell, kin, controller, moves, q_start, ok, why)
     run.notes.append(layout_note)
+    run.payload, run.payload_source = payload, source
+    run.notes.append(f"payload {payload[0]:.3f} kg: {source}")
     return run

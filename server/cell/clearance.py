@@ -1,0 +1,103 @@
+"""Clearances and unplanned contacts between the arms, the tool, the part and the table.
+
+The arm geoms carry a contact margin (`scenes/cell_mjcf.py`), so MuJoCo's own collision detection
+lists every pair of them closer than the margin as a contact with its signed distance `dist`
+(inactive while dist > 0). One vectorised pass over that list per control period gives the
+minimum clearance per kind of pair; any dist < 0 outside the one planned contact (tool tip ↔
+workpiece) is a collision, named by its two bodies.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from scenes.cell_mjcf import PART_ARM_BIT, TABLE_BIT, TIP_BIT, TOOL_ARM_BIT, WORKPIECE_BIT
+from server.cell.robot_cell import Collision
+
+# geom classes
+_NONE, _TIP, _TOOL_LINK, _TOOL, _PART_ARM, _TABLE, _WORKPIECE = range(7)
+# the clearances reported, by the classes they pair (either order)
+CLEARANCE_KINDS: dict[str, tuple[tuple[int, int], ...]] = {
+    "tool_arm_to_part_arm": ((_TOOL_LINK, _PART_ARM), (_TOOL, _PART_ARM), (_TIP, _PART_ARM)),
+    "tool_arm_to_workpiece": ((_TOOL_LINK, _WORKPIECE),),
+    "tool_arm_to_table": ((_TOOL_LINK, _TABLE), (_TOOL, _TABLE), (_TIP, _TABLE)),
+    # sensor housing, compliance carrier and stem: close to the part by design, reported apart
+    "tool_to_workpiece": ((_TOOL, _WORKPIECE),),
+    "part_arm_to_table": ((_PART_ARM, _TABLE),),
+    "part_arm_to_workpiece": ((_PART_ARM, _WORKPIECE),),
+}
+KIND_NAMES = tuple(CLEARANCE_KINDS)
+
+
+def _geom_classes(m: mujoco.MjModel) -> np.ndarray:
+    cls = np.full(m.ngeom, _NONE, dtype=np.int64)
+    for g in range(m.ngeom):
+        ct = int(m.geom_contype[g])
+        body = m.body(m.geom_bodyid[g]).name
+        if ct == TIP_BIT:
+            cls[g] = _TIP
+        elif ct == TOOL_ARM_BIT:
+            cls[g] = _TOOL_LINK if body.startswith("tool_arm/link") else _TOOL
+        elif ct == PART_ARM_BIT:
+            cls[g] = _PART_ARM
+        elif ct == TABLE_BIT:
+            cls[g] = _TABLE
+        elif ct == WORKPIECE_BIT:
+            cls[g] = _WORKPIECE
+    return cls
+
+
+class ClearanceMonitor:
+    """Minimum clearance per pair kind since `reset`, and the first collision."""
+
+    def __init__(self, m: mujoco.MjModel, *, margin_m: float) -> None:
+        self.model = m
+        self.margin_m = margin_m
+        self._cls = _geom_classes(m)
+        self._kind = np.full((7, 7), -1, dtype=np.int64)  # (class, class) → kind index
+        for k, pairs in enumerate(CLEARANCE_KINDS.values()):
+            for a, b in pairs:
+                self._kind[a, b] = self._kind[b, a] = k
+        self.reset()
+
+    def reset(self) -> None:
+        self.min_m = np.full(len(KIND_NAMES), self.margin_m)  # (K,) capped at the margin
+        self.now_m = self.min_m.copy()
+        self.collision: Collision | None = None
+
+    def scan(self, d: mujoco.MjData) -> bool:
+        """Update from the contact list; True when this scan found the first collision."""
+        self.now_m = np.full(len(KIND_NAMES), self.margin_m)
+        if d.ncon == 0:
+            return False
+        geoms = d.contact.geom  # (ncon, 2)
+        dist = d.contact.dist  # (ncon,)
+        kind = self._kind[self._cls[geoms[:, 0]], self._cls[geoms[:, 1]]]
+        sel = kind >= 0
+        if not sel.any():
+            return False
+        np.minimum.at(self.now_m, kind[sel], np.minimum(dist[sel], self.margin_m))
+        np.minimum(self.min_m, self.now_m, out=self.min_m)
+        if self.collision is not None:
+            return False
+        hit = np.flatnonzero(sel & (dist < 0.0))
+        if hit.size == 0:
+            return False
+        i = int(hit[np.argmin(dist[hit])])
+        m = self.model
+        ga, gb = int(geoms[i, 0]), int(geoms[i, 1])
+        self.collision = Collision(
+            m.body(m.geom_bodyid[ga]).name,
+            m.body(m.geom_bodyid[gb]).name,
+            m.geom(ga).name,
+            m.geom(gb).name,
+            float(d.time),
+        )
+        return True
+
+    def minimum_mm(self) -> dict[str, float]:
+        return {k: float(v) * 1e3 for k, v in zip(KIND_NAMES, self.min_m, strict=True)}
+
+    def now_mm(self) -> dict[str, float]:
+        return {k: float(v) * 1e3 for k, v in zip(KIND_NAMES, self.now_m, strict=True)}

@@ -1,0 +1,95 @@
+"""A 6-axis force/torque sensor like a real one, wrapped around MuJoCo's ideal force/torque sensor.
+
+MuJoCo's `force`/`torque` sensors give the exact wrench across the measuring plane, the payload's
+weight included (so the weight seen in the sensor frame already turns with the wrist). A real
+strain-gauge sensor adds, per component:
+
+- a **bias**: a zero offset that is different every time the sensor is powered / remounted (drawn
+  per run from the seed), which is why a controller tares in free air;
+- a slow **drift** of that offset (warm-up, temperature), here a random walk;
+- white **noise** at the resolution of the electronics;
+- a finite **bandwidth**: the sensor's digital low-pass (first order, at the physics rate).
+
+Defaults are the class of an ATI Gamma SI-130-10 with a Net F/T box, the common six-axis sensor on
+arms of this size. From its published specification: range Fx, Fy ±130 N, Fz ±400 N, Tx, Ty, Tz
+±10 N·m; resolution 1/40 N (Fx, Fy), 1/20 N (Fz), 1/800 N·m (torques). The noise RMS is taken
+equal to one resolution count. Bias and drift are not data-sheet figures: the unloaded offset is
+drawn within ±2 % of range (what a mounted, un-tared Gamma typically shows), the drift is a random
+walk of 0.01 N/√s (0.5 mN·m/√s), about 0.1 N over a 100 s run. The Net F/T low-pass is
+configurable; 200 Hz is used (a first-order lag of 0.8 ms).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# ATI Gamma SI-130-10: ranges [N, N, N, N·m, N·m, N·m] and Net F/T resolution (one count)
+GAMMA_RANGE = (130.0, 130.0, 400.0, 10.0, 10.0, 10.0)
+GAMMA_RESOLUTION = (1 / 40, 1 / 40, 1 / 20, 1 / 800, 1 / 800, 1 / 800)
+
+
+@dataclass(frozen=True)
+class FTSensorOptions:
+    """The sensor's imperfections. `scale` multiplies every one of them (0 = the ideal sensor)."""
+
+    noise_rms: tuple[float, ...] = GAMMA_RESOLUTION  # (6,) white noise per component
+    bias_fraction_of_range: float = 0.02  # per-run offset, uniform in ± this × range
+    drift_force_n_sqrt_s: float = 0.01  # random walk of the force offset
+    drift_torque_nm_sqrt_s: float = 0.0005  # random walk of the torque offset
+    bandwidth_hz: float = 200.0  # first-order low-pass; 0 = none
+    scale: float = 1.0
+    seed: int = 0
+
+    @staticmethod
+    def ideal() -> FTSensorOptions:
+        return FTSensorOptions(scale=0.0)
+
+
+class FTSensor:
+    """Turns the exact wrench at the measuring plane into what the sensor electronics report.
+
+    `sample(w_true, dt)` is called once per physics step (the filter runs at that rate);
+    `reading()` returns the filtered value plus offset and noise, once per control period.
+    """
+
+    def __init__(self, options: FTSensorOptions) -> None:
+        self.options = options
+        self._range = np.array(GAMMA_RANGE)
+        self.reset()
+
+    def reset(self) -> None:
+        o = self.options
+        self._rng = np.random.default_rng(o.seed)
+        s = o.scale
+        self.bias = s * o.bias_fraction_of_range * self._range * self._rng.uniform(-1, 1, 6)
+        self._drift_per_sqrt_s = s * np.array(
+            [o.drift_force_n_sqrt_s] * 3 + [o.drift_torque_nm_sqrt_s] * 3
+        )
+        self._noise = s * np.asarray(o.noise_rms, dtype=float)
+        self._filtered: np.ndarray | None = None
+        self._ideal = s == 0.0
+
+    def sample(self, w_true: np.ndarray, dt_s: float) -> None:
+        """One physics step of the low-pass on the true wrench."""
+        bw = self.options.bandwidth_hz
+        if self._filtered is None or self._ideal or bw <= 0:
+            self._filtered = w_true.copy()
+            return
+        a = dt_s / (dt_s + 1.0 / (2 * np.pi * bw))
+        self._filtered += a * (w_true - self._filtered)
+
+    def advance(self, dt_s: float) -> None:
+        """Let the offset drift over dt (once per control period)."""
+        if not self._ideal:
+            self.bias = self.bias + self._drift_per_sqrt_s * np.sqrt(dt_s) * self._rng.normal(
+                size=6
+            )
+
+    def reading(self, w_true_now: np.ndarray) -> np.ndarray:
+        """(6,) what the sensor reports: filtered wrench + offset + noise."""
+        w = w_true_now if self._filtered is None else self._filtered
+        if self._ideal:
+            return w.copy()
+        return w + self.bias + self._noise * self._rng.normal(size=6)

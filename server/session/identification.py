@@ -1,0 +1,204 @@
+"""`duet identify`: the tool arm takes static poses in free air, the payload is fitted from them.
+
+The routine drives the tool arm's wrist (A4–A6) through `POSES_DEG` with joint-velocity commands,
+lets each pose settle, averages the raw F/T reading and fits mass, centre of mass and sensor
+offset by least squares (`server/control/payload.py`). The rotation of the sensor comes from the
+controller's own kinematics on the measured joint angles, as on a real cell. An accepted result is
+stored per cell and tool (`payload_identification.json` next to the base calibration) and from
+then on every run of that cell uses it for gravity compensation and tare.
+
+`truth()` reads the plant's payload from the MuJoCo model, for tests and the report only.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from scenes.arms import TOOLS
+from server.cell.mujoco_cell import MujocoCell
+from server.control.kinematics import DualArmModel
+from server.control.payload import PayloadEstimate, identify_payload
+from server.session.calibration_store import cell_key, config_dir
+from task_library.schema import Preset
+
+# tool-arm wrist offsets from home (A4, A5, A6) [deg]: gravity turned about all three sensor axes
+POSES_DEG = (
+    (0.0, 0.0, 0.0),
+    (0.0, -45.0, 0.0),
+    (0.0, -45.0, 90.0),
+    (60.0, -30.0, -90.0),
+    (-60.0, 30.0, 45.0),
+    (90.0, -60.0, 0.0),
+)
+_MOVE_GAIN_PER_S = 12.0  # joint-space P gain of the moves between poses (servo ~150 rad/s)
+_MOVE_VMAX_RAD_S = 2.0
+_SETTLE_S = 0.25  # the compliance rings at ~15 Hz with ζ = 0.7: settled well within this
+_AVERAGE_S = 0.2
+FILE_NAME = "payload_identification.json"
+STORE_VERSION = 1
+
+
+class IdentificationError(RuntimeError):
+    """The routine could not finish (collision, unreachable pose, ill-conditioned fit)."""
+
+
+@dataclass(frozen=True)
+class IdentificationResult:
+    estimate: PayloadEstimate
+    poses_deg: tuple[tuple[float, float, float], ...]
+    truth_mass_kg: float
+    truth_com_in_sensor_m: np.ndarray
+
+    def to_json(self) -> dict[str, Any]:
+        e = self.estimate
+        return {
+            "mass_kg": e.mass_kg,
+            "mass_sigma_kg": e.mass_sigma_kg,
+            "com_in_sensor_mm": (e.com_in_sensor_m * 1e3).tolist(),
+            "com_sigma_mm": (e.com_sigma_m * 1e3).tolist(),
+            "sensor_offset": e.bias_wrench.tolist(),
+            "sensor_offset_sigma": e.bias_sigma.tolist(),
+            "residual_rms_n": e.residual_rms_n,
+            "residual_rms_nm": e.residual_rms_nm,
+            "residuals_per_pose": e.residuals.tolist(),
+            "condition": e.condition,
+            "poses_deg": [list(p) for p in self.poses_deg],
+            "truth": {
+                "mass_kg": self.truth_mass_kg,
+                "com_in_sensor_mm": (self.truth_com_in_sensor_m * 1e3).tolist(),
+                "mass_error_fraction": (e.mass_kg - self.truth_mass_kg) / self.truth_mass_kg,
+                "com_error_mm": float(
+                    np.linalg.norm(e.com_in_sensor_m - self.truth_com_in_sensor_m) * 1e3
+                ),
+            },
+        }
+
+
+def plant_payload(cell: MujocoCell) -> tuple[float, np.ndarray]:
+    """Simulation truth: mass beyond the measuring plane and its centre of mass in the sensor
+    frame at zero compliance deflection."""
+    m = cell.model
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    d.qpos[cell._compliance_qadr] = 0.0
+    mujoco.mj_forward(m, d)
+    b = m.body("tool_arm/compliance").id
+    site = m.site("tool_arm/ft_site").id
+    R = d.site_xmat[site].reshape(3, 3)
+    com = R.T @ (d.subtree_com[b] - d.site_xpos[site])
+    return float(m.body_subtreemass[b]), com
+
+
+def identify(preset: Preset, *, poses_deg=POSES_DEG) -> IdentificationResult:
+    """Run the routine on a cell built from the preset's `cell` settings (its own MuJoCo cell)."""
+    from server.session.setup import cell_config, controller_model
+
+    from server.session.setup import resolve_workpiece
+
+    workpiece = resolve_workpiece(preset)
+    cell = MujocoCell(cell_config(preset, workpiece))
+    kin: DualArmModel = controller_model(preset, cell.config)
+    q_home = kin.home()
+    cell.reset(q_home)
+    dt = cell.control_period_s
+    rotations, wrenches = [], []
+    for pose in poses_deg:
+        target = q_home.copy()
+        target[3:6] += np.deg2rad(pose)
+        _move_to(cell, target, dt)
+        hit = cell.collision()
+        if hit is not None:
+            raise IdentificationError(
+                f"pose {pose}: {hit.body_a} touched {hit.body_b}; choose poses in free air"
+            )
+        samples = []
+        qs = []
+        for _ in range(round(_AVERAGE_S / dt)):
+            cell.command(np.zeros(12))
+            cell.step()
+            r = cell.read()
+            samples.append(r.wrench_sensor)
+            qs.append(r.q_rad)
+        kin.update(np.mean(qs, axis=0))
+        rotations.append(kin.rotation("tool_arm/ft_site").copy())  # a view into pinocchio data
+        wrenches.append(np.mean(samples, axis=0))
+    est = identify_payload(rotations, wrenches)
+    m_true, c_true = plant_payload(cell)
+    return IdentificationResult(est, tuple(poses_deg), m_true, c_true)
+
+
+def _move_to(cell: MujocoCell, target: np.ndarray, dt: float) -> None:
+    for _ in range(round(6.0 / dt)):
+        q = cell.read().q_rad
+        err = target - q
+        if np.max(np.abs(err)) < 2e-3:
+            break
+        qd = np.clip(_MOVE_GAIN_PER_S * err, -_MOVE_VMAX_RAD_S, _MOVE_VMAX_RAD_S)
+        cell.command(qd)
+        cell.step()
+        if cell.collision() is not None:
+            return
+    for _ in range(round(_SETTLE_S / dt)):
+        cell.command(np.zeros(12))
+        cell.step()
+
+
+# --- the store ---------------------------------------------------------------------------------
+def store_key(preset: Preset) -> str:
+    return f"{cell_key(preset.cell)}/{preset.cell.tool}"
+
+
+def store_path() -> Path:
+    return config_dir() / FILE_NAME
+
+
+def load_identification(key: str, path: Path | None = None) -> dict[str, Any] | None:
+    path = path or store_path()
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        entry = data["cells"].get(key)
+        if entry is None:
+            return None
+        float(entry["mass_kg"])
+        if len(entry["com_in_sensor_mm"]) != 3:
+            raise ValueError("com_in_sensor_mm must hold 3 numbers")
+        return entry
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise IdentificationError(f"{path}: not a readable identification file ({e})") from None
+
+
+def save_identification(key: str, result: IdentificationResult, path: Path | None = None) -> None:
+    """Store (replace) the identification of `key` atomically; other entries are kept."""
+    path = path or store_path()
+    data: dict[str, Any] = {"schema_version": STORE_VERSION, "cells": {}}
+    if path.is_file():
+        data = json.loads(path.read_text(encoding="utf-8"))
+    entry = result.to_json()
+    entry["accepted_at"] = datetime.now(UTC).isoformat(timespec="seconds")
+    data["cells"][key] = entry
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(json.dumps(data, indent=2))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def catalogue_payload(preset: Preset) -> tuple[float, np.ndarray]:
+    """The tool's catalogue data (what the controller knows without identification)."""
+    tool = TOOLS[preset.cell.tool]
+    return tool.payload_mass_kg, tool.payload_com_in_sensor_m
