@@ -11,9 +11,12 @@ shank), 4 = the part arm (links, holder), 8 = the table top, 16 = the workpiece.
 the workpiece (the planned contact), the table and the part arm; the tool arm touches the part
 arm, the table and the workpiece; the part arm the table and a workpiece on the table. No arm
 collides with itself (neighbouring capsules overlap by design), and the part arm's wrist never
-with the part it holds (`<exclude>`). Arm geoms carry margin = gap = `clearance_margin_m`: MuJoCo
-then lists every pair closer than that as an *inactive* contact (no force until they touch), which
-is how the cell measures clearances without a distance query per pair.
+with the part it holds (`<exclude>`). Arm geoms carry gap = `clearance_margin_m` and margin 0.
+Measured on MuJoCo 4.0.1: a pair's margin and gap are the *sums* of the two geoms' values, a
+contact is listed when dist < margin + gap and active only when dist < margin. So every pair with
+an arm geom closer than the gap is listed as an *inactive* contact (no force until they touch),
+which is how the cell measures clearances without a distance query per pair; the tip ↔
+workpiece contact keeps margin = gap = 0 (a margin here would push before the surfaces touch).
 """
 
 from __future__ import annotations
@@ -88,7 +91,7 @@ _AXIS = {"x": "1 0 0", "y": "0 1 0", "z": "0 0 1"}
 
 
 def _margin(m: float) -> str:
-    return f'margin="{m:.9g}" gap="{m:.9g}"'
+    return f'margin="0" gap="{m:.9g}"'
 
 
 def _arm_xml(
