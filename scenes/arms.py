@@ -260,6 +260,8 @@ class ToolSpec:
 
     carrier_mass_kg: float = 0.15
     shank_mass_fraction: float = 0.8  # the rest of tool_mass_kg sits in the tip
+    # the stem between compliance and tip, as it collides: thinner than the ball / cutter head
+    stem_radius_m: float = 0.002
 
     @property
     def payload_mass_kg(self) -> float:
@@ -295,7 +297,8 @@ class ToolSpec:
 
 TOOLS = {
     "stylus": ToolSpec("stylus", 0.035, 0.04, 0.16, 0.005, 0.45, "stylus"),
-    "burr": ToolSpec("burr", 0.035, 0.04, 0.20, 0.006, 1.2, "burr"),
+    # a Ø10 mm ball on a Ø4 mm stem; a Ø12 mm burr on the usual Ø6 mm shank
+    "burr": ToolSpec("burr", 0.035, 0.04, 0.20, 0.006, 1.2, "burr", stem_radius_m=0.003),
 }
 
 

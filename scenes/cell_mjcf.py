@@ -42,7 +42,6 @@ Holder = Literal["table", "part_arm"]
 TIP_BIT, TOOL_ARM_BIT, PART_ARM_BIT, TABLE_BIT, WORKPIECE_BIT = 1, 2, 4, 8, 16
 _TIP_AFFINITY = PART_ARM_BIT | TABLE_BIT | WORKPIECE_BIT
 _TOOL_ARM_AFFINITY = PART_ARM_BIT | TABLE_BIT | WORKPIECE_BIT
-SHANK_RADIUS_M = 0.003  # a 6 mm stem: thinner than the ball or cutter, as on real styli / burrs
 
 # Servo tuning. Reflected motor inertia dominates an industrial joint (gear ratios ~100+), which
 # makes the joint inertia nearly configuration independent and lets one kp/kv pair hold everywhere:
@@ -147,7 +146,8 @@ def _tool_xml(tool: ToolSpec, opts: CellOptions) -> str:
         opts.clearance_margin_m
     )
     # the stem's collision capsule ends where the ball / cutter begins (its cap inside the tip)
-    stem_end = tl - r - SHANK_RADIUS_M + 1e-4
+    rs = tool.stem_radius_m
+    stem_end = tl - r - rs + 1e-4
     extra = ""
     if opts.tool_extra_mass_kg > 0:
         extra = (
@@ -168,7 +168,7 @@ def _tool_xml(tool: ToolSpec, opts: CellOptions) -> str:
     <body name="tool_arm/tool" pos="0 0 {co:.9g}">
       <geom name="tool_arm/tool_shank" type="capsule" size="0.008" fromto="0 0 0 0 0 {tl - r:.9g}"
             rgba="0.6 0.6 0.65 1" contype="0" conaffinity="0" mass="{tool.tool_mass_kg * tool.shank_mass_fraction:.9g}"/>
-      <geom name="tool_arm/tool_stem" type="capsule" size="{SHANK_RADIUS_M}"
+      <geom name="tool_arm/tool_stem" type="capsule" size="{rs:.9g}"
             fromto="0 0 0 0 0 {stem_end:.9g}" rgba="0 0 0 0" {arm_col} mass="0"/>
       <geom name="tool_arm/tool_tip" type="sphere" size="{r:.9g}" pos="0 0 {tl:.9g}"
             rgba="{tip_rgba}" contype="{TIP_BIT}" conaffinity="{_TIP_AFFINITY}" friction="{opts.friction:.9g} 0.005 0.0001"
