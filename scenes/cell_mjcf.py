@@ -180,9 +180,7 @@ def _tool_xml(tool: ToolSpec, opts: CellOptions) -> str:
 </body>"""
 
 
-def _workpiece_xml(
-    wp: Workpiece, pose: Pose, friction: float, affinity: int
-) -> tuple[str, str]:
+def _workpiece_xml(wp: Workpiece, pose: Pose, friction: float, affinity: int) -> tuple[str, str]:
     """(assets, body) for the workpiece: one mesh asset + geom per convex collision piece."""
     assets, geoms = [], []
     for k, piece in enumerate(wp.collision_pieces):

@@ -190,6 +190,48 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return EXIT_OK if ok else EXIT_NOT_COMPLETED
 
 
+def cmd_identify(args: argparse.Namespace) -> int:
+    import json
+
+    from server.control.payload import PayloadIdentificationError
+    from server.session import identification as ident
+
+    try:
+        preset, _ = _load_with_overrides(args.preset, args.set or [])
+        res = ident.identify(preset)
+    except (PresetError, PayloadIdentificationError, ident.IdentificationError) as e:
+        return _fail(str(e))
+    e = res.estimate
+    doc = res.to_json()
+    c, cs = e.com_in_sensor_m * 1e3, e.com_sigma_m * 1e3
+    print(
+        f"payload of {preset.cell.tool!r} on cell {ident.store_key(preset)!r}, {len(res.poses_deg)} static poses"
+    )
+    print(f"  mass            {e.mass_kg:.4f} ± {e.mass_sigma_kg:.4f} kg (1σ)")
+    print(
+        "  centre of mass  "
+        + ", ".join(f"{v:.2f} ± {s:.2f}" for v, s in zip(c, cs, strict=True))
+        + " mm (sensor frame)"
+    )
+    print("  sensor offset   " + ", ".join(f"{v:.3f}" for v in e.bias_wrench) + " [N, N·m]")
+    print(
+        f"  residual RMS    {e.residual_rms_n:.4f} N, {e.residual_rms_nm:.5f} N·m; condition {e.condition:.1f}"
+    )
+    t = doc["truth"]
+    print(
+        f"  vs simulated truth: mass {t['mass_error_fraction']:+.2%}, centre of mass "
+        f"{t['com_error_mm']:.2f} mm"
+    )
+    out = Path(args.out) if args.out else Path("runs") / "identification"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "identification.json").write_text(json.dumps(doc, indent=2), encoding="utf-8")
+    print(f"wrote {out / 'identification.json'}")
+    if args.accept:
+        ident.save_identification(ident.store_key(preset), res)
+        print(f"accepted: runs of this cell now use it ({ident.store_path()})")
+    return EXIT_OK
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     from server.serve import serve
 
@@ -236,6 +278,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a setting")
     s.add_argument("--accept", action="store_true", help="save it: later runs of this cell use it")
     s.set_defaults(func=cmd_calibrate)
+
+    s = sub.add_parser(
+        "identify", help="fit the tool's mass, centre of mass and the F/T offsets from static poses"
+    )
+    s.add_argument("preset", nargs="?", default="ring_3d_dual", help="preset whose cell to use")
+    s.add_argument("--out", help="output folder for identification.json")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a preset field")
+    s.add_argument("--accept", action="store_true", help="save it: later runs of this cell use it")
+    s.set_defaults(func=cmd_identify)
 
     s = sub.add_parser("serve", help="live workbench (viser) and HTTP API")
     s.add_argument("--host", default="127.0.0.1")

@@ -77,7 +77,7 @@ class FTSensor:
         if self._filtered is None or self._ideal or bw <= 0:
             self._filtered = w_true.copy()
             return
-        a = dt_s / (dt_s + 1.0 / (2 * np.pi * bw))
+        a = 1.0 - np.exp(-dt_s * 2 * np.pi * bw)  # exact discrete first-order lag
         self._filtered += a * (w_true - self._filtered)
 
     def advance(self, dt_s: float) -> None:

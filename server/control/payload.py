@@ -54,7 +54,9 @@ def regressor(R_world_sensor: np.ndarray) -> np.ndarray:
     return A
 
 
-def identify_payload(R_world_sensor: list[np.ndarray], wrenches: list[np.ndarray]) -> PayloadEstimate:
+def identify_payload(
+    R_world_sensor: list[np.ndarray], wrenches: list[np.ndarray]
+) -> PayloadEstimate:
     """Least-squares payload and offset from static poses (rotation (3, 3) + wrench (6,) each)."""
     n = len(R_world_sensor)
     if n != len(wrenches):

@@ -206,6 +206,19 @@ class TaskController:
         self.kin.update(q)
         self.estimator.tare(wrench_raw, self.kin.rotation("tool_arm/ft_site"))
 
+    def retare_if_free(
+        self, wrench_raw: np.ndarray, q: np.ndarray, *, free_below_n: float, ramp_s: float
+    ) -> bool:
+        """Tare again when the estimated contact force is below `free_below_n` (the tool is in
+        free air: the offset has drifted since the last tare), ramped over `ramp_s`."""
+        self.kin.update(q)
+        R = self.kin.rotation("tool_arm/ft_site")
+        w = wrench_raw - self.estimator.bias - self.estimator.gravity_reading(R)
+        if float(np.linalg.norm(w[:3])) >= free_below_n:
+            return False
+        self.estimator.retare(wrench_raw, R, round(ramp_s / self.dt))
+        return True
+
     # --- the tick ------------------------------------------------------------------------
     def tick(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> TickReport:
         move, frame, dt = self.move, self.frame, self.dt

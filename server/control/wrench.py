@@ -8,6 +8,10 @@ tool description (on a real cell: from a load identification).
     w_contact = w_raw − bias − w_gravity(R_world_sensor)
 
 is then the wrench the tool exerts on the environment, at the sensor origin, sensor axes.
+
+A tare during a run (`retare`, at a contact-free moment: the offset drifts) does not replace the
+bias at once: a step in the estimate would be a step in every force-controlled direction's
+command. It moves the bias to the new value over `ramp_ticks` calls of `contact_wrench`.
 """
 
 from __future__ import annotations
@@ -25,6 +29,8 @@ class ContactWrenchEstimator:
         self.com_m = np.asarray(payload_com_in_sensor_m, dtype=float)
         self.bias = np.zeros(6)
         self.has_bias = False
+        self._bias_step = np.zeros(6)
+        self._ramp_left = 0
 
     def gravity_reading(self, R_world_sensor: np.ndarray) -> np.ndarray:
         """What the sensor reads for the payload alone: it holds the weight, −m g, at the COM."""
@@ -35,7 +41,18 @@ class ContactWrenchEstimator:
         """Take the bias in free air (no contact): raw minus the payload's weight."""
         self.bias = wrench_raw - self.gravity_reading(R_world_sensor)
         self.has_bias = True
+        self._ramp_left = 0
+
+    def retare(self, wrench_raw: np.ndarray, R_world_sensor: np.ndarray, ramp_ticks: int) -> None:
+        """Tare again in free air, the bias ramping to the new value over `ramp_ticks` ticks."""
+        target = wrench_raw - self.gravity_reading(R_world_sensor)
+        n = max(1, int(ramp_ticks))
+        self._bias_step = (target - self.bias) / n
+        self._ramp_left = n
 
     def contact_wrench(self, wrench_raw: np.ndarray, R_world_sensor: np.ndarray) -> np.ndarray:
         """(6,) wrench the tool exerts on the environment, at the sensor origin, sensor axes."""
+        if self._ramp_left > 0:
+            self.bias = self.bias + self._bias_step
+            self._ramp_left -= 1
         return wrench_raw - self.bias - self.gravity_reading(R_world_sensor)

@@ -100,9 +100,7 @@ def plant_payload(cell: MujocoCell) -> tuple[float, np.ndarray]:
 
 def identify(preset: Preset, *, poses_deg=POSES_DEG) -> IdentificationResult:
     """Run the routine on a cell built from the preset's `cell` settings (its own MuJoCo cell)."""
-    from server.session.setup import cell_config, controller_model
-
-    from server.session.setup import resolve_workpiece
+    from server.session.setup import cell_config, controller_model, resolve_workpiece
 
     workpiece = resolve_workpiece(preset)
     cell = MujocoCell(cell_config(preset, workpiece))

@@ -21,6 +21,10 @@ from server.session.setup import PreparedRun
 from server.session.telemetry import Telemetry
 
 STOP_SETTLE_S = 0.1
+# a move that begins with less than this estimated contact force begins with a tare (the
+# sensor's offset drifts); ramped so that the force loop sees no step
+RETARE_FREE_BELOW_N = 1.0
+RETARE_RAMP_S = 0.2
 _ZERO12 = np.zeros(12)
 _ZERO12.setflags(write=False)
 
@@ -143,8 +147,14 @@ class Session:
         if report.outcome == "completed" and self.state.move_index + 1 < len(r.moves):
             self.state.move_index += 1
             self._move_start_s = now
-            q = r.cell.read().q_rad
-            ctl.start_move(r.moves[self.state.move_index], q)
+            reading = r.cell.read()
+            ctl.retare_if_free(
+                reading.wrench_sensor,
+                reading.q_rad,
+                free_below_n=RETARE_FREE_BELOW_N,
+                ramp_s=RETARE_RAMP_S,
+            )
+            ctl.start_move(r.moves[self.state.move_index], reading.q_rad)
             return
         self.state.outcome = report.outcome
         self.state.reason = report.reason
