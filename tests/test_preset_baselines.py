@@ -4,6 +4,11 @@
 `task_library/presets/`, recorded before the control tick was split into stages; timing figures
 (wall time, real-time factor, tick cost) are machine-dependent and not compared. A change that
 moves a figure by more than 1 % must come with a new baseline and the reason for it.
+
+The lock runs each preset on the *ideal* cell (`cell.ideal=true`: perfect sensor, no model
+error, the plant's payload known to the controller), the cell the baseline was recorded on: the
+realistic default (issue 15) changes every figure by design, and is checked by the behaviour
+tests of each preset instead. Figures the baseline predates (clearances) are not compared.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from server.session.runner import TIMING_KEYS, run_preset
+from task_library.overrides import apply_overrides
 from task_library.storage import load
 
 pytestmark = pytest.mark.slow
@@ -66,6 +72,6 @@ def test_the_comparison_sees_a_one_percent_change():
 
 @pytest.mark.parametrize("name", sorted(BASELINE))
 def test_preset_metrics_match_the_baseline(name):
-    metrics, _ = run_preset(load(name))
+    metrics, _ = run_preset(apply_overrides(load(name), ["cell.ideal=true"]))
     diffs = differences(BASELINE[name], metrics)
     assert not diffs, f"{name} moved beyond {REL_TOL:.0%}:\n" + "\n".join(diffs)
