@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from server.bind import is_loopback
-from server.cell.mujoco_cell import GeomInfo
+from server.cell.geometry import GeomInfo
 from server.session.calibration_runner import CalibrationRunner
 from server.session.live import (
     LiveSession,
@@ -27,6 +27,8 @@ from server.session.live import (
     StepOnce,
     Stop,
 )
+from server.sweep.port import WorkbenchSweeps
+from server.sweep.service import SweepService
 from task_library.schema import Preset
 from task_library.storage import PresetError, load, locate
 
@@ -73,6 +75,9 @@ class LiveSessionPort:
 
     def set_weights(self, tool_arm_weight: float, part_arm_weight: float) -> None:
         self.live.submit(SetWeights(float(tool_arm_weight), float(part_arm_weight)))
+
+    def check(self, preset: Preset, base_dir: Path | None) -> None:
+        self.live.check(preset, base_dir)
 
     def load(self, preset: Preset, base_dir: Path | None) -> None:
         with self._lock:
@@ -123,6 +128,7 @@ def start_workbench(
             verbose=verbose,
             calibration=CalibrationRunner(speed=speed),  # paced like the live session
             token=token,
+            sweeps=WorkbenchSweeps(SweepService(out_root / "sweeps", write_runs=True)),
         )
     except BaseException:
         live.close()

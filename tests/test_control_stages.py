@@ -12,7 +12,8 @@ import math
 import numpy as np
 import pytest
 
-from scenes.arms import rpy_to_matrix
+from scenes.rotations import rpy_to_matrix
+from server.control.feed import FeedSettings
 from server.control.hybrid_law import clamp_norm3, hybrid_twist, split_spin
 from server.control.kinematics import DualArmModel
 from server.control.move import compile_move, normal_axis, normal_sign, tangent_axis
@@ -51,6 +52,7 @@ from server.control.task_frame import (
 from server.control.tracking import ContactPointFilter, FrameTracker, SpeedOverride
 from task_library.schema import (
     DirectionsSpec,
+    FeedAdaptationSpec,
     GainsSpec,
     LimitsSpec,
     MoveSpec,
@@ -239,15 +241,17 @@ def test_frame_spin_turns_the_task_axes_about_the_tool_axis():
     np.testing.assert_allclose(frame.R_att_task, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-15)
 
 
-def test_a_workpiece_frame_starts_where_the_task_frame_is():
-    prev = FrameOnAttachment("tool", np.eye(3), np.zeros(3))
-    T_tp, T_wp = np.eye(4), np.eye(4)
-    T_tp[:3, 3] = [0.3, 0.2, 0.1]
-    T_wp[:3, 3] = [0.1, 0.0, 0.0]
-    f = start_frame("workpiece", np.eye(3), np.zeros(3), prev, T_tp, T_wp)
-    np.testing.assert_allclose(f.p_m, [0.2, 0.2, 0.1], atol=1e-15)
-    g = start_frame("tool", np.eye(3), np.array([0.0, 0.0, 0.01]), f, T_tp, T_wp)
-    assert g.p_m.tolist() == [0.0, 0.0, 0.01] and g.has_offset  # not continued from a wp frame
+def test_a_move_frame_is_its_taught_pose_and_only_the_spin_carries_over():
+    R90 = rpy_to_matrix((0.0, 0.0, math.pi / 2))
+    first = start_frame("tool", np.eye(3), np.zeros(3), None)
+    assert first.spin_rad == 0.0 and first.at_tool_point
+    first.spin(0.25 / DT, DT)  # tracking turned the frame by 0.25 rad about the tool axis
+    wp = start_frame("workpiece", R90, np.array([0.1, 0.0, 0.0]), first)
+    np.testing.assert_array_equal(wp.R_att_task, R90)  # as taught: a workpiece frame never spins
+    assert wp.p_m.tolist() == [0.1, 0.0, 0.0] and not wp.at_tool_point
+    tool = start_frame("tool", np.eye(3), np.array([0.0, 0.0, 0.01]), wp)
+    assert tool.p_m.tolist() == [0.0, 0.0, 0.01] and tool.spin_rad == 0.25  # the turn is kept
+    np.testing.assert_allclose(tool.R_att_task, rpy_to_matrix((0.0, 0.0, 0.25)), atol=1e-15)
 
 
 def test_relative_jacobian_subtracts_the_workpiece_at_the_task_origin():
@@ -287,7 +291,7 @@ def test_tracking_on_force_turns_the_normal_onto_the_measured_force():
         normal_sign=1.0, rotation_mask=np.ones(3), chord_m=0.002, min_force_n=2.0,
         max_rate_rad_s=1.0,
     )  # fmt: skip
-    out = tr.update([0.0, 0.0, 0.0], np.eye(3), [0.0, 3.0, 4.0], DT)
+    out = tr.update([0.0, 0.0, 0.0], np.eye(3).tolist(), [0.0, 3.0, 4.0], DT)
     # n̂ = (0, 0.6, 0.8); e = ẑ × n̂ = (−0.6, 0, 0); ω = 8 e, clamped to the 1 rad/s limit
     assert out == [-1.0, 0.0, 0.0]
     assert tr.rate_demand == pytest.approx(4.8, abs=1e-12)
@@ -490,3 +494,14 @@ def test_a_tick_stops_on_force_and_on_bad_input(kin):
     bad = ctl.tick(q, np.full(12, np.nan), push)
     assert tuple(bad[:3]) == (bad.qd_cmd, "aborted", "non-finite measurement")
     assert bad.qd_cmd.tolist() == [0.0] * 12
+
+
+def test_the_feed_law_is_compiled_in_si():
+    spec = _track_move(
+        feed=FeedAdaptationSpec(
+            enabled=True, axis="x", cutting_force_n=4.0, gain_per_s=3.0, min_feed_mm_s=2.0,
+            max_feed_mm_s=10.0, max_feed_accel_mm_s2=20.0, filter_ms=50.0,
+        )
+    )  # fmt: skip
+    assert compile_move(spec).feed == FeedSettings(0, 4.0, 3.0, 0.002, 0.01, 0.02, 0.05)
+    assert compile_move(_track_move()).feed is None

@@ -7,19 +7,20 @@ one (only while no run is in progress: a preset never changes under a running lo
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import viser
 
+from server.session.views import Snapshot
 from web_panels.editor import PresetEditor
 from web_panels.guard import Guard
+from web_panels.number_field import NumberField
 from web_panels.session_port import SessionPort
 
-if TYPE_CHECKING:
-    from server.session.live import Snapshot
-
 BUTTONS = ("Run", "Pause", "Stop", "Reset", "Step")
+CHECK_AFTER_S = 0.5
 OUTCOME_COLOR = {"completed": "green", "aborted": "yellow"}
 
 
@@ -32,10 +33,11 @@ def key_numbers(m: dict[str, Any]) -> list[tuple[str, str]]:
         ("force_error_rms_n", "force error RMS", "{:.2f} N"),
         ("force_error_max_n", "force error max", "{:.2f} N"),
         ("orientation_error_rms_deg", "orientation error RMS", "{:.2f}°"),
-        ("speed_mean_m_s", "mean speed", "{:.4f} m/s"),
+        ("speed_mean_m_s", "mean speed", "{:.1f} mm/s"),
     ):
         if tr.get(key) is not None:
-            rows.append((label, fmt.format(tr[key])))
+            scale = 1000.0 if key.endswith("_m_s") else 1.0  # the operator reads mm/s
+            rows.append((label, fmt.format(tr[key] * scale)))
     for arm in ("tool_arm", "part_arm"):
         if arm in arms:
             a = arms[arm]
@@ -63,8 +65,11 @@ class RunPanel:
         with gui.add_folder("Run"):
             self.buttons = gui.add_button_group("Control", BUTTONS)
             self.buttons.on_click(guard.wrap(self._on_button, "run control"))
-            self.step_ticks = gui.add_number("step ticks", 1, min=1, max=10_000, step=1)
+            self.step_ticks = NumberField(
+                gui, guard, "step ticks", 1, lo=1, hi=10_000, integer=True
+            )
             self.status = gui.add_markdown("idle")
+            self.check = gui.add_markdown("")  # the check before Run (the session's)
             self.metrics = gui.add_markdown("")
             self.report = gui.add_button("Download report", disabled=True, icon=viser.Icon.DOWNLOAD)
             self.report.on_click(guard.wrap(self._on_report, "report download"))
@@ -72,6 +77,9 @@ class RunPanel:
         self._last_report: str | None = None
         self._last_error: str | None = None
         self.last_metrics: dict[str, Any] | None = None  # what is shown (tests compare)
+        self._check_requested: Any = None
+        self._edited_at: float | None = None
+        self._edited_preset: Any = None
 
     def _sync_preset(self) -> None:
         if (
@@ -111,6 +119,38 @@ class RunPanel:
             f"{path.parent.name}-{path.name}", path.read_bytes(), save_immediately=True
         )
 
+    def _request_check(self) -> None:
+        """Check the editor's preset once it has stood for CHECK_AFTER_S unloaded (a load or a
+        proposal loads it at once and is checked then; the check's IK shares the CPU and the
+        interpreter with the loop, so it is not run for nothing)."""
+        preset = self.editor.preset
+        if preset == self.session.preset or preset == self._check_requested:
+            self._edited_at = None
+            return
+        now = time.monotonic()
+        if self._edited_at is None or self._edited_preset != preset:
+            self._edited_at, self._edited_preset = now, preset
+        elif now - self._edited_at >= CHECK_AFTER_S:
+            self._check_requested = preset
+            self.session.check(preset, self.editor.base_dir)
+
+    def _show_check(self, snap: Snapshot) -> None:
+        preset = self.editor.preset
+        if preset == self.session.preset:
+            found: tuple[str, ...] | None = snap.problems
+        elif snap.checked is not None and snap.checked[0] == preset:
+            found = snap.checked[1]
+        else:
+            found = None
+        if found is None:
+            text = "checking the edited task…"
+        elif found:
+            text = "**Before Run, change:**\n" + "\n".join(f"- {p}" for p in found)
+        else:
+            text = "✓ checked: start reachable, clear of the part, forces within limits"
+        if text != self.check.content:
+            self.check.content = text
+
     def update(self, snap: Snapshot) -> None:
         """Status line every call; a notification and the metrics when a run ends."""
         n = len(self.session.preset.moves)
@@ -119,7 +159,14 @@ class RunPanel:
             f"t = {snap.sim_time_s:.1f} s · RTF {snap.realtime_factor:.2f}"
             + (f" · outcome **{snap.outcome}**" if snap.outcome and snap.state == "done" else "")
             + (" · writing results…" if snap.writing_results else "")
+            + (
+                " · *edits apply at the next Run* (the motion share applies now)"
+                if snap.state in ("running", "paused") and self.editor.preset != self.session.preset
+                else ""
+            )
         )
+        self._request_check()
+        self._show_check(snap)
         if snap.last_error and snap.last_error != self._last_error:
             self.guard.notify("Session", snap.last_error, color="red", seconds=15.0)
         self._last_error = snap.last_error
@@ -137,7 +184,7 @@ class RunPanel:
                 f"Run {outcome}",
                 f"{snap.preset_name}: {outcome} — {snap.metrics.get('reason', '')}",
                 color=OUTCOME_COLOR.get(outcome, "red"),
-                seconds=None,
+                seconds=30.0,  # the outcome stays in the Run panel; the toast need not
             )
         elif snap.state != "done" and self._last_state == "done":
             self.metrics.content = ""

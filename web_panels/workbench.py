@@ -29,10 +29,12 @@ from web_panels.form import Form
 from web_panels.guard import Guard
 from web_panels.move_settings_panel import MoveSettingsPanel
 from web_panels.moves_panel import MovesPanel
+from web_panels.new_task_panel import NewTaskPanel
 from web_panels.overlays import Overlays
 from web_panels.plots_panel import PlotsPanel
 from web_panels.presets_panel import PresetsPanel
 from web_panels.redundancy_panel import RedundancyPanel
+from web_panels.robustness_panel import RobustnessPanel, SweepPort
 from web_panels.run_panel import RunPanel
 from web_panels.scene_view import WORKPIECE_BODY, SceneView
 from web_panels.session_port import CalibrationPort, SessionPort
@@ -59,6 +61,7 @@ class Workbench:
         verbose: bool = False,
         calibration: CalibrationPort | None = None,
         token: str | None = None,
+        sweeps: SweepPort | None = None,
     ) -> None:
         """`token`: every page and websocket request must carry it (see `http_gate`); without
         one only this server's loopback names and same-origin websockets are answered."""
@@ -75,6 +78,9 @@ class Workbench:
         self._requested_cell = (session.preset.cell, session.base_dir)
 
         self.scene = SceneView(server)
+        self.new_task = NewTaskPanel(  # first: the entry point, at the top of the panel
+            server, self.guard, self.editor, session, data_dir / "uploads", lambda: self.teach
+        )
         self.run = RunPanel(server, self.guard, self.editor, session)
         self.plots = PlotsPanel(server)
         self.presets = PresetsPanel(server, self.guard, self.editor, self.form, session)
@@ -86,8 +92,6 @@ class Workbench:
             server,
             self.guard,
             self.editor,
-            self.form,
-            data_dir / "uploads",
             session.snapshot,
             lambda: self._workpiece,
         )
@@ -96,6 +100,9 @@ class Workbench:
         self.burr = BurrOverlay(server, self.overlays.show_burr)
         self.calibration = (
             CalibrationPanel(server, self.guard, session, calibration) if calibration else None
+        )
+        self.robustness = (
+            RobustnessPanel(server, self.guard, self.editor, sweeps) if sweeps else None
         )
         self.editor.subscribe(self._follow_cell)
 
@@ -122,6 +129,8 @@ class Workbench:
         self._pusher.join(timeout=5)
         if self.calibration is not None:
             self.calibration.calibration.close()
+        if self.robustness is not None:
+            self.robustness.sweeps.close()
         self.server.stop()
 
     # --- the session follows the editor's cell while idle ----------------------------------
@@ -193,6 +202,8 @@ class Workbench:
                     self.burr.update(snap)
                     if cal is not None:
                         self.calibration.update_slow(cal)
+                    if self.robustness is not None:
+                        self.robustness.update()
             except Exception:  # the display may glitch; it must not stop
                 log.exception("pushing a frame failed")
                 self._stop.wait(1.0)

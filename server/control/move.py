@@ -17,9 +17,10 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
-from scenes.arms import rpy_to_matrix
+from scenes.rotations import rpy_to_matrix
+from server.control.feed import FeedSettings
 from server.control.stop_conditions import StopRule, compile_stop
-from task_library.schema import AXES, FeedAdaptationSpec, MoveSpec
+from task_library.schema import AXES, MoveSpec
 
 TrackingMode = Literal["velocity", "force", "both"]
 
@@ -58,8 +59,8 @@ class CompiledMove:
 
     name: str
     attached_to: Literal["tool", "workpiece"]
-    R_offset: np.ndarray  # (3, 3) task frame axes in the tool-point / workpiece frame
-    p_offset: np.ndarray  # (3,) task origin in that frame [m]
+    R_offset: np.ndarray  # (3, 3) task frame axes in the tool-point / workpiece frame (absolute)
+    p_offset: np.ndarray  # (3,) task origin in that frame [m] (absolute)
     force_mask: np.ndarray  # (6,) bool: force-controlled directions
     setpoint: np.ndarray  # (6,) m/s, rad/s for velocity; N, N·m for force
     velocity_part: np.ndarray  # (6,) setpoint where velocity-controlled, else 0
@@ -74,9 +75,11 @@ class CompiledMove:
     tangent_axis: int  # 0..2, see `tangent_axis`
     normal_axis: int | None  # 0..2, see `normal_axis`
     tracking: TrackingSettings | None
-    feed: FeedAdaptationSpec | None  # deburring's feed law (built in `FeedAdapter`), or None
+    feed: FeedSettings | None  # deburring's feed law (run by `feed.FeedAdapter`), or None
     stop: StopRule
     spec: MoveSpec  # the source, for the session's reports; the controller never reads it
+    setpoint_list: tuple[float, ...]  # setpoint and force_mask as floats, for telemetry rows
+    force_mask_list: tuple[float, ...]
 
     @property
     def max_duration_s(self) -> float:
@@ -136,9 +139,11 @@ def compile_move(move: MoveSpec) -> CompiledMove:
         tangent_axis=tangent_axis(mask, sp),
         normal_axis=normal_axis(mask, sp),
         tracking=tracking,
-        feed=move.feed if move.feed.enabled else None,
+        feed=FeedSettings.from_spec(move.feed) if move.feed.enabled else None,
         stop=compile_stop(move.stop, move.max_duration_s),
         spec=move,
+        setpoint_list=tuple(sp.tolist()),
+        force_mask_list=tuple(float(x) for x in mask),
     )
 
 

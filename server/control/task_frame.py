@@ -1,9 +1,10 @@
 """The task frame: its pose, the relative Jacobian at its origin, and the measurements in it.
 
 The task frame t is attached to the tool point (it moves with the tool) or to the workpiece. Its
-axes in the attachment frame are R_att_task = Rz(ψ) R0: R0 is set when a move starts, ψ is the
-frame spin — the part of the commanded rotation about the axisymmetric tool's own axis, which
-turns the frame on the tool instead of the wrist (`hybrid_law.split_spin`).
+axes in the attachment frame are R_att_task = Rz(ψ) R0 on the tool, R0 on the workpiece: R0 is
+the move's taught pose, ψ the frame spin — the part of the commanded rotation about the
+axisymmetric tool's own axis, which turns the frame on the tool instead of the wrist
+(`hybrid_law.split_spin`), kept from move to move (`start_frame`).
 
 The relative Jacobian maps [q̇_tool_arm; q̇_part_arm] to the twist [v; ω] of the tool relative
 to the workpiece at the task origin, world axes:
@@ -23,7 +24,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
-from server.control.spatial import shift_jacobian, wrench_to_frame
+from server.control.spatial import shift_jacobian, skew, wrench_to_frame
 
 
 class TaskPose(NamedTuple):
@@ -43,15 +44,16 @@ class FrameOnAttachment:
         self.attached_to = attached_to
         self.R0 = R_att_task0  # (3, 3)
         self.p_m = p_att_task_m  # (3,)
-        self.has_offset = bool(p_att_task_m.any())  # origin away from the tool point
+        self.has_offset = bool(p_att_task_m.any())  # origin away from the attachment origin
+        self.at_tool_point = attached_to == "tool" and not self.has_offset
         self.spin_rad = 0.0
         # the tool's z axis in task axes: the spin axis, constant during the move
         self.z_tool_in_task: tuple[float, float, float] = tuple(R_att_task0[2].tolist())
 
     @property
     def R_att_task(self) -> np.ndarray:
-        """(3, 3) Rz(ψ) R0."""
-        if not self.spin_rad:
+        """(3, 3) Rz(ψ) R0 on the tool; R0 on the workpiece (it does not spin)."""
+        if not self.spin_rad or self.attached_to != "tool":
             return self.R0
         c, s = math.cos(self.spin_rad), math.sin(self.spin_rad)
         return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))) @ self.R0
@@ -65,23 +67,16 @@ def start_frame(
     R_offset: np.ndarray,
     p_offset: np.ndarray,
     previous: FrameOnAttachment | None,
-    T_world_tool_point: np.ndarray,
-    T_world_workpiece: np.ndarray,
 ) -> FrameOnAttachment:
-    """The frame of a new move: a tool frame continues from the previous tool frame (tracked
-    turn included); a workpiece frame starts where the task frame is now, seen from the
-    workpiece; the move's pose (R_offset, p_offset) is applied on top of either."""
-    R_prev = previous.R_att_task if previous is not None else np.eye(3)
-    p_prev = previous.p_m if previous is not None else np.zeros(3)
-    if attached_to == "tool":
-        if previous is None or previous.attached_to != "tool":
-            R_prev, p_prev = np.eye(3), np.zeros(3)
-    else:
-        R_w_tp, p_w_tp = T_world_tool_point[:3, :3], T_world_tool_point[:3, 3]
-        R_w_wp, p_w_wp = T_world_workpiece[:3, :3], T_world_workpiece[:3, 3]
-        R_prev = R_w_wp.T @ (R_w_tp @ R_prev)
-        p_prev = R_w_wp.T @ (p_w_tp + R_w_tp @ p_prev - p_w_wp)
-    return FrameOnAttachment(attached_to, R_prev @ R_offset, p_prev + R_prev @ p_offset)
+    """The frame of a new move: its pose, absolute in the frame it is attached to (the workpiece
+    frame or the tool-point frame; `task_library.schema.TaskFrameSpec`), never composed with the
+    frame that ran before. The one thing carried from move to move is the frame spin ψ: the turn
+    about the (axisymmetric) tool's own axis that tracking gives the frame instead of A6 — it
+    stands for a turn of the tool, so a tool frame keeps it, as it would keep a turn of A6; a
+    workpiece frame stays as taught (and leaves ψ as it was)."""
+    frame = FrameOnAttachment(attached_to, R_offset, p_offset)
+    frame.spin_rad = previous.spin_rad if previous is not None else 0.0
+    return frame
 
 
 def task_pose(
@@ -116,7 +111,11 @@ def relative_jacobian(
     J = J_tool_point if at_tool_point else shift_jacobian(J_tool_point, p_task - p_tool_point)
     if J_workpiece is None:
         return J
-    return J - shift_jacobian(J_workpiece, p_task - p_workpiece)  # (6, 12)
+    # J − shift(J_wp, r) without the copy shift_jacobian makes (this runs every tick):
+    # v_wp at the task origin = v_wp + ω_wp × r = v_wp − [r]× ω_wp
+    J = J - J_workpiece  # (6, 12)
+    J[:3] += skew(p_task - p_workpiece) @ J_workpiece[3:]
+    return J
 
 
 def twist_in_task(J_rel: np.ndarray, qd: np.ndarray, R_world_task: np.ndarray) -> np.ndarray:
@@ -129,13 +128,15 @@ def wrench_in_task(
     R_task_sensor: np.ndarray,
     p_sensor_in_tool_point: np.ndarray,
     R_world_task: np.ndarray,
-    p_task_minus_tool_point_world: np.ndarray,
+    p_task_minus_tool_point_world: np.ndarray | None,
 ) -> np.ndarray:
     """(6,) contact wrench [f; m] at the task origin, task axes, from the sensor's.
 
     p_sensor_in_tool_point: sensor origin in the tool-point frame [m];
-    p_task_minus_tool_point_world: task origin minus tool point, world axes [m]."""
-    p_task_sensor = R_task_sensor @ p_sensor_in_tool_point - R_world_task.T @ (
-        p_task_minus_tool_point_world
-    )  # sensor origin in task coordinates (tool point = sensor origin + tool length along z)
+    p_task_minus_tool_point_world: task origin minus tool point, world axes [m] (None: the task
+    origin is the tool point)."""
+    # sensor origin in task coordinates
+    p_task_sensor = R_task_sensor @ p_sensor_in_tool_point
+    if p_task_minus_tool_point_world is not None:
+        p_task_sensor = p_task_sensor - R_world_task.T @ p_task_minus_tool_point_world
     return wrench_to_frame(wrench_sensor, R_task_sensor, p_task_sensor)

@@ -15,7 +15,6 @@ worker's answer up and is still the only one to set the session's fields.
 
 from __future__ import annotations
 
-import json
 import logging
 import queue
 import threading
@@ -23,15 +22,18 @@ import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
-from server.cell.mujoco_cell import GeomInfo
+from server.cell.geometry import GeomInfo
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
-from server.session.report import write_report
+from server.session.pacing import Pacer
+from server.session.precheck import precheck, precheck_preset
+from server.session.runner import write_results
 from server.session.setup import prepare
+from server.session.views import BurrView, Snapshot, State
 from task_library.schema import Preset
 
 log = logging.getLogger("duet.live")
@@ -39,15 +41,7 @@ log = logging.getLogger("duet.live")
 SNAPSHOT_HZ = 30.0  # snapshots for viewers; the loop itself ticks every control period
 TRACE_POINTS = 2000  # recent tool-path points kept for drawing
 SHARE_RECENT_TAU_S = 0.5  # time constant of the recent motion share (shows a weight change)
-# Behind wall time by less than this, the loop ticks back to back until it has caught up: on a
-# shared 2-core machine with a browser rendering WebGL in software the loop thread is sometimes
-# not scheduled for 0.1-0.3 s (seen: 297 ms), and a gap over the old 0.25 s limit was lost for
-# good (one measured run: real-time factor 0.87). A longer lag (a really slow machine, a
-# debugger) is dropped rather than replayed as a fast-forward.
-MAX_CATCH_UP_S = 1.0
 BURR_HZ = 2.0  # the burr map changes slowly (mm/s feed): viewers get a fresh copy this often
-
-State = Literal["idle", "running", "paused", "done"]
 
 
 # --- commands (immutable) ------------------------------------------------------------------
@@ -91,56 +85,6 @@ class LoadPreset:
 Command = Run | Pause | Stop | Reset | StepOnce | SetWeights | LoadPreset
 
 
-@dataclass(frozen=True)
-class Snapshot:
-    """What a viewer may read. Arrays are copies owned by the snapshot (read-only)."""
-
-    seq: int
-    preset_name: str
-    state: State
-    sim_time_s: float
-    move_index: int
-    move_name: str
-    outcome: str | None
-    reason: str
-    body_names: tuple[str, ...]
-    body_poses: np.ndarray  # (nbody, 7) xyz + wxyz, world
-    T_world_task: np.ndarray  # (4, 4)
-    force_mask: np.ndarray  # (6,) bool
-    wrench_task: np.ndarray  # (6,) measured, tool on workpiece, task frame
-    setpoint: np.ndarray  # (6,) current move's setpoints (SI)
-    twist_cmd_task: np.ndarray  # (6,)
-    tangential_speed_m_s: float
-    tracking_error_deg: float
-    joint_margins: np.ndarray  # (12,) distance to the nearer limit, fraction of range
-    manipulability: np.ndarray  # (2,) tool_arm, part_arm
-    motion_share: np.ndarray  # (2,) cumulative over the run
-    trace_world_m: np.ndarray  # (n, 3) recent tool points (sim truth)
-    trace_force_error_n: np.ndarray  # (n,)
-    realtime_factor: float
-    geometry_version: int
-    metrics: dict[str, Any] | None = None
-    report_path: str | None = None
-    last_error: str | None = None
-    weights: tuple[float, float] = (1.0, 1.0)
-    motion_share_recent: tuple[float, float] = (1.0, 0.0)  # like motion_share, last ~TAU only
-    writing_results: bool = False  # the run is done; its metrics and report are being written
-    burr: BurrView | None = None  # deburring cells: the burr along the edge
-
-
-@dataclass(frozen=True)
-class BurrView:
-    """The plant's burr map as plain arrays, in the workpiece frame (read-only copies).
-
-    `points_m` and `normals` (outward, away from the material) stay the same for a loaded cell;
-    `height_m` is refreshed at BURR_HZ while a run cuts."""
-
-    points_m: np.ndarray  # (n, 3)
-    normals: np.ndarray  # (n, 3)
-    initial_m: np.ndarray  # (n,)
-    height_m: np.ndarray  # (n,)
-
-
 @dataclass
 class _Loaded:
     preset: Preset
@@ -168,6 +112,11 @@ class LiveSession:
         self._run_id = 0  # which run a result being written belongs to
         self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="duet-results")
         self._writing: tuple[int, Future] | None = None
+        # the check before Run of a preset not loaded yet (the editor's): its own thread, since
+        # the start IK takes ~0.1 s and must not hold up the loop; the result is an immutable
+        # (preset, problems) pair, replaced whole
+        self._checker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="duet-check")
+        self._checked: tuple[Preset, tuple[str, ...]] | None = None
         self._load(preset, base_dir)
         self._snapshot = self._make_snapshot()
         self._lock = threading.Lock()
@@ -182,6 +131,20 @@ class LiveSession:
         if self._thread is not None:
             self._thread.join(timeout=5)
         self._writer.shutdown(wait=True)  # a run's files are not left half-written
+        self._checker.shutdown(wait=False, cancel_futures=True)
+
+    def check(self, preset: Preset, base_dir: Path | None = None) -> None:
+        """Check `preset` before Run without loading it (result in `Snapshot.checked`)."""
+
+        def work() -> None:
+            try:
+                found = precheck_preset(preset, base_dir)
+            except Exception as e:  # the check must never take the workbench down
+                log.exception("checking a preset failed")
+                found = (f"the check failed: {e}",)
+            self._checked = (preset, found)
+
+        self._checker.submit(work)
 
     def submit(self, command: Command) -> None:
         """Enqueue a command for the loop (never blocks the caller for long)."""
@@ -201,6 +164,7 @@ class LiveSession:
     # --- the loop thread -------------------------------------------------------------------
     def _load(self, preset: Preset, base_dir: Path | None) -> None:
         run = prepare(preset, base_dir=base_dir)
+        self._problems = precheck(run)
         session = Session(run)
         if run.reachable:
             run.cell.reset(run.q_start)
@@ -221,6 +185,8 @@ class LiveSession:
         s = self._loaded.session
         if isinstance(cmd, Run):
             if self._state in ("idle", "done"):
+                if self._problems:
+                    raise ValueError("not started — " + "; ".join(self._problems))
                 if self._state == "done":
                     self._load(self._loaded.preset, self._loaded.base_dir)
                     s = self._loaded.session
@@ -263,6 +229,9 @@ class LiveSession:
             try:
                 self._apply(cmd)
                 self._last_error = None
+            except ValueError as e:  # refused input (e.g. the check before Run): no trace
+                log.warning("command %s refused: %s", type(cmd).__name__, e)
+                self._last_error = f"{type(cmd).__name__}: {e}"
             except Exception as e:  # a bad command must never kill the loop
                 log.exception("command %r failed", cmd)
                 self._last_error = f"{type(cmd).__name__}: {e}"
@@ -339,7 +308,7 @@ class LiveSession:
 
     def _run(self) -> None:
         last_snap = 0.0
-        wall0, sim0 = time.perf_counter(), 0.0
+        pacer = Pacer(self.speed)
         rtf_wall, rtf_sim = time.perf_counter(), 0.0
         running_since: float | None = None  # wall time of the last iteration that ran the task
         while not self._stop_thread.is_set():
@@ -352,26 +321,18 @@ class LiveSession:
                 if running_since is not None:
                     s.wall_time_s += now - running_since
                 running_since = now
-                sim = s.run.cell.read().time_s
-                if sim0 == 0.0 or sim < sim0:
-                    wall0, sim0 = now, sim
-                # pace: simulated time may not run ahead of wall time × speed
-                ahead = (sim - sim0) - (now - wall0) * self.speed
-                if ahead > 0:
-                    time.sleep(min(ahead, 0.01))
-                else:
+                pacer.speed = self.speed
+                if not pacer.wait(s.run.cell.read().time_s):
                     self._tick()
-                    if ahead < -MAX_CATCH_UP_S:  # far behind: do not try to catch up
-                        wall0, sim0 = now, s.run.cell.read().time_s
             elif self._pending_steps > 0 and not s.state.done:
                 running_since = None
                 self._tick()
                 s.wall_time_s += time.perf_counter() - now
                 self._pending_steps -= 1
-                sim0 = 0.0
+                pacer.restart()
             else:
                 running_since = None
-                sim0 = 0.0
+                pacer.restart()
                 time.sleep(0.005)
             if now - rtf_wall >= 1.0:
                 sim = s.run.cell.read().time_s
@@ -448,6 +409,8 @@ class LiveSession:
             ),
             writing_results=self._writing is not None and self._writing[0] == self._run_id,
             burr=self._burr,
+            problems=self._problems,
+            checked=self._checked,
         )
         for a in (snap.body_poses, snap.T_world_task, snap.joint_margins, snap.trace_world_m):
             a.setflags(write=False)
@@ -457,10 +420,7 @@ class LiveSession:
 def _write_results(session: Session, preset_name: str, out: Path) -> tuple[dict[str, Any], str]:
     """metrics.json, telemetry.csv and the report of a finished run (worker thread; reads only)."""
     m = compute_metrics(session, preset_name=preset_name)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(m, indent=2), encoding="utf-8")
-    session.telemetry.write_csv(out / "telemetry.csv")
-    return m, str(write_report(session, m, out))
+    return m, str(write_results(session, m, out))
 
 
 def _burr_view(cell: Any, last: BurrView | None = None) -> BurrView | None:
