@@ -77,3 +77,15 @@ def test_a_live_runs_metrics_have_its_wall_time_and_real_time_factor(tmp_path):
     assert 1.0 < m["realtime_factor"] <= FAST * 1.05  # paced at FAST × real time at most
     on_disk = json.loads((Path(seen[-1].report_path).parent / "metrics.json").read_text())
     assert on_disk["wall_time_s"] == m["wall_time_s"]
+    # the Arms panel's clearances are the run's: the snapshot's minimum is the metrics' figure
+    for k, arm in enumerate(("tool_arm", "part_arm")):
+        assert seen[-1].clearance_min_mm[k] == m["arms"][arm]["min_clearance_mm"]
+    assert seen[-1].clearance_margin_mm == m["clearance"]["margin_mm"]
+
+
+def test_the_arms_panel_says_at_least_at_the_gap_and_flags_close_arms():
+    from web_panels.arms_panel import _mm
+
+    assert _mm(50.0, 50.0) == "≥ 50 mm"
+    assert _mm(12.34, 50.0) == "12.3 mm"
+    assert "⚠" in _mm(3.0, 50.0) and "⚠" not in _mm(5.0, 50.0)

@@ -66,6 +66,38 @@ def test_robust_to_model_errors_noise_friction_and_delay(tmp_path, override):
     assert m["tracking"]["coverage"] >= 0.99
 
 
+# On top of the realistic cell's own errors (sensor bias/drift/noise, +10 % spring, +1 sample
+# and +2 ms of servo delay and lag, unlisted tool mass, encoder offsets): the controller's
+# compliance model off by −50 % or +50 %, 3× the sensor's imperfections, twice the friction and
+# one more sample of delay, all at once.
+HARSH = ("cell.sensor.scale=3", "cell.friction=0.2", "cell.servo_delay_samples=2")
+
+
+@pytest.mark.parametrize(
+    ("preset", "compliance_n_mm", "limit"),
+    [
+        ("ring_3d_dual", 2.5, 0.05),
+        ("ring_3d_dual", 7.5, 0.05),
+        ("ring_3d_feedforward", 2.5, 0.05),
+        ("deburr_dual", 2.5, 0.10),
+    ],
+)
+def test_two_arm_presets_are_robust_to_model_errors_noise_bias_friction_and_delay(
+    tmp_path, preset, compliance_n_mm, limit
+):
+    code, m = _run(tmp_path, preset, *HARSH, f"moves.*.gains.compliance_n_mm={compliance_n_mm}")
+    t = m["tracking"]
+    assert code == 0 and m["completed"], m["reason"]
+    assert t["coverage"] >= 0.98
+    assert t["force_error_rms_n"] <= limit * t["force_setpoint_n"]
+    assert t["measured_force_error_rms_n"] <= limit * t["force_setpoint_n"]
+    for arm in ("tool_arm", "part_arm"):
+        assert m["arms"][arm]["min_clearance_mm"] >= 5.0
+    if "deburring" in m:
+        d = m["deburring"]
+        assert d["cutting_force_rms_error_n"] <= 0.10 * d["cutting_force_setpoint_n"]
+
+
 def test_force_limit_below_the_setpoint_stops_in_a_controlled_way(tmp_path):
     code, m = _run(tmp_path, "disc_single", "moves.track.limits.max_force_n=15")
     assert code == 1

@@ -1,4 +1,8 @@
-"""Arm health: per-joint distance to the nearer limit, manipulability, motion share.
+"""Arm health: per-joint distance to the nearer limit, manipulability, motion share, clearance.
+
+The clearance is the shortest distance from the arm to the other arm, the part and the table,
+now and over the run (measured up to the cell's contact gap, shown as "≥" there); bold with a
+warning sign under CLOSE_MM.
 
 The motion share is each arm's part of the relative motion: over the last ~0.5 s (it answers
 the share slider at once) and over the whole run. A margin is a fraction of the joint's range (0 at a limit, 0.5 mid-range); bars show it as a
@@ -14,6 +18,7 @@ from server.session.views import Snapshot
 
 ARMS = ("tool_arm", "part_arm")
 LOW = 10.0  # % of the best margin
+CLOSE_MM = 5.0  # a clearance under this is shown red
 
 
 class ArmsPanel:
@@ -42,5 +47,12 @@ class ArmsPanel:
                 f"**{arm}** · min margin {m.min():.0f} % (A{int(m.argmin()) + 1}) · "
                 f"manipulability {snap.manipulability[k]:.3f} · "
                 f"motion share {100 * snap.motion_share_recent[k]:.0f} % now, "
-                f"{100 * snap.motion_share[k]:.0f} % over the run"
+                f"{100 * snap.motion_share[k]:.0f} % over the run · "
+                f"clearance {_mm(snap.clearance_now_mm[k], snap.clearance_margin_mm)} now, "
+                f"{_mm(snap.clearance_min_mm[k], snap.clearance_margin_mm)} min"
             )
+
+
+def _mm(v: float, margin: float) -> str:
+    text = f"≥ {margin:.0f} mm" if v >= margin - 1e-9 else f"{v:.1f} mm"
+    return f"**{text} ⚠**" if v < CLOSE_MM else text

@@ -28,6 +28,17 @@ CLEARANCE_KINDS: dict[str, tuple[tuple[int, int], ...]] = {
     "part_arm_to_workpiece": ((_PART_ARM, _WORKPIECE),),
 }
 KIND_NAMES = tuple(CLEARANCE_KINDS)
+# an arm's clearance: to the other arm, the part and the table (the tool's own stem is apart)
+ARM_KINDS = {
+    "tool_arm": ("tool_arm_to_part_arm", "tool_arm_to_workpiece", "tool_arm_to_table"),
+    "part_arm": ("tool_arm_to_part_arm", "part_arm_to_table", "part_arm_to_workpiece"),
+}
+
+
+def arm_clearances(per_kind: np.ndarray) -> tuple[float, float]:
+    """(tool_arm, part_arm) clearance from a (K,) array in KIND_NAMES order (any unit)."""
+    idx = {k: i for i, k in enumerate(KIND_NAMES)}
+    return tuple(float(min(per_kind[idx[k]] for k in ARM_KINDS[a])) for a in ARM_KINDS)
 
 
 def _geom_classes(m: mujoco.MjModel) -> np.ndarray:

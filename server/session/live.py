@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from server.cell.clearance import arm_clearances
 from server.cell.geometry import GeomInfo
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
@@ -411,6 +412,9 @@ class LiveSession:
             burr=self._burr,
             problems=self._problems,
             checked=self._checked,
+            clearance_now_mm=arm_clearances(run.cell.clearance.now_m * 1e3),
+            clearance_min_mm=arm_clearances(run.cell.clearance.min_m * 1e3),
+            clearance_margin_mm=run.cell.clearance.margin_m * 1e3,
         )
         for a in (snap.body_poses, snap.T_world_task, snap.joint_margins, snap.trace_world_m):
             a.setflags(write=False)

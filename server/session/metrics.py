@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from scenes.workpiece import Seam
-from server.cell.clearance import KIND_NAMES
+from server.cell.clearance import ARM_KINDS, KIND_NAMES
 from server.control.move import normal_axis as control_normal_axis
 from server.session.deburr_metrics import deburring_metrics, deburring_phase
 from server.session.loop import Session
@@ -146,10 +146,6 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
     clear_mm = np.min(tel["clearance_true_m"], axis=0) * 1e3  # (K,) over the whole run
     clear = dict(zip(KIND_NAMES, clear_mm.tolist(), strict=True))
     margin_mm = run.cell.config.cell.clearance_margin_m * 1e3
-    own = {
-        "tool_arm": ("tool_arm_to_part_arm", "tool_arm_to_workpiece", "tool_arm_to_table"),
-        "part_arm": ("tool_arm_to_part_arm", "part_arm_to_table", "part_arm_to_workpiece"),
-    }
     out["clearance"] = {
         # clearances are measured up to the contact margin: a value equal to it means "at least"
         "margin_mm": margin_mm,
@@ -165,7 +161,7 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
             "min_elbow": float(np.min(tel["elbow"][:, k])),
             "min_shoulder_m": float(np.min(tel["shoulder_m"][:, k])),
             "motion_share": float(share_raw[k] / total) if total > 0 else 0.0,
-            "min_clearance_mm": min(clear[n] for n in own[a]),
+            "min_clearance_mm": min(clear[n] for n in ARM_KINDS[a]),
         }
         for k, a in enumerate(ARMS)
     }

@@ -56,6 +56,11 @@ class Snapshot:
     burr: BurrView | None = None  # deburring cells: the burr along the edge
     problems: tuple[str, ...] = ()  # the check before Run (server.session.precheck); Run refuses
     checked: tuple[Preset, tuple[str, ...]] | None = None  # the last `check()`: preset, problems
+    # (tool_arm, part_arm) clearance to the other arm, the part and the table [mm], now and the
+    # run's minimum; measured up to `clearance_margin_mm` (a value equal to it means "at least")
+    clearance_now_mm: tuple[float, float] = (0.0, 0.0)
+    clearance_min_mm: tuple[float, float] = (0.0, 0.0)
+    clearance_margin_mm: float = 0.0
 
 
 @dataclass(frozen=True)
