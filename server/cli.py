@@ -163,8 +163,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from server.session.compare import compare_presets
 
     try:
-        a, base_a = _load_with_overrides(args.a, args.set or [])
-        b, base_b = _load_with_overrides(args.b, args.set or [])
+        a, base_a = _load_with_overrides(args.a, (args.set or []) + (args.set_a or []))
+        b, base_b = _load_with_overrides(args.b, (args.set or []) + (args.set_b or []))
     except PresetError as e:
         return _fail(str(e))
     out = Path(args.out) if args.out else Path("runs") / f"compare_{a.name}_vs_{b.name}"
@@ -268,7 +268,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("a")
     s.add_argument("b")
     s.add_argument("--out")
-    s.add_argument("--set", action="append", metavar="KEY=VALUE")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override both presets")
+    s.add_argument("--set-a", action="append", metavar="KEY=VALUE", help="override A only")
+    s.add_argument(
+        "--set-b",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override B only (e.g. the same preset on the ideal cell: cell.ideal=true)",
+    )
     s.set_defaults(func=cmd_compare)
 
     s = sub.add_parser(

@@ -82,7 +82,14 @@ class CalibrationSpec(_Spec):
     """A base calibration run: where the sphere is presented and how it is touched."""
 
     cell: CellSpec = Field(default_factory=_default_cell)
-    sphere_radius_mm: Annotated[float, Field(gt=1, le=100)] = 25.0
+    sphere_radius_mm: Annotated[float, Field(gt=1, le=100)] = Field(
+        default=25.0, description="the sphere's nominal radius (what the fit assumes)"
+    )
+    sphere_radius_tolerance_mm: Annotated[float, Field(ge=0, le=1)] = Field(
+        default=0.02,
+        description="simulation only: the real sphere's radius is the nominal ± up to this "
+        "(drawn from cell.seed; a turned and ground ball of grade ≈ G100); 0 on the ideal cell",
+    )
     poses_deg: list[Joints6] = Field(
         default_factory=lambda: list(DEFAULT_POSES_DEG),
         min_length=1,

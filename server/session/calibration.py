@@ -54,7 +54,7 @@ from server.control.task_controller import CompiledMove, TaskController, TickRep
 from server.control.wrench import GRAVITY_WORLD
 from server.session.calibration_store import StoredCalibration, cell_key, save_calibration
 from server.session.installation import controller_layout, true_layout
-from server.session.setup import pose_from_spec, servo_options
+from server.session.setup import plant_compliance_n_m, pose_from_spec, servo_options
 from task_library.calibration import CalibrationSpec
 from task_library.schema import (
     DirectionsSpec,
@@ -259,8 +259,12 @@ class CalibrationRoutine:
         self.on_tick = on_tick
         c = spec.cell
         self.tool = TOOLS[c.tool]
-        self.radius_m = spec.sphere_radius_mm / 1000.0
-        artifact = calibration_sphere(self.radius_m)
+        self.radius_m = spec.sphere_radius_mm / 1000.0  # nominal: what the fit assumes
+        tol = 0.0 if c.ideal else spec.sphere_radius_tolerance_mm / 1000.0
+        self.true_radius_m = self.radius_m + tol * np.random.default_rng([c.seed, 25]).uniform(
+            -1.0, 1.0
+        )
+        artifact = calibration_sphere(self.true_radius_m)
         in_holder = pose_from_spec(c.workpiece_pose)
         self._true_layout = true_layout(c)
         opts = CellOptions(
@@ -268,10 +272,10 @@ class CalibrationRoutine:
             layout=self._true_layout,
             holder="part_arm",
             workpiece_in_holder=in_holder,
-            compliance_n_m=c.compliance_n_mm * 1000.0,
+            compliance_n_m=plant_compliance_n_m(c),  # the real spring; _k_c below is the model
             friction=c.friction,
         )
-        servo = servo_options(c)
+        servo = servo_options(c)  # the realistic sensor, servo and encoder errors
         self.cell = MujocoCell(CellConfig(artifact, opts, servo))
         self.dt = servo.control_period_s
         # what the controller knows: the nominal base, or the calibration accepted before
