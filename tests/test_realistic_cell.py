@@ -209,3 +209,15 @@ def test_the_same_plunge_without_the_tilt_passes_beside_the_part():
     m, _ = run_preset(validate(data))
     assert m["outcome"] == "completed", m["reason"]
     assert m["clearance"]["tool_to_workpiece_mm"] > 5.0
+
+
+def test_reading_the_cell_is_pure_so_a_progress_display_cannot_change_a_run(plate):
+    from server.cell.mujoco_cell import CellConfig, MujocoCell, ServoOptions
+
+    servo = ServoOptions(ft_sensor=FTSensorOptions(seed=4), sensor_noise_n=0.3, seed=4)
+    cell = MujocoCell(CellConfig(plate, servo=servo))
+    cell.step()
+    a, b = cell.read(), cell.read()
+    np.testing.assert_array_equal(a.wrench_sensor, b.wrench_sensor)
+    cell.step()
+    assert not np.array_equal(cell.read().wrench_sensor, a.wrench_sensor)  # new period: new noise

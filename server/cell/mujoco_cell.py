@@ -156,6 +156,7 @@ class MujocoCell(RobotCell):
         d.time = 0.0
         self.ft.reset()
         self.ft.sample(self._ideal_wrench(), m.opt.timestep)
+        self._sample_sensor()
         self.clearance.reset()
         self.clearance.scan(d)
         if self.process is not None:
@@ -163,16 +164,22 @@ class MujocoCell(RobotCell):
             self._cut_world = np.zeros(3)
 
     def read(self) -> CellReading:
+        """The latest sample. Pure: reading twice gives the same values (the sensor's noise is
+        drawn once per period, in `step`), so a progress display cannot change a run."""
         d = self.data
+        # fancy indexing copies: the reading owns its arrays
+        return CellReading(
+            float(d.time), d.qpos[self._qadr] + self._q_offset, d.qvel[self._dadr], self._w.copy()
+        )
+
+    def _sample_sensor(self) -> None:
+        """The F/T reading of this period: the sensor model plus any extra white noise."""
         w = self.ft.reading(self._ideal_wrench())
         noise = self.config.servo.sensor_noise_n
         if noise > 0:
             w[:3] += self._rng.normal(0.0, noise, 3)
             w[3:] += self._rng.normal(0.0, noise * 0.02, 3)
-        # fancy indexing copies: the reading owns its arrays
-        return CellReading(
-            float(d.time), d.qpos[self._qadr] + self._q_offset, d.qvel[self._dadr], w
-        )
+        self._w = w
 
     def _ideal_wrench(self) -> np.ndarray:
         """MuJoCo's exact wrench across the sensor's measuring plane (sensor site frame)."""
@@ -232,6 +239,7 @@ class MujocoCell(RobotCell):
         self._q_ref = q_rows[-1]
         self._qd_servo = qd_rows[-1]
         self.ft.advance(self.control_period_s)
+        self._sample_sensor()
         if self.clearance.scan(d):
             self.brake()
 
