@@ -106,12 +106,16 @@ class TaskController:
         control_period_s: float,
         *,
         delay_samples: int = 1,
+        payload: tuple[float, np.ndarray] | None = None,
     ) -> None:
+        """payload: (mass [kg], centre of mass in the sensor frame [m]) for gravity compensation,
+        e.g. from a load identification; the tool's catalogue data when None."""
         self.kin = kin
         self.tool = tool
         self.dt = control_period_s
         self.mode = redundancy.mode
-        self.estimator = ContactWrenchEstimator(tool.payload_mass_kg, tool.payload_com_in_sensor_m)
+        mass, com = payload or (tool.payload_mass_kg, tool.payload_com_in_sensor_m)
+        self.estimator = ContactWrenchEstimator(mass, com)
         self.redundancy = RedundancyResolver(kin, redundancy)
         self.monitor = ArmMonitor(kin, self.redundancy.objectives)
         self.safety = SafetyMonitor(
@@ -195,6 +199,19 @@ class TaskController:
         self.redundancy.q_posture = np.array(q, dtype=float)
         self.kin.update(q)
         self.estimator.tare(wrench_raw, self.kin.rotation("tool_arm/ft_site"))
+
+    def retare_if_free(
+        self, wrench_raw: np.ndarray, q: np.ndarray, *, free_below_n: float, ramp_s: float
+    ) -> bool:
+        """Tare again when the estimated contact force is below `free_below_n` (the tool is in
+        free air: the offset has drifted since the last tare), ramped over `ramp_s`."""
+        self.kin.update(q)
+        R = self.kin.rotation("tool_arm/ft_site")
+        w = wrench_raw - self.estimator.bias - self.estimator.gravity_reading(R)
+        if float(np.linalg.norm(w[:3])) >= free_below_n:
+            return False
+        self.estimator.retare(wrench_raw, R, round(ramp_s / self.dt))
+        return True
 
     # --- the tick ------------------------------------------------------------------------
     def tick(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> TickReport:

@@ -21,6 +21,10 @@ from server.session.setup import PreparedRun
 from server.session.telemetry import Telemetry
 
 STOP_SETTLE_S = 0.1
+# a move that begins with less than this estimated contact force begins with a tare (the
+# sensor's offset drifts); ramped so that the force loop sees no step
+RETARE_FREE_BELOW_N = 1.0
+RETARE_RAMP_S = 0.2
 _ZERO12 = np.zeros(12)
 _ZERO12.setflags(write=False)
 
@@ -115,6 +119,19 @@ class Session:
         r.cell.command(qd_cmd)
         self._record(reading, qd_cmd, report, tick_us)
         r.cell.step()
+        hit = r.cell.collision()
+        if hit is not None and self._settle_left == 0:
+            # the cell's collision detection stopped the arms; the run ends like any stop
+            move = r.moves[self.state.move_index]
+            now = r.cell.read().time_s
+            reason = f"{hit.body_a} ({hit.geom_a}) touched {hit.body_b} ({hit.geom_b})"
+            self.state.moves.append(
+                MoveRecord(move.name, "collision", reason, self._move_start_s, now)
+            )
+            self.state.outcome = "collision"
+            self.state.reason = reason
+            self._settle_left = max(1, round(STOP_SETTLE_S / r.cell.control_period_s))
+            return
         if self._settle_left > 0:
             self._settle_left -= 1
             if self._settle_left == 0:
@@ -130,8 +147,14 @@ class Session:
         if report.outcome == "completed" and self.state.move_index + 1 < len(r.moves):
             self.state.move_index += 1
             self._move_start_s = now
-            q = r.cell.read().q_rad
-            ctl.start_move(r.moves[self.state.move_index], q)
+            reading = r.cell.read()
+            ctl.retare_if_free(
+                reading.wrench_sensor,
+                reading.q_rad,
+                free_below_n=RETARE_FREE_BELOW_N,
+                ramp_s=RETARE_RAMP_S,
+            )
+            ctl.start_move(r.moves[self.state.move_index], reading.q_rad)
             return
         self.state.outcome = report.outcome
         self.state.reason = report.reason
@@ -167,6 +190,7 @@ class Session:
         v += report.motion_share
         v.append(report.tracking_angle_error_rad)
         v += truth.cutting_force_world_n.tolist()
+        v += truth.clearance_m.tolist()
         v += (report.speed_override, report.feed_force_n, tick_us)
         self.telemetry.append_values(v)
 
