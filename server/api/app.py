@@ -56,7 +56,9 @@ def create_app(
         limits=limits,
         retention=retention,
     )
-    sweeps = SweepService(Path(data_dir) / "sweeps", workers=workers or default_workers())
+    sweeps = SweepService(  # the runs' memory limit holds for sweep workers too (Dask's nanny)
+        Path(data_dir) / "sweeps", workers=workers or default_workers(), memory_mb=limits.memory_mb
+    )
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

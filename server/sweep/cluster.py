@@ -35,8 +35,11 @@ def default_workers() -> int:
 
 
 @contextlib.contextmanager
-def open_client(*, address: str | None = None, workers: int | None = None) -> Iterator[Any]:
-    """A `distributed.Client`: on `address` (tcp://HOST:PORT) or on a fresh loopback cluster."""
+def open_client(
+    *, address: str | None = None, workers: int | None = None, memory_mb: int | None = None
+) -> Iterator[Any]:
+    """A `distributed.Client`: on `address` (tcp://HOST:PORT) or on a fresh loopback cluster
+    whose workers are restarted by their nanny past `memory_mb` (None: Dask's default share)."""
     distributed = import_distributed()
     if address is not None:
         if not address.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
@@ -58,7 +61,10 @@ def open_client(*, address: str | None = None, workers: int | None = None) -> It
         host="127.0.0.1",
         scheduler_port=0,
         dashboard_address="127.0.0.1:0",
-        silence_logs=logging.WARNING,
+        # A task's exception comes back to the client as its row; what the workers would log
+        # besides is shutdown chatter (heartbeats to a scheduler that is closing).
+        silence_logs=logging.CRITICAL,
+        memory_limit=f"{memory_mb}MB" if memory_mb else "auto",
     )
     try:
         with distributed.Client(cluster) as client:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 from pathlib import Path
@@ -86,7 +87,7 @@ def _bar(total: int, desc: str):
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from server.sweep.cluster import open_client
-    from server.sweep.execute import run_sweep
+    from server.sweep.execute import pending, run_sweep
     from server.sweep.objective import Objective
     from server.sweep.plan import make_plan
     from server.sweep.report import worst, write_sweep_report
@@ -113,7 +114,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             bar.n = finished
             bar.set_postfix_str(f"last: {row.get('outcome')}", refresh=True)
 
-        with open_client(address=args.address, workers=args.workers) as client:
+        # a sweep with nothing left to run (all resumed) needs no cluster
+        cluster = open_client(address=args.address, workers=args.workers) if pending(
+            plan, out) else contextlib.nullcontext(None)  # fmt: skip
+        with cluster as client:
             rows, ran = run_sweep(client, plan, out, on_row=on_row,
                                   write_runs=not args.no_run_files)  # fmt: skip
         bar.close()

@@ -56,6 +56,9 @@ def stream(
 ) -> Iterator[dict[str, Any]]:
     """Submit each variant as one Dask task; yield its row as it completes. Closing the
     generator early (a caller that has seen enough) cancels the tasks not yet finished."""
+    variants = list(variants)
+    if not variants:
+        return
     from distributed import as_completed
 
     futures = {}
@@ -85,6 +88,12 @@ def stream(
             client.cancel(pending)
 
 
+def pending(plan: SweepPlan, out_dir: Path) -> int:
+    """How many of the plan's variants have no row in out_dir yet."""
+    done = read_results(out_dir)
+    return sum(v.id not in done for v in plan.variants)
+
+
 def run_sweep(
     client: Any,
     plan: SweepPlan,
@@ -94,7 +103,8 @@ def run_sweep(
     write_runs: bool = True,
 ) -> tuple[list[dict[str, Any]], int]:
     """All rows of the plan, in variant order, and how many were run now (the rest resumed).
-    on_row(row, finished, total) is called after each variant, resumed ones first."""
+    on_row(row, finished, total) is called after each variant, resumed ones first. `client`
+    may be None when nothing is pending."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "sweep.json").write_text(json.dumps(plan.describe(), indent=2), encoding="utf-8")
@@ -107,6 +117,8 @@ def run_sweep(
         if on_row:
             on_row(row, finished, total)
     todo = [v for v in plan.variants if v.id not in done]
+    if todo and client is None:
+        raise ValueError("run_sweep: variants are pending but no Dask client was given")
     path = out_dir / RESULTS
     torn = path.is_file() and not path.read_bytes().endswith(b"\n") and path.stat().st_size > 0
     with path.open("a", encoding="utf-8") as f:

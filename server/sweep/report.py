@@ -94,8 +94,18 @@ def outcome_map(
     return fig
 
 
-def figures_present(rows: list[dict[str, Any]]) -> list[str]:
-    return [m for m in KNOWN_METRICS if any(not math.isnan(v) for v in numeric(rows, m))]
+def figures_present(rows: list[dict[str, Any]]) -> tuple[list[str], dict[str, float]]:
+    """(metrics that vary across the sweep, {metric: value} of those that do not)."""
+    varying, constant = [], {}
+    for m in KNOWN_METRICS:
+        vals = np.asarray([v for v in numeric(rows, m) if not math.isnan(v)])
+        if not len(vals):
+            continue
+        if np.ptp(vals) <= 1e-6 * max(1.0, float(np.abs(vals).max())):
+            constant[m] = float(vals[0])
+        else:
+            varying.append(m)
+    return varying, constant
 
 
 def figure_grid(plan: SweepPlan, rows: list[dict[str, Any]], metrics: list[str]) -> Any:
@@ -112,13 +122,14 @@ def figure_grid(plan: SweepPlan, rows: list[dict[str, Any]], metrics: list[str])
             if labels:
                 ax.set_xticks(range(len(labels)), labels, fontsize=7)
             ax.tick_params(labelsize=7)
+            ax.ticklabel_format(axis="y", useOffset=False, style="plain")
             ax.grid(alpha=0.3)
             if i == len(metrics) - 1:
                 ax.set_xlabel(k, fontsize=8)
             if j == 0:
                 ax.set_ylabel(m.split(".", 1)[-1], fontsize=7)
     fig.suptitle("each figure against each parameter (colour = outcome)", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.98))
     return fig
 
 
@@ -137,7 +148,9 @@ def write_sweep_report(
 ) -> Path:
     out_dir = Path(out_dir)
     keys = map_keys(plan, map_over)
-    metrics = figures_present(rows) or [objective.metric]
+    metrics, constant = figures_present(rows)
+    metrics = metrics or [objective.metric]
+    same = ", ".join(f"{m} = {v:.4g}" for m, v in constant.items())
     passed = sum(objective.passes(r) for r in rows)
     counts: dict[str, int] = {}
     for r in rows:
@@ -168,7 +181,8 @@ passing ({objective.metric}{"" if objective.limit is None else f" within {object
 completed): {passed}/{len(rows)}.</p>
 <ul>{axes_txt}</ul>
 <h2>Outcome map</h2><img alt="outcome map" src="data:image/png;base64,{_png(outcome_map(plan, rows, keys, objective))}">
-<h2>Each figure against each parameter</h2><img alt="figures" src="data:image/png;base64,{_png(figure_grid(plan, rows, metrics))}">
+<h2>Each figure against each parameter</h2>
+<p>{"The same in every variant: " + html.escape(same) + "." if same else ""}</p><img alt="figures" src="data:image/png;base64,{_png(figure_grid(plan, rows, metrics))}">
 <h2>Worst variants (by {html.escape(objective.metric)}, failures first)</h2>
 <table><tr><th>#</th><th>outcome</th><th>{html.escape(objective.metric)}</th><th>parameters</th><th>reproduce</th></tr>
 {worst_rows}</table>

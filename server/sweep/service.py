@@ -72,8 +72,10 @@ class SweepService:
         address: str | None = None,
         queue_size: int = 4,
         write_runs: bool = False,
+        memory_mb: int | None = None,
     ) -> None:
         self.root = Path(root)
+        self.memory_mb = memory_mb
         self.workers, self.address, self.write_runs = workers, address, write_runs
         self.queue_size = queue_size
         self._jobs: dict[str, _Job] = {}
@@ -145,7 +147,9 @@ class SweepService:
         if self._client is None:
             from server.sweep.cluster import open_client
 
-            self._client_cm = open_client(address=self.address, workers=self.workers)
+            self._client_cm = open_client(
+                address=self.address, workers=self.workers, memory_mb=self.memory_mb
+            )
             self._client = self._client_cm.__enter__()
         return self._client
 
