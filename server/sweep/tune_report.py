@@ -35,6 +35,7 @@ def _history(result: TuneResult):
                 label="pruned (could no longer win)")  # fmt: skip
     ax.set_yscale("symlog")
     ax.set_xlabel("trial")
+    ax.xaxis.get_major_locator().set_params(integer=True)
     ax.set_ylabel("cost (lower is better)")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
@@ -45,15 +46,16 @@ def _check(result: TuneResult):
     s = result.extra["settings"]
     obj = s.objective
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    key = s.robust[0].key  # variants along the first robustness parameter
     for label, rows, m in (("original", result.check_original, "s"),
                            ("tuned", result.check_tuned, "o")):  # fmt: skip
-        x = [r["index"] for r in rows]
+        x = [r.get(key) if isinstance(r.get(key), int | float) else r["index"] for r in rows]
         y = [obj.value(r) for r in rows]
         c = ["#2ca02c" if obj.passes(r) else "#d62728" for r in rows]
         ax.scatter(x, y, marker=m, c=c, edgecolors="k", s=50, label=f"{label} (green = passes)")
     if obj.limit is not None:
         ax.axhline(obj.limit, ls="--", c="k", lw=0.8, label="limit")
-    ax.set_xlabel("fresh robustness variant")
+    ax.set_xlabel(f"{key} (fresh robustness sample)")
     ax.set_ylabel(obj.metric)
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
