@@ -20,6 +20,9 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "task_library": ("mujoco", "viser", "fastapi", "uvicorn", "pinocchio"),
     "server.control": ("mujoco", "viser", "fastapi", "uvicorn"),
     "web_panels": ("mujoco", "fastapi"),
+    # sweeps serve the CLI, the API and the workbench; the simulation is imported by the worker
+    # task only, so planning, tables and reports never load MuJoCo in the client
+    "server.sweep": ("mujoco", "viser", "fastapi", "uvicorn"),
 }
 
 # Runs in the child interpreter: import the package and every submodule, recording after each

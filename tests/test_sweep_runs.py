@@ -112,6 +112,12 @@ def test_bad_sweep_input_is_refused_before_anything_runs(tmp_path, capsys):
     assert "cell.frictoin" in err and "unknown field" in err
     assert main(["sweep", "disc_single", "--vary", "cell.friction=0.1:0.3", "--out", str(out)]) == 2
     assert "LOW:HIGH:COUNT" in capsys.readouterr().err
+    args = ["--vary", "cell.friction=0.1", "--workers", "0", "--out", str(out)]
+    assert main(["sweep", "disc_single", *args]) == 2
+    assert "--workers must be ≥ 1" in capsys.readouterr().err
+    args = ["--vary", "cell.friction=0.1", "--address", "127.0.0.1:8786", "--out", str(out)]
+    assert main(["sweep", "disc_single", *args]) == 2
+    assert "tcp://HOST:PORT" in capsys.readouterr().err
     assert not out.exists()
 
 

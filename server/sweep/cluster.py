@@ -51,7 +51,7 @@ def open_client(
         with client:
             yield client
         return
-    n = workers or default_workers()
+    n = default_workers() if workers is None else workers
     if n < 1:
         raise SweepError(f"--workers must be ≥ 1, got {n}")
     cluster = distributed.LocalCluster(

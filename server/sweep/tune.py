@@ -184,8 +184,20 @@ def _tuned_path(preset_ref: str, name: str) -> Path:
     return (path.parent if source == "path" else user_dir()) / f"{name}.toml"
 
 
+def _import_optuna():
+    try:
+        import optuna
+    except ImportError:
+        from server.sweep.cluster import INSTALL_HINT
+
+        raise SweepError(
+            f"duet tune searches with Optuna, which is missing; {INSTALL_HINT}"
+        ) from None
+    return optuna
+
+
 def tune(s: TuneSettings, *, out: TextIO = sys.stdout) -> TuneResult:
-    import optuna
+    optuna = _import_optuna()
 
     from server.sweep.cluster import open_client
     from server.sweep.execute import stream
