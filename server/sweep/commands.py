@@ -86,8 +86,8 @@ def _bar(total: int, desc: str):
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from server.sweep.cluster import open_client
-    from server.sweep.execute import pending, run_sweep
+    from server.sweep.cluster import default_workers, open_client
+    from server.sweep.execute import RESULTS, pending, run_sweep
     from server.sweep.objective import Objective
     from server.sweep.plan import make_plan
     from server.sweep.report import worst, write_sweep_report
@@ -107,21 +107,29 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             raise SweepError("--map: at most two parameters")
         out = Path(args.out) if args.out else Path("runs") / f"sweep_{plan.preset.name}"
         print(f"{len(plan.variants)} variants ({plan.mode}) of {args.preset} → {out}")
+        todo = pending(plan, out)
+        if todo and args.address is None:
+            n = args.workers or default_workers()
+            print(f"starting a local Dask cluster on 127.0.0.1 ({n} worker processes)")
         bar = _bar(len(plan.variants), "sweep")
-        bar_state = {"resumed": 0}
 
         def on_row(row: dict, finished: int, total: int) -> None:
             bar.n = finished
             bar.set_postfix_str(f"last: {row.get('outcome')}", refresh=True)
 
         # a sweep with nothing left to run (all resumed) needs no cluster
-        cluster = open_client(address=args.address, workers=args.workers) if pending(
-            plan, out) else contextlib.nullcontext(None)  # fmt: skip
-        with cluster as client:
-            rows, ran = run_sweep(client, plan, out, on_row=on_row,
-                                  write_runs=not args.no_run_files)  # fmt: skip
+        cluster = open_client(address=args.address, workers=args.workers) if todo else (
+            contextlib.nullcontext(None))  # fmt: skip
+        try:
+            with cluster as client:
+                rows, ran = run_sweep(client, plan, out, on_row=on_row,
+                                      write_runs=not args.no_run_files)  # fmt: skip
+        except KeyboardInterrupt:
+            bar.close()
+            print(f"interrupted; {RESULTS} keeps the finished variants: rerun the same command "
+                  "to resume", file=sys.stderr)  # fmt: skip
+            return 130
         bar.close()
-        bar_state["resumed"] = len(rows) - ran
     except PresetError as e:
         return _fail(str(e))
     table = write_csv(plan, rows, out / "results.csv")
@@ -129,7 +137,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     counts: dict[str, int] = {}
     for r in rows:
         counts[str(r.get("outcome"))] = counts.get(str(r.get("outcome")), 0) + 1
-    print(f"ran {ran}, resumed {bar_state['resumed']}; outcomes: "
+    print(f"ran {ran}, resumed {len(rows) - ran}; outcomes: "
           + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))  # fmt: skip
     by_id = {v.id: v for v in plan.variants}
     for r in worst(rows, objective, 3):

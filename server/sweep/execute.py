@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import uuid
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
@@ -61,6 +62,9 @@ def stream(
         return
     from distributed import as_completed
 
+    # One key per submission: the same variant submitted again (a later sweep, a repeated
+    # trial) must not be matched to a task Dask still remembers or has just cancelled.
+    batch = uuid.uuid4().hex[:8]
     futures = {}
     for v in variants:
         run_dir = str(Path(out_dir) / "runs" / v.id) if out_dir and write_runs else None
@@ -70,7 +74,7 @@ def stream(
             list(v.sets),
             base_dir=plan.base_dir,
             out_dir=run_dir,
-            key=f"duet-variant-{v.id}",
+            key=f"duet-variant-{v.id}-{batch}",
             pure=False,
         )
         futures[fut] = v
