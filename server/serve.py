@@ -76,6 +76,9 @@ class LiveSessionPort:
     def set_weights(self, tool_arm_weight: float, part_arm_weight: float) -> None:
         self.live.submit(SetWeights(float(tool_arm_weight), float(part_arm_weight)))
 
+    def check(self, preset: Preset, base_dir: Path | None) -> None:
+        self.live.check(preset, base_dir)
+
     def load(self, preset: Preset, base_dir: Path | None) -> None:
         with self._lock:
             self._base_dir = base_dir
@@ -124,8 +127,8 @@ def start_workbench(
             data_dir=out_root,
             verbose=verbose,
             calibration=CalibrationRunner(speed=speed),  # paced like the live session
-            sweeps=WorkbenchSweeps(SweepService(out_root / "sweeps", write_runs=True)),
             token=token,
+            sweeps=WorkbenchSweeps(SweepService(out_root / "sweeps", write_runs=True)),
         )
     except BaseException:
         live.close()
