@@ -24,6 +24,7 @@ from server.sweep.plan import SweepPlan
 log = logging.getLogger("duet.sweep")
 
 State = Literal["queued", "running", "done", "failed"]
+KEPT = 200  # finished sweeps remembered for GET (their files stay on disk either way)
 
 
 class SweepQueueFullError(RuntimeError):
@@ -94,6 +95,9 @@ class SweepService:
             waiting = sum(j.view.status in ("queued", "running") for j in self._jobs.values())
             if waiting >= self.queue_size:
                 raise SweepQueueFullError(f"the sweep queue is full ({waiting} queued or running)")
+            finished = [k for k, j in self._jobs.items() if j.view.status in ("done", "failed")]
+            for k in finished[: max(0, len(finished) - KEPT + 1)]:  # oldest first (dict order)
+                del self._jobs[k]
             sweep_id = secrets.token_hex(8)
             keys = tuple(a.key for a in plan.axes[:2])
             view = SweepView(sweep_id, plan.preset.name, "queued", 0, len(plan.variants),

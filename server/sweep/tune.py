@@ -27,7 +27,7 @@ from server.sweep.plan import SweepPlan, make_plan
 from server.sweep.spec import Axis, SweepError, format_value, parse_axes
 from task_library.overrides import apply_overrides
 from task_library.schema import Preset
-from task_library.storage import PresetError, load, locate, to_toml, user_dir, validate
+from task_library.storage import PresetError, load, locate, save_user_preset, to_toml, validate
 
 MAX_TRIALS = 1000
 
@@ -179,11 +179,6 @@ def fresh_axes(axes: tuple[Axis, ...]) -> tuple[Axis, ...]:
     return tuple(out)
 
 
-def _tuned_path(preset_ref: str, name: str) -> Path:
-    path, source = locate(preset_ref)
-    return (path.parent if source == "path" else user_dir()) / f"{name}.toml"
-
-
 def _import_optuna():
     try:
         import optuna
@@ -271,14 +266,16 @@ def tune(s: TuneSettings, *, out: TextIO = sys.stdout) -> TuneResult:
         best = {k: float(v) for k, v in study.best_trial.params.items()}
 
         tuned = apply_overrides(original, list(_param_sets(best)))
-        tuned = tuned.model_copy(update={"name": f"{original.name}_tuned", "description": (
+        tuned = tuned.model_copy(update={"name": f"{original.name[:58]}_tuned", "description": (
             f"{original.description} — tuned by duet tune ({obj.metric}, "
             f"{'worst case' if obj.quantile == 1 else f'quantile {obj.quantile}'})")[:500]})  # fmt: skip
-        tuned_path = _tuned_path(s.preset_ref, tuned.name)
-        tuned_path.parent.mkdir(parents=True, exist_ok=True)
         text = to_toml(tuned)
         validate(__import__("tomllib").loads(text))  # what we write must read back
-        tuned_path.write_text(text, encoding="utf-8")
+        if source == "path":  # beside the file
+            tuned_path = path.parent / f"{tuned.name}.toml"
+            tuned_path.write_text(text, encoding="utf-8")
+        else:  # a shipped or user preset: the user folder, with its name and count rules
+            tuned_path = save_user_preset(tuned)
         (out_dir / tuned_path.name).write_text(text, encoding="utf-8")
 
         # The check: a fresh sample neither trial saw, the original and the tuned gains.
