@@ -150,3 +150,14 @@ def test_bound_pruner_prunes_only_hopeless_trials():
     assert not t.should_prune()  # could still end below 5
     t.report(6.0, step=2)
     assert t.should_prune()  # its bound is already worse than 5: it can never win
+
+
+def test_sweep_service_refuses_beyond_its_queue(tmp_path):
+    from server.sweep.service import SweepQueueFullError, SweepService
+
+    service = SweepService(tmp_path, queue_size=0)
+    plan = make_plan("disc_single", parse_axes(["cell.friction=0.1"]))
+    with pytest.raises(SweepQueueFullError, match="queue is full"):
+        service.submit(plan, Objective.of("force_error_rms_n"))
+    service.close()
+    assert service.view("0123456789abcdef") is None

@@ -3,8 +3,10 @@
 
 from __future__ import annotations
 
+import html
 import json
 import re
+import shlex
 import shutil
 
 import pytest
@@ -66,6 +68,20 @@ def test_local_sweep_writes_table_report_and_runs(local_sweep):
     page = (out / "sweep.html").read_text()
     assert page.count("data:image/png;base64,") == 2
     assert "duet run disc_single" in page and "cell.friction=" in page
+
+
+def test_the_reproducing_command_reproduces_the_worst_variant(local_sweep, tmp_path):
+    out, rows = local_sweep
+    page = (out / "sweep.html").read_text()
+    cmd = re.search(r"<code>(duet run disc_single[^<]*)</code>", page).group(1)
+    argv = shlex.split(html.unescape(cmd))[1:]  # without `duet`
+    argv[argv.index("--out") + 1] = str(tmp_path / "again")
+    main(argv)
+    again = json.loads((tmp_path / "again" / "metrics.json").read_text())
+    worst = max(rows, key=lambda r: float(r["tracking.force_error_rms_n"]))  # the first listed
+    assert again["tracking"]["force_error_rms_n"] == pytest.approx(
+        float(worst["tracking.force_error_rms_n"]), rel=1e-12
+    )
 
 
 def test_interrupted_sweep_resumes_without_rerunning(cluster, local_sweep, tmp_path, capsys):
