@@ -27,6 +27,7 @@ from server.session.live import (
     StepOnce,
     Stop,
 )
+from server.sweep.cluster import cores
 from server.sweep.port import WorkbenchSweeps
 from server.sweep.service import SweepService
 from task_library.schema import Preset
@@ -128,7 +129,10 @@ def start_workbench(
             verbose=verbose,
             calibration=CalibrationRunner(speed=speed),  # paced like the live session
             token=token,
-            sweeps=WorkbenchSweeps(SweepService(out_root / "sweeps", write_runs=True)),
+            # one core stays with the live session's loop
+            sweeps=WorkbenchSweeps(
+                SweepService(out_root / "sweeps", workers=max(1, cores() - 1), write_runs=True)
+            ),
         )
     except BaseException:
         live.close()

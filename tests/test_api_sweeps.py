@@ -13,7 +13,7 @@ from fastapi.testclient import TestClient
 from server.api.app import create_app
 from server.api.routes_sweeps import MAX_API_VARIANTS
 from server.api.testing import ApiProcess
-from tests.sweep_helpers import SHORT
+from tests.sweep_helpers import SHORT, non_loopback_sockets
 
 
 @pytest.fixture
@@ -98,6 +98,8 @@ def test_a_sweep_over_the_api(tmp_path):
             assert [row["variant"] for row in table] == [r["variant"] for r in d["rows"]]
             page = c.get(d["report_url"])
             assert page.status_code == 200 and "outcome map" in page.text
+            # uvicorn, the run workers and the Dask cluster inside the server: loopback only
+            assert non_loopback_sockets([srv.proc.pid]) == []
     finally:
         srv.stop()
     assert "Traceback" not in srv.log(), srv.log()

@@ -111,16 +111,6 @@ def test_sweep_across_two_dask_worker_processes_equals_local(cluster, local_swee
     assert non_loopback_sockets([p.pid for p in procs]) == []
 
 
-def test_local_cluster_listens_on_loopback_only():
-    import os
-
-    from server.sweep.cluster import open_client
-
-    with open_client(workers=1) as client:
-        assert client.submit(os.getpid).result() != os.getpid()  # a worker process ran it
-        assert non_loopback_sockets([os.getpid()]) == []
-
-
 def test_bad_sweep_input_is_refused_before_anything_runs(tmp_path, capsys):
     out = tmp_path / "never"
     assert main(["sweep", "disc_single", "--vary", "cell.frictoin=0.1,0.2", "--out", str(out)]) == 2

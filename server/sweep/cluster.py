@@ -30,8 +30,13 @@ def import_distributed() -> Any:
     return distributed
 
 
+def cores() -> int:
+    """Cores this process may run on (its affinity, not the machine's count)."""
+    return max(1, len(os.sched_getaffinity(0)))
+
+
 def default_workers() -> int:
-    return max(1, (os.cpu_count() or 1))
+    return cores()
 
 
 @contextlib.contextmanager
