@@ -18,6 +18,7 @@ import argparse
 import json
 import math
 import sys
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -179,6 +180,51 @@ def fresh_axes(axes: tuple[Axis, ...]) -> tuple[Axis, ...]:
     return tuple(out)
 
 
+def _run_trial(client: Any, trial: Any, params: dict[str, float], plan: SweepPlan,
+               obj: Objective) -> TrialRecord:  # fmt: skip
+    """Stream the trial's variants; report the bound after each and stop once it is pruned."""
+    from server.sweep.execute import stream
+
+    total = len(plan.variants)
+    costs: list[float] = []
+    passes = True
+    rows = stream(client, plan, plan.variants, out_dir=None)
+    try:
+        for row in rows:
+            costs.append(obj.cost(row))
+            passes = passes and obj.passes(row)
+            trial.report(obj.lower_bound(costs, total), step=len(costs))
+            if len(costs) < total and trial.should_prune():
+                return TrialRecord(trial.number, params, "pruned", None, len(costs), False)
+    finally:
+        rows.close()  # cancels the tasks still queued (a running one finishes in its worker)
+    return TrialRecord(trial.number, params, "complete", obj.aggregate(costs), total, passes)
+
+
+def write_tuned(
+    preset_ref: str, original: Preset, best: dict[str, float], obj: Objective, out_dir: Path
+) -> Path:
+    """The original with the tuned values (not the `--set`s of the evaluation), as NAME_tuned:
+    beside a preset file, or in the user folder (its name and count rules) for a named preset;
+    a copy goes to out_dir."""
+    path, source = locate(preset_ref)
+    aggregate = "worst case" if obj.quantile == 1 else f"quantile {obj.quantile}"
+    tuned = apply_overrides(original, list(_param_sets(best))).model_copy(update={
+        "name": f"{original.name[:58]}_tuned",
+        "description": f"{original.description} — tuned by duet tune ({obj.metric}, "
+                       f"{aggregate})"[:500],
+    })  # fmt: skip
+    text = to_toml(tuned)
+    validate(tomllib.loads(text))  # what we write must read back
+    if source == "path":
+        tuned_path = path.parent / f"{tuned.name}.toml"
+        tuned_path.write_text(text, encoding="utf-8")
+    else:
+        tuned_path = save_user_preset(tuned)
+    (out_dir / tuned_path.name).write_text(text, encoding="utf-8")
+    return tuned_path
+
+
 def _import_optuna():
     try:
         import optuna
@@ -239,44 +285,18 @@ def tune(s: TuneSettings, *, out: TextIO = sys.stdout) -> TuneResult:
             params = {p.key: trial.suggest_float(p.key, p.low, p.high, log=p.log)
                       for p in s.params}  # fmt: skip
             plan = plan_for(params, s.robust, seed=s.seed, samples=s.samples)
-            costs: list[float] = []
-            passes = True
-            pruned = False
-            rows = stream(client, plan, plan.variants, out_dir=None)
-            try:
-                for row in rows:
-                    costs.append(obj.cost(row))
-                    passes = passes and obj.passes(row)
-                    trial.report(obj.lower_bound(costs, total), step=len(costs))
-                    if len(costs) < total and trial.should_prune():
-                        pruned = True
-                        break
-            finally:
-                rows.close()  # cancels what is still queued or running
-            if pruned:
+            record = _run_trial(client, trial, params, plan, obj)
+            if record.state == "pruned":
                 study.tell(trial, state=optuna.trial.TrialState.PRUNED)
-                records.append(TrialRecord(trial.number, params, "pruned", None, len(costs), False))
             else:
-                value = obj.aggregate(costs)
-                study.tell(trial, value)
-                records.append(TrialRecord(trial.number, params, "complete", value, total, passes))
+                study.tell(trial, record.value)
+            records.append(record)
             bar.update(1)
             bar.set_postfix_str(f"best {study.best_value:.4g}", refresh=True)
         bar.close()
         best = {k: float(v) for k, v in study.best_trial.params.items()}
 
-        tuned = apply_overrides(original, list(_param_sets(best)))
-        tuned = tuned.model_copy(update={"name": f"{original.name[:58]}_tuned", "description": (
-            f"{original.description} — tuned by duet tune ({obj.metric}, "
-            f"{'worst case' if obj.quantile == 1 else f'quantile {obj.quantile}'})")[:500]})  # fmt: skip
-        text = to_toml(tuned)
-        validate(__import__("tomllib").loads(text))  # what we write must read back
-        if source == "path":  # beside the file
-            tuned_path = path.parent / f"{tuned.name}.toml"
-            tuned_path.write_text(text, encoding="utf-8")
-        else:  # a shipped or user preset: the user folder, with its name and count rules
-            tuned_path = save_user_preset(tuned)
-        (out_dir / tuned_path.name).write_text(text, encoding="utf-8")
+        tuned_path = write_tuned(s.preset_ref, original, best, obj, out_dir)
 
         # The check: a fresh sample neither trial saw, the original and the tuned gains.
         check_seed = s.seed + 1_000_003
