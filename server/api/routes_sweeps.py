@@ -13,20 +13,11 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter
 from fastapi.responses import FileResponse, JSONResponse
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, Field, ValidationError
 
 from server.api.context import Conflict, NotFound
 from server.api.errors import E404, E422, RETRY_AFTER_S, problem
-from server.api.models import (
-    EXACTLY_ONE,
-    MAX_OVERRIDE_CHARS,
-    MAX_OVERRIDES,
-    PresetNameField,
-    PresetSpecField,
-    Problem,
-    RunRequest,
-    check_exactly_one,
-)
+from server.api.models import MAX_OVERRIDE_CHARS, Problem, RunRequest
 from server.api.run_requests import check_workpiece, prepare_run
 from server.api.worker import json_safe
 from server.sweep.objective import DEFAULT_METRIC, Objective
@@ -39,16 +30,10 @@ MAX_API_VARIANTS = 64
 MAX_VARY = 8
 
 
-class SweepRequest(BaseModel):
-    """A run request (exactly one of `preset` or `spec`, plus overrides) and what to vary."""
+class SweepRequest(RunRequest):
+    """A run request — exactly one of `preset` or `spec`, and `overrides` applied to every
+    variant, with every check of `POST /runs` — and what to vary."""
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra=EXACTLY_ONE)
-
-    preset: PresetNameField = Field(default=None, max_length=64, examples=["disc_single"])
-    spec: PresetSpecField = None
-    overrides: list[Annotated[str, Field(max_length=MAX_OVERRIDE_CHARS)]] = Field(
-        default_factory=list, max_length=MAX_OVERRIDES, description="applied to every variant"
-    )
     vary: list[Annotated[str, Field(max_length=MAX_OVERRIDE_CHARS)]] = Field(
         min_length=1,
         max_length=MAX_VARY,
@@ -59,11 +44,6 @@ class SweepRequest(BaseModel):
     samples: int | None = Field(default=None, ge=1, le=MAX_API_VARIANTS)
     seed: int = Field(default=0, ge=0, le=2**32 - 1)
     objective: str = Field(default=DEFAULT_METRIC, max_length=64)
-
-    @model_validator(mode="after")
-    def _exactly_one(self) -> SweepRequest:
-        check_exactly_one(self.preset, self.spec)
-        return self
 
 
 class SweepAccepted(BaseModel):
@@ -106,10 +86,9 @@ class SweepDetail(BaseModel):
 
 def check_sweep(req: SweepRequest, *, max_variants: int = MAX_API_VARIANTS):
     """The plan of a sweep request, each variant checked as `POST /runs` checks a run."""
-    run = RunRequest(preset=req.preset, spec=req.spec, overrides=req.overrides)
-    preset, _, _ = prepare_run(run)
+    preset, _, _ = prepare_run(req)
     base_dir = check_workpiece(preset)
-    base = prepare_run(RunRequest(preset=req.preset, spec=req.spec))[0]
+    base = prepare_run(req.model_copy(update={"overrides": []}))[0]
     try:
         plan = make_plan(
             req.preset or preset.name,
@@ -125,8 +104,12 @@ def check_sweep(req: SweepRequest, *, max_variants: int = MAX_API_VARIANTS):
     except SweepError:
         raise
     for v in plan.variants:  # whatever bounds the runs route enforces, each variant meets them
-        check_workpiece(prepare_run(RunRequest(preset=req.preset, spec=req.spec,
-                                               overrides=list(v.sets)))[0])  # fmt: skip
+        try:
+            run = RunRequest(preset=req.preset, spec=req.spec, overrides=list(v.sets))
+        except ValidationError as e:
+            raise PresetError(f"vary: variant {v.index} is not a valid run request",
+                              [f"{'.'.join(map(str, x['loc']))}: {x['msg']}" for x in e.errors()]) from None  # fmt: skip
+        check_workpiece(prepare_run(run)[0])
     return plan, objective
 
 

@@ -24,6 +24,7 @@ from server.sweep.plan import SweepPlan
 log = logging.getLogger("duet.sweep")
 
 State = Literal["queued", "running", "done", "failed"]
+KEPT = 200  # finished sweeps remembered for GET (their files stay on disk either way)
 
 
 class SweepQueueFullError(RuntimeError):
@@ -72,8 +73,10 @@ class SweepService:
         address: str | None = None,
         queue_size: int = 4,
         write_runs: bool = False,
+        memory_mb: int | None = None,
     ) -> None:
         self.root = Path(root)
+        self.memory_mb = memory_mb
         self.workers, self.address, self.write_runs = workers, address, write_runs
         self.queue_size = queue_size
         self._jobs: dict[str, _Job] = {}
@@ -92,6 +95,9 @@ class SweepService:
             waiting = sum(j.view.status in ("queued", "running") for j in self._jobs.values())
             if waiting >= self.queue_size:
                 raise SweepQueueFullError(f"the sweep queue is full ({waiting} queued or running)")
+            finished = [k for k, j in self._jobs.items() if j.view.status in ("done", "failed")]
+            for k in finished[: max(0, len(finished) - KEPT + 1)]:  # oldest first (dict order)
+                del self._jobs[k]
             sweep_id = secrets.token_hex(8)
             keys = tuple(a.key for a in plan.axes[:2])
             view = SweepView(sweep_id, plan.preset.name, "queued", 0, len(plan.variants),
@@ -145,7 +151,9 @@ class SweepService:
         if self._client is None:
             from server.sweep.cluster import open_client
 
-            self._client_cm = open_client(address=self.address, workers=self.workers)
+            self._client_cm = open_client(
+                address=self.address, workers=self.workers, memory_mb=self.memory_mb
+            )
             self._client = self._client_cm.__enter__()
         return self._client
 
