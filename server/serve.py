@@ -17,6 +17,7 @@ from server.bind import is_loopback
 from server.cell.mujoco_cell import GeomInfo
 from server.session.calibration_runner import CalibrationRunner
 from server.session.live import (
+    Jog,
     LiveSession,
     LoadPreset,
     Pause,
@@ -73,6 +74,9 @@ class LiveSessionPort:
 
     def set_weights(self, tool_arm_weight: float, part_arm_weight: float) -> None:
         self.live.submit(SetWeights(float(tool_arm_weight), float(part_arm_weight)))
+
+    def jog(self, translation_m, rotation_rad, frame: str) -> None:
+        self.live.submit(Jog(tuple(translation_m), tuple(rotation_rad), frame))  # type: ignore[arg-type]
 
     def check(self, preset: Preset, base_dir: Path | None) -> None:
         self.live.check(preset, base_dir)

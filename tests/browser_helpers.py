@@ -78,10 +78,19 @@ def choose(page: Page, label: str, option: str) -> None:
     page.get_by_role("option", name=option, exact=True).click()
 
 
+# viser's client sends every GUI message through one latest-wins throttle of this period: a
+# message sent within it after another replaces the one still waiting (see number_field.py)
+CLIENT_THROTTLE_MS = 50
+
+
 def set_number(page: Page, label: str, value: float | str) -> None:
-    """Type `value` (the exact string) into the number field labelled `label`, then Enter."""
+    """Type `value` (the exact string) into the number field labelled `label`, then Enter —
+    at a person's pace: the text and the Enter each leave the client's throttle window first
+    (a script acting within 50 ms of its previous action would lose the text)."""
     box = text_box(page, label)
+    page.wait_for_timeout(2 * CLIENT_THROTTLE_MS)
     box.fill(str(value))
+    page.wait_for_timeout(2 * CLIENT_THROTTLE_MS)
     box.press("Enter")
 
 

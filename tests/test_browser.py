@@ -822,3 +822,53 @@ def test_number_fields_commit_whole_strings_and_refuse_bad_ones(bench: Bench, pa
     assert load(QUICK).moves[1].stop.time_s == 0.001 and path.is_file()
     # restore the module's quick preset for the other tests
     save_user_preset(apply_overrides(load("disc_single"), QUICK_OVERRIDES))
+
+
+def test_jog_set_start_here_and_typed_start(bench: Bench, page) -> None:
+    """Issue 12, item 3: jog the tool in the world, set the start there, type a start pose."""
+    load_preset(page, bench, QUICK)
+    open_folder(page, "Jog & start")
+    T0 = bench.live.snapshot().T_workpiece_tool.copy()
+    truth0 = bench.live._loaded.session.run.cell.truth().tool_point_world_m.copy()
+    set_number(page, "step [mm]", "7.5")
+    wait_until(page, lambda: bench.wb.jog.step_mm.value == 7.5, 5, "the 7.5 mm step")
+    page.get_by_role("button", name="+z", exact=True).click()  # the table part: world z = wp z
+    wait_until(
+        page,
+        lambda: abs(bench.live.snapshot().T_workpiece_tool[2, 3] - T0[2, 3] - 0.0075) < 1e-4,
+        10,
+        "the tool 7.5 mm higher",
+    )
+    T1 = bench.live.snapshot().T_workpiece_tool
+    np.testing.assert_allclose(T1[:2, 3], T0[:2, 3], atol=1e-4)  # only z moved
+    np.testing.assert_allclose(T1[:3, :3], T0[:3, :3], atol=1e-4)  # the plant settles
+    # the plant is really there: the simulated ball moved the same 7.5 mm up
+    truth1 = bench.live._loaded.session.run.cell.truth().tool_point_world_m
+    np.testing.assert_allclose(truth1 - truth0, [0.0, 0.0, 0.0075], atol=3e-4)
+    click_button(page, "Set start here")
+    wait_until(
+        page,
+        lambda: (
+            bench.wb.editor.preset.start.tool_in_workpiece.xyz_mm[2]
+            == pytest.approx(1000 * T1[2, 3], abs=0.01)
+        ),
+        5,
+        "the start set at the jogged pose",
+    )
+    # a jog into the part (50 mm towards the disc's centre) is refused, the tool stays
+    set_number(page, "step [mm]", "50")
+    wait_until(page, lambda: bench.wb.jog.step_mm.value == 50.0, 5, "the 50 mm step")
+    page.get_by_role("button", name="+x", exact=True).click()
+    wait_until(page, lambda: "jog would put the tool tip" in body_text(page), 10, "the refusal")
+    np.testing.assert_allclose(bench.live.snapshot().T_workpiece_tool, T1, atol=1e-9)
+    # typed: the start pose as three numbers, committed on Enter
+    set_number(page, "start xyz [mm]", "-120, 0, 1.5e1")
+    wait_until(
+        page,
+        lambda: bench.wb.editor.preset.start.tool_in_workpiece.xyz_mm == (-120.0, 0.0, 15.0),
+        5,
+        "the typed start",
+    )
+    set_number(page, "start xyz [mm]", "-120, 0")
+    wait_until(page, lambda: "is not three numbers" in body_text(page), 5, "the refusal")
+    assert bench.wb.editor.preset.start.tool_in_workpiece.xyz_mm == (-120.0, 0.0, 15.0)

@@ -11,17 +11,27 @@ drafts first (`Guard.flush_drafts`), so a typed value is never silently left beh
 
 A refused value leaves the stored value as it was and puts it back in the field; the message
 names the field, what was typed and what is allowed.
+
+viser's client sends all GUI messages through one latest-wins 50 ms throttle, so the submit of an
+Enter pressed right after the last keystroke can reach the server before that keystroke's text
+(or, within one 50 ms window, replace it). A submit that finds the text unchanged is therefore
+held for SUBMIT_GRACE_S: a draft arriving in that time is committed as if Enter came after it.
+When the keystroke was replaced, the field is refreshed to the stored value — visible, never
+silent — and the operator presses Enter again.
 """
 
 from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from web_panels.guard import Guard
+
+SUBMIT_GRACE_S = 0.5
 
 
 class NumberInputError(ValueError):
@@ -98,29 +108,41 @@ class NumberField:
         self.guard = guard
         self._label = label
         self.lo, self.hi, self.integer = lo, hi, integer
-        self._value = float(value)
+        self._value = self._coerce(value)
         self._lock = threading.Lock()
         self._callbacks: list[Callable[[Any], None]] = []
         self._client: Any = None
+        self._submit_until = 0.0  # a submit is waiting for its keystroke (see module docstring)
+        self._commit_late = guard.wrap(lambda _e: self.commit(), label)
         self._form = gui.add_form(None)
         with self._form:
-            self._text = gui.add_text(label, format_number(value), hint=hint)
+            self._text = gui.add_text(label, self._format(self._value), hint=hint)
         self._text.on_update(self._on_draft)  # not guarded: a draft must not flush itself
         self._form.on_submit(guard.wrap(self._on_submit, label))
 
     # --- the handle interface --------------------------------------------------------------
+    # --- what the field holds (a subclass may hold something else, e.g. three numbers) ----
+    def _coerce(self, v: Any) -> Any:
+        return float(v)
+
+    def _format(self, v: Any) -> str:
+        return format_number(v)
+
+    def _parse(self, text: str) -> Any:
+        return parse_number(text, self._label, lo=self.lo, hi=self.hi, integer=self.integer)
+
     @property
-    def value(self) -> float:
-        return int(self._value) if self.integer else self._value  # type: ignore[return-value]
+    def value(self) -> Any:
+        return int(self._value) if self.integer else self._value
 
     @value.setter
-    def value(self, v: float) -> None:
+    def value(self, v: Any) -> None:
         """Set by the workbench (a refresh): replaces any draft."""
         with self._lock:
-            self._value = float(v)
+            self._value = self._coerce(v)
             self.guard.discard_draft(self)
             with self.guard.quiet():
-                self._text.value = format_number(v)
+                self._text.value = self._format(self._value)
 
     @property
     def label(self) -> str:
@@ -165,13 +187,19 @@ class NumberField:
         if self.guard.is_quiet:
             return
         self._client = getattr(event, "client", None)
-        if self._text.value != format_number(self._value):
+        if self._text.value != self._format(self._value):
             self.guard.add_draft(self)
+            if time.monotonic() < self._submit_until:  # its Enter came first
+                self._submit_until = 0.0
+                self._commit_late(event)
         else:
             self.guard.discard_draft(self)
 
     def _on_submit(self, event: Any) -> None:
         self._client = getattr(event, "client", None) or self._client
+        if self._text.value == self._format(self._value) and not self.dirty:
+            self._submit_until = time.monotonic() + SUBMIT_GRACE_S
+            return
         self.commit()
 
     def commit(self) -> None:
@@ -179,13 +207,13 @@ class NumberField:
         with self._lock:
             self.guard.discard_draft(self)
             text = self._text.value
-            if text == format_number(self._value):
+            if text == self._format(self._value):
                 return
             try:
-                v = parse_number(text, self._label, lo=self.lo, hi=self.hi, integer=self.integer)
+                v = self._parse(text)
             except NumberInputError:
                 with self.guard.quiet():
-                    self._text.value = format_number(self._value)
+                    self._text.value = self._format(self._value)
                 raise
             old = self._value
             self._value = v
@@ -198,5 +226,25 @@ class NumberField:
                 if self._value == v:  # nobody refreshed it meanwhile: put the old value back
                     self._value = old
                     with self.guard.quiet():
-                        self._text.value = format_number(old)
+                        self._text.value = self._format(old)
             raise
+
+
+class Vec3Field(NumberField):
+    """Three numbers typed as "x, y, z" (commas or spaces), each parsed as `parse_number`."""
+
+    def _coerce(self, v: Any) -> tuple[float, float, float]:
+        a, b, c = (float(x) for x in v)
+        return (a, b, c)
+
+    def _format(self, v: Any) -> str:
+        return ", ".join(f"{float(x):.6g}" for x in v)
+
+    def _parse(self, text: str) -> tuple[float, float, float]:
+        parts = [p for p in str(text).replace(",", " ").split() if p]
+        if len(parts) != 3:
+            raise NumberInputError(
+                f"{self._label}: {text!r} is not three numbers; type them as x, y, z"
+            )
+        a, b, c = (parse_number(p, self._label, lo=self.lo, hi=self.hi) for p in parts)
+        return (a, b, c)

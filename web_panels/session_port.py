@@ -44,6 +44,15 @@ class SessionPort(Protocol):
 
     def load(self, preset: Preset, base_dir: Path | None) -> None: ...
 
+    def jog(
+        self,
+        translation_m: tuple[float, float, float],
+        rotation_rad: tuple[float, float, float],
+        frame: str,
+    ) -> None:
+        """Step the loaded tool point in the tool frame or the world (idle only)."""
+        ...
+
     def check(self, preset: Preset, base_dir: Path | None) -> None:
         """Check `preset` before Run without loading it (the result arrives in a snapshot)."""
         ...

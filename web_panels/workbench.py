@@ -26,6 +26,7 @@ from web_panels.direction_panel import DirectionPanel
 from web_panels.editor import PresetEditor
 from web_panels.form import Form
 from web_panels.guard import Guard
+from web_panels.jog_panel import JogPanel
 from web_panels.move_settings_panel import MoveSettingsPanel
 from web_panels.moves_panel import MovesPanel
 from web_panels.new_task_panel import NewTaskPanel
@@ -88,6 +89,7 @@ class Workbench:
             session.snapshot,
             lambda: self._workpiece,
         )
+        self.jog = JogPanel(server, self.guard, self.form, session)
         self.arms = ArmsPanel(server)
         self.overlays = Overlays(server)
         self.burr = BurrOverlay(server, self.overlays.show_burr)

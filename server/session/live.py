@@ -28,6 +28,7 @@ from typing import Any, Literal
 import numpy as np
 
 from server.cell.mujoco_cell import GeomInfo
+from server.session.jog import jog, loaded_tool_in_workpiece
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
 from server.session.precheck import precheck, precheck_preset
@@ -89,7 +90,16 @@ class LoadPreset:
     base_dir: Path | None = None
 
 
-Command = Run | Pause | Stop | Reset | StepOnce | SetWeights | LoadPreset
+@dataclass(frozen=True)
+class Jog:
+    """Step the loaded tool point while idle (server.session.jog)."""
+
+    translation_m: tuple[float, float, float]
+    rotation_rad: tuple[float, float, float]
+    frame: Literal["tool", "world"]
+
+
+Command = Run | Pause | Stop | Reset | StepOnce | SetWeights | LoadPreset | Jog
 
 
 @dataclass(frozen=True)
@@ -129,6 +139,8 @@ class Snapshot:
     burr: BurrView | None = None  # deburring cells: the burr along the edge
     problems: tuple[str, ...] = ()  # the check before Run (server.session.precheck); Run refuses
     checked: tuple[Preset, tuple[str, ...]] | None = None  # the last `check()`: preset, problems
+    # the loaded tool point in the workpiece frame now (what "set start here" writes), (4, 4)
+    T_workpiece_tool: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -276,6 +288,13 @@ class LiveSession:
             s.run.controller.set_weights(cmd.tool_arm_weight, cmd.part_arm_weight)
         elif isinstance(cmd, LoadPreset):
             self._load(cmd.preset, cmd.base_dir)
+        elif isinstance(cmd, Jog):
+            if self._state != "idle":
+                raise ValueError("jog only while idle: Reset the run first")
+            run = s.run
+            q = jog(run, run.cell.read().q_rad, translation_m=cmd.translation_m,
+                    rotation_rad=cmd.rotation_rad, frame=cmd.frame)  # fmt: skip
+            run.cell.reset(q)
         else:  # pragma: no cover
             raise TypeError(f"unknown command {cmd!r}")
 
@@ -472,6 +491,7 @@ class LiveSession:
             burr=self._burr,
             problems=self._problems,
             checked=self._checked,
+            T_workpiece_tool=loaded_tool_in_workpiece(run, q) if self._state == "idle" else None,
         )
         for a in (snap.body_poses, snap.T_world_task, snap.joint_margins, snap.trace_world_m):
             a.setflags(write=False)
