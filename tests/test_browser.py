@@ -872,3 +872,15 @@ def test_jog_set_start_here_and_typed_start(bench: Bench, page) -> None:
     set_number(page, "start xyz [mm]", "-120, 0")
     wait_until(page, lambda: "is not three numbers" in body_text(page), 5, "the refusal")
     assert bench.wb.editor.preset.start.tool_in_workpiece.xyz_mm == (-120.0, 0.0, 15.0)
+    # typed next to the gizmo: the placed frame moves there
+    set_number(page, "frame xyz [mm]", "-100, 0, 15")
+    set_number(page, "frame rpy [°]", "0, -90, 0")
+    wait_until(
+        page,
+        lambda: bench.wb.teach.placed_T_wp is not None
+        and np.allclose(bench.wb.teach.placed_T_wp[:3, 2], [-1.0, 0.0, 0.0], atol=1e-6)
+        and np.allclose(bench.wb.teach.placed_T_wp[:3, 3], [-0.1, 0.0, 0.015], atol=1e-9),
+        5,
+        "the typed frame placed",
+    )
+    np.testing.assert_allclose(bench.wb.teach.gizmo.position, [-0.1, 0.0, 0.015], atol=1e-9)

@@ -12,6 +12,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from scenes.arms import matrix_to_quat_wxyz, rpy_to_matrix
+from task_library.migration import matrix_to_rpy_deg  # the one rpy convention (gimbal-safe)
 
 
 def pose_matrix(xyz_wxyz: np.ndarray) -> np.ndarray:
@@ -69,7 +70,7 @@ def pick_on_mesh(
 
 def matrix_to_pose_mm_deg(T: np.ndarray) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """4×4 → (xyz_mm, rpy_deg) as the preset writes poses (R = Rz·Ry·Rx, fixed axes)."""
-    rpy = Rotation.from_matrix(T[:3, :3]).as_euler("xyz", degrees=True)  # lowercase: extrinsic
+    rpy = matrix_to_rpy_deg(tuple(tuple(float(v) for v in row) for row in T[:3, :3]))
     xyz = tuple(round(float(v) * 1000.0, 4) for v in T[:3, 3])
     return xyz, tuple(round(float(v), 4) for v in rpy)
 

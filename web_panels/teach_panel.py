@@ -22,10 +22,12 @@ from scenes.arms import TOOLS
 from scenes.workpiece import Workpiece
 from web_panels.editor import PresetEditor
 from web_panels.guard import Guard
+from web_panels.number_field import Vec3Field
 from web_panels.picking import (
     matrix_to_pose_mm_deg,
     pick_on_mesh,
     pose_matrix,
+    pose_mm_deg_to_matrix,
     wxyz,
 )
 from web_panels.scene_view import WORKPIECE_BODY, node
@@ -53,6 +55,11 @@ class TeachPanel:
         gui = server.gui
         with gui.add_folder("Teach"):
             self.placed = gui.add_markdown("Click the workpiece to place a task frame.")
+            # typed, next to the gizmo: the placed frame in the workpiece frame
+            self.typed_xyz = Vec3Field(gui, guard, "frame xyz [mm]", (0.0, 0.0, 0.0))
+            self.typed_rpy = Vec3Field(gui, guard, "frame rpy [°]", (0.0, 0.0, 0.0))
+            for field in (self.typed_xyz, self.typed_rpy):
+                field.on_update(guard.wrap(self._on_typed, "typed task frame"))
             self.attach = gui.add_dropdown("Attach to", ("workpiece", "tool"))
             self.apply = gui.add_button("Apply to selected move", disabled=True)
             self.apply.on_click(guard.wrap(self._on_apply, "apply task frame"))
@@ -89,11 +96,15 @@ class TeachPanel:
             self.placed_T_wp = pose_matrix(np.concatenate([g.position, g.wxyz]))
         self._show()
 
+    def _on_typed(self, _event: Any) -> None:
+        self.place(pose_mm_deg_to_matrix(self.typed_xyz.value, self.typed_rpy.value))
+
     def _show(self) -> None:
         T = self.placed_T_wp
         if T is None:
             return
         xyz, rpy = matrix_to_pose_mm_deg(T)
+        self.typed_xyz.value, self.typed_rpy.value = xyz, rpy
         self.placed.content = (
             f"Task frame in workpiece: xyz {', '.join(f'{v:.1f}' for v in xyz)} mm, "
             f"rpy {', '.join(f'{v:.1f}' for v in rpy)}°"
