@@ -166,6 +166,12 @@ def test_run_completes_and_shows_its_metrics(bench: Bench, browser, page) -> Non
     ):
         assert shown in text, f"{shown!r} not shown"
     assert str(snap.report_path) in text
+    # issue 12, item 6: speeds in mm/s, the force plot kept after the run (which ends on the
+    # retract, a move without force control), joints labelled A1–A6
+    assert f"mean speed: {1000 * tr['speed_mean_m_s']:.1f} mm/s" in text
+    assert bench.wb.plots.forces[1].visible and "force y (task frame)" in body_text(page)
+    open_folder(page, "Arms")
+    wait_until(page, lambda: "A6 · " in body_text(page), 5, "joint labels")
     with page.expect_download(timeout=15_000) as download:
         click_button(page, "Download report")
     assert Path(download.value.path()).read_bytes() == Path(snap.report_path).read_bytes()
@@ -877,10 +883,37 @@ def test_jog_set_start_here_and_typed_start(bench: Bench, page) -> None:
     set_number(page, "frame rpy [°]", "0, -90, 0")
     wait_until(
         page,
-        lambda: bench.wb.teach.placed_T_wp is not None
-        and np.allclose(bench.wb.teach.placed_T_wp[:3, 2], [-1.0, 0.0, 0.0], atol=1e-6)
-        and np.allclose(bench.wb.teach.placed_T_wp[:3, 3], [-0.1, 0.0, 0.015], atol=1e-9),
+        lambda: (
+            bench.wb.teach.placed_T_wp is not None
+            and np.allclose(bench.wb.teach.placed_T_wp[:3, 2], [-1.0, 0.0, 0.0], atol=1e-6)
+            and np.allclose(bench.wb.teach.placed_T_wp[:3, 3], [-0.1, 0.0, 0.015], atol=1e-9)
+        ),
         5,
         "the typed frame placed",
     )
     np.testing.assert_allclose(bench.wb.teach.gizmo.position, [-0.1, 0.0, 0.015], atol=1e-9)
+
+
+def test_fit_and_reset_camera(bench: Bench, page) -> None:
+    load_preset(page, bench, QUICK)
+    open_folder(page, "View")
+    client = newest_client(bench)
+    wp = bench.live.snapshot().body_poses[bench.live.snapshot().body_names.index("workpiece")]
+    click_button(page, "Fit part")
+    centre = wp[:3] + np.array([0.0, 0.0, 0.015])  # the disc's bounding-box centre
+    wait_until(
+        page,
+        lambda: (
+            np.linalg.norm(np.asarray(client.camera.look_at) - centre) < 0.02
+            and np.linalg.norm(np.asarray(client.camera.position) - centre) < 1.0
+        ),
+        5,
+        "the camera on the part",
+    )
+    click_button(page, "Reset view")
+    wait_until(
+        page,
+        lambda: np.linalg.norm(np.asarray(client.camera.position) - centre) > 2.0,
+        5,
+        "the camera back to the cell view",
+    )

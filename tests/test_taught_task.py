@@ -71,3 +71,14 @@ def test_section_seam_of_a_cylinder_is_its_circle():
     radial = seam.points_m[:, :2] / r[:, None]
     assert np.all(np.sum(seam.normals[:, :2] * radial, axis=1) > 0.999)  # outward
     assert abs(seam.length_m - 2 * np.pi * 0.05) < 1e-3
+
+
+def test_share_slider_warns_before_driving_a_joint_to_its_limit():
+    from web_panels.redundancy_panel import limit_warning
+
+    margins = np.full(12, 0.3)
+    margins[6 + 4] = 0.02  # part arm A5 near a limit
+    assert limit_warning(margins, 0.4, 0.5) is not None  # more motion to the part arm
+    assert "part arm's A5" in limit_warning(margins, 0.4, 0.5)
+    assert limit_warning(margins, 0.6, 0.5) is None  # more to the tool arm: fine
+    assert limit_warning(margins, 0.5, 0.5) is None

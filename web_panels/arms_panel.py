@@ -23,16 +23,21 @@ class ArmsPanel:
     def __init__(self, server: viser.ViserServer) -> None:
         gui = server.gui
         self.bars: list[viser.GuiProgressBarHandle] = []
+        self.labels: list[viser.GuiMarkdownHandle] = []  # "A1 · 45 %" above each bar
         self.text: dict[str, viser.GuiMarkdownHandle] = {}
         with gui.add_folder("Arms", expand_by_default=False):
             for arm in ARMS:
                 self.text[arm] = gui.add_markdown(f"**{arm}**")
-                for _j in range(6):
+                for j in range(6):
+                    self.labels.append(gui.add_markdown(f"A{j + 1}"))
                     self.bars.append(gui.add_progress_bar(100.0, color="teal"))
 
     def update(self, snap: Snapshot) -> None:
         pct = np.clip(np.asarray(snap.joint_margins, float) * 200.0, 0.0, 100.0)
-        for bar, v in zip(self.bars, pct, strict=True):
+        for k, (bar, label, v) in enumerate(zip(self.bars, self.labels, pct, strict=True)):
+            text = f"A{k % 6 + 1} · {float(v):.0f} % of its best margin"
+            if label.content != text:
+                label.content = text
             v = round(float(v), 1)
             if bar.value != v:
                 bar.value = v

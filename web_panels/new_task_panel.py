@@ -167,6 +167,10 @@ class NewTaskPanel:
             return load_mesh_workpiece(self._mesh_path, scale=MESH_UNIT_M[self.units.value])
         return build_workpiece(self.part.value)
 
+    def _display_name(self, mesh: bool, wp: Workpiece) -> str:
+        """The operator's file name for an upload (the stored one carries a content hash)."""
+        return self._display_names.get(str(self._mesh_path), "the mesh") if mesh else wp.name
+
     def _propose_default(self, client: Any) -> None:
         self._propose(self._workpiece(), None, client)
 
@@ -194,6 +198,7 @@ class NewTaskPanel:
             clearance_mm=self.clearance.value,
             force_n=self.force.value,
             speed_mm_s=self.speed.value,
+            description=f"Contour round {self._display_name(mesh, wp)} ({holder}), taught by a click",
         )
         self.editor.replace(  # not saved: no file holds it yet (Undo brings the last task back)
             proposal.preset, None, saved=False, what=f"new task at {where}",
@@ -205,7 +210,7 @@ class NewTaskPanel:
             ran = "Run it, or edit any move first."
         else:
             ran = "It runs at the next Run (a run is in progress)."
-        name = self._display_names.get(str(self._mesh_path), "the mesh") if mesh else wp.name
+        name = self._display_name(mesh, wp)
         x, y, z = (1000.0 * C[:3, 3]).tolist()
         self.status.content = (
             f"Proposed: contour round **{name}** on the {holder.replace('_', ' ')}, touching at "

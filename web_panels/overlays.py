@@ -59,7 +59,8 @@ class Overlays:
     def __init__(self, server: viser.ViserServer) -> None:
         self.server = server
         scene, gui = server.scene, server.gui
-        with gui.add_folder("View", expand_by_default=False):
+        with gui.add_folder("View", expand_by_default=False) as self.view_folder:
+            self.camera = gui.add_button_group("Camera", ("Fit part", "Reset view"))
             self.show_seam = gui.add_checkbox("Seam (ground truth)", True)
             self.show_trace = gui.add_checkbox("Tool path", True)
             self.show_force = gui.add_checkbox("Force arrow", True)

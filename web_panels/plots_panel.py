@@ -46,6 +46,7 @@ def _series(*labels_colors: tuple[str, str]) -> tuple[Any, ...]:
 
 class PlotsPanel:
     def __init__(self, server: viser.ViserServer) -> None:
+        self._seen: tuple[bool, ...] = (False,) * 6
         gui = server.gui
         self._buf: deque[np.ndarray] = deque(maxlen=PLOT_POINTS)
         empty = np.zeros(1)
@@ -91,9 +92,13 @@ class PlotsPanel:
         t = float(snap.sim_time_s)
         if self._buf and t < self._buf[-1][T]:  # a new run started
             self._buf.clear()
+            self._seen = (False,) * 6
         if self._buf and t == self._buf[-1][T]:
-            return  # nothing new (idle, paused)
-        shown = tuple(bool(m) for m in snap.force_mask)
+            return  # nothing new (idle, paused, done: the plots stay as the run left them)
+        # every axis force-controlled at some point of this run keeps its plot, also after the
+        # run ends on a move without force control (the retract)
+        self._seen = tuple(a or bool(m) for a, m in zip(self._seen, snap.force_mask, strict=True))
+        shown = self._seen
         if shown != self._shown:
             self._shown = shown
             for plot, visible in zip(self.forces, shown, strict=True):

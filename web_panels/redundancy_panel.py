@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import viser
 
 from task_library.schema import ObjectivesSpec, Preset
@@ -32,12 +33,32 @@ def weights_for_share(share: float, total: float) -> tuple[float, float]:
     return round((1.0 - s) * total, 6), round(s * total, 6)
 
 
+NEAR_LIMIT = 0.05  # margin (fraction of the joint's range) under which a shift is warned about
+
+
+def limit_warning(margins: np.ndarray, share: float, last_share: float) -> str | None:
+    """A warning when the slider gives more of the motion to an arm with a joint this close to
+    a limit (margins: (12,) tool arm A1–A6, part arm A1–A6)."""
+    if share == last_share:
+        return None
+    k, arm = (0, "tool arm") if share > last_share else (6, "part arm")
+    m = np.asarray(margins[k : k + 6], float)
+    j = int(np.argmin(m))
+    if m[j] >= NEAR_LIMIT:
+        return None
+    return (
+        f"the {arm}'s A{j + 1} is {100 * m[j]:.1f} % of its range from a limit: giving the {arm} "
+        "more of the motion drives it further (a joint_limit stop ends the run)"
+    )
+
+
 class RedundancyPanel:
     def __init__(
         self, server: viser.ViserServer, guard: Guard, form: Form, session: SessionPort
     ) -> None:
         self.session, self.editor = session, form.editor
         self._last_gain = dict.fromkeys(OBJECTIVES, 1.0)  # restored when an objective is re-enabled
+        self._last_share = tool_share(form.editor.preset)
         gui = server.gui
         with gui.add_folder("Redundancy", expand_by_default=False):
             form.bind_preset(
@@ -71,8 +92,13 @@ class RedundancyPanel:
             except Exception:
                 self.editor.refresh()
                 raise
-        if self.session.snapshot().state in ("running", "paused"):
+        snap = self.session.snapshot()
+        if snap.state in ("running", "paused"):
             self.session.set_weights(r.tool_arm_weight, r.part_arm_weight)
+            warning = limit_warning(snap.joint_margins, self.share.value, self._last_share)
+            if warning:
+                self.guard.notify("Motion share", warning, client=_event.client, color="yellow")
+        self._last_share = self.share.value
 
     def _objective(self, gui: Any, form: Form, name: str) -> None:
         on = gui.add_checkbox(f"{name} objective", False)

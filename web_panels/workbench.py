@@ -96,6 +96,7 @@ class Workbench:
         self.calibration = (
             CalibrationPanel(server, self.guard, session, calibration) if calibration else None
         )
+        self.overlays.camera.on_click(self.guard.wrap(self._on_camera, "camera"))
         self.editor.subscribe(self._follow_cell)
 
         self._stop = threading.Event()
@@ -122,6 +123,28 @@ class Workbench:
         if self.calibration is not None:
             self.calibration.calibration.close()
         self.server.stop()
+
+    # --- camera ---------------------------------------------------------------------------
+    def _on_camera(self, event: Any) -> None:
+        """Fit: look at the part from the front, far enough that its bounding sphere fills
+        about half the view; Reset: the initial view of the cell."""
+        client = event.client
+        snap = self.session.snapshot()
+        if WORKPIECE_BODY not in snap.body_names:
+            raise ValueError("no part in the cell to look at")
+        T_w_wp = snap.body_poses[snap.body_names.index(WORKPIECE_BODY)]
+        if event.target.value == "Fit part" and self._workpiece is not None:
+            lo, hi = self._workpiece.mesh.bounds
+            centre = T_w_wp[:3] + 0.5 * (lo + hi)  # the part's axes are near the world's
+            radius = 0.5 * float(np.linalg.norm(hi - lo))
+            direction = CAMERA_OFFSET / np.linalg.norm(CAMERA_OFFSET)
+            position = centre + direction * max(0.3, 4.0 * radius)
+        else:
+            centre = T_w_wp[:3] + CAMERA_LOOK_OFFSET
+            position = centre + CAMERA_OFFSET
+        with client.atomic():
+            client.camera.position = tuple(position)
+            client.camera.look_at = tuple(centre)  # after the position: viser moves look_at
 
     # --- the session follows the editor's cell while idle ----------------------------------
     def _follow_cell(self, editor: PresetEditor) -> None:
