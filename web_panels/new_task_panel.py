@@ -75,8 +75,8 @@ class NewTaskPanel:
         gui = server.gui
         with gui.add_folder("New task"):
             self.intro = gui.add_markdown(
-                "1. pick the part and its holder  2. click on the part where the tool should "
-                "touch  3. **Propose task at the click**, then Run."
+                "Pick the part and its holder, click on the part where the tool should touch, "
+                "then **Propose task at the click** and Run."
             )
             cell = editor.preset.cell
             shown = cell.workpiece if cell.workpiece in WORKPIECES else UPLOADED

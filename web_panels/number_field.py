@@ -126,7 +126,7 @@ class NumberField:
         return float(v)
 
     def _format(self, v: Any) -> str:
-        return format_number(v)
+        return str(int(v)) if self.integer else format_number(v)
 
     def _parse(self, text: str) -> Any:
         return parse_number(text, self._label, lo=self.lo, hi=self.hi, integer=self.integer)
