@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from server.api.options import add_api_arguments
+from server.api.options import add_api_arguments, add_token_arguments
 from task_library.schema import Preset, json_schema
 from task_library.storage import PresetError, list_presets, load, locate, to_toml
 
@@ -237,12 +237,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--accept", action="store_true", help="save it: later runs of this cell use it")
     s.set_defaults(func=cmd_calibrate)
 
+    from server.sweep.commands import add_parsers as add_sweep_parsers
+
+    add_sweep_parsers(sub)  # sweep, tune
+
     s = sub.add_parser("serve", help="live workbench (viser) and HTTP API")
     s.add_argument("--host", default="127.0.0.1")
     s.add_argument("--port", type=int, default=8080)
     s.add_argument("--api-port", type=int, default=8000)
     s.add_argument("--preset", default=None)
-    s.add_argument("--token", default=None)
+    add_token_arguments(s)
     s.set_defaults(func=cmd_serve)
 
     s = sub.add_parser("api", help="headless HTTP API only (runs in worker processes)")

@@ -19,6 +19,7 @@ import numpy as np
 import viser
 
 from scenes.workpiece import Workpiece
+from web_panels import http_gate
 from web_panels.arms_panel import ArmsPanel
 from web_panels.burr_overlay import BurrOverlay
 from web_panels.calibration_panel import SHOWN_STATES, CalibrationPanel
@@ -34,6 +35,7 @@ from web_panels.overlays import Overlays
 from web_panels.plots_panel import PlotsPanel
 from web_panels.presets_panel import PresetsPanel
 from web_panels.redundancy_panel import RedundancyPanel
+from web_panels.robustness_panel import RobustnessPanel, SweepPort
 from web_panels.run_panel import RunPanel
 from web_panels.scene_view import WORKPIECE_BODY, SceneView
 from web_panels.session_port import CalibrationPort, SessionPort
@@ -59,8 +61,13 @@ class Workbench:
         data_dir: Path = Path("runs"),
         verbose: bool = False,
         calibration: CalibrationPort | None = None,
+        token: str | None = None,
+        sweeps: SweepPort | None = None,
     ) -> None:
+        """`token`: every page and websocket request must carry it (see `http_gate`); without
+        one only this server's loopback names and same-origin websockets are answered."""
         self.session = session
+        http_gate.register(port, http_gate.GatePolicy.for_bind(host, token))
         self.server = viser.ViserServer(host=host, port=port, label="Duet", verbose=verbose)
         server = self.server
         server.gui.configure_theme(control_width="medium", show_share_button=False)
@@ -96,6 +103,9 @@ class Workbench:
         self.calibration = (
             CalibrationPanel(server, self.guard, session, calibration) if calibration else None
         )
+        self.robustness = (
+            RobustnessPanel(server, self.guard, self.editor, sweeps) if sweeps else None
+        )
         self.overlays.camera.on_click(self.guard.wrap(self._on_camera, "camera"))
         self.editor.subscribe(self._follow_cell)
 
@@ -122,6 +132,8 @@ class Workbench:
         self._pusher.join(timeout=5)
         if self.calibration is not None:
             self.calibration.calibration.close()
+        if self.robustness is not None:
+            self.robustness.sweeps.close()
         self.server.stop()
 
     # --- camera ---------------------------------------------------------------------------
@@ -215,6 +227,8 @@ class Workbench:
                     self.burr.update(snap)
                     if cal is not None:
                         self.calibration.update_slow(cal)
+                    if self.robustness is not None:
+                        self.robustness.update()
             except Exception:  # the display may glitch; it must not stop
                 log.exception("pushing a frame failed")
                 self._stop.wait(1.0)
