@@ -31,7 +31,12 @@ from web_panels.guard import Guard
 from web_panels.number_field import NumberField
 from web_panels.picking import pick_on_mesh
 from web_panels.session_port import SessionPort
-from web_panels.workpiece_source import MAX_FILE_BYTES, SUPPORTED_SUFFIXES, WORKPIECES
+from web_panels.workpiece_source import (
+    MAX_FILE_BYTES,
+    SUPPORTED_SUFFIXES,
+    WORKPIECES,
+    mesh_path,
+)
 
 if TYPE_CHECKING:
     from web_panels.teach_panel import TeachPanel
@@ -110,7 +115,7 @@ class NewTaskPanel:
                 self.part.value = cell.workpiece
             else:
                 self.part.value = UPLOADED
-                self._mesh_path = Path(cell.workpiece)
+                self._mesh_path = mesh_path(cell.workpiece, editor.base_dir)
                 self.units.value = cell.mesh_unit
             self.holder.value = cell.holder
 
