@@ -22,12 +22,13 @@ import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from server.cell.clearance import arm_clearances
 from server.cell.geometry import GeomInfo
+from server.session.jog import jog, loaded_tool_in_workpiece
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
 from server.session.pacing import Pacer
@@ -83,7 +84,16 @@ class LoadPreset:
     base_dir: Path | None = None
 
 
-Command = Run | Pause | Stop | Reset | StepOnce | SetWeights | LoadPreset
+@dataclass(frozen=True)
+class Jog:
+    """Step the loaded tool point while idle (server.session.jog)."""
+
+    translation_m: tuple[float, float, float]
+    rotation_rad: tuple[float, float, float]
+    frame: Literal["tool", "world"]
+
+
+Command = Run | Pause | Stop | Reset | StepOnce | SetWeights | LoadPreset | Jog
 
 
 @dataclass
@@ -218,6 +228,13 @@ class LiveSession:
             s.run.controller.set_weights(cmd.tool_arm_weight, cmd.part_arm_weight)
         elif isinstance(cmd, LoadPreset):
             self._load(cmd.preset, cmd.base_dir)
+        elif isinstance(cmd, Jog):
+            if self._state != "idle":
+                raise ValueError("jog only while idle: Reset the run first")
+            run = s.run
+            q = jog(run, run.cell.read().q_rad, translation_m=cmd.translation_m,
+                    rotation_rad=cmd.rotation_rad, frame=cmd.frame)  # fmt: skip
+            run.cell.reset(q)
         else:  # pragma: no cover
             raise TypeError(f"unknown command {cmd!r}")
 
@@ -415,6 +432,7 @@ class LiveSession:
             clearance_now_mm=arm_clearances(run.cell.clearance.now_m * 1e3),
             clearance_min_mm=arm_clearances(run.cell.clearance.min_m * 1e3),
             clearance_margin_mm=run.cell.clearance.margin_m * 1e3,
+            T_workpiece_tool=loaded_tool_in_workpiece(run, q) if self._state == "idle" else None,
         )
         for a in (snap.body_poses, snap.T_world_task, snap.joint_margins, snap.trace_world_m):
             a.setflags(write=False)
