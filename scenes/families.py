@@ -1,0 +1,261 @@
+"""Seeded families of parts nobody tuned for, with ground-truth seams (the generality suite).
+
+Each family draws its shape from a seed (`numpy.random.default_rng(seed)`), so a seed names a
+part for good. Every part is an extruded outline (or two), collided exactly through
+`scenes.extrusion.prism_pieces`, and its seam is sampled from the analytic curve, not the mesh:
+
+    star           r(θ) = R (1 + a cos(kθ + φ) + b cos(jθ + ψ)); a past 1/(k²+1) makes the
+                   valleys concave
+    ellipse        semi-axes A, B = A·aspect, turned by a random angle
+    wall           a steep open wall: one face x = −g(y), g a sum of two sines; the seam is that
+                   face at mid-height between the ends (open contour)
+    profiled_ring  the thesis part with a non-circular cylinder (a star-like cross-section) under
+                   a circular collar; held by the part arm, seam just under the collar
+
+`min_radius_m(seam)` is the smallest radius of curvature along a seam (concave or convex): the
+suite's figures are judged on shapes where it is at least 25 mm.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from scenes.extrusion import extruded_mesh, prism_pieces
+from scenes.workpiece import Seam, Workpiece
+from scenes.workpieces import (
+    SEAM_SPACING_M,
+    WorkpieceError,
+    _cached,
+    _circle_xy,
+    _exact_workpiece,
+    _prism,
+    _seam,
+)
+
+# Outline tessellation: a chord of length c on radius ρ stands c²/(8ρ) off the arc; keep that
+# below 5 µm (a 0.01 mm collision budget with margin) but never space vertices over 4 mm.
+_SAGITTA_M = 5e-6
+_MAX_SPACING_M = 4e-3
+_DENSE = 20_000  # parameter samples for arc length and curvature
+
+Curve = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]  # u → p, p', p''
+
+
+def _curvature(d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
+    """Signed curvature [1/m] of a plane curve from its first and second derivatives."""
+    num = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    return num / np.linalg.norm(d1, axis=1) ** 3
+
+
+def _resample(curve: Curve, u0: float, u1: float, closed: bool):
+    """(seam params at SEAM_SPACING_M, outline params at the sagitta-bound spacing)."""
+    u = np.linspace(u0, u1, _DENSE + 1)
+    p, d1, d2 = curve(u)
+    ds = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(ds)])
+    n_seam = math.ceil(s[-1] / SEAM_SPACING_M)
+    s_seam = np.linspace(0.0, s[-1], n_seam, endpoint=not closed)
+    kappa = np.abs(_curvature(d1, d2))
+    spacing = np.minimum(_MAX_SPACING_M, np.sqrt(8.0 * _SAGITTA_M / np.maximum(kappa, 1e-9)))
+    budget = np.concatenate([[0.0], np.cumsum(ds / spacing[1:])])  # vertices needed so far
+    n_out = max(16, math.ceil(budget[-1]))
+    b_out = np.linspace(0.0, budget[-1], n_out, endpoint=not closed)
+    return np.interp(s_seam, s, u), np.interp(b_out, budget, u)
+
+
+def _seam_from_curve(curve: Curve, u: np.ndarray, z_m: float, *, closed: bool) -> Seam:
+    """Seam on a CCW outline at height z: tangent p'/|p'|, outward normal to its right."""
+    p, d1, _ = curve(u)
+    t = d1 / np.linalg.norm(d1, axis=1, keepdims=True)
+    zeros = np.zeros(len(u))
+    return _seam(
+        np.column_stack([p, np.full(len(u), z_m)]),
+        np.column_stack([t, zeros]),
+        np.column_stack([t[:, 1], -t[:, 0], zeros]),
+        closed=closed,
+    )
+
+
+def min_radius_m(seam: Seam) -> float:
+    """Smallest radius of curvature along the seam [m] (from the turn of its tangents)."""
+    t = seam.tangents
+    if seam.closed:
+        t2 = np.roll(t, -1, axis=0)
+        ds = np.linalg.norm(np.roll(seam.points_m, -1, axis=0) - seam.points_m, axis=1)
+    else:
+        t2 = t[1:]
+        t = t[:-1]
+        ds = np.linalg.norm(np.diff(seam.points_m, axis=0), axis=1)
+    turn = np.arccos(np.clip(np.einsum("ij,ij->i", t, t2), -1.0, 1.0))
+    # over a few samples: a single pair is noisy at 0.5 mm spacing
+    w = 9
+    turn_w = np.convolve(turn, np.ones(w), mode="same")
+    ds_w = np.convolve(ds, np.ones(w), mode="same")
+    kappa = turn_w / np.maximum(ds_w, 1e-12)
+    return float(1.0 / kappa.max()) if kappa.max() > 0 else math.inf
+
+
+def _polar(radius_m: float, terms: tuple[tuple[int, float, float], ...]) -> Curve:
+    """r(θ) = R (1 + Σ a cos(kθ + φ)), CCW."""
+
+    def curve(u: np.ndarray):
+        r, dr, ddr = np.ones_like(u), np.zeros_like(u), np.zeros_like(u)
+        for k, a, ph in terms:
+            r = r + a * np.cos(k * u + ph)
+            dr = dr - a * k * np.sin(k * u + ph)
+            ddr = ddr - a * k * k * np.cos(k * u + ph)
+        r, dr, ddr = radius_m * r, radius_m * dr, radius_m * ddr
+        c, s = np.cos(u), np.sin(u)
+        p = np.column_stack([r * c, r * s])
+        d1 = np.column_stack([dr * c - r * s, dr * s + r * c])
+        d2 = np.column_stack([ddr * c - 2 * dr * s - r * c, ddr * s + 2 * dr * c - r * s])
+        return p, d1, d2
+
+    return curve
+
+
+def _check_seed(seed: int) -> None:
+    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < 2**31:
+        raise WorkpieceError(f"seed must be an integer in 0 … 2³¹−1, got {seed!r}")
+
+
+def _closed_extrusion(
+    name: str, curve: Curve, thickness_m: float, description: str, params: dict[str, Any]
+) -> Workpiece:
+    u_seam, u_out = _resample(curve, 0.0, 2.0 * math.pi, closed=True)
+    outline = curve(u_out)[0]
+    mesh = extruded_mesh(outline, 0.0, thickness_m)
+    pieces = prism_pieces(outline, 0.0, thickness_m)
+    seam = _seam_from_curve(curve, u_seam, 0.5 * thickness_m, closed=True)
+    return _exact_workpiece(name, mesh, pieces, seam, _SAGITTA_M, description, params)
+
+
+@_cached
+def star(seed: int = 0, thickness_m: float = 0.03) -> Workpiece:
+    """Seeded star-shaped outline with concave valleys (R 80–105 mm, k = 3…6 lobes), extruded."""
+    _check_seed(seed)
+    rng = np.random.default_rng([14, 1, seed])
+    k = int(rng.integers(3, 7))
+    a = float(rng.uniform(1.2, 2.2)) / (k * k + 1)  # > 1/(k²+1): the valleys are concave
+    j = k + int(rng.integers(1, 3))
+    b = float(rng.uniform(0.0, 0.3)) * a
+    R = float(rng.uniform(0.08, 0.105))
+    ph, ps = (float(x) for x in rng.uniform(0.0, 2.0 * math.pi, 2))
+    curve = _polar(R, ((k, a, ph), (j, b, ps)))
+    desc = f"star seed {seed}: R {R * 1e3:.0f} mm, {k} lobes ±{a * 100:.1f} % (+{j}: {b * 100:.1f} %)"
+    return _closed_extrusion("star", curve, thickness_m, desc, {"seed": seed, "thickness_m": thickness_m})
+
+
+@_cached
+def ellipse(seed: int = 0, thickness_m: float = 0.03) -> Workpiece:
+    """Seeded ellipse (semi-major 80–120 mm, aspect 0.45–0.9), extruded."""
+    _check_seed(seed)
+    rng = np.random.default_rng([14, 2, seed])
+    A = float(rng.uniform(0.08, 0.12))
+    B = A * float(rng.uniform(0.45, 0.9))
+    rot = float(rng.uniform(0.0, math.pi))
+    c, s = math.cos(rot), math.sin(rot)
+    Rm = np.array([[c, -s], [s, c]])
+
+    def curve(u: np.ndarray):
+        cu, su = np.cos(u), np.sin(u)
+        p = np.column_stack([A * cu, B * su]) @ Rm.T
+        d1 = np.column_stack([-A * su, B * cu]) @ Rm.T
+        return p, d1, -p
+
+    desc = f"ellipse seed {seed}: {2 * A * 1e3:.0f} × {2 * B * 1e3:.0f} mm, turned {math.degrees(rot):.0f}°"
+    return _closed_extrusion("ellipse", curve, thickness_m, desc, {"seed": seed, "thickness_m": thickness_m})
+
+
+WALL_END_MARGIN_M = 0.02  # the seam stops this far from either end of the wall
+
+
+@_cached
+def wall(seed: int = 0, length_m: float = 0.3, height_m: float = 0.04, thickness_m: float = 0.03) -> Workpiece:
+    """Seeded steep open wall: a wavy face (two sines, 3–10 mm) facing −x, extruded 40 mm up."""
+    _check_seed(seed)
+    rng = np.random.default_rng([14, 3, seed])
+    lam = rng.uniform(0.07, 0.16, 2)
+    amp = rng.uniform(0.003, 0.010, 2) * np.array([1.0, 0.4])
+    ph = rng.uniform(0.0, 2.0 * math.pi, 2)
+    w = 2.0 * math.pi / lam
+
+    def g(y):  # face at x = −g(y): g > 0 pushes the face towards the tool
+        return (amp[:, None] * np.sin(w[:, None] * y[None, :] + ph[:, None])).sum(axis=0)
+
+    def curve(u: np.ndarray):
+        # The solid lies at x ≥ −g(y); walked CCW (interior on the left) its −x face runs in −y:
+        # p(u) = (−g(−u), −u).
+        y = -u
+        gy = g(y)
+        dg = (amp[:, None] * w[:, None] * np.cos(w[:, None] * y[None, :] + ph[:, None])).sum(axis=0)
+        ddg = -(amp[:, None] * w[:, None] ** 2 * np.sin(w[:, None] * y[None, :] + ph[:, None])).sum(axis=0)
+        p = np.column_stack([-gy, y])
+        d1 = np.column_stack([dg, -np.ones_like(u)])  # d/du of (−g(−u), −u)
+        d2 = np.column_stack([-ddg, np.zeros_like(u)])
+        return p, d1, d2
+
+    half = 0.5 * length_m
+    _, u_face = _resample(curve, -half, half, closed=False)
+    face = curve(u_face)[0]  # from y = +half down to y = −half
+    back = np.array([[thickness_m, -half], [thickness_m, half]])
+    outline = np.vstack([face, back])
+    mesh = extruded_mesh(outline, 0.0, height_m)
+    pieces = prism_pieces(outline, 0.0, height_m)
+    # The seam runs the other way (+y), the way the tool tracks it: tangents reversed, normals kept.
+    m = half - WALL_END_MARGIN_M
+    u_seam, _ = _resample(curve, -m, m, closed=False)
+    fwd = _seam_from_curve(curve, u_seam[::-1], 0.5 * height_m, closed=False)
+    seam = _seam(fwd.points_m, -fwd.tangents, fwd.normals, closed=False)
+    desc = (
+        f"wall seed {seed}: {length_m * 1e3:.0f} mm long, {height_m * 1e3:.0f} mm high, face waves "
+        f"{amp[0] * 1e3:.1f} mm / {lam[0] * 1e3:.0f} mm + {amp[1] * 1e3:.1f} mm / {lam[1] * 1e3:.0f} mm"
+    )
+    params = {"seed": seed, "length_m": length_m, "height_m": height_m, "thickness_m": thickness_m}
+    return _exact_workpiece("wall", mesh, pieces, seam, _SAGITTA_M, desc, params)
+
+
+RING_COLLAR_Z_M = 0.10
+RING_SEAM_BELOW_COLLAR_M = 0.006
+
+
+@_cached
+def profiled_ring(seed: int = 0, length_m: float = 0.2, collar_thickness_m: float = 0.02) -> Workpiece:
+    """Seeded thesis part with a non-circular cylinder (R 45–60 mm, 2–4 lobes) under a collar."""
+    _check_seed(seed)
+    rng = np.random.default_rng([14, 4, seed])
+    k = int(rng.integers(2, 5))
+    a = float(rng.uniform(0.3, 1.6)) / (k * k + 1)
+    R = float(rng.uniform(0.045, 0.06))
+    ph = float(rng.uniform(0.0, 2.0 * math.pi))
+    curve = _polar(R, ((k, a, ph),))
+    u_seam, u_out = _resample(curve, 0.0, 2.0 * math.pi, closed=True)
+    outline = curve(u_out)[0]
+    body = extruded_mesh(outline, 0.0, length_m)
+    collar_r = R * (1.0 + a) + 0.025
+    z0, z1 = RING_COLLAR_Z_M, RING_COLLAR_Z_M + collar_thickness_m
+    segments = 256
+    collar = _prism(_circle_xy(collar_r, segments), z0, z1)
+    mesh = trimesh.boolean.union([body, collar], engine="manifold")
+    pieces = prism_pieces(outline, 0.0, length_m) + (collar,)
+    seam = _seam_from_curve(curve, u_seam, z0 - RING_SEAM_BELOW_COLLAR_M, closed=True)
+    chord = max(_SAGITTA_M, collar_r * (1.0 - math.cos(math.pi / segments)))
+    desc = (
+        f"profiled ring seed {seed}: cross-section R {R * 1e3:.0f} mm, {k} lobes "
+        f"±{a * 100:.1f} %, collar r {collar_r * 1e3:.0f} mm; seam just under the collar"
+    )
+    params = {"seed": seed, "length_m": length_m, "collar_thickness_m": collar_thickness_m}
+    return _exact_workpiece("profiled_ring", mesh, pieces, seam, chord, desc, params)
+
+
+FAMILIES: dict[str, Callable[..., Workpiece]] = {
+    "star": star,
+    "ellipse": ellipse,
+    "wall": wall,
+    "profiled_ring": profiled_ring,
+}
