@@ -29,11 +29,14 @@ from scenes.extrusion import extruded_mesh, prism_pieces
 from scenes.workpiece import Seam, Workpiece
 from scenes.workpieces import (
     SEAM_SPACING_M,
+    WORKPIECES,
     WorkpieceError,
     _cached,
     _circle_xy,
     _exact_workpiece,
+    _params_checked,
     _prism,
+    _require_positive,
     _seam,
 )
 
@@ -139,6 +142,8 @@ def _closed_extrusion(
 def star(seed: int = 0, thickness_m: float = 0.03) -> Workpiece:
     """Seeded star-shaped outline with concave valleys (R 80–105 mm, k = 3…6 lobes), extruded."""
     _check_seed(seed)
+    _require_positive(thickness_m=thickness_m)
+    _params_checked()
     rng = np.random.default_rng([14, 1, seed])
     k = int(rng.integers(3, 7))
     a = float(rng.uniform(1.2, 2.2)) / (k * k + 1)  # > 1/(k²+1): the valleys are concave
@@ -155,6 +160,8 @@ def star(seed: int = 0, thickness_m: float = 0.03) -> Workpiece:
 def ellipse(seed: int = 0, thickness_m: float = 0.03) -> Workpiece:
     """Seeded ellipse (semi-major 80–120 mm, aspect 0.45–0.9), extruded."""
     _check_seed(seed)
+    _require_positive(thickness_m=thickness_m)
+    _params_checked()
     rng = np.random.default_rng([14, 2, seed])
     A = float(rng.uniform(0.08, 0.12))
     B = A * float(rng.uniform(0.45, 0.9))
@@ -179,6 +186,10 @@ WALL_END_MARGIN_M = 0.02  # the seam stops this far from either end of the wall
 def wall(seed: int = 0, length_m: float = 0.3, height_m: float = 0.04, thickness_m: float = 0.03) -> Workpiece:
     """Seeded steep open wall: a wavy face (two sines, 3–10 mm) facing −x, extruded 40 mm up."""
     _check_seed(seed)
+    _require_positive(length_m=length_m, height_m=height_m, thickness_m=thickness_m)
+    if length_m <= 2.0 * WALL_END_MARGIN_M + 0.01:
+        raise WorkpieceError(f"length_m must exceed {2 * WALL_END_MARGIN_M + 0.01} m, got {length_m}")
+    _params_checked()
     rng = np.random.default_rng([14, 3, seed])
     lam = rng.uniform(0.07, 0.16, 2)
     amp = rng.uniform(0.003, 0.010, 2) * np.array([1.0, 0.4])
@@ -228,6 +239,10 @@ RING_SEAM_BELOW_COLLAR_M = 0.006
 def profiled_ring(seed: int = 0, length_m: float = 0.2, collar_thickness_m: float = 0.02) -> Workpiece:
     """Seeded thesis part with a non-circular cylinder (R 45–60 mm, 2–4 lobes) under a collar."""
     _check_seed(seed)
+    _require_positive(length_m=length_m, collar_thickness_m=collar_thickness_m)
+    if RING_COLLAR_Z_M + collar_thickness_m > length_m:
+        raise WorkpieceError("the collar must end at or below the part's top (length_m)")
+    _params_checked()
     rng = np.random.default_rng([14, 4, seed])
     k = int(rng.integers(2, 5))
     a = float(rng.uniform(0.3, 1.6)) / (k * k + 1)
@@ -259,3 +274,4 @@ FAMILIES: dict[str, Callable[..., Workpiece]] = {
     "wall": wall,
     "profiled_ring": profiled_ring,
 }
+WORKPIECES.update(FAMILIES)  # (also done by scenes.workpieces when it is imported first)

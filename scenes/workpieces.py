@@ -858,6 +858,13 @@ WORKPIECES: dict[str, Callable[..., Workpiece]] = {
     "deburr_edge": deburr_edge,
 }
 
+# The generality suite's seeded families use the helpers above, hence imported last. When
+# scenes.families is imported first it is still half-built here (no FAMILIES yet) and registers
+# itself at its end instead.
+import scenes.families as _families  # noqa: E402
+
+WORKPIECES.update(getattr(_families, "FAMILIES", {}))
+
 
 def check_params(name: str, params: dict[str, Any]) -> None:
     """Check `params` for the built-in workpiece `name` without building it (milliseconds): the

@@ -1,0 +1,71 @@
+"""The generality suite: seeded parts nobody tuned for, tracked at 20 and 50 mm/s.
+
+Families (`scenes.families`): star-shaped outlines with concave valleys, ellipses of varying
+aspect, steep open walls with a wavy face, and rings of varying cross-section held by the part
+arm. Each part has an analytic ground-truth seam; the presets copy the shipped ones
+(`server.session.generality`). Printed per shape: smallest radius of the seam, outcome,
+coverage, force error RMS / max (fraction of the 20 N setpoint) and orientation error RMS / max
+of the task normal against the seam normal; then the verdict of issue 14's figures on the shapes
+whose smallest radius is ≥ 25 mm (completed, coverage ≥ 0.99, force RMS ≤ 5 %, orientation
+RMS ≤ 2°, max ≤ 6°).
+
+Run: `PYTHONPATH=. .venv/bin/python benchmarks/bench_generality.py [--seeds 3] [--speeds 20 50]
+[--families star ellipse wall profiled_ring] [--jobs 1] [--json FILE]`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+from scenes.families import FAMILIES
+from server.session.generality import JUDGED_MIN_RADIUS_MM, Case, meets_figures, run_case
+
+
+def _row(r: dict) -> str:
+    judged = r["min_radius_mm"] >= JUDGED_MIN_RADIUS_MM
+    verdict = ("pass" if meets_figures(r) else "FAIL") if judged else "(r<25)"
+    return (
+        f"{r['family']:<14}{r['seed']:>4}{r['speed_mm_s']:>6.0f}{r['min_radius_mm']:>8.1f}"
+        f"  {r['outcome']:<13}{r['coverage']:>7.3f}{100 * r['force_error_rms']:>8.2f}"
+        f"{100 * r['force_error_max']:>8.1f}{r['orientation_error_rms_deg']:>8.2f}"
+        f"{r['orientation_error_max_deg']:>8.2f}{r['speed_override_min']:>7.2f}  {verdict}"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=3, help="seeds 0 … N−1 per family")
+    ap.add_argument("--speeds", type=float, nargs="+", default=[20.0, 50.0])
+    ap.add_argument("--families", nargs="+", default=list(FAMILIES), choices=list(FAMILIES))
+    ap.add_argument("--jobs", type=int, default=1, help="worker processes")
+    ap.add_argument("--json", help="also write the rows to this file")
+    args = ap.parse_args()
+    cases = [
+        Case(f, s, v) for v in args.speeds for f in args.families for s in range(args.seeds)
+    ]
+    print(
+        f"{'shape':<14}{'seed':>4}{'mm/s':>6}{'r_min':>8}  {'outcome':<13}{'cover':>7}"
+        f"{'F rms%':>8}{'F max%':>8}{'o rms°':>8}{'o max°':>8}{'ovr':>7}  verdict"
+    )
+    t0 = time.perf_counter()
+    rows = []
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        for r in pool.map(run_case, cases):
+            rows.append(r)
+            print(_row(r), flush=True)
+    judged = [r for r in rows if r["min_radius_mm"] >= JUDGED_MIN_RADIUS_MM]
+    passed = sum(meets_figures(r) for r in judged)
+    print(
+        f"\n{passed} of {len(judged)} shapes with r_min ≥ {JUDGED_MIN_RADIUS_MM:g} mm meet the "
+        f"figures ({len(rows)} runs in {time.perf_counter() - t0:.0f} s)"
+    )
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as f:
+            json.dump(rows, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
