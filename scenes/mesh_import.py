@@ -1,7 +1,9 @@
 """Import a user's mesh (STL / OBJ / GLB) as a workpiece, with convex collision pieces.
 
 MuJoCo collides with the convex hull of every mesh geom, so a concave part must be split into
-convex pieces first: V-HACD (vhacdx) does that, in a child process that can be killed when it
+convex pieces first. An extrusion of a 2-D outline (constant cross-section along x, y or z: walls,
+plates, profiles) is split exactly, into convex prisms over a partition of its outline
+(`scenes.extrusion`). Any other concave mesh goes to V-HACD (vhacdx), in a child process that can be killed when it
 overruns its time budget. Decompositions are cached on disk by content hash, so a part that was
 loaded once loads again in well under a second.
 """
@@ -24,8 +26,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from scenes.workpiece import Workpiece
-from scenes.workpieces import WorkpieceError, convex_piece, measure_collision_error
+from scenes.extrusion import find_extrusion, prism_pieces
+from scenes.workpiece import Seam, Workpiece
+from scenes.workpieces import WorkpieceError, _seam, convex_piece, measure_collision_error
 
 log = logging.getLogger(__name__)
 
@@ -98,13 +101,19 @@ def load_mesh_workpiece(
     The part is moved into the workpiece frame: origin at the centre of its bounding box's lowest
     face, axes and +z kept from the file (so export it standing on its base).
 
-    A convex mesh (volume within 0.1 % of its hull's) is one piece. Otherwise V-HACD splits it;
+    A convex mesh (volume within 0.1 % of its hull's) is one piece. An extrusion (see
+    `scenes.extrusion.find_extrusion`) becomes exact convex prisms. Otherwise V-HACD splits it;
     when that overruns `time_budget_s` or crashes, the result falls back to the single convex hull,
     with its (large) error measured into `collision_error_max_m`, a warning logged, and the reason
     in `description`. A fallback is not cached, so a later load with more time retries.
 
     Raises MeshImportError for a file that is missing, of another type, over 20 MB or 200k faces,
     unparseable, empty, not watertight, or of implausible size for the cell.
+
+    A seam for the metrics (never for the controller) may sit next to the file as
+    `<stem>.seam.json`: {"points": [[x, y, z], …], "normals": [[…], …], "closed": bool}, points in
+    the file's coordinates and units (multiplied by `scale` like the mesh), normals pointing out
+    of the material.
     """
     path = Path(path)
     if not (math.isfinite(scale) and scale > 0.0):
@@ -114,7 +123,9 @@ def load_mesh_workpiece(
     mesh.apply_scale(scale)
     _check_mesh(mesh, path.name)
     bounds = mesh.bounds
-    mesh.apply_translation(-np.array([*(0.5 * (bounds[0, :2] + bounds[1, :2])), bounds[0, 2]]))
+    shift = -np.array([*(0.5 * (bounds[0, :2] + bounds[1, :2])), bounds[0, 2]])
+    mesh.apply_translation(shift)
+    seam = _read_seam(path, scale, shift)
 
     hull = convex_piece(mesh.vertices)
     if hull is None:  # cannot happen for a watertight mesh with volume; guard anyway
@@ -122,7 +133,18 @@ def load_mesh_workpiece(
     params = {"path": str(path), "scale": scale}
     if mesh.volume >= (1.0 - CONVEX_VOLUME_TOLERANCE) * hull.volume:
         err_max, err_median = measure_collision_error(mesh, (hull,))
-        return _workpiece(path, mesh, (hull,), err_max, err_median, "convex: 1 piece", params)
+        return _workpiece(path, mesh, (hull,), err_max, err_median, "convex: 1 piece", params, seam)
+
+    ext = find_extrusion(mesh)
+    if ext is not None:  # exact: prisms over a convex partition of the outline
+        pieces = tuple(
+            trimesh.Trimesh(p.vertices @ ext.R_mesh_ext.T, p.faces, process=False)
+            for p in prism_pieces(ext.outline_xy_m, ext.z0_m, ext.z1_m)
+        )
+        err_max, err_median = measure_collision_error(mesh, pieces)
+        axis = "xyz"[int(np.argmax(np.abs(ext.R_mesh_ext[:, 2])))]
+        note = f"extrusion along {axis}: {len(pieces)} exact convex prisms"
+        return _workpiece(path, mesh, pieces, err_max, err_median, note, params, seam)
 
     key = hashlib.sha256(
         data + json.dumps([scale, _CACHE_FORMAT, VHACD_PARAMS], sort_keys=True).encode()
@@ -132,7 +154,7 @@ def load_mesh_workpiece(
     if cached is not None:
         pieces, err_max, err_median = cached
         note = f"{len(pieces)} convex pieces (V-HACD, cached)"
-        return _workpiece(path, mesh, pieces, err_max, err_median, note, params)
+        return _workpiece(path, mesh, pieces, err_max, err_median, note, params, seam)
 
     try:
         pieces = _decompose(mesh, time_budget_s)
@@ -140,11 +162,11 @@ def load_mesh_workpiece(
         err_max, err_median = measure_collision_error(mesh, (hull,))
         note = f"convex hull fallback: {exc}; collision error up to {err_max * 1e3:.1f} mm"
         log.warning("%s: %s", path.name, note)
-        return _workpiece(path, mesh, (hull,), err_max, err_median, note, params)
+        return _workpiece(path, mesh, (hull,), err_max, err_median, note, params, seam)
     err_max, err_median = measure_collision_error(mesh, pieces)
     _cache_write(cache_file, pieces, err_max, err_median)
     note = f"{len(pieces)} convex pieces (V-HACD)"
-    return _workpiece(path, mesh, pieces, err_max, err_median, note, params)
+    return _workpiece(path, mesh, pieces, err_max, err_median, note, params, seam)
 
 
 def _workpiece(
@@ -155,6 +177,7 @@ def _workpiece(
     err_median: float,
     note: str,
     params: dict,
+    seam: Seam | None = None,
 ) -> Workpiece:
     return Workpiece(
         name=path.stem,
@@ -162,10 +185,36 @@ def _workpiece(
         collision_pieces=pieces,
         collision_error_max_m=err_max,
         collision_error_median_m=err_median,
-        seam=None,
+        seam=seam,
         description=f"imported from {path.name}: {note}",
         params=params,
     )
+
+
+def seam_file(path: Path) -> Path:
+    """Where an imported mesh's optional seam lives: `<stem>.seam.json` beside it."""
+    return path.with_name(path.stem + ".seam.json")
+
+
+def _read_seam(path: Path, scale: float, shift_m: np.ndarray) -> Seam | None:
+    """The seam beside the mesh (see `load_mesh_workpiece`), moved like the mesh; or None."""
+    f = seam_file(path)
+    if not f.exists():
+        return None
+    try:
+        data = json.loads(f.read_text(encoding="utf-8"))
+        pts = np.asarray(data["points"], dtype=np.float64) * scale
+        normals = np.asarray(data["normals"], dtype=np.float64)
+        closed = bool(data.get("closed", False))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise MeshImportError(f"{f.name}: unreadable seam file ({type(exc).__name__}: {exc})") from None
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2 or normals.shape != pts.shape:
+        raise MeshImportError(f"{f.name}: points and normals must be two (N ≥ 2, 3) lists")
+    if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(normals))):
+        raise MeshImportError(f"{f.name}: the seam has non-finite values")
+    pts = pts + shift_m
+    nxt = np.roll(pts, -1, axis=0) if closed else np.vstack([pts[1:], 2 * pts[-1] - pts[-2]])
+    return _seam(pts, nxt - pts, normals, closed=closed)
 
 
 def _read_checked(path: Path) -> bytes:

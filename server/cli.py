@@ -65,8 +65,13 @@ def cmd_scenes(args: argparse.Namespace) -> int:
             )
         return EXIT_OK
     try:
-        wp = build_workpiece(args.name)
-    except WorkpieceError as e:
+        if Path(args.name).suffix.lower() in (".stl", ".obj", ".glb"):
+            from scenes.mesh_import import load_mesh_workpiece
+
+            wp = load_mesh_workpiece(args.name, scale=args.scale)
+        else:
+            wp = build_workpiece(args.name, **_scene_params(args.param))
+    except (WorkpieceError, ValueError) as e:
         return _fail(str(e))
     lo, hi = wp.mesh.bounds
     print(f"workpiece {wp.name}: {wp.description}")
@@ -79,7 +84,41 @@ def cmd_scenes(args: argparse.Namespace) -> int:
         print(
             f"  seam: {kind}, {len(wp.seam.points_m)} points, length {wp.seam.length_m * 1000:.1f} mm"
         )
+    _print_collision_map(wp, args.map)
     return EXIT_OK
+
+
+def _scene_params(pairs: list[str]) -> dict[str, float | int]:
+    out: dict[str, float | int] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep:
+            raise ValueError(f"--param {pair!r}: expected key=value")
+        out[key] = int(value) if value.lstrip("-").isdigit() else float(value)
+    return out
+
+
+def _print_collision_map(wp, map_path: str | None) -> None:
+    """The collision error map in numbers (and as a coloured PLY with --map)."""
+    from scenes.collision_map import COLOUR_FULL_SCALE_M, collision_error_map, error_colours
+
+    emap = collision_error_map(wp)
+    e_mm = emap.error_m * 1e3
+    bands = (0.01, 0.1, 1.0, COLOUR_FULL_SCALE_M * 1e3)
+    shares = ", ".join(f"≤ {b:g} mm {np.mean(e_mm <= b):.1%}" for b in bands)
+    k = int(np.argmax(e_mm))
+    print(f"  collision error map ({len(e_mm)} surface points): {shares}")
+    print(
+        f"    worst {e_mm[k]:.3f} mm at {np.round(emap.vertices_m[k] * 1e3, 1).tolist()} mm; "
+        f"a run whose path lies where it exceeds half the tip radius is refused"
+    )
+    if map_path:
+        import trimesh
+
+        mesh = trimesh.Trimesh(emap.vertices_m, emap.faces, process=False)
+        mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=error_colours(emap.error_m))
+        mesh.export(map_path)
+        print(f"    map written to {map_path} (vertex colours: green exact → red ≥ 2.5 mm)")
 
 
 # --- presets -------------------------------------------------------------------------------
@@ -208,6 +247,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("scenes", help="list scenes and workpieces; `show NAME` for details")
     s.add_argument("words", nargs="*", metavar="show NAME")
+    s.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                   help="a built-in workpiece's parameter (e.g. seed=3)")
+    s.add_argument("--scale", type=float, default=1.0, help="a mesh file's scale into metres")
+    s.add_argument("--map", metavar="FILE.ply", help="write the collision error map as a PLY")
     s.set_defaults(func=cmd_scenes)
 
     s = sub.add_parser("presets", help="list | show NAME | validate NAME | schema")

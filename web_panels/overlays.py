@@ -46,6 +46,8 @@ class Overlays:
             self.show_trace = gui.add_checkbox("Tool path", True)
             self.show_force = gui.add_checkbox("Force arrow", True)
             self.show_burr = gui.add_checkbox(f"Burr map (height ×{BURR_SCALE:g})", True)
+            self.show_collision = gui.add_checkbox("Collision error map", False)
+            self.collision_summary = gui.add_markdown("Collision error: no part")
         self.task = scene.add_frame(
             "/overlay/task", axes_length=AXIS_LEN_M, axes_radius=0.002, origin_radius=0.004
         )

@@ -26,6 +26,7 @@ from web_panels.calibration_panel import SHOWN_STATES, CalibrationPanel
 from web_panels.direction_panel import DirectionPanel
 from web_panels.editor import PresetEditor
 from web_panels.form import Form
+from web_panels.collision_overlay import CollisionErrorOverlay
 from web_panels.guard import Guard
 from web_panels.move_settings_panel import MoveSettingsPanel
 from web_panels.moves_panel import MovesPanel
@@ -94,6 +95,9 @@ class Workbench:
         self.arms = ArmsPanel(server)
         self.overlays = Overlays(server)
         self.burr = BurrOverlay(server, self.overlays.show_burr)
+        self.collision = CollisionErrorOverlay(
+            server, self.overlays.show_collision, self.overlays.collision_summary, wrap=self.guard.wrap
+        )
         self.calibration = (
             CalibrationPanel(server, self.guard, session, calibration) if calibration else None
         )
@@ -146,6 +150,7 @@ class Workbench:
         self.teach.clear()
         self.overlays.clear_workpiece()
         self.burr.clear()
+        self.collision.clear()
         self.scene.rebuild(
             geoms,
             snap.body_names,
@@ -153,6 +158,7 @@ class Workbench:
             self.guard.wrap(self.teach.on_workpiece_click, "place task frame"),
         )
         self.overlays.rebuild(wp)
+        self.collision.rebuild(wp)
         self._workpiece = wp
         self._drawn_version = version
         self._requested_cell = (self.session.preset.cell, self.session.base_dir)

@@ -29,6 +29,12 @@ def pose_from_spec(p: PoseSpec) -> Pose:
     return Pose.from_xyz_rpy(np.array(p.xyz_mm) / 1000.0, np.deg2rad(p.rpy_deg))
 
 
+# A mesh file's parameters: `scale` multiplies its coordinates into metres (0.001 for a file in
+# mm); `decomposition_budget_s` bounds a non-extrusion's convex decomposition (past it, the
+# convex hull stands in, with its measured error).
+MESH_PARAMS = ("scale", "decomposition_budget_s")
+
+
 def resolve_workpiece(preset: Preset, base_dir: Path | None = None) -> Workpiece:
     from scenes.workpieces import WORKPIECES, UnknownWorkpieceError, WorkpieceError, build_workpiece
 
@@ -42,8 +48,22 @@ def resolve_workpiece(preset: Preset, base_dir: Path | None = None) -> Workpiece
         from scenes.mesh_import import MeshImportError, load_mesh_workpiece
 
         path = Path(name) if Path(name).is_absolute() or base_dir is None else base_dir / name
+        params = dict(preset.cell.workpiece_params)
+        unknown = sorted(set(params) - set(MESH_PARAMS))
+        if unknown:
+            raise PresetError(
+                f"cell.workpiece_params: {', '.join(unknown)} not accepted for a mesh file; "
+                f"accepted: {', '.join(MESH_PARAMS)}"
+            )
+        budget = float(params.get("decomposition_budget_s", 10.0))
+        if not 0.0 < budget <= 600.0:
+            raise PresetError(
+                f"cell.workpiece_params.decomposition_budget_s must be in (0, 600] s, got {budget}"
+            )
         try:
-            return load_mesh_workpiece(path)
+            return load_mesh_workpiece(
+                path, scale=float(params.get("scale", 1.0)), time_budget_s=budget
+            )
         except MeshImportError as e:
             raise PresetError(f"cell.workpiece: {e}") from None
     try:
@@ -152,9 +172,62 @@ def check_start_clear(preset: Preset, workpiece: Workpiece) -> None:
         )
 
 
+def taught_path(preset: Preset, workpiece: Workpiece) -> np.ndarray:
+    """(N, 3) the points of the part a run will track, workpiece frame [m]: the seam when the
+    part has one; else the section of the part by the plane a 2-D tracking move turns in (its
+    task z axis, a single tracked axis `rz`) through the start point; else the part's surface
+    within 20 mm of the start point."""
+    from scenes.collision_map import section_path
+
+    if workpiece.seam is not None:
+        return np.asarray(workpiece.seam.points_m)
+    T_wp_tool = pose_from_spec(preset.start.tool_in_workpiece).matrix()
+    p0 = T_wp_tool[:3, 3]
+    for m in preset.moves:
+        if m.tracking.mode != "off" and m.tracking.axes == ["rz"]:
+            R_tool_task = pose_from_spec(m.task_frame.pose).rotation
+            R_wp_task = T_wp_tool[:3, :3] @ R_tool_task if m.task_frame.attached_to == "tool" else R_tool_task
+            pts = section_path(workpiece, p0, R_wp_task[:, 2])
+            if len(pts):
+                return pts
+    v = np.asarray(workpiece.mesh.vertices)
+    return v[np.linalg.norm(v - p0, axis=1) < 0.02]
+
+
+def check_taught_path(preset: Preset, workpiece: Workpiece) -> None:
+    """Refuse a run whose path lies where the collision surface is off the real one by more than
+    half the tool's tip radius: the simulated ball would ride on a surface that is not the
+    part's (`scenes.collision_map`)."""
+    from scenes.collision_map import path_error
+    from scenes.workpieces import distance_to_collision_surface
+
+    tool = TOOLS[preset.cell.tool]
+    bound = 0.5 * tool.tip_radius_m
+    if workpiece.collision_error_max_m <= bound:
+        return  # nowhere on the part is it that far off
+    pts = taught_path(preset, workpiece)
+    if not len(pts):
+        return
+    if workpiece.seam is not None:  # on the surface by construction
+        err = distance_to_collision_surface(pts, workpiece.collision_pieces)
+        k = int(np.argmax(err))
+        worst, where, frac = float(err[k]), pts[k], float(np.mean(err > bound))
+    else:
+        worst, where, frac = path_error(workpiece, pts, bound)
+    if worst > bound:
+        raise PresetError(
+            f"cell.workpiece: the collision surface of {workpiece.name!r} is {worst * 1e3:.2f} mm "
+            f"off the real surface on the taught path (at {np.round(where * 1e3, 1).tolist()} mm "
+            f"in the workpiece frame; {frac:.0%} of the path over the bound); the bound is half "
+            f"the {tool.name} tip radius, {bound * 1e3:.2f} mm. The simulated tool would track a "
+            "surface that is not the part's: export it as an extrusion, or split it finer"
+        )
+
+
 def prepare(preset: Preset, *, base_dir: Path | None = None) -> PreparedRun:
     workpiece = resolve_workpiece(preset, base_dir)
     check_start_clear(preset, workpiece)
+    check_taught_path(preset, workpiece)
     config = cell_config(preset, workpiece)
     cell = MujocoCell(config)
     layout, layout_note = controller_layout(preset.cell)
