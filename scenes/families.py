@@ -180,13 +180,25 @@ def ellipse(seed: int = 0, thickness_m: float = 0.03) -> Workpiece:
 
 
 WALL_END_MARGIN_M = 0.02  # the seam stops this far from either end of the wall
+END_BLOCK_LENGTH_M = 0.03
 
 
 @_cached
-def wall(seed: int = 0, length_m: float = 0.3, height_m: float = 0.04, thickness_m: float = 0.03) -> Workpiece:
-    """Seeded steep open wall: a wavy face (two sines, 3–10 mm) facing −x, extruded 40 mm up."""
+def wall(
+    seed: int = 0,
+    length_m: float = 0.3,
+    height_m: float = 0.04,
+    thickness_m: float = 0.03,
+    end_block_m: float = 0.0,
+) -> Workpiece:
+    """Seeded steep open wall: a wavy face (two sines, 3–10 mm) facing −x, extruded 40 mm up.
+
+    end_block_m > 0 stands a block that far proud of the face over the wall's last 30 mm: a
+    tool tracking the face towards +y runs into it (the seam stops a ball radius short of it)."""
     _check_seed(seed)
     _require_positive(length_m=length_m, height_m=height_m, thickness_m=thickness_m)
+    if not (isinstance(end_block_m, int | float) and 0.0 <= end_block_m <= 0.1):
+        raise WorkpieceError(f"end_block_m must be in [0, 0.1] m, got {end_block_m!r}")
     if length_m <= 2.0 * WALL_END_MARGIN_M + 0.01:
         raise WorkpieceError(f"length_m must exceed {2 * WALL_END_MARGIN_M + 0.01} m, got {length_m}")
     _params_checked()
@@ -218,16 +230,26 @@ def wall(seed: int = 0, length_m: float = 0.3, height_m: float = 0.04, thickness
     outline = np.vstack([face, back])
     mesh = extruded_mesh(outline, 0.0, height_m)
     pieces = prism_pieces(outline, 0.0, height_m)
+    m_end = half - WALL_END_MARGIN_M
+    if end_block_m > 0.0:
+        x_face = float(-g(np.linspace(half - END_BLOCK_LENGTH_M, half, 200)).max())
+        block = trimesh.creation.box(
+            bounds=[[x_face - end_block_m, half - END_BLOCK_LENGTH_M, 0.0], [x_face + 1e-3, half, height_m]]
+        )
+        mesh = trimesh.boolean.union([mesh, block], engine="manifold")
+        pieces = pieces + (block,)
+        m_end = half - END_BLOCK_LENGTH_M - 0.005
     # The seam runs the other way (+y), the way the tool tracks it: tangents reversed, normals kept.
     m = half - WALL_END_MARGIN_M
-    u_seam, _ = _resample(curve, -m, m, closed=False)
+    u_seam, _ = _resample(curve, -m_end, m, closed=False)
     fwd = _seam_from_curve(curve, u_seam[::-1], 0.5 * height_m, closed=False)
     seam = _seam(fwd.points_m, -fwd.tangents, fwd.normals, closed=False)
     desc = (
         f"wall seed {seed}: {length_m * 1e3:.0f} mm long, {height_m * 1e3:.0f} mm high, face waves "
         f"{amp[0] * 1e3:.1f} mm / {lam[0] * 1e3:.0f} mm + {amp[1] * 1e3:.1f} mm / {lam[1] * 1e3:.0f} mm"
     )
-    params = {"seed": seed, "length_m": length_m, "height_m": height_m, "thickness_m": thickness_m}
+    params = {"seed": seed, "length_m": length_m, "height_m": height_m, "thickness_m": thickness_m,
+              "end_block_m": end_block_m}  # fmt: skip
     return _exact_workpiece("wall", mesh, pieces, seam, _SAGITTA_M, desc, params)
 
 

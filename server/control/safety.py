@@ -26,6 +26,7 @@ Outcome = Literal[
     "joint_limit",
     "singularity",
     "force_limit",
+    "blocked",
     "contact_lost",
     "timeout",
     "unreachable",

@@ -8,6 +8,8 @@ The tick composes stages, each a module with one job, with the data passed expli
                   frame spin about the tool's axis
     tracking      the frame turns onto the measured tangent / normal; speed override
     redundancy    weighted damped least squares + null-space objectives → 12 joint velocities
+    stall         a blocked tool (no motion along the tangent, force rising): hold the frame,
+                  end the move `blocked`
     safety        run-ending checks; joint acceleration/velocity/near-limit scaling
     stop_conditions  the move's own end (`completed`) or its time limit (`timeout`)
 
@@ -44,6 +46,7 @@ from server.control.safety import (
     Stop,
     VelocityLimiter,
 )
+from server.control.stall import StallDetector
 from server.control.stop_conditions import ClosedLoop, MoveProgress, advance, check_stop
 from server.control.task_frame import (
     FrameOnAttachment,
@@ -171,6 +174,14 @@ class TaskController:
         if move.feed is not None:
             self.feed = FeedAdapter(move.feed, float(move.setpoint[AXIS_INDEX[move.feed.axis]]), dt)
         self.tracker = None
+        self.stall = None
+        if move.tracking is not None and move.normal_axis is not None:
+            self.stall = StallDetector(
+                dt,
+                force_setpoint_n=abs(float(move.setpoint[move.normal_axis])),
+                max_force_n=move.max_force_n,
+            )
+        self._stall_state = None
         if (tr := move.tracking) is not None:
             self.tracker = FrameTracker(
                 mode=tr.mode,
@@ -236,7 +247,8 @@ class TaskController:
         w = t_cmd[3:]
         p_tp_wp = ((p_w_tp - p_w_wp) @ R_w_wp).tolist() if self._needs_tp_wp else None
         if self.tracker is not None:
-            w = self._track(w, (R_w_wp.T @ R).tolist(), wl[:3], p_tp_wp, contact)
+            v_tan = t_cmd[move.tangent_axis]
+            w = self._track(w, (R_w_wp.T @ R).tolist(), wl[:3], p_tp_wp, contact, v_tan, force_n)
         w = clamp_norm3(w, move.max_rate_rad_s)
         w_arm, spin_rate = split_spin(w, frame.z_tool_in_task) if on_tool else (w, 0.0)
         frame.spin(spin_rate, dt)
@@ -255,6 +267,13 @@ class TaskController:
             contact_now=contact,
         )  # fmt: skip
         qd_cmd = res.qd
+        if stop is None and (st := self._stall_state) is not None and st.blocked:
+            stop = Stop(
+                "blocked",
+                f"the tool stopped along the tangent (contact point at {st.speed_m_s * 1e3:.1f} "
+                f"mm/s, {abs(t_cmd[move.tangent_axis]) * 1e3:.0f} mm/s commanded) with the "
+                f"force risen to {force_n:.1f} N; the frame was held",
+            )
         if stop is None:  # 6. the move's own stop conditions
             qd_cmd = self.limiter.limit(q, qd_cmd, near_limits=m_min < DAMPER_ZONE)
             p_wp = p_tp_wp if at_tp else ((p - p_w_wp) @ R_w_wp).tolist()
@@ -282,17 +301,27 @@ class TaskController:
             kin.jacobian(_TOOL_POINT), J_wp,
         )  # fmt: skip
 
-    def _track(self, w, R_wp_task, f_task, p_tp_wp, contact) -> list[float]:
-        """ω + the tracker's turn (in contact); keeps the contact-point filter running.
-        R_wp_task: task axes in the workpiece frame (rows); p_tp_wp: tool point, workpiece frame."""
+    def _track(self, w, R_wp_task, f_task, p_tp_wp, contact, v_tan, force_n) -> list[float]:
+        """ω + the tracker's turn (in contact, while the tool moves); keeps the contact-point
+        filter and the stall watch running. R_wp_task: task axes in the workpiece frame (rows);
+        p_tp_wp: tool point, workpiece frame; v_tan: commanded tangential speed [m/s]."""
         c = self.move.compliance_m_n
         f0, f1, f2 = f_task
         # the compliance's deflection F / K_c in the workpiece frame: R_wp_task f
         self.contact_point.update([(r[0] * f0 + r[1] * f1 + r[2] * f2) * c for r in R_wp_task])
+        self._stall_state = None
         if not contact:
             self.tracker.reset_trail()
+            if self.stall is not None:
+                self.stall.reset()
             return w
         p_contact_wp = self.contact_point.contact_point_wp(p_tp_wp)
+        if self.stall is not None:
+            self._stall_state = st = self.stall.update(p_contact_wp, v_tan, force_n)
+            if st.stalled:  # the measured tangent is noise now: hold the frame
+                self.tracker.reset_trail()
+                self.tracker.angle_error_rad = 0.0
+                return w
         wt = self.tracker.update(p_contact_wp, R_wp_task, f_task, self.dt)
         self.override.update(self.tracker.rate_demand, self.move.max_rate_rad_s)
         return [w[0] + wt[0], w[1] + wt[1], w[2] + wt[2]]
