@@ -127,6 +127,7 @@ class TaskController:
             sigma_threshold=redundancy.singular_value_threshold,
         )
         self.limiter = VelocityLimiter(kin, control_period_s, delay_samples=delay_samples)
+        self._delay_samples = delay_samples
         self.contact_point = ContactPointFilter(control_period_s, _FORCE_FILTER_S)
         # sensor origin in the tool-point frame (same axes: it sits back along the tool's z)
         self._p_tp_sensor = -tool.tool_point_in_sensor.translation
@@ -194,6 +195,7 @@ class TaskController:
                 chord_m=tr.chord_m,
                 min_force_n=move.contact_threshold_n,
                 max_rate_rad_s=move.max_rate_rad_s,
+                lead_s=self._delay_samples * dt,
             )
         self.progress = MoveProgress()
         self.contact_watch = ContactWatch(dt) if move.require_contact else None
@@ -323,7 +325,7 @@ class TaskController:
                 self.tracker.angle_error_rad = 0.0
                 return w
         wt = self.tracker.update(p_contact_wp, R_wp_task, f_task, self.dt)
-        self.override.update(self.tracker.rate_demand, self.move.max_rate_rad_s)
+        self.override.update(self.tracker.rate_ahead, self.move.max_rate_rad_s)
         return [w[0] + wt[0], w[1] + wt[1], w[2] + wt[2]]
 
     def _stop_conditions(self, tw_meas, spin_rate, force_n, contact, p_task_wp):

@@ -28,7 +28,12 @@ from collections import deque
 
 import numpy as np
 
+from server.control.curvature import CurvatureEstimator
+
 _EYE = np.eye(3)
+# The speed override looks this far ahead (time at the present speed) for the curvature to come:
+# about its own time constant, the time it needs to slow the move down.
+OVERRIDE_LOOKAHEAD_S = 0.2
 
 
 class FrameTracker:
@@ -45,6 +50,7 @@ class FrameTracker:
         chord_m: float,
         min_force_n: float,
         max_rate_rad_s: float,
+        lead_s: float = 0.0,
     ) -> None:
         self.on_velocity = mode in ("velocity", "both")
         self.on_force = mode in ("force", "both") and normal_axis is not None
@@ -63,9 +69,41 @@ class FrameTracker:
         self.omega_ff = [0.0, 0.0, 0.0]
         self.angle_error_rad = 0.0
         self.rate_demand = 0.0
+        self.rate_ahead = 0.0  # the rate the contour will need over the override's look-ahead
+        # One turning axis on velocity: the feed-forward comes from the curvature estimate
+        # (`curvature.CurvatureEstimator`); otherwise from the integral of the error (below).
+        axes = [i for i in range(3) if self.mask[i]]
+        self.curv_axis = axes[0] if feedforward and self.on_velocity and len(axes) == 1 else None
+        self.curvature = CurvatureEstimator(chord_m) if self.curv_axis is not None else None
+        self.lead_s = lead_s
+        self._basis: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+        self._heading = 0.0
+        self._p_last: tuple[float, float, float] | None = None
+
+    @property
+    def curvature_per_m(self) -> float:
+        """The estimated curvature of the ball centre's path (signed about the turning axis)."""
+        return self.curvature.curvature_per_m if self.curvature is not None else 0.0
 
     def reset_trail(self) -> None:
         self._trail.clear()
+        self._p_last = None
+        if self.curvature is not None:
+            self.curvature.reset()
+
+    def _frame_heading(self, R_wp_task: list[list[float]]) -> float:
+        """The task tangent's heading about the turning axis, in a basis fixed at the first
+        call (workpiece frame), unwrapped [rad]."""
+        a, t = self.curv_axis, self.e_t.index(1.0)
+        x_t = (R_wp_task[0][t], R_wp_task[1][t], R_wp_task[2][t])
+        if self._basis is None:
+            axis = (R_wp_task[0][a], R_wp_task[1][a], R_wp_task[2][a])
+            self._basis = (x_t, _cross(axis, x_t))
+        e1, e2 = self._basis
+        h = math.atan2(sum(x_t[i] * e2[i] for i in range(3)), sum(x_t[i] * e1[i] for i in range(3)))
+        h += 2.0 * math.pi * round((self._heading - h) / (2.0 * math.pi))
+        self._heading = h
+        return h
 
     def update(
         self,
@@ -107,10 +145,24 @@ class FrameTracker:
                     (r02 * cx + r12 * cy + r22 * cz) * inv,
                 )
                 c = _cross(self.e_t, u)
-                lag = (self._t - t_then) / 2.0  # the chord lags the tangent by ω_ff·Δt/2
+                span_s = self._t - t_then
+                lag = span_s / 2.0  # the chord lags the tangent by ω_ff·Δt/2
                 for i in range(3):
                     e[i] += c[i] + ff[i] * mask[i] * lag
                 active = True
+                if self.curvature is not None:
+                    a = self.curv_axis
+                    pl = self._p_last
+                    ds = 0.0 if pl is None else math.dist(pl, (px, py, pz))
+                    theta = self._frame_heading(R_wp_task) + math.asin(max(-1.0, min(1.0, c[a])))
+                    self.curvature.update(theta, ds)
+                    v_t = math.sqrt(n2) / span_s if span_s > 0 else 0.0
+                    kappa = self.curvature.curvature_ahead(v_t * self.lead_s)
+                    ff[a] = min(self.max_rate, max(-self.max_rate, v_t * kappa))
+                    reach = v_t * OVERRIDE_LOOKAHEAD_S
+                    self.rate_ahead = v_t * self.curvature.max_curvature_over(reach)
+            if self.curvature is not None:
+                self._p_last = (px, py, pz)
         if self.on_force and self.e_n is not None:
             ft = sum(f_task[i] * self.e_t[i] for i in range(3))
             fp = [f_task[i] - ft * self.e_t[i] for i in range(3)]
@@ -129,11 +181,13 @@ class FrameTracker:
         out = [0.0, 0.0, 0.0]
         demand2 = 0.0
         for i in range(3):
-            ff[i] = min(lim, max(-lim, ff[i] + self.ki * e[i] * dt))
+            if i != self.curv_axis:
+                ff[i] = min(lim, max(-lim, ff[i] + self.ki * e[i] * dt))
             u = self.k * e[i] + ff[i]
             demand2 += u * u
             out[i] = min(lim, max(-lim, u))
         self.rate_demand = math.sqrt(demand2)  # what it would turn at without the rate limit
+        self.rate_ahead = max(self.rate_ahead, self.rate_demand)
         return out
 
 

@@ -56,11 +56,12 @@ def _start_index(family: str, seam) -> int:
     return int(np.argmax(np.where(near, facing, -np.inf)))
 
 
-def generality_preset(case: Case) -> dict[str, Any]:
-    """The preset (as TOML-shaped data) for one case; validate with `Preset.model_validate`."""
+def generality_preset(case: Case, **part_params: float) -> dict[str, Any]:
+    """The preset (as TOML-shaped data) for one case, the part built with `part_params` on top
+    of the seed; validate with `Preset.model_validate`."""
     if case.family not in FAMILIES:
         raise ValueError(f"unknown family {case.family!r}; valid: {', '.join(FAMILIES)}")
-    wp = build_workpiece(case.family, seed=case.seed)
+    wp = build_workpiece(case.family, seed=case.seed, **part_params)
     seam = wp.seam
     k = _start_index(case.family, seam)
     p, n = seam.points_m[k], seam.normals[k]
@@ -76,8 +77,9 @@ def generality_preset(case: Case) -> dict[str, Any]:
     track_time_s = round(1.8 * length_mm / v + 10.0, 1)
     if seam.closed:
         stop: dict[str, Any] = {"closed_loop": True}
-    else:  # open: the operator taught its length; a few mm beyond the seam's end
-        stop = {"distance_mm": round(length_mm + 5.0, 3)}
+    else:  # open: the operator taught its length (to 2 mm short of the seam's end: beyond it
+        # the seam has no normal to judge the frame by)
+        stop = {"distance_mm": round(length_mm - 2.0, 3)}
     track: dict[str, Any] = {
         "name": "track",
         "require_contact": True,
@@ -104,7 +106,7 @@ def generality_preset(case: Case) -> dict[str, Any]:
         "description": f"generality suite: {wp.description} at {v:g} mm/s",
         "cell": {
             "workpiece": case.family,
-            "workpiece_params": {"seed": case.seed},
+            "workpiece_params": {"seed": case.seed, **part_params},
             "holder": "part_arm" if on_arm else "table",
             "tool": "stylus",
             "compliance_n_mm": 5.0,

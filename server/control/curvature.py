@@ -1,0 +1,94 @@
+"""The contour's curvature from what the robot measures: a Kalman filter over arc length.
+
+State over the arc length s of the ball centre's path (the tool point minus the compliance
+deflection, `tracking.ContactPointFilter`), about the one axis the frame turns about:
+
+    x = [θ, κ, κ']      θ heading of the contour [rad], κ = dθ/ds [1/m], κ' = dκ/ds [1/m²]
+    x(s + Δs) = F x,    F = [[1, Δs, Δs²/2], [0, 1, Δs], [0, 0, 1]],   κ'' white (density q)
+
+Measured each tick: θ_m = θ_frame + α, the frame's own heading (from the kinematics) plus the
+tracker's angle error to the measured chord. The chord over the last c of travel points along
+the tangent at its middle, c/2 back, so the measurement row is H = [1, −c/2, c²/8].
+
+Tuning from the physics, not per shape: the measurement noise is that of a chord direction,
+σ_θ = √2 σ_p / c with σ_p = `POSITION_NOISE_M` (the filtered contact-point jitter); its density
+over arc length is R = σ_θ² Δs. For this model the filter's bandwidth in arc length is
+(q / R)^(1/6) [1/m]; it is set to 1/L with L = `SMOOTHING_CHORDS` · c — curvature changes over
+less than a few chords are not resolved (nor can a 5 mm ball follow them), slower ones are:
+
+    q = R / L⁶
+
+The feed-forward turn rate is ω_ff = v_t · κ(s + d) with the curvature predicted d = v_t · τ
+ahead, τ the delay the turn has to overcome (servo delay plus the proportional loop's 1/K_tr),
+and the speed override looks at the largest |κ| predicted over the distance it needs to slow down.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+POSITION_NOISE_M = 2e-5  # contact-point jitter after the 30 ms deflection filter [m]
+SMOOTHING_CHORDS = 4.0  # the filter's smoothing length, in chords
+MIN_STEP_M = 1e-5  # no update over less travel than this (standing still: nothing to learn)
+
+
+class CurvatureEstimator:
+    def __init__(self, chord_m: float) -> None:
+        self.c = chord_m
+        self.H = np.array([1.0, -0.5 * chord_m, chord_m * chord_m / 8.0])
+        sigma_theta = math.sqrt(2.0) * POSITION_NOISE_M / chord_m
+        self.r_density = sigma_theta * sigma_theta  # per metre of travel (× Δs per sample)
+        L = SMOOTHING_CHORDS * chord_m
+        self.q = self.r_density / L**6
+        self.x = np.zeros(3)
+        self.P = np.diag([1.0, 1e4, 1e8])  # unknown heading, |κ| ≲ 100 /m, |κ'| ≲ 1e4 /m²
+        self.started = False
+        self._s_since = 0.0
+
+    def reset(self) -> None:
+        self.started = False
+        self.P = np.diag([1.0, 1e4, 1e8])
+        self.x = np.zeros(3)
+
+    def update(self, theta_meas_rad: float, ds_m: float) -> None:
+        """Advance by the travel ds since the last update and fuse one heading measurement."""
+        if not self.started:
+            self.x = np.array([theta_meas_rad, 0.0, 0.0])
+            self.started = True
+            return
+        self._s_since += ds_m
+        if self._s_since < MIN_STEP_M:
+            return
+        ds, self._s_since = self._s_since, 0.0
+        F = np.array([[1.0, ds, 0.5 * ds * ds], [0.0, 1.0, ds], [0.0, 0.0, 1.0]])
+        # white κ'' over ds: the discrete process noise of a triple integrator
+        q = self.q
+        Q = q * np.array([
+            [ds**5 / 20, ds**4 / 8, ds**3 / 6],
+            [ds**4 / 8, ds**3 / 3, ds**2 / 2],
+            [ds**3 / 6, ds**2 / 2, ds],
+        ])  # fmt: skip
+        x = F @ self.x
+        P = F @ self.P @ F.T + Q
+        H = self.H
+        r = self.r_density / ds  # variance of one sample taken over ds of travel
+        innov = theta_meas_rad - H @ x
+        innov = math.atan2(math.sin(innov), math.cos(innov))
+        PH = P @ H
+        k = PH / (H @ PH + r)
+        self.x = x + k * innov
+        self.P = P - np.outer(k, PH)
+
+    @property
+    def curvature_per_m(self) -> float:
+        return float(self.x[1])
+
+    def curvature_ahead(self, d_m: float) -> float:
+        """κ predicted d ahead [1/m]."""
+        return float(self.x[1] + self.x[2] * d_m)
+
+    def max_curvature_over(self, d_m: float) -> float:
+        """Largest |κ| predicted over the next d [1/m] (linear in d: its ends)."""
+        return max(abs(self.x[1]), abs(self.x[1] + self.x[2] * d_m))
