@@ -5,7 +5,8 @@ aspect, steep open walls with a wavy face, and rings of varying cross-section he
 arm. Each part has an analytic ground-truth seam; the presets copy the shipped ones
 (`server.session.generality`). Printed per shape: smallest radius of the seam, outcome,
 coverage, force error RMS / max (fraction of the 20 N setpoint) and orientation error RMS / max
-of the task normal against the seam normal; then the verdict of issue 14's figures on the shapes
+of the task normal against the seam normal, the lowest speed override and the mean speed
+[mm/s] over the tracking phase; then the verdict of issue 14's figures on the shapes
 whose smallest radius is ≥ 25 mm (completed, coverage ≥ 0.99, force RMS ≤ 5 %, orientation
 RMS ≤ 2°, max ≤ 6°).
 
@@ -31,7 +32,8 @@ def _row(r: dict) -> str:
         f"{r['family']:<14}{r['seed']:>4}{r['speed_mm_s']:>6.0f}{r['min_radius_mm']:>8.1f}"
         f"  {r['outcome']:<13}{r['coverage']:>7.3f}{100 * r['force_error_rms']:>8.2f}"
         f"{100 * r['force_error_max']:>8.1f}{r['orientation_error_rms_deg']:>8.2f}"
-        f"{r['orientation_error_max_deg']:>8.2f}{r['speed_override_min']:>7.2f}  {verdict}"
+        f"{r['orientation_error_max_deg']:>8.2f}{r['speed_override_min']:>7.2f}"
+        f"{r['speed_mean_mm_s']:>7.1f}  {verdict}"
     )
 
 
@@ -48,7 +50,7 @@ def main() -> None:
     ]
     print(
         f"{'shape':<14}{'seed':>4}{'mm/s':>6}{'r_min':>8}  {'outcome':<13}{'cover':>7}"
-        f"{'F rms%':>8}{'F max%':>8}{'o rms°':>8}{'o max°':>8}{'ovr':>7}  verdict"
+        f"{'F rms%':>8}{'F max%':>8}{'o rms°':>8}{'o max°':>8}{'ovr':>7}{'v mean':>7}  verdict"
     )
     t0 = time.perf_counter()
     rows = []

@@ -11,16 +11,19 @@ tracker's angle error to the measured chord. The chord over the last c of travel
 the tangent at its middle, c/2 back, so the measurement row is H = [1, −c/2, c²/8].
 
 Tuning from the physics, not per shape: the measurement noise is that of a chord direction,
-σ_θ = √2 σ_p / c with σ_p = `POSITION_NOISE_M` (the filtered contact-point jitter); its density
-over arc length is R = σ_θ² Δs. For this model the filter's bandwidth in arc length is
-(q / R)^(1/6) [1/m]; it is set to 1/L with L = `SMOOTHING_CHORDS` · c — curvature changes over
-less than a few chords are not resolved (nor can a 5 mm ball follow them), slower ones are:
+σ_θ = √2 σ_p / c with σ_p = `POSITION_NOISE_M` (the filtered contact-point jitter); chords
+taken every tick overlap, so there is one independent heading per chord of travel and the
+density over arc length is R = σ_θ² c. For this model the filter's bandwidth in arc length is
+(q / R)^(1/6) [1/m]; it is set to 1/L with L = `SMOOTHING_LENGTH_M` (6 mm, at least two
+chords) — curvature changes over less than that are not resolved (nor can a 5 mm ball follow
+them), slower ones are:
 
     q = R / L⁶
 
 The feed-forward turn rate is ω_ff = v_t · κ(s + d) with the curvature predicted d = v_t · τ
 ahead, τ the delay the turn has to overcome (servo delay plus the proportional loop's 1/K_tr),
-and the speed override looks at the largest |κ| predicted over the distance it needs to slow down.
+and the speed override looks at the largest |κ| it cannot exclude (prediction + 2σ) over the
+distance it needs to slow down.
 """
 
 from __future__ import annotations
@@ -30,7 +33,12 @@ import math
 import numpy as np
 
 POSITION_NOISE_M = 2e-5  # contact-point jitter after the 30 ms deflection filter [m]
-SMOOTHING_CHORDS = 4.0  # the filter's smoothing length, in chords
+# The filter's smoothing length: about the 5 mm ball's radius plus a millimetre — the ball
+# centre's path is the contour offset by that radius, which already rounds off curvature
+# changes shorter than it — and never under two chords (each measurement averages one).
+SMOOTHING_LENGTH_M = 6e-3
+SMOOTHING_MIN_CHORDS = 2.0
+CONFIDENCE_SIGMAS = 2.0  # the speed override plans for the curvature within 2σ of the estimate
 MIN_STEP_M = 1e-5  # no update over less travel than this (standing still: nothing to learn)
 
 
@@ -39,8 +47,10 @@ class CurvatureEstimator:
         self.c = chord_m
         self.H = np.array([1.0, -0.5 * chord_m, chord_m * chord_m / 8.0])
         sigma_theta = math.sqrt(2.0) * POSITION_NOISE_M / chord_m
-        self.r_density = sigma_theta * sigma_theta  # per metre of travel (× Δs per sample)
-        L = SMOOTHING_CHORDS * chord_m
+        # Successive chords overlap: one independent heading per chord of travel, so the
+        # density is σ_θ² c [rad²·m] and a sample taken over ds has variance σ_θ² c / ds.
+        self.r_density = sigma_theta * sigma_theta * chord_m
+        L = max(SMOOTHING_LENGTH_M, SMOOTHING_MIN_CHORDS * chord_m)
         self.q = self.r_density / L**6
         self.x = np.zeros(3)
         self.P = np.diag([1.0, 1e4, 1e8])  # unknown heading, |κ| ≲ 100 /m, |κ'| ≲ 1e4 /m²
@@ -90,5 +100,11 @@ class CurvatureEstimator:
         return float(self.x[1] + self.x[2] * d_m)
 
     def max_curvature_over(self, d_m: float) -> float:
-        """Largest |κ| predicted over the next d [1/m] (linear in d: its ends)."""
-        return max(abs(self.x[1]), abs(self.x[1] + self.x[2] * d_m))
+        """Largest |κ| that cannot be excluded over the next d [1/m]: the prediction (linear in
+        d: its ends) plus `CONFIDENCE_SIGMAS` of its uncertainty. Before the filter has seen
+        a smoothing length of contour that is large, and the speed override starts slow."""
+        k0, k1 = self.x[1], self.x[1] + self.x[2] * d_m
+        P = self.P
+        var1 = P[1, 1] + 2.0 * d_m * P[1, 2] + d_m * d_m * P[2, 2]
+        sigma = math.sqrt(max(P[1, 1], var1, 0.0))
+        return max(abs(k0), abs(k1)) + CONFIDENCE_SIGMAS * sigma

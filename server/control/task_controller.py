@@ -324,7 +324,7 @@ class TaskController:
                 self.tracker.reset_trail()
                 self.tracker.angle_error_rad = 0.0
                 return w
-        wt = self.tracker.update(p_contact_wp, R_wp_task, f_task, self.dt)
+        wt = self.tracker.update(p_contact_wp, R_wp_task, f_task, self.dt, v_tan)
         self.override.update(self.tracker.rate_ahead, self.move.max_rate_rad_s)
         return [w[0] + wt[0], w[1] + wt[1], w[2] + wt[2]]
 

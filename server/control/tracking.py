@@ -111,12 +111,14 @@ class FrameTracker:
         R_wp_task: list[list[float]],
         f_task: list[float],
         dt: float,
+        speed_m_s: float | None = None,
     ) -> list[float]:
         """ω_track [3 floats] in task axes.
 
         p_contact_wp: contact-point estimate in the workpiece frame [m]; R_wp_task: task axes in
         the workpiece frame (3 rows of 3 floats); f_task: measured contact force (tool on part),
-        task axes [N].
+        task axes [N]; speed_m_s: the commanded tangential speed (override included) the
+        curvature feed-forward multiplies, else the speed over the chord (which lags it).
         Plain floats on purpose: a dozen 3-vector operations cost less than one numpy call each.
         """
         e = [0.0, 0.0, 0.0]
@@ -156,7 +158,10 @@ class FrameTracker:
                     ds = 0.0 if pl is None else math.dist(pl, (px, py, pz))
                     theta = self._frame_heading(R_wp_task) + math.asin(max(-1.0, min(1.0, c[a])))
                     self.curvature.update(theta, ds)
-                    v_t = math.sqrt(n2) / span_s if span_s > 0 else 0.0
+                    if speed_m_s is not None:
+                        v_t = abs(speed_m_s)
+                    else:
+                        v_t = math.sqrt(n2) / span_s if span_s > 0 else 0.0
                     kappa = self.curvature.curvature_ahead(v_t * self.lead_s)
                     ff[a] = min(self.max_rate, max(-self.max_rate, v_t * kappa))
                     reach = v_t * OVERRIDE_LOOKAHEAD_S

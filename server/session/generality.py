@@ -77,9 +77,9 @@ def generality_preset(case: Case, **part_params: float) -> dict[str, Any]:
     track_time_s = round(1.8 * length_mm / v + 10.0, 1)
     if seam.closed:
         stop: dict[str, Any] = {"closed_loop": True}
-    else:  # open: the operator taught its length (to 2 mm short of the seam's end: beyond it
-        # the seam has no normal to judge the frame by)
-        stop = {"distance_mm": round(length_mm - 2.0, 3)}
+    else:  # open: the operator taught its length (no further: beyond the seam's end there is
+        # no normal to judge the frame by)
+        stop = {"distance_mm": round(length_mm, 3)}
     track: dict[str, Any] = {
         "name": "track",
         "require_contact": True,
@@ -154,6 +154,7 @@ def run_case(case: Case) -> dict[str, Any]:
         "orientation_error_rms_deg": tr.get("orientation_error_rms_deg", math.nan),
         "orientation_error_max_deg": tr.get("orientation_error_max_deg", math.nan),
         "speed_override_min": tr.get("speed_override_min", math.nan),
+        "speed_mean_mm_s": tr.get("speed_mean_m_s", math.nan) * 1000.0,
         "wall_time_s": metrics.get("wall_time_s", math.nan),
     }
 
