@@ -46,36 +46,42 @@ class Problem(BaseModel):
     )
 
 
+# `preset` / `spec` of a request that takes exactly one of them (runs, sweeps). The schema says
+# "exactly one" itself (EXACTLY_ONE), so a client or a fuzzer reading it knows that `{}` and
+# `{preset, spec}` are refused; absent and null are one thing to the server, so the schema offers
+# neither field as nullable.
+PresetNameField = Annotated[
+    str | None, WithJsonSchema({"type": "string", "maxLength": 64, "minLength": 1})
+]
+PresetSpecField = Annotated[
+    PresetJSON | None, WithJsonSchema({"type": "object", PRESET_MARKER: True})
+]
+EXACTLY_ONE: dict[str, Any] = {"oneOf": [{"required": ["preset"]}, {"required": ["spec"]}]}
+
+
+def check_exactly_one(preset: str | None, spec: dict[str, Any] | None) -> None:
+    if (preset is None) == (spec is None):
+        raise ValueError("give exactly one of 'preset' (a stored preset's name) or 'spec'")
+
+
 class RunRequest(BaseModel):
     """Exactly one of `preset` (a stored preset's name) or `spec` (a whole preset)."""
 
-    # The schema says "exactly one" itself (oneOf of the two `required`s), so a client or a fuzzer
-    # reading it knows that `{}` and `{preset, spec}` are refused; absent and null are one thing
-    # to the server, so the schema offers neither field as nullable.
-    model_config = ConfigDict(
-        extra="forbid",
-        json_schema_extra={"oneOf": [{"required": ["preset"]}, {"required": ["spec"]}]},
-    )
+    model_config = ConfigDict(extra="forbid", json_schema_extra=EXACTLY_ONE)
 
-    preset: Annotated[
-        str | None, WithJsonSchema({"type": "string", "maxLength": 64, "minLength": 1})
-    ] = Field(default=None, max_length=64, examples=["disc_single"])
-    spec: Annotated[PresetJSON | None, WithJsonSchema({"type": "object", PRESET_MARKER: True})] = (
-        None
-    )
-
-    @model_validator(mode="after")
-    def _exactly_one(self) -> RunRequest:
-        if (self.preset is None) == (self.spec is None):
-            raise ValueError("give exactly one of 'preset' (a stored preset's name) or 'spec'")
-        return self
-
+    preset: PresetNameField = Field(default=None, max_length=64, examples=["disc_single"])
+    spec: PresetSpecField = None
     overrides: list[Annotated[str, Field(max_length=MAX_OVERRIDE_CHARS)]] = Field(
         default_factory=list,
         max_length=MAX_OVERRIDES,
         description="`duet run --set` assignments, applied in order: 'moves.track.max_duration_s=1'",
         examples=[["moves.track.max_duration_s=1.0"]],
     )
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> RunRequest:
+        check_exactly_one(self.preset, self.spec)
+        return self
 
 
 # A short real run, as the documented example of `POST /runs`: schema-driven fuzzers replay it

@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from scenes.arms import ToolSpec
-from server.control.feed import AXIS_INDEX, FeedAdapter
+from server.control.feed import FeedAdapter
 from server.control.hybrid_law import clamp_norm3, hybrid_twist, split_spin
 from server.control.kinematics import DualArmModel
 from server.control.move import CompiledMove, normal_sign
@@ -96,9 +96,6 @@ class TickReport(NamedTuple):
     speed_override: float
     contact: bool  # contact force above the move's threshold
     force_n: float  # |contact force| [N]
-
-
-Tick = TickReport  # the loop's name for it
 
 
 class TaskController:
@@ -173,7 +170,7 @@ class TaskController:
         )
         self.feed = None
         if move.feed is not None:
-            self.feed = FeedAdapter(move.feed, float(move.setpoint[AXIS_INDEX[move.feed.axis]]), dt)
+            self.feed = FeedAdapter(move.feed, float(move.setpoint[move.feed.axis]), dt)
         self.tracker = None
         self.stall = None
         if move.tracking is not None and move.normal_axis is not None:
@@ -333,8 +330,8 @@ class TaskController:
         tw_meas: rows v, ω (task axes); p_task_wp: task origin in the workpiece frame."""
         pr, dt = self.progress, self.dt
         (v0, v1, v2), w = tw_meas
-        z = self.frame.z_tool_in_task
-        wf = [w[i] + spin_rate * z[i] for i in range(3)]  # tool rotation + frame spin
+        axis = self.frame.z_tool_in_task
+        wf = [w[i] + spin_rate * axis[i] for i in range(3)]  # tool rotation + frame spin
         advance(pr, math.sqrt(v0 * v0 + v1 * v1 + v2 * v2),
                 math.sqrt(wf[0] ** 2 + wf[1] ** 2 + wf[2] ** 2), dt)  # fmt: skip
         chk = check_stop(
