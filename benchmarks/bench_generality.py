@@ -45,9 +45,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=1, help="worker processes")
     ap.add_argument("--json", help="also write the rows to this file")
     args = ap.parse_args()
-    cases = [
-        Case(f, s, v) for v in args.speeds for f in args.families for s in range(args.seeds)
-    ]
+    cases = [Case(f, s, v) for v in args.speeds for f in args.families for s in range(args.seeds)]
     print(
         f"{'shape':<14}{'seed':>4}{'mm/s':>6}{'r_min':>8}  {'outcome':<13}{'cover':>7}"
         f"{'F rms%':>8}{'F max%':>8}{'o rms°':>8}{'o max°':>8}{'ovr':>7}{'v mean':>7}  verdict"

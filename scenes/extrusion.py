@@ -114,7 +114,9 @@ def convex_partition(xy: np.ndarray) -> list[list[int]]:
         for a, b in zip(p, p[1:] + p[:1], strict=True):
             owner[(a, b)] = k
     n = len(xy)
-    diagonals = [(a, b) for (a, b) in owner if (b, a) in owner and a < b and (b - a) % n not in (1, n - 1)]
+    diagonals = [
+        (a, b) for (a, b) in owner if (b, a) in owner and a < b and (b - a) % n not in (1, n - 1)
+    ]
 
     def convex_at(poly: list[int], pos: int) -> bool:
         m = len(poly)
@@ -227,7 +229,9 @@ def find_extrusion(mesh: trimesh.Trimesh, *, tol_m: float = 1e-5) -> Extrusion |
         tri_h = h[mesh.faces]
         top = cap & (a > 0)
         bottom = cap & (a < 0)
-        if not (np.all(np.abs(tri_h[top] - z1) < tol_m) and np.all(np.abs(tri_h[bottom] - z0) < tol_m)):
+        if not (
+            np.all(np.abs(tri_h[top] - z1) < tol_m) and np.all(np.abs(tri_h[bottom] - z0) < tol_m)
+        ):
             continue
         R = np.eye(3)[:, [(axis + 1) % 3, (axis + 2) % 3, axis]]
         loop = _boundary_loop(mesh.faces[top])

@@ -152,8 +152,12 @@ def star(seed: int = 0, thickness_m: float = 0.03) -> Workpiece:
     R = float(rng.uniform(0.08, 0.105))
     ph, ps = (float(x) for x in rng.uniform(0.0, 2.0 * math.pi, 2))
     curve = _polar(R, ((k, a, ph), (j, b, ps)))
-    desc = f"star seed {seed}: R {R * 1e3:.0f} mm, {k} lobes ±{a * 100:.1f} % (+{j}: {b * 100:.1f} %)"
-    return _closed_extrusion("star", curve, thickness_m, desc, {"seed": seed, "thickness_m": thickness_m})
+    desc = (
+        f"star seed {seed}: R {R * 1e3:.0f} mm, {k} lobes ±{a * 100:.1f} % (+{j}: {b * 100:.1f} %)"
+    )
+    return _closed_extrusion(
+        "star", curve, thickness_m, desc, {"seed": seed, "thickness_m": thickness_m}
+    )
 
 
 @_cached
@@ -176,7 +180,9 @@ def ellipse(seed: int = 0, thickness_m: float = 0.03) -> Workpiece:
         return p, d1, -p
 
     desc = f"ellipse seed {seed}: {2 * A * 1e3:.0f} × {2 * B * 1e3:.0f} mm, turned {math.degrees(rot):.0f}°"
-    return _closed_extrusion("ellipse", curve, thickness_m, desc, {"seed": seed, "thickness_m": thickness_m})
+    return _closed_extrusion(
+        "ellipse", curve, thickness_m, desc, {"seed": seed, "thickness_m": thickness_m}
+    )
 
 
 WALL_END_MARGIN_M = 0.02  # the seam stops this far from either end of the wall
@@ -200,7 +206,9 @@ def wall(
     if not (isinstance(end_block_m, int | float) and 0.0 <= end_block_m <= 0.1):
         raise WorkpieceError(f"end_block_m must be in [0, 0.1] m, got {end_block_m!r}")
     if length_m <= 2.0 * WALL_END_MARGIN_M + 0.01:
-        raise WorkpieceError(f"length_m must exceed {2 * WALL_END_MARGIN_M + 0.01} m, got {length_m}")
+        raise WorkpieceError(
+            f"length_m must exceed {2 * WALL_END_MARGIN_M + 0.01} m, got {length_m}"
+        )
     _params_checked()
     rng = np.random.default_rng([14, 3, seed])
     lam = rng.uniform(0.07, 0.16, 2)
@@ -217,7 +225,9 @@ def wall(
         y = -u
         gy = g(y)
         dg = (amp[:, None] * w[:, None] * np.cos(w[:, None] * y[None, :] + ph[:, None])).sum(axis=0)
-        ddg = -(amp[:, None] * w[:, None] ** 2 * np.sin(w[:, None] * y[None, :] + ph[:, None])).sum(axis=0)
+        ddg = -(amp[:, None] * w[:, None] ** 2 * np.sin(w[:, None] * y[None, :] + ph[:, None])).sum(
+            axis=0
+        )
         p = np.column_stack([-gy, y])
         d1 = np.column_stack([dg, -np.ones_like(u)])  # d/du of (−g(−u), −u)
         d2 = np.column_stack([-ddg, np.zeros_like(u)])
@@ -234,7 +244,10 @@ def wall(
     if end_block_m > 0.0:
         x_face = float(-g(np.linspace(half - END_BLOCK_LENGTH_M, half, 200)).max())
         block = trimesh.creation.box(
-            bounds=[[x_face - end_block_m, half - END_BLOCK_LENGTH_M, 0.0], [x_face + 1e-3, half, height_m]]
+            bounds=[
+                [x_face - end_block_m, half - END_BLOCK_LENGTH_M, 0.0],
+                [x_face + 1e-3, half, height_m],
+            ]
         )
         mesh = trimesh.boolean.union([mesh, block], engine="manifold")
         pieces = pieces + (block,)
@@ -258,7 +271,9 @@ RING_SEAM_BELOW_COLLAR_M = 0.006
 
 
 @_cached
-def profiled_ring(seed: int = 0, length_m: float = 0.2, collar_thickness_m: float = 0.02) -> Workpiece:
+def profiled_ring(
+    seed: int = 0, length_m: float = 0.2, collar_thickness_m: float = 0.02
+) -> Workpiece:
     """Seeded thesis part with a non-circular cylinder (R 45–60 mm, 2–4 lobes) under a collar."""
     _check_seed(seed)
     _require_positive(length_m=length_m, collar_thickness_m=collar_thickness_m)

@@ -207,7 +207,9 @@ def _read_seam(path: Path, scale: float, shift_m: np.ndarray) -> Seam | None:
         normals = np.asarray(data["normals"], dtype=np.float64)
         closed = bool(data.get("closed", False))
     except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise MeshImportError(f"{f.name}: unreadable seam file ({type(exc).__name__}: {exc})") from None
+        raise MeshImportError(
+            f"{f.name}: unreadable seam file ({type(exc).__name__}: {exc})"
+        ) from None
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2 or normals.shape != pts.shape:
         raise MeshImportError(f"{f.name}: points and normals must be two (N ≥ 2, 3) lists")
     if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(normals))):

@@ -247,8 +247,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("scenes", help="list scenes and workpieces; `show NAME` for details")
     s.add_argument("words", nargs="*", metavar="show NAME")
-    s.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
-                   help="a built-in workpiece's parameter (e.g. seed=3)")
+    s.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a built-in workpiece's parameter (e.g. seed=3)",
+    )
     s.add_argument("--scale", type=float, default=1.0, help="a mesh file's scale into metres")
     s.add_argument("--map", metavar="FILE.ply", help="write the collision error map as a PLY")
     s.set_defaults(func=cmd_scenes)

@@ -553,3 +553,41 @@ def test_calibration_panel_runs_shows_residuals_and_accepts(bench: Bench, page) 
     np.testing.assert_allclose(stored["T_toolbase_partbase"], summary["T_toolbase_partbase"])
     assert stored["details"]["residual_rms_mm"] == summary["residual_rms_mm"]
     wait_until(page, lambda: bench.wb.scene.visible, 5, "the live cell back in view")
+
+
+def test_collision_error_map_is_drawn_on_an_uploaded_part(bench: Bench, page) -> None:
+    """Issue 14: a part that is not an extrusion (a sloped top) goes through V-HACD; ticking
+    "Collision error map" colours it by the distance to its collision surface."""
+    load_preset(page, bench, QUICK)
+    wall = build_workpiece("wall", seed=0)
+    v = wall.mesh.vertices.copy()
+    top = v[:, 2] > wall.mesh.bounds[1, 2] - 1e-9
+    v[top, 2] += 0.05 * (v[top, 1] + 0.15)
+    sloped = trimesh.Trimesh(v, wall.mesh.faces, process=False)
+    version = bench.live.geometry()[0]
+    upload(page, "sloped_wall.stl", sloped.export(file_type="stl"))
+    wait_until(
+        page,
+        lambda: (
+            bench.wb.drawn_version > version
+            and bench.wb.workpiece is not None
+            and bench.wb.workpiece.name == "sloped_wall"
+        ),
+        60,
+        "the uploaded part drawn",
+    )
+    wp = bench.wb.workpiece
+    assert "V-HACD" in wp.description
+    open_folder(page, "View")
+    wait_until(page, lambda: "Collision surface within" in body_text(page), 10, "the summary")
+    assert f"{wp.collision_error_max_m * 1e3:.3f} mm" in body_text(page)
+    assert bench.wb.collision.handle is None  # nothing computed until asked for
+    page.get_by_text("Collision error map", exact=True).first.click()
+    wait_until(page, lambda: bench.wb.collision.handle is not None, 30, "the map drawn")
+    err = bench.wb.collision.error_m
+    assert len(err) > 1000 and err.max() > 1e-4  # the hulls stand off the part somewhere ...
+    assert np.median(err) < 1e-4  # ... but most of it is exact
+    wait_until(page, lambda: "map max" in body_text(page), 10, "the map's own figure")
+    screenshot_rgb(page, ARTIFACTS / "workbench_collision_error_map.png")
+    page.get_by_text("Collision error map", exact=True).first.click()
+    wait_until(page, lambda: not bench.wb.collision.handle.visible, 10, "the map hidden")

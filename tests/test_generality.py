@@ -35,6 +35,7 @@ from server.control.stall import HOLD_S, StallDetector
 from server.session.generality import Case, generality_preset, meets_figures, run_case
 from server.session.runner import run_preset
 from server.session.setup import prepare
+from server.session.telemetry import tool_points_in_workpiece
 from task_library.schema import Preset
 from task_library.storage import PresetError
 
@@ -59,7 +60,9 @@ def test_convex_partition_covers_the_outline_with_convex_pieces(seed):
     for p in parts:  # every piece convex (left turns only, within the straightness tolerance)
         q = xy[p]
         a, b, c = q, np.roll(q, -1, axis=0), np.roll(q, -2, axis=0)
-        cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+        cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (
+            c[:, 0] - a[:, 0]
+        )
         assert cross.min() > -1e-12
     assert sum(signed_area(xy[p]) for p in parts) == pytest.approx(signed_area(xy), rel=1e-12)
     assert len(parts) < len(xy) / 2  # merged, not left as triangles
@@ -193,6 +196,9 @@ def test_open_wall_ends_completed_when_contact_is_lost_at_its_end():
     assert metrics["outcome"] == "completed", metrics["moves"]
     assert metrics["moves"][1]["reason"] == "contact lost"
     assert metrics["tracking"]["coverage"] >= 0.99
+    tel = session.telemetry  # where contact went: at the wall's far end (y = +60 mm)
+    last = tool_points_in_workpiece(tel, tel["move_index"].astype(int) == 1)[-1]
+    assert last[1] > 0.06 - 0.005
 
 
 # --- item 2: the curvature estimate ------------------------------------------------------

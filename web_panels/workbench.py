@@ -23,10 +23,10 @@ from web_panels import http_gate
 from web_panels.arms_panel import ArmsPanel
 from web_panels.burr_overlay import BurrOverlay
 from web_panels.calibration_panel import SHOWN_STATES, CalibrationPanel
+from web_panels.collision_overlay import CollisionErrorOverlay
 from web_panels.direction_panel import DirectionPanel
 from web_panels.editor import PresetEditor
 from web_panels.form import Form
-from web_panels.collision_overlay import CollisionErrorOverlay
 from web_panels.guard import Guard
 from web_panels.move_settings_panel import MoveSettingsPanel
 from web_panels.moves_panel import MovesPanel
@@ -98,7 +98,10 @@ class Workbench:
         self.overlays = Overlays(server)
         self.burr = BurrOverlay(server, self.overlays.show_burr)
         self.collision = CollisionErrorOverlay(
-            server, self.overlays.show_collision, self.overlays.collision_summary, wrap=self.guard.wrap
+            server,
+            self.overlays.show_collision,
+            self.overlays.collision_summary,
+            wrap=self.guard.wrap,
         )
         self.calibration = (
             CalibrationPanel(server, self.guard, session, calibration) if calibration else None

@@ -186,7 +186,11 @@ def taught_path(preset: Preset, workpiece: Workpiece) -> np.ndarray:
     for m in preset.moves:
         if m.tracking.mode != "off" and m.tracking.axes == ["rz"]:
             R_tool_task = pose_from_spec(m.task_frame.pose).rotation
-            R_wp_task = T_wp_tool[:3, :3] @ R_tool_task if m.task_frame.attached_to == "tool" else R_tool_task
+            R_wp_task = (
+                T_wp_tool[:3, :3] @ R_tool_task
+                if m.task_frame.attached_to == "tool"
+                else R_tool_task
+            )
             pts = section_path(workpiece, p0, R_wp_task[:, 2])
             if len(pts):
                 return pts
