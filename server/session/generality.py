@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from scenes.arms import rot_z, rpy_to_matrix
+from scenes.rotations import rot_z, rpy_to_matrix
 from scenes.families import FAMILIES, min_radius_m
 from scenes.workpieces import build_workpiece
 from server.session.runner import run_preset
