@@ -44,6 +44,11 @@ def main() -> None:
     ap.add_argument("--families", nargs="+", default=list(FAMILIES), choices=list(FAMILIES))
     ap.add_argument("--jobs", type=int, default=1, help="worker processes")
     ap.add_argument("--json", help="also write the rows to this file")
+    ap.add_argument(
+        "--integral-feedforward",
+        action="store_true",
+        help="the shipped presets' tracker (integral feed-forward) instead of the curvature filter",
+    )
     args = ap.parse_args()
     cases = [Case(f, s, v) for v in args.speeds for f in args.families for s in range(args.seeds)]
     print(
@@ -53,7 +58,8 @@ def main() -> None:
     t0 = time.perf_counter()
     rows = []
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        for r in pool.map(run_case, cases):
+        flags = [not args.integral_feedforward] * len(cases)
+        for r in pool.map(run_case, cases, flags):
             rows.append(r)
             print(_row(r), flush=True)
     judged = [r for r in rows if r["min_radius_mm"] >= JUDGED_MIN_RADIUS_MM]

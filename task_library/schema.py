@@ -241,6 +241,11 @@ class TrackingSpec(_Spec):
     feedforward: bool = Field(
         default=True, description="curvature feed-forward (integral of the tracking rate)"
     )
+    curvature_model: bool = Field(
+        default=False,
+        description="feed-forward and speed look-ahead from a Kalman estimate of the contour's "
+        "curvature (one tracked axis; README: curvature-aware tracking) instead of the integral",
+    )
 
 
 class GainsSpec(_Spec):

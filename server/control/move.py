@@ -49,6 +49,7 @@ class TrackingSettings(NamedTuple):
     mode: TrackingMode
     gain_per_s: float
     feedforward: bool
+    curvature_model: bool  # feed-forward from the curvature filter (`curvature.py`)
     rotation_mask: tuple[bool, bool, bool]  # rx, ry, rz: where tracking may turn the frame
     chord_m: float
 
@@ -117,6 +118,7 @@ def compile_move(move: MoveSpec) -> CompiledMove:
             mode=tr.mode,
             gain_per_s=tr.gain_per_s,
             feedforward=tr.feedforward,
+            curvature_model=tr.curvature_model,
             rotation_mask=tuple(a in tr.axes for a in ("rx", "ry", "rz")),  # type: ignore[arg-type]
             chord_m=tr.chord_mm / 1000.0,
         )

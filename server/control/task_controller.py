@@ -185,6 +185,7 @@ class TaskController:
                 mode=tr.mode,
                 gain_per_s=tr.gain_per_s,
                 feedforward=tr.feedforward,
+                curvature_model=tr.curvature_model,
                 tangent_axis=move.tangent_axis,
                 normal_axis=move.normal_axis,
                 normal_sign=normal_sign(move),

@@ -51,6 +51,7 @@ class FrameTracker:
         min_force_n: float,
         max_rate_rad_s: float,
         lead_s: float = 0.0,
+        curvature_model: bool = False,
     ) -> None:
         self.on_velocity = mode in ("velocity", "both")
         self.on_force = mode in ("force", "both") and normal_axis is not None
@@ -73,7 +74,8 @@ class FrameTracker:
         # One turning axis on velocity: the feed-forward comes from the curvature estimate
         # (`curvature.CurvatureEstimator`); otherwise from the integral of the error (below).
         axes = [i for i in range(3) if self.mask[i]]
-        self.curv_axis = axes[0] if feedforward and self.on_velocity and len(axes) == 1 else None
+        use = curvature_model and feedforward and self.on_velocity and len(axes) == 1
+        self.curv_axis = axes[0] if use else None
         self.curvature = CurvatureEstimator(chord_m) if self.curv_axis is not None else None
         self.lead_s = lead_s
         self._basis: tuple[tuple[float, ...], tuple[float, ...]] | None = None
@@ -123,6 +125,7 @@ class FrameTracker:
         """
         e = [0.0, 0.0, 0.0]
         active = False
+        ahead = 0.0  # the curvature filter's look-ahead rate (0 without it)
         ff = self.omega_ff
         mask = self.mask
         if self.on_velocity:
@@ -165,7 +168,7 @@ class FrameTracker:
                     kappa = self.curvature.curvature_ahead(v_t * self.lead_s)
                     ff[a] = min(self.max_rate, max(-self.max_rate, v_t * kappa))
                     reach = v_t * OVERRIDE_LOOKAHEAD_S
-                    self.rate_ahead = v_t * self.curvature.max_curvature_over(reach)
+                    ahead = v_t * self.curvature.max_curvature_over(reach)
             if self.curvature is not None:
                 self._p_last = (px, py, pz)
         if self.on_force and self.e_n is not None:
@@ -192,7 +195,7 @@ class FrameTracker:
             demand2 += u * u
             out[i] = min(lim, max(-lim, u))
         self.rate_demand = math.sqrt(demand2)  # what it would turn at without the rate limit
-        self.rate_ahead = max(self.rate_ahead, self.rate_demand)
+        self.rate_ahead = max(ahead, self.rate_demand)
         return out
 
 

@@ -17,8 +17,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from scenes.rotations import rot_z, rpy_to_matrix
 from scenes.families import FAMILIES, min_radius_m
+from scenes.rotations import rot_z, rpy_to_matrix
 from scenes.workpieces import build_workpiece
 from server.session.runner import run_preset
 from task_library.schema import Preset
@@ -56,7 +56,9 @@ def _start_index(family: str, seam) -> int:
     return int(np.argmax(np.where(near, facing, -np.inf)))
 
 
-def generality_preset(case: Case, **part_params: float) -> dict[str, Any]:
+def generality_preset(
+    case: Case, *, curvature_model: bool = True, **part_params: float
+) -> dict[str, Any]:
     """The preset (as TOML-shaped data) for one case, the part built with `part_params` on top
     of the seed; validate with `Preset.model_validate`."""
     if case.family not in FAMILIES:
@@ -74,7 +76,8 @@ def generality_preset(case: Case, **part_params: float) -> dict[str, Any]:
     start = (p + START_STANDOFF_M * n) * 1000.0
     v = float(case.speed_mm_s)
     length_mm = seam.length_m * 1000.0
-    track_time_s = round(1.8 * length_mm / v + 10.0, 1)
+    # time for the contour at a quarter of the speed (the override slows tight stretches down)
+    track_time_s = round(4.0 * length_mm / v + 10.0, 1)
     if seam.closed:
         stop: dict[str, Any] = {"closed_loop": True}
     else:  # open: the operator taught its length (no further: beyond the seam's end there is
@@ -85,7 +88,7 @@ def generality_preset(case: Case, **part_params: float) -> dict[str, Any]:
         "require_contact": True,
         "max_duration_s": track_time_s,
         "directions": {"x": {"velocity_mm_s": v}, "y": {"force_n": 20.0}},
-        "tracking": {"mode": "velocity", "gain_per_s": 8.0},
+        "tracking": {"mode": "velocity", "gain_per_s": 8.0, "curvature_model": curvature_model},
         "stop": stop,
     }
     approach: dict[str, Any] = {
@@ -129,14 +132,15 @@ def generality_preset(case: Case, **part_params: float) -> dict[str, Any]:
         frame = {"attached_to": "tool", "pose": {"rpy_deg": [90.0, 0.0, 0.0]}}
         approach["task_frame"] = frame
         track["directions"]["z"] = {"force_n": 5.0}
-        track["tracking"] = {"mode": "velocity", "axes": ["rz"], "gain_per_s": 4.0, "chord_mm": 3.0}
+        track["tracking"] = {"mode": "velocity", "axes": ["rz"], "gain_per_s": 4.0, "chord_mm": 3.0,
+                             "curvature_model": curvature_model}  # fmt: skip
         track["limits"] = {"max_angular_speed_deg_s": 30.0}
     return preset
 
 
-def run_case(case: Case) -> dict[str, Any]:
+def run_case(case: Case, curvature_model: bool = True) -> dict[str, Any]:
     """Run one case headless; the figures the suite prints (fractions and degrees)."""
-    preset = Preset.model_validate(generality_preset(case))
+    preset = Preset.model_validate(generality_preset(case, curvature_model=curvature_model))
     metrics, session = run_preset(preset)
     tr = metrics.get("tracking", {})
     f_set = tr.get("force_setpoint_n") or 1.0
