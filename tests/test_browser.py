@@ -571,7 +571,7 @@ def test_collision_error_map_is_drawn_on_an_uploaded_part(bench: Bench, page) ->
         lambda: (
             bench.wb.drawn_version > version
             and bench.wb.workpiece is not None
-            and bench.wb.workpiece.name == "sloped_wall"
+            and bench.wb.workpiece.name.startswith("sloped_wall")
         ),
         60,
         "the uploaded part drawn",

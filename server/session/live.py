@@ -31,7 +31,7 @@ from server.session.loop import Session
 from server.session.metrics import compute_metrics
 from server.session.pacing import Pacer
 from server.session.runner import write_results
-from server.session.setup import prepare
+from server.session.setup import check_taught_path, prepare
 from server.session.views import BurrView, Snapshot, State
 from task_library.schema import Preset
 
@@ -167,6 +167,7 @@ class LiveSession:
                 if self._state == "done":
                     self._load(self._loaded.preset, self._loaded.base_dir)
                     s = self._loaded.session
+                check_taught_path(self._loaded.preset, s.run.workpiece)  # before anything moves
                 s.begin()
                 self._state = "done" if s.state.done else "running"
                 if s.state.done:

@@ -14,7 +14,7 @@ from typing import Any
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
 from server.session.report import write_report
-from server.session.setup import prepare
+from server.session.setup import check_taught_path, prepare
 from task_library.schema import Preset
 
 TIMING_KEYS = ("wall_time_s", "realtime_factor", "control_tick_us")
@@ -29,7 +29,9 @@ def run_preset(
     on_session: Callable[[Session], None] | None = None,
 ) -> tuple[dict[str, Any], Session]:
     """on_session receives the Session before it runs (e.g. to stream its telemetry)."""
-    session = Session(prepare(preset, base_dir=base_dir))
+    run = prepare(preset, base_dir=base_dir)
+    check_taught_path(preset, run.workpiece)  # refused before it starts, with the number
+    session = Session(run)
     if on_session is not None:
         on_session(session)
     session.run_headless(progress)

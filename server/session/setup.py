@@ -201,7 +201,9 @@ def taught_path(preset: Preset, workpiece: Workpiece) -> np.ndarray:
 def check_taught_path(preset: Preset, workpiece: Workpiece) -> None:
     """Refuse a run whose path lies where the collision surface is off the real one by more than
     half the tool's tip radius: the simulated ball would ride on a surface that is not the
-    part's (`scenes.collision_map`)."""
+    part's (`scenes.collision_map`). Called when a run starts (`runner.run_preset`, the live
+    session's Run), not by `prepare`: the workbench still loads and draws the part, so that the
+    operator can see where its collision error lies."""
     from scenes.collision_map import path_error
     from scenes.workpieces import distance_to_collision_surface
 
@@ -231,7 +233,6 @@ def check_taught_path(preset: Preset, workpiece: Workpiece) -> None:
 def prepare(preset: Preset, *, base_dir: Path | None = None) -> PreparedRun:
     workpiece = resolve_workpiece(preset, base_dir)
     check_start_clear(preset, workpiece)
-    check_taught_path(preset, workpiece)
     config = cell_config(preset, workpiece)
     cell = MujocoCell(config)
     layout, layout_note = controller_layout(preset.cell)
