@@ -21,7 +21,7 @@ from scenes.workpieces import (
 )
 
 STYLUS_RADIUS_M = 0.005
-OPEN_SEAMS = {"deburr_edge"}
+OPEN_SEAMS = {"deburr_edge", "wall"}  # open contours: an edge, a steep wall
 
 
 @pytest.fixture(scope="module", params=sorted(WORKPIECES))
