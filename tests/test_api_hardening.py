@@ -400,3 +400,30 @@ def test_a_failure_message_is_one_line_without_server_paths() -> None:
     assert "out of memory" in user_message(MemoryError(), 650) and "650 MB" in user_message(
         MemoryError(), 650
     )
+
+
+def test_workers_outlive_the_request_thread_that_started_them(tmp_path: Path) -> None:
+    """A worker's parent-death signal fires when the thread that spawned it ends: spawned from a
+    request's pool thread (which ends after ~10 s idle), healthy workers were killed (−9)."""
+    srv = ApiProcess(
+        tmp_path / "data", workers=1, env={"DUET_USER_PRESETS": str(tmp_path / "u")}
+    ).wait_healthy()
+    try:
+        with srv.client() as c:
+            short = {"preset": "disc_single", "overrides": ["moves.*.max_duration_s=0.5"]}
+            rid = c.post("/runs", json=short).json()["id"]
+            deadline = time.monotonic() + 120
+            while c.get(f"/runs/{rid}").json()["status"] not in ("done", "failed"):
+                assert time.monotonic() < deadline
+                time.sleep(0.1)
+            workers = worker_pids(srv.proc.pid)
+            assert len(workers) == 1
+            time.sleep(15.0)  # past anyio's idle-thread lifetime (10 s)
+            assert worker_pids(srv.proc.pid) == workers and pid_alive(workers[0])
+            rid = c.post("/runs", json=short).json()["id"]
+            while (run := c.get(f"/runs/{rid}").json())["status"] not in ("done", "failed"):
+                assert time.monotonic() < deadline + 30
+                time.sleep(0.1)
+            assert run["status"] == "done", run
+    finally:
+        srv.stop()

@@ -92,11 +92,15 @@ class RunManager:
         (and the tests of validation) never pays for spawning MuJoCo processes."""
         if self._thread is not None or self._stop.is_set():
             return
-        self._workers = [self._spawn() for _ in range(self.n_workers)]
+        # Spawned by the monitor thread, never here (a request's pool thread): a worker's
+        # parent-death signal fires when the *thread* that started it ends, and the pool's idle
+        # threads end after a few seconds — it killed healthy workers mid-run (exit −9).
+        self._respawn_at = [time.monotonic()] * self.n_workers
         self._thread = threading.Thread(target=self._monitor, name="duet-api-runs", daemon=True)
         self._thread.start()
 
     def _spawn(self) -> _Worker:
+        """Only on the monitor thread (see `_start_locked`)."""
         parent, child = self._ctx.Pipe(duplex=True)
         proc = self._ctx.Process(
             target=worker_main,
