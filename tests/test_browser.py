@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import trimesh
 from browser_helpers import (
+    VIEWPORT,
     body_text,
     choose,
     chromium,
@@ -105,6 +106,10 @@ def load_preset(page, bench: Bench, name: str) -> None:
     """Load `name` through the Presets panel and wait until the session has it, idle."""
     choose(page, "Preset", name)
     click_button(page, "Load into editor")
+    if bench.wb.editor.dirty:  # the editor holds another test's edits: Load asks first
+        confirm = page.get_by_role("button", name="Load anyway", exact=True)
+        confirm.wait_for(timeout=5000)
+        confirm.click()
     wait_until(
         page,
         lambda: (
@@ -608,7 +613,9 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     )
 
 
-def _teach_run_check(page, bench: Bench, T_click: np.ndarray, save_as: str, tmp: Path) -> dict:
+def _teach_run_check(
+    page, bench: Bench, T_click: np.ndarray, save_as: str, tmp: Path, screenshot: str | None = None
+) -> dict:
     """Propose at the click, Run, and check what the controller ran against the click; save the
     preset, re-run it headless and compare. Returns the live run's metrics."""
     click_button(page, "Propose task at the click")
@@ -623,6 +630,12 @@ def _teach_run_check(page, bench: Bench, T_click: np.ndarray, save_as: str, tmp:
         "the proposed task loaded",
     )
     taught = taught_frame(T_click[:3, 3], T_click[:3, 2])  # what the click means (pure)
+    if screenshot:  # the README's picture of the flow: the proposal at the click, 1280×800
+        page.set_viewport_size({"width": 1280, "height": 800})
+        page.wait_for_timeout(2500)
+        screenshot_rgb(page, ARTIFACTS / screenshot)
+        page.set_viewport_size(VIEWPORT)
+        page.wait_for_timeout(500)
     click_button(page, "Run")
     # the 3-D frame shows where the tool pushes: −z of the taught frame, into the part
     wait_until(
@@ -723,7 +736,7 @@ def test_teach_contour_tasks_by_clicks_and_run_them(bench: Bench, page) -> None:
     )  # fmt: skip
     set_number(page, "clearance [mm]", "12")
     wait_until(page, lambda: bench.wb.new_task.clearance.value == 12.0, 5, "clearance 12 mm")
-    _teach_run_check(page, bench, T_click, "taught_disc", bench.tmp)
+    _teach_run_check(page, bench, T_click, "taught_disc", bench.tmp, "new_task_flow.png")
     # a sign that pulls the tool off the surface is flagged before Run, and Run refuses it
     choose(page, "Move", "2. track")
     set_number(page, "z [N]", "20")
