@@ -802,9 +802,14 @@ def test_number_fields_commit_whole_strings_and_refuse_bad_ones(bench: Bench, pa
     # "1e-3" is 0.001 s (it used to turn on a 1 s stop)
     set_number(page, "time [s] (0 = off)", "1e-3")
     wait_until(page, lambda: track().stop.time_s == 0.001, 5, "time_s = 0.001")
-    # 1e9 s where the limit is 3600 s: refused (it used to become 19)
+    # 1e9 s, far above the schema's limit: refused (it used to become 19)
     set_number(page, "max duration [s]", "1e9")
-    wait_until(page, lambda: "less than or equal to 3600" in body_text(page), 5, "the refusal")
+    wait_until(
+        page,
+        lambda: "moves.1.max_duration_s: Input should be less than or equal to" in body_text(page),
+        5,
+        "the refusal",
+    )
     assert track().max_duration_s == 60.0
     wait_until(page, lambda: "unsaved edits" in body_text(page), 5, "the unsaved-edits mark")
 
