@@ -65,8 +65,13 @@ def cmd_scenes(args: argparse.Namespace) -> int:
             )
         return EXIT_OK
     try:
-        wp = build_workpiece(args.name)
-    except WorkpieceError as e:
+        if Path(args.name).suffix.lower() in (".stl", ".obj", ".glb"):
+            from scenes.mesh_import import load_mesh_workpiece
+
+            wp = load_mesh_workpiece(args.name, scale=args.scale)
+        else:
+            wp = build_workpiece(args.name, **_scene_params(args.param))
+    except (WorkpieceError, ValueError) as e:
         return _fail(str(e))
     lo, hi = wp.mesh.bounds
     print(f"workpiece {wp.name}: {wp.description}")
@@ -79,7 +84,41 @@ def cmd_scenes(args: argparse.Namespace) -> int:
         print(
             f"  seam: {kind}, {len(wp.seam.points_m)} points, length {wp.seam.length_m * 1000:.1f} mm"
         )
+    _print_collision_map(wp, args.map)
     return EXIT_OK
+
+
+def _scene_params(pairs: list[str]) -> dict[str, float | int]:
+    out: dict[str, float | int] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep:
+            raise ValueError(f"--param {pair!r}: expected key=value")
+        out[key] = int(value) if value.lstrip("-").isdigit() else float(value)
+    return out
+
+
+def _print_collision_map(wp, map_path: str | None) -> None:
+    """The collision error map in numbers (and as a coloured PLY with --map)."""
+    from scenes.collision_map import COLOUR_FULL_SCALE_M, collision_error_map, error_colours
+
+    emap = collision_error_map(wp)
+    e_mm = emap.error_m * 1e3
+    bands = (0.01, 0.1, 1.0, COLOUR_FULL_SCALE_M * 1e3)
+    shares = ", ".join(f"≤ {b:g} mm {np.mean(e_mm <= b):.1%}" for b in bands)
+    k = int(np.argmax(e_mm))
+    print(f"  collision error map ({len(e_mm)} surface points): {shares}")
+    print(
+        f"    worst {e_mm[k]:.3f} mm at {np.round(emap.vertices_m[k] * 1e3, 1).tolist()} mm; "
+        f"a run whose path lies where it exceeds half the tip radius is refused"
+    )
+    if map_path:
+        import trimesh
+
+        mesh = trimesh.Trimesh(emap.vertices_m, emap.faces, process=False)
+        mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=error_colours(emap.error_m))
+        mesh.export(map_path)
+        print(f"    map written to {map_path} (vertex colours: green exact → red ≥ 2.5 mm)")
 
 
 # --- presets -------------------------------------------------------------------------------
@@ -163,8 +202,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from server.session.compare import compare_presets
 
     try:
-        a, base_a = _load_with_overrides(args.a, args.set or [])
-        b, base_b = _load_with_overrides(args.b, args.set or [])
+        a, base_a = _load_with_overrides(args.a, (args.set or []) + (args.set_a or []))
+        b, base_b = _load_with_overrides(args.b, (args.set or []) + (args.set_b or []))
     except PresetError as e:
         return _fail(str(e))
     out = Path(args.out) if args.out else Path("runs") / f"compare_{a.name}_vs_{b.name}"
@@ -190,6 +229,48 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return EXIT_OK if ok else EXIT_NOT_COMPLETED
 
 
+def cmd_identify(args: argparse.Namespace) -> int:
+    import json
+
+    from server.control.payload import PayloadIdentificationError
+    from server.session import identification as ident
+
+    try:
+        preset, _ = _load_with_overrides(args.preset, args.set or [])
+        res = ident.identify(preset)
+    except (PresetError, PayloadIdentificationError, ident.IdentificationError) as e:
+        return _fail(str(e))
+    e = res.estimate
+    doc = res.to_json()
+    c, cs = e.com_in_sensor_m * 1e3, e.com_sigma_m * 1e3
+    print(
+        f"payload of {preset.cell.tool!r} on cell {ident.store_key(preset)!r}, {len(res.poses_deg)} static poses"
+    )
+    print(f"  mass            {e.mass_kg:.4f} ± {e.mass_sigma_kg:.4f} kg (1σ)")
+    print(
+        "  centre of mass  "
+        + ", ".join(f"{v:.2f} ± {s:.2f}" for v, s in zip(c, cs, strict=True))
+        + " mm (sensor frame)"
+    )
+    print("  sensor offset   " + ", ".join(f"{v:.3f}" for v in e.bias_wrench) + " [N, N·m]")
+    print(
+        f"  residual RMS    {e.residual_rms_n:.4f} N, {e.residual_rms_nm:.5f} N·m; condition {e.condition:.1f}"
+    )
+    t = doc["truth"]
+    print(
+        f"  vs simulated truth: mass {t['mass_error_fraction']:+.2%}, centre of mass "
+        f"{t['com_error_mm']:.2f} mm"
+    )
+    out = Path(args.out) if args.out else Path("runs") / "identification"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "identification.json").write_text(json.dumps(doc, indent=2), encoding="utf-8")
+    print(f"wrote {out / 'identification.json'}")
+    if args.accept:
+        ident.save_identification(ident.store_key(preset), res)
+        print(f"accepted: runs of this cell now use it ({ident.store_path()})")
+    return EXIT_OK
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     from server.serve import serve
 
@@ -208,6 +289,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("scenes", help="list scenes and workpieces; `show NAME` for details")
     s.add_argument("words", nargs="*", metavar="show NAME")
+    s.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a built-in workpiece's parameter (e.g. seed=3)",
+    )
+    s.add_argument("--scale", type=float, default=1.0, help="a mesh file's scale into metres")
+    s.add_argument("--map", metavar="FILE.ply", help="write the collision error map as a PLY")
     s.set_defaults(func=cmd_scenes)
 
     s = sub.add_parser("presets", help="list | show NAME | validate NAME | schema")
@@ -226,7 +316,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("a")
     s.add_argument("b")
     s.add_argument("--out")
-    s.add_argument("--set", action="append", metavar="KEY=VALUE")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override both presets")
+    s.add_argument("--set-a", action="append", metavar="KEY=VALUE", help="override A only")
+    s.add_argument(
+        "--set-b",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override B only (e.g. the same preset on the ideal cell: cell.ideal=true)",
+    )
     s.set_defaults(func=cmd_compare)
 
     s = sub.add_parser(
@@ -236,6 +333,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a setting")
     s.add_argument("--accept", action="store_true", help="save it: later runs of this cell use it")
     s.set_defaults(func=cmd_calibrate)
+
+    s = sub.add_parser(
+        "identify", help="fit the tool's mass, centre of mass and the F/T offsets from static poses"
+    )
+    s.add_argument("preset", nargs="?", default="ring_3d_dual", help="preset whose cell to use")
+    s.add_argument("--out", help="output folder for identification.json")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a preset field")
+    s.add_argument("--accept", action="store_true", help="save it: later runs of this cell use it")
+    s.set_defaults(func=cmd_identify)
 
     from server.sweep.commands import add_parsers as add_sweep_parsers
 

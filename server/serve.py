@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from server.bind import is_loopback
-from server.cell.mujoco_cell import GeomInfo
+from server.cell.geometry import GeomInfo
 from server.session.calibration_runner import CalibrationRunner
 from server.session.live import (
     Jog,
@@ -28,6 +28,7 @@ from server.session.live import (
     StepOnce,
     Stop,
 )
+from server.sweep.cluster import cores
 from server.sweep.port import WorkbenchSweeps
 from server.sweep.service import SweepService
 from task_library.schema import Preset
@@ -132,7 +133,10 @@ def start_workbench(
             verbose=verbose,
             calibration=CalibrationRunner(speed=speed),  # paced like the live session
             token=token,
-            sweeps=WorkbenchSweeps(SweepService(out_root / "sweeps", write_runs=True)),
+            # one core stays with the live session's loop
+            sweeps=WorkbenchSweeps(
+                SweepService(out_root / "sweeps", workers=max(1, cores() - 1), write_runs=True)
+            ),
         )
     except BaseException:
         live.close()

@@ -9,17 +9,15 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import viser
 
+from server.session.views import Snapshot
 from web_panels.editor import PresetEditor
 from web_panels.guard import Guard
 from web_panels.number_field import NumberField
 from web_panels.session_port import SessionPort
-
-if TYPE_CHECKING:
-    from server.session.live import Snapshot
 
 BUTTONS = ("Run", "Pause", "Stop", "Reset", "Step")
 CHECK_AFTER_S = 0.5

@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import viser
 
 from scenes.arms import TOOLS
 from scenes.workpiece import Workpiece
+from server.session.views import Snapshot
 from web_panels.editor import PresetEditor
 from web_panels.guard import Guard
 from web_panels.number_field import Vec3Field
@@ -31,9 +32,6 @@ from web_panels.picking import (
     wxyz,
 )
 from web_panels.scene_view import WORKPIECE_BODY, node
-
-if TYPE_CHECKING:
-    from server.session.live import Snapshot
 
 TOOL_BODY = "tool_arm/tool"  # the tool point is tool_length along this body's z
 

@@ -23,6 +23,7 @@ from web_panels import http_gate
 from web_panels.arms_panel import ArmsPanel
 from web_panels.burr_overlay import BurrOverlay
 from web_panels.calibration_panel import SHOWN_STATES, CalibrationPanel
+from web_panels.collision_overlay import CollisionErrorOverlay
 from web_panels.direction_panel import DirectionPanel
 from web_panels.editor import PresetEditor
 from web_panels.form import Form
@@ -100,6 +101,12 @@ class Workbench:
         self.arms = ArmsPanel(server)
         self.overlays = Overlays(server)
         self.burr = BurrOverlay(server, self.overlays.show_burr)
+        self.collision = CollisionErrorOverlay(
+            server,
+            self.overlays.show_collision,
+            self.overlays.collision_summary,
+            wrap=self.guard.wrap,
+        )
         self.calibration = (
             CalibrationPanel(server, self.guard, session, calibration) if calibration else None
         )
@@ -180,6 +187,7 @@ class Workbench:
         self.teach.clear()
         self.overlays.clear_workpiece()
         self.burr.clear()
+        self.collision.clear()
         self.scene.rebuild(
             geoms,
             snap.body_names,
@@ -187,6 +195,7 @@ class Workbench:
             self.guard.wrap(self.teach.on_workpiece_click, "place task frame"),
         )
         self.overlays.rebuild(wp)
+        self.collision.rebuild(wp)
         self._workpiece = wp
         self._drawn_version = version
         self._requested_cell = (self.session.preset.cell, self.session.base_dir)

@@ -35,6 +35,7 @@ import numpy as np
 from scenes.arms import TOOLS, CellLayout
 from scenes.calibration_artifact import calibration_sphere
 from scenes.cell_mjcf import CellOptions
+from scenes.rotations import matrix_to_rpy
 from server.cell.mujoco_cell import CellConfig, MujocoCell
 from server.control.base_calibration import (
     CalibrationError,
@@ -49,11 +50,11 @@ from server.control.base_calibration import (
 )
 from server.control.ik import solve_point_axis_ik
 from server.control.kinematics import DualArmModel
-from server.control.task_controller import CompiledMove, TaskController
+from server.control.task_controller import CompiledMove, TaskController, TickReport
 from server.control.wrench import GRAVITY_WORLD
 from server.session.calibration_store import StoredCalibration, cell_key, save_calibration
 from server.session.installation import controller_layout, true_layout
-from server.session.setup import pose_from_spec, servo_options
+from server.session.setup import plant_compliance_n_m, pose_from_spec, servo_options
 from task_library.calibration import CalibrationSpec
 from task_library.schema import (
     DirectionsSpec,
@@ -122,12 +123,6 @@ class CalibrationPoint:
     residual_mm: float
 
 
-def _rpy_deg(R: np.ndarray) -> np.ndarray:
-    """Fixed-axis roll-pitch-yaw [deg] of R = Rz Ry Rx (the convention of PoseSpec)."""
-    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
-    return np.rad2deg([math.atan2(R[2, 1], R[2, 2]), pitch, math.atan2(R[1, 0], R[0, 0])])
-
-
 @dataclass
 class CalibrationResult:
     """A solved calibration, pending the operator's decision."""
@@ -184,7 +179,7 @@ class CalibrationResult:
             "cell": self.cell_key,
             "T_toolbase_partbase": self.fit.T.tolist(),
             "xyz_mm": (self.fit.p * 1000.0).tolist(),
-            "rpy_deg": _rpy_deg(self.fit.R).tolist(),
+            "rpy_deg": np.rad2deg(matrix_to_rpy(self.fit.R)).tolist(),
             "residual_rms_mm": self.residual_rms_mm,
             "residual_max_mm": float(self.fit.residuals_m.max() * 1000.0),
             "uncertainty": {
@@ -213,7 +208,7 @@ class CalibrationResult:
         if err is not None:
             out["translation_error_mm"], out["rotation_error_deg"] = err
             out["true_xyz_mm"] = (self.T_true[:3, 3] * 1000.0).tolist()
-            out["true_rpy_deg"] = _rpy_deg(self.T_true[:3, :3]).tolist()
+            out["true_rpy_deg"] = np.rad2deg(matrix_to_rpy(self.T_true[:3, :3])).tolist()
         return out
 
 
@@ -264,8 +259,12 @@ class CalibrationRoutine:
         self.on_tick = on_tick
         c = spec.cell
         self.tool = TOOLS[c.tool]
-        self.radius_m = spec.sphere_radius_mm / 1000.0
-        artifact = calibration_sphere(self.radius_m)
+        self.radius_m = spec.sphere_radius_mm / 1000.0  # nominal: what the fit assumes
+        tol = 0.0 if c.ideal else spec.sphere_radius_tolerance_mm / 1000.0
+        self.true_radius_m = self.radius_m + tol * np.random.default_rng([c.seed, 25]).uniform(
+            -1.0, 1.0
+        )
+        artifact = calibration_sphere(self.true_radius_m)
         in_holder = pose_from_spec(c.workpiece_pose)
         self._true_layout = true_layout(c)
         opts = CellOptions(
@@ -273,10 +272,10 @@ class CalibrationRoutine:
             layout=self._true_layout,
             holder="part_arm",
             workpiece_in_holder=in_holder,
-            compliance_n_m=c.compliance_n_mm * 1000.0,
+            compliance_n_m=plant_compliance_n_m(c),  # the real spring; _k_c below is the model
             friction=c.friction,
         )
-        servo = servo_options(c)
+        servo = servo_options(c)  # the realistic sensor, servo and encoder errors
         self.cell = MujocoCell(CellConfig(artifact, opts, servo))
         self.dt = servo.control_period_s
         # what the controller knows: the nominal base, or the calibration accepted before
@@ -349,7 +348,7 @@ class CalibrationRoutine:
         if err > 20 * _JOINT_TOL_RAD:
             raise CalibrationError(f"{what}: the joint move ended {err:.4f} rad off its goal")
 
-    def _controller_move(self, ctl: TaskController, move: MoveSpec, on_reading=None) -> None:
+    def _controller_move(self, ctl: TaskController, move: MoveSpec, on_reading=None) -> TickReport:
         compiled = CompiledMove.from_spec(move)
         reading = self.cell.read()
         ctl.start_move(compiled, reading.q_rad)
@@ -360,7 +359,7 @@ class CalibrationRoutine:
             if on_reading is not None:
                 on_reading(reading)
             if tick.outcome == "completed":
-                return
+                return tick
             if tick.outcome is not None:
                 self._step(np.zeros(12))
                 raise CalibrationError(f"{move.name}: stopped with {tick.outcome} ({tick.reason})")
@@ -414,8 +413,8 @@ class CalibrationRoutine:
             gains=gains,
             max_duration_s=3.0 * travel_mm / t.approach_speed_mm_s + 1.0,
         )
-        self._controller_move(ctl, approach)
-        if not ctl.contact or float(np.linalg.norm(ctl.wrench_task[:3])) < t.contact_force_n:
+        end = self._controller_move(ctl, approach)
+        if not end.contact or end.force_n < t.contact_force_n:
             self._miss = (
                 f"{what}: no contact within {travel_mm:.0f} mm of travel: the sphere is not "
                 "where the model predicts (check the artifact, the pose, or the nominal base pose)"

@@ -14,7 +14,7 @@ from typing import Any
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
 from server.session.report import write_report
-from server.session.setup import prepare
+from server.session.setup import check_taught_path, prepare
 from task_library.schema import Preset
 
 TIMING_KEYS = ("wall_time_s", "realtime_factor", "control_tick_us")
@@ -29,15 +29,22 @@ def run_preset(
     on_session: Callable[[Session], None] | None = None,
 ) -> tuple[dict[str, Any], Session]:
     """on_session receives the Session before it runs (e.g. to stream its telemetry)."""
-    session = Session(prepare(preset, base_dir=base_dir))
+    run = prepare(preset, base_dir=base_dir)
+    check_taught_path(preset, run.workpiece)  # refused before it starts, with the number
+    session = Session(run)
     if on_session is not None:
         on_session(session)
     session.run_headless(progress)
     metrics = compute_metrics(session, preset_name=preset.name)
     if out_dir is not None:
-        out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2), encoding="utf-8")
-        session.telemetry.write_csv(out_dir / "telemetry.csv")
-        write_report(session, metrics, out_dir)
+        write_results(session, metrics, Path(out_dir))
     return metrics, session
+
+
+def write_results(session: Session, metrics: dict[str, Any], out_dir: Path) -> Path:
+    """The one writer of a run's results (CLI, API workers, the live workbench): metrics.json,
+    telemetry.csv and report.html in out_dir (created). Returns the report's path."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2), encoding="utf-8")
+    session.telemetry.write_csv(out_dir / "telemetry.csv")
+    return write_report(session, metrics, out_dir)

@@ -30,13 +30,21 @@ def import_distributed() -> Any:
     return distributed
 
 
+def cores() -> int:
+    """Cores this process may run on (its affinity, not the machine's count)."""
+    return max(1, len(os.sched_getaffinity(0)))
+
+
 def default_workers() -> int:
-    return max(1, (os.cpu_count() or 1))
+    return cores()
 
 
 @contextlib.contextmanager
-def open_client(*, address: str | None = None, workers: int | None = None) -> Iterator[Any]:
-    """A `distributed.Client`: on `address` (tcp://HOST:PORT) or on a fresh loopback cluster."""
+def open_client(
+    *, address: str | None = None, workers: int | None = None, memory_mb: int | None = None
+) -> Iterator[Any]:
+    """A `distributed.Client`: on `address` (tcp://HOST:PORT) or on a fresh loopback cluster
+    whose workers are restarted by their nanny past `memory_mb` (None: Dask's default share)."""
     distributed = import_distributed()
     if address is not None:
         if not address.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
@@ -48,7 +56,7 @@ def open_client(*, address: str | None = None, workers: int | None = None) -> It
         with client:
             yield client
         return
-    n = workers or default_workers()
+    n = default_workers() if workers is None else workers
     if n < 1:
         raise SweepError(f"--workers must be ≥ 1, got {n}")
     cluster = distributed.LocalCluster(
@@ -58,7 +66,10 @@ def open_client(*, address: str | None = None, workers: int | None = None) -> It
         host="127.0.0.1",
         scheduler_port=0,
         dashboard_address="127.0.0.1:0",
-        silence_logs=logging.WARNING,
+        # A task's exception comes back to the client as its row; what the workers would log
+        # besides is shutdown chatter (heartbeats to a scheduler that is closing).
+        silence_logs=logging.CRITICAL,
+        memory_limit=f"{memory_mb}MB" if memory_mb else "auto",
     )
     try:
         with distributed.Client(cluster) as client:
