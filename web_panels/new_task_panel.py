@@ -31,7 +31,12 @@ from web_panels.guard import Guard
 from web_panels.number_field import NumberField
 from web_panels.picking import pick_on_mesh
 from web_panels.session_port import SessionPort
-from web_panels.workpiece_source import MAX_FILE_BYTES, SUPPORTED_SUFFIXES, WORKPIECES
+from web_panels.workpiece_source import (
+    MAX_FILE_BYTES,
+    SUPPORTED_SUFFIXES,
+    WORKPIECES,
+    mesh_path,
+)
 
 if TYPE_CHECKING:
     from web_panels.teach_panel import TeachPanel
@@ -75,8 +80,8 @@ class NewTaskPanel:
         gui = server.gui
         with gui.add_folder("New task"):
             self.intro = gui.add_markdown(
-                "1. pick the part and its holder  2. click on the part where the tool should "
-                "touch  3. **Propose task at the click**, then Run."
+                "Pick the part and its holder, click on the part where the tool should touch, "
+                "then **Propose task at the click** and Run."
             )
             cell = editor.preset.cell
             shown = cell.workpiece if cell.workpiece in WORKPIECES else UPLOADED
@@ -110,7 +115,7 @@ class NewTaskPanel:
                 self.part.value = cell.workpiece
             else:
                 self.part.value = UPLOADED
-                self._mesh_path = Path(cell.workpiece)
+                self._mesh_path = mesh_path(cell.workpiece, editor.base_dir)
                 self.units.value = cell.mesh_unit
             self.holder.value = cell.holder
 
@@ -167,6 +172,10 @@ class NewTaskPanel:
             return load_mesh_workpiece(self._mesh_path, scale=MESH_UNIT_M[self.units.value])
         return build_workpiece(self.part.value)
 
+    def _display_name(self, mesh: bool, wp: Workpiece) -> str:
+        """The operator's file name for an upload (the stored one carries a content hash)."""
+        return self._display_names.get(str(self._mesh_path), "the mesh") if mesh else wp.name
+
     def _propose_default(self, client: Any) -> None:
         self._propose(self._workpiece(), None, client)
 
@@ -194,6 +203,7 @@ class NewTaskPanel:
             clearance_mm=self.clearance.value,
             force_n=self.force.value,
             speed_mm_s=self.speed.value,
+            description=f"Contour round {self._display_name(mesh, wp)} ({holder}), taught by a click",
         )
         self.editor.replace(  # not saved: no file holds it yet (Undo brings the last task back)
             proposal.preset, None, saved=False, what=f"new task at {where}",
@@ -205,7 +215,7 @@ class NewTaskPanel:
             ran = "Run it, or edit any move first."
         else:
             ran = "It runs at the next Run (a run is in progress)."
-        name = self._display_names.get(str(self._mesh_path), "the mesh") if mesh else wp.name
+        name = self._display_name(mesh, wp)
         x, y, z = (1000.0 * C[:3, 3]).tolist()
         self.status.content = (
             f"Proposed: contour round **{name}** on the {holder.replace('_', ' ')}, touching at "

@@ -11,18 +11,16 @@ the ground-truth seam of built-in workpieces (toggle; it is never an input to th
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import viser
 
 from scenes.workpiece import Workpiece
+from server.session.views import Snapshot
 from web_panels.burr_overlay import BURR_SCALE
 from web_panels.picking import wxyz
 from web_panels.scene_view import WORKPIECE_BODY, node
-
-if TYPE_CHECKING:
-    from server.session.live import Snapshot
 
 AXIS_LEN_M = 0.06
 FORCE_SCALE_M_PER_N = 0.003
@@ -59,11 +57,14 @@ class Overlays:
     def __init__(self, server: viser.ViserServer) -> None:
         self.server = server
         scene, gui = server.scene, server.gui
-        with gui.add_folder("View", expand_by_default=False):
+        with gui.add_folder("View", expand_by_default=False) as self.view_folder:
+            self.camera = gui.add_button_group("Camera", ("Fit part", "Reset view"))
             self.show_seam = gui.add_checkbox("Seam (ground truth)", True)
             self.show_trace = gui.add_checkbox("Tool path", True)
             self.show_force = gui.add_checkbox("Force arrow", True)
             self.show_burr = gui.add_checkbox(f"Burr map (height ×{BURR_SCALE:g})", True)
+            self.show_collision = gui.add_checkbox("Collision error map", False)
+            self.collision_summary = gui.add_markdown("Collision error: no part")
         self.task = scene.add_frame(
             "/overlay/task", axes_length=AXIS_LEN_M, axes_radius=0.002, origin_radius=0.004
         )

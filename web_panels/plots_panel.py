@@ -10,13 +10,12 @@ history) and hidden plots are not sent at all.
 from __future__ import annotations
 
 from collections import deque
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import viser
 
-if TYPE_CHECKING:
-    from server.session.live import Snapshot
+from server.session.views import Snapshot
 
 PLOT_POINTS = 300
 DIRECTIONS = ("x", "y", "z", "rx", "ry", "rz")
@@ -46,6 +45,7 @@ def _series(*labels_colors: tuple[str, str]) -> tuple[Any, ...]:
 
 class PlotsPanel:
     def __init__(self, server: viser.ViserServer) -> None:
+        self._seen: tuple[bool, ...] = (False,) * 6
         gui = server.gui
         self._buf: deque[np.ndarray] = deque(maxlen=PLOT_POINTS)
         empty = np.zeros(1)
@@ -91,9 +91,13 @@ class PlotsPanel:
         t = float(snap.sim_time_s)
         if self._buf and t < self._buf[-1][T]:  # a new run started
             self._buf.clear()
+            self._seen = (False,) * 6
         if self._buf and t == self._buf[-1][T]:
-            return  # nothing new (idle, paused)
-        shown = tuple(bool(m) for m in snap.force_mask)
+            return  # nothing new (idle, paused, done: the plots stay as the run left them)
+        # every axis force-controlled at some point of this run keeps its plot, also after the
+        # run ends on a move without force control (the retract)
+        self._seen = tuple(a or bool(m) for a, m in zip(self._seen, snap.force_mask, strict=True))
+        shown = self._seen
         if shown != self._shown:
             self._shown = shown
             for plot, visible in zip(self.forces, shown, strict=True):

@@ -23,10 +23,12 @@ from web_panels import http_gate
 from web_panels.arms_panel import ArmsPanel
 from web_panels.burr_overlay import BurrOverlay
 from web_panels.calibration_panel import SHOWN_STATES, CalibrationPanel
+from web_panels.collision_overlay import CollisionErrorOverlay
 from web_panels.direction_panel import DirectionPanel
 from web_panels.editor import PresetEditor
 from web_panels.form import Form
 from web_panels.guard import Guard
+from web_panels.jog_panel import JogPanel
 from web_panels.move_settings_panel import MoveSettingsPanel
 from web_panels.moves_panel import MovesPanel
 from web_panels.new_task_panel import NewTaskPanel
@@ -95,15 +97,23 @@ class Workbench:
             session.snapshot,
             lambda: self._workpiece,
         )
+        self.jog = JogPanel(server, self.guard, self.form, session)
         self.arms = ArmsPanel(server)
         self.overlays = Overlays(server)
         self.burr = BurrOverlay(server, self.overlays.show_burr)
+        self.collision = CollisionErrorOverlay(
+            server,
+            self.overlays.show_collision,
+            self.overlays.collision_summary,
+            wrap=self.guard.wrap,
+        )
         self.calibration = (
             CalibrationPanel(server, self.guard, session, calibration) if calibration else None
         )
         self.robustness = (
             RobustnessPanel(server, self.guard, self.editor, sweeps) if sweeps else None
         )
+        self.overlays.camera.on_click(self.guard.wrap(self._on_camera, "camera"))
         self.editor.subscribe(self._follow_cell)
 
         self._stop = threading.Event()
@@ -133,6 +143,28 @@ class Workbench:
             self.robustness.sweeps.close()
         self.server.stop()
 
+    # --- camera ---------------------------------------------------------------------------
+    def _on_camera(self, event: Any) -> None:
+        """Fit: look at the part from the front, far enough that its bounding sphere fills
+        about half the view; Reset: the initial view of the cell."""
+        client = event.client
+        snap = self.session.snapshot()
+        if WORKPIECE_BODY not in snap.body_names:
+            raise ValueError("no part in the cell to look at")
+        T_w_wp = snap.body_poses[snap.body_names.index(WORKPIECE_BODY)]
+        if event.target.value == "Fit part" and self._workpiece is not None:
+            lo, hi = self._workpiece.mesh.bounds
+            centre = T_w_wp[:3] + 0.5 * (lo + hi)  # the part's axes are near the world's
+            radius = 0.5 * float(np.linalg.norm(hi - lo))
+            direction = CAMERA_OFFSET / np.linalg.norm(CAMERA_OFFSET)
+            position = centre + direction * max(0.3, 4.0 * radius)
+        else:
+            centre = T_w_wp[:3] + CAMERA_LOOK_OFFSET
+            position = centre + CAMERA_OFFSET
+        with client.atomic():
+            client.camera.position = tuple(position)
+            client.camera.look_at = tuple(centre)  # after the position: viser moves look_at
+
     # --- the session follows the editor's cell while idle ----------------------------------
     def _follow_cell(self, editor: PresetEditor) -> None:
         """A new workpiece/tool/holder must show in the 3-D view before Run: reload the
@@ -155,6 +187,7 @@ class Workbench:
         self.teach.clear()
         self.overlays.clear_workpiece()
         self.burr.clear()
+        self.collision.clear()
         self.scene.rebuild(
             geoms,
             snap.body_names,
@@ -162,6 +195,7 @@ class Workbench:
             self.guard.wrap(self.teach.on_workpiece_click, "place task frame"),
         )
         self.overlays.rebuild(wp)
+        self.collision.rebuild(wp)
         self._workpiece = wp
         self._drawn_version = version
         self._requested_cell = (self.session.preset.cell, self.session.base_dir)

@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 
 from scenes.workpiece import Seam
+from server.cell.clearance import ARM_KINDS, KIND_NAMES
+from server.control.move import normal_axis as control_normal_axis
 from server.session.deburr_metrics import deburring_metrics, deburring_phase
 from server.session.loop import Session
 from server.session.telemetry import tool_points_in_workpiece
@@ -89,8 +91,9 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
     if mask.any():
         sp = tel["setpoint"][mask]
         fmask = tel["force_mask"][mask] > 0.5
-        # the normal: the force-controlled translational direction with the largest setpoint
-        normal_axis = int(np.argmax(np.abs(sp[0, :3]) * fmask[0, :3]))
+        # the normal: the one rule the controller's tracker uses (a tracking move has one)
+        normal = control_normal_axis(fmask[0].tolist(), sp[0].tolist())
+        normal_axis = 0 if normal is None else normal
         f_set = float(abs(sp[0, normal_axis]))
         # the part's real contact force along the task normal (other contacts, e.g. against a
         # collar, are other directions of the same task and not part of this error)
@@ -140,6 +143,14 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
     deburring = deburring_metrics(session, deburring_phase(session, mask))
     if deburring is not None:
         out["deburring"] = deburring
+    clear_mm = np.min(tel["clearance_true_m"], axis=0) * 1e3  # (K,) over the whole run
+    clear = dict(zip(KIND_NAMES, clear_mm.tolist(), strict=True))
+    margin_mm = run.cell.config.cell.clearance_margin_m * 1e3
+    out["clearance"] = {
+        # clearances are measured up to the contact margin: a value equal to it means "at least"
+        "margin_mm": margin_mm,
+        **{f"{k}_mm": v for k, v in clear.items()},
+    }
     share_raw = tel["arm_twist_along_relative"].sum(axis=0)
     total = float(share_raw.sum())
     out["arms"] = {
@@ -150,6 +161,7 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
             "min_elbow": float(np.min(tel["elbow"][:, k])),
             "min_shoulder_m": float(np.min(tel["shoulder_m"][:, k])),
             "motion_share": float(share_raw[k] / total) if total > 0 else 0.0,
+            "min_clearance_mm": min(clear[n] for n in ARM_KINDS[a]),
         }
         for k, a in enumerate(ARMS)
     }
