@@ -17,6 +17,7 @@ from server.bind import is_loopback
 from server.cell.geometry import GeomInfo
 from server.session.calibration_runner import CalibrationRunner
 from server.session.live import (
+    Jog,
     LiveSession,
     LoadPreset,
     Pause,
@@ -27,6 +28,7 @@ from server.session.live import (
     StepOnce,
     Stop,
 )
+from server.sweep.cluster import cores
 from server.sweep.port import WorkbenchSweeps
 from server.sweep.service import SweepService
 from task_library.schema import Preset
@@ -75,6 +77,9 @@ class LiveSessionPort:
 
     def set_weights(self, tool_arm_weight: float, part_arm_weight: float) -> None:
         self.live.submit(SetWeights(float(tool_arm_weight), float(part_arm_weight)))
+
+    def jog(self, translation_m, rotation_rad, frame: str) -> None:
+        self.live.submit(Jog(tuple(translation_m), tuple(rotation_rad), frame))  # type: ignore[arg-type]
 
     def check(self, preset: Preset, base_dir: Path | None) -> None:
         self.live.check(preset, base_dir)
@@ -128,7 +133,10 @@ def start_workbench(
             verbose=verbose,
             calibration=CalibrationRunner(speed=speed),  # paced like the live session
             token=token,
-            sweeps=WorkbenchSweeps(SweepService(out_root / "sweeps", write_runs=True)),
+            # one core stays with the live session's loop
+            sweeps=WorkbenchSweeps(
+                SweepService(out_root / "sweeps", workers=max(1, cores() - 1), write_runs=True)
+            ),
         )
     except BaseException:
         live.close()

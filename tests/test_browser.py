@@ -166,6 +166,12 @@ def test_run_completes_and_shows_its_metrics(bench: Bench, browser, page) -> Non
     ):
         assert shown in text, f"{shown!r} not shown"
     assert str(snap.report_path) in text
+    # issue 12, item 6: speeds in mm/s, the force plot kept after the run (which ends on the
+    # retract, a move without force control), joints labelled A1–A6
+    assert f"mean speed: {1000 * tr['speed_mean_m_s']:.1f} mm/s" in text
+    assert bench.wb.plots.forces[1].visible and "force y (task frame)" in body_text(page)
+    open_folder(page, "Arms")
+    wait_until(page, lambda: "A6 · " in body_text(page), 5, "joint labels")
     with page.expect_download(timeout=15_000) as download:
         click_button(page, "Download report")
     assert Path(download.value.path()).read_bytes() == Path(snap.report_path).read_bytes()
@@ -822,3 +828,130 @@ def test_number_fields_commit_whole_strings_and_refuse_bad_ones(bench: Bench, pa
     assert load(QUICK).moves[1].stop.time_s == 0.001 and path.is_file()
     # restore the module's quick preset for the other tests
     save_user_preset(apply_overrides(load("disc_single"), QUICK_OVERRIDES))
+
+
+def test_jog_set_start_here_and_typed_start(bench: Bench, page) -> None:
+    """Issue 12, item 3: jog the tool in the world, set the start there, type a start pose."""
+    load_preset(page, bench, QUICK)
+    open_folder(page, "Jog & start")
+    T0 = bench.live.snapshot().T_workpiece_tool.copy()
+    truth0 = bench.live._loaded.session.run.cell.truth().tool_point_world_m.copy()
+    set_number(page, "step [mm]", "7.5")
+    wait_until(page, lambda: bench.wb.jog.step_mm.value == 7.5, 5, "the 7.5 mm step")
+    page.get_by_role("button", name="+z", exact=True).click()  # the table part: world z = wp z
+    wait_until(
+        page,
+        lambda: abs(bench.live.snapshot().T_workpiece_tool[2, 3] - T0[2, 3] - 0.0075) < 1e-4,
+        10,
+        "the tool 7.5 mm higher",
+    )
+    T1 = bench.live.snapshot().T_workpiece_tool
+    np.testing.assert_allclose(T1[:2, 3], T0[:2, 3], atol=1e-4)  # only z moved
+    np.testing.assert_allclose(T1[:3, :3], T0[:3, :3], atol=1e-4)  # the plant settles
+    # the plant is really there: the simulated ball moved the same 7.5 mm up
+    truth1 = bench.live._loaded.session.run.cell.truth().tool_point_world_m
+    np.testing.assert_allclose(truth1 - truth0, [0.0, 0.0, 0.0075], atol=3e-4)
+    click_button(page, "Set start here")
+    wait_until(
+        page,
+        lambda: (
+            bench.wb.editor.preset.start.tool_in_workpiece.xyz_mm[2]
+            == pytest.approx(1000 * T1[2, 3], abs=0.01)
+        ),
+        5,
+        "the start set at the jogged pose",
+    )
+    # a jog into the part (50 mm towards the disc's centre) is refused, the tool stays
+    set_number(page, "step [mm]", "50")
+    wait_until(page, lambda: bench.wb.jog.step_mm.value == 50.0, 5, "the 50 mm step")
+    page.get_by_role("button", name="+x", exact=True).click()
+    wait_until(page, lambda: "jog would put the tool tip" in body_text(page), 10, "the refusal")
+    np.testing.assert_allclose(bench.live.snapshot().T_workpiece_tool, T1, atol=1e-9)
+    # typed: the start pose as three numbers, committed on Enter
+    set_number(page, "start xyz [mm]", "-120, 0, 1.5e1")
+    wait_until(
+        page,
+        lambda: bench.wb.editor.preset.start.tool_in_workpiece.xyz_mm == (-120.0, 0.0, 15.0),
+        5,
+        "the typed start",
+    )
+    set_number(page, "start xyz [mm]", "-120, 0")
+    wait_until(page, lambda: "is not three numbers" in body_text(page), 5, "the refusal")
+    assert bench.wb.editor.preset.start.tool_in_workpiece.xyz_mm == (-120.0, 0.0, 15.0)
+    # typed next to the gizmo: the placed frame moves there
+    set_number(page, "frame xyz [mm]", "-100, 0, 15")
+    set_number(page, "frame rpy [°]", "0, -90, 0")
+    wait_until(
+        page,
+        lambda: (
+            bench.wb.teach.placed_T_wp is not None
+            and np.allclose(bench.wb.teach.placed_T_wp[:3, 2], [-1.0, 0.0, 0.0], atol=1e-6)
+            and np.allclose(bench.wb.teach.placed_T_wp[:3, 3], [-0.1, 0.0, 0.015], atol=1e-9)
+        ),
+        5,
+        "the typed frame placed",
+    )
+    np.testing.assert_allclose(bench.wb.teach.gizmo.position, [-0.1, 0.0, 0.015], atol=1e-9)
+
+
+def test_fit_and_reset_camera(bench: Bench, page) -> None:
+    load_preset(page, bench, QUICK)
+    open_folder(page, "View")
+    client = newest_client(bench)
+    wp = bench.live.snapshot().body_poses[bench.live.snapshot().body_names.index("workpiece")]
+    click_button(page, "Fit part")
+    centre = wp[:3] + np.array([0.0, 0.0, 0.015])  # the disc's bounding-box centre
+    wait_until(
+        page,
+        lambda: (
+            np.linalg.norm(np.asarray(client.camera.look_at) - centre) < 0.02
+            and np.linalg.norm(np.asarray(client.camera.position) - centre) < 1.0
+        ),
+        5,
+        "the camera on the part",
+    )
+    click_button(page, "Reset view")
+    wait_until(
+        page,
+        lambda: np.linalg.norm(np.asarray(client.camera.position) - centre) > 2.0,
+        5,
+        "the camera back to the cell view",
+    )
+
+
+def test_collision_error_map_is_drawn_on_an_uploaded_part(bench: Bench, page) -> None:
+    """Issue 14: a part that is not an extrusion (a sloped top) goes through V-HACD; ticking
+    "Collision error map" colours it by the distance to its collision surface."""
+    load_preset(page, bench, QUICK)
+    wall = build_workpiece("wall", seed=0)
+    v = wall.mesh.vertices.copy()
+    top = v[:, 2] > wall.mesh.bounds[1, 2] - 1e-9
+    v[top, 2] += 0.05 * (v[top, 1] + 0.15)
+    sloped = trimesh.Trimesh(v, wall.mesh.faces, process=False)
+    version = bench.live.geometry()[0]
+    upload(page, "sloped_wall.stl", sloped.export(file_type="stl"))
+    wait_until(
+        page,
+        lambda: (
+            bench.wb.drawn_version > version
+            and bench.wb.workpiece is not None
+            and bench.wb.workpiece.name.startswith("sloped_wall")
+        ),
+        60,
+        "the uploaded part drawn",
+    )
+    wp = bench.wb.workpiece
+    assert "V-HACD" in wp.description
+    open_folder(page, "View")
+    wait_until(page, lambda: "Collision surface within" in body_text(page), 10, "the summary")
+    assert f"{wp.collision_error_max_m * 1e3:.3f} mm" in body_text(page)
+    assert bench.wb.collision.handle is None  # nothing computed until asked for
+    page.get_by_text("Collision error map", exact=True).first.click()
+    wait_until(page, lambda: bench.wb.collision.handle is not None, 30, "the map drawn")
+    err = bench.wb.collision.error_m
+    assert len(err) > 1000 and err.max() > 1e-4  # the hulls stand off the part somewhere ...
+    assert np.median(err) < 1e-4  # ... but most of it is exact
+    wait_until(page, lambda: "map max" in body_text(page), 10, "the map's own figure")
+    screenshot_rgb(page, ARTIFACTS / "workbench_collision_error_map.png")
+    page.get_by_text("Collision error map", exact=True).first.click()
+    wait_until(page, lambda: not bench.wb.collision.handle.visible, 10, "the map hidden")

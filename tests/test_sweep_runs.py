@@ -3,8 +3,10 @@
 
 from __future__ import annotations
 
+import html
 import json
 import re
+import shlex
 import shutil
 
 import pytest
@@ -68,6 +70,20 @@ def test_local_sweep_writes_table_report_and_runs(local_sweep):
     assert "duet run disc_single" in page and "cell.friction=" in page
 
 
+def test_the_reproducing_command_reproduces_the_worst_variant(local_sweep, tmp_path):
+    out, rows = local_sweep
+    page = (out / "sweep.html").read_text()
+    cmd = re.search(r"<code>(duet run disc_single[^<]*)</code>", page).group(1)
+    argv = shlex.split(html.unescape(cmd))[1:]  # without `duet`
+    argv[argv.index("--out") + 1] = str(tmp_path / "again")
+    main(argv)
+    again = json.loads((tmp_path / "again" / "metrics.json").read_text())
+    worst = max(rows, key=lambda r: float(r["tracking.force_error_rms_n"]))  # the first listed
+    assert again["tracking"]["force_error_rms_n"] == pytest.approx(
+        float(worst["tracking.force_error_rms_n"]), rel=1e-12
+    )
+
+
 def test_interrupted_sweep_resumes_without_rerunning(cluster, local_sweep, tmp_path, capsys):
     src, rows = local_sweep
     out = tmp_path / "sweep"
@@ -95,16 +111,6 @@ def test_sweep_across_two_dask_worker_processes_equals_local(cluster, local_swee
     assert non_loopback_sockets([p.pid for p in procs]) == []
 
 
-def test_local_cluster_listens_on_loopback_only():
-    import os
-
-    from server.sweep.cluster import open_client
-
-    with open_client(workers=1) as client:
-        assert client.submit(os.getpid).result() != os.getpid()  # a worker process ran it
-        assert non_loopback_sockets([os.getpid()]) == []
-
-
 def test_bad_sweep_input_is_refused_before_anything_runs(tmp_path, capsys):
     out = tmp_path / "never"
     assert main(["sweep", "disc_single", "--vary", "cell.frictoin=0.1,0.2", "--out", str(out)]) == 2
@@ -112,6 +118,12 @@ def test_bad_sweep_input_is_refused_before_anything_runs(tmp_path, capsys):
     assert "cell.frictoin" in err and "unknown field" in err
     assert main(["sweep", "disc_single", "--vary", "cell.friction=0.1:0.3", "--out", str(out)]) == 2
     assert "LOW:HIGH:COUNT" in capsys.readouterr().err
+    args = ["--vary", "cell.friction=0.1", "--workers", "0", "--out", str(out)]
+    assert main(["sweep", "disc_single", *args]) == 2
+    assert "--workers must be ≥ 1" in capsys.readouterr().err
+    args = ["--vary", "cell.friction=0.1", "--address", "127.0.0.1:8786", "--out", str(out)]
+    assert main(["sweep", "disc_single", *args]) == 2
+    assert "tcp://HOST:PORT" in capsys.readouterr().err
     assert not out.exists()
 
 

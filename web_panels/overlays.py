@@ -57,11 +57,14 @@ class Overlays:
     def __init__(self, server: viser.ViserServer) -> None:
         self.server = server
         scene, gui = server.scene, server.gui
-        with gui.add_folder("View", expand_by_default=False):
+        with gui.add_folder("View", expand_by_default=False) as self.view_folder:
+            self.camera = gui.add_button_group("Camera", ("Fit part", "Reset view"))
             self.show_seam = gui.add_checkbox("Seam (ground truth)", True)
             self.show_trace = gui.add_checkbox("Tool path", True)
             self.show_force = gui.add_checkbox("Force arrow", True)
             self.show_burr = gui.add_checkbox(f"Burr map (height ×{BURR_SCALE:g})", True)
+            self.show_collision = gui.add_checkbox("Collision error map", False)
+            self.collision_summary = gui.add_markdown("Collision error: no part")
         self.task = scene.add_frame(
             "/overlay/task", axes_length=AXIS_LEN_M, axes_radius=0.002, origin_radius=0.004
         )
