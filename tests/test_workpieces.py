@@ -21,7 +21,7 @@ from scenes.workpieces import (
 )
 
 STYLUS_RADIUS_M = 0.005
-OPEN_SEAMS = {"deburr_edge"}
+OPEN_SEAMS = {"deburr_edge", "wall"}
 
 
 @pytest.fixture(scope="module", params=sorted(WORKPIECES))
@@ -179,8 +179,12 @@ def test_bad_parameters_raise_workpiece_error() -> None:
 # --- mesh import --------------------------------------------------------------------------------
 
 
-def _wavy_disc(radius_m: float = 0.04, wave_m: float = 0.006, waves: int = 8) -> trimesh.Trimesh:
-    """A 10 mm thick disc whose rim radius goes ±wave_m: concave between the crests."""
+def _wavy_disc(
+    radius_m: float = 0.04, wave_m: float = 0.006, waves: int = 8, top_centre_m: float = 0.01
+) -> trimesh.Trimesh:
+    """A 10 mm thick disc whose rim radius goes ±wave_m: concave between the crests. With
+    top_centre_m above 0.01 the top is a shallow cone: no longer an extrusion (which would
+    collide as exact prisms), so the import goes through V-HACD."""
     n = 720
     theta = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
     r = radius_m + wave_m * np.cos(waves * theta)
@@ -188,7 +192,7 @@ def _wavy_disc(radius_m: float = 0.04, wave_m: float = 0.006, waves: int = 8) ->
     vertices = np.vstack(
         [np.column_stack([ring, np.zeros(n)]), np.column_stack([ring, np.full(n, 0.01)])]
     )
-    vertices = np.vstack([vertices, [[0.0, 0.0, 0.0], [0.0, 0.0, 0.01]]])
+    vertices = np.vstack([vertices, [[0.0, 0.0, 0.0], [0.0, 0.0, top_centre_m]]])
     i = np.arange(n)
     j = (i + 1) % n
     faces = np.vstack(
@@ -229,7 +233,7 @@ def test_import_concave_decomposes_and_caches(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     path = tmp_path / "wavy.stl"
-    _wavy_disc().export(path)
+    _wavy_disc(top_centre_m=0.012).export(path)
     cache = tmp_path / "cache"
     wp = load_mesh_workpiece(path, cache_dir=cache)
     assert len(wp.collision_pieces) > 4
@@ -253,7 +257,7 @@ def test_import_concave_decomposes_and_caches(
 
 def test_import_over_budget_falls_back_to_hull(tmp_path: Path) -> None:
     path = tmp_path / "wavy.stl"
-    _wavy_disc().export(path)
+    _wavy_disc(top_centre_m=0.012).export(path)
     cache = tmp_path / "cache"
     wp = load_mesh_workpiece(path, time_budget_s=0.01, cache_dir=cache)
     assert len(wp.collision_pieces) == 1
