@@ -127,7 +127,9 @@ def test_unknown_mesh_parameter_names_the_field(tmp_path):
     d = generality_preset(Case("star", 0, 20.0))
     d["cell"]["workpiece"] = str(_sloped_star_stl(tmp_path))
     d["cell"]["workpiece_params"] = {"seed": 3}
-    with pytest.raises(PresetError, match=r"cell.workpiece_params: seed not accepted.*scale"):
+    with pytest.raises(
+        PresetError, match=r"cell.workpiece_params: seed not accepted.*decomposition_budget_s"
+    ):
         prepare(Preset.model_validate(d))
 
 

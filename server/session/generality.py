@@ -21,6 +21,7 @@ from scenes.families import FAMILIES, min_radius_m
 from scenes.rotations import rot_z, rpy_to_matrix
 from scenes.workpieces import build_workpiece
 from server.session.runner import run_preset
+from task_library.migration import migrate
 from task_library.schema import Preset
 
 START_STANDOFF_M = 0.015
@@ -135,7 +136,9 @@ def generality_preset(
         track["tracking"] = {"mode": "velocity", "axes": ["rz"], "gain_per_s": 4.0, "chord_mm": 3.0,
                              "curvature_model": curvature_model}  # fmt: skip
         track["limits"] = {"max_angular_speed_deg_s": 30.0}
-    return preset
+    # written as the version-1 presets it copies (a tool frame's pose chains from move to move);
+    # migrated like any version-1 file, so its frames run as they were written
+    return migrate(preset).data
 
 
 def run_case(case: Case, curvature_model: bool = True) -> dict[str, Any]:
