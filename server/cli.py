@@ -236,8 +236,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from server.session import identification as ident
 
     try:
-        preset, _ = _load_with_overrides(args.preset, args.set or [])
-        res = ident.identify(preset)
+        preset, base = _load_with_overrides(args.preset, args.set or [])
+        res = ident.identify(preset, base_dir=base)
     except (PresetError, PayloadIdentificationError, ident.IdentificationError) as e:
         return _fail(str(e))
     e = res.estimate

@@ -30,10 +30,17 @@ def _run(tmp_path: Path, preset: str, *sets: str) -> tuple[int, dict]:
 
 
 @pytest.mark.parametrize(
-    ("preset", "orientation_max_deg"), [("disc_single", 3.0), ("polygon_single", 10.0)]
+    ("preset", "sets", "orientation_max_deg"),
+    [
+        # the ideal cell: the tracker alone (the figure this test held before issue 15)
+        ("disc_single", ("cell.ideal=true",), 3.0),
+        # the realistic default cell (sensor bias/noise, model error): issue 14's 6° bound
+        ("disc_single", (), 6.0),
+        ("polygon_single", (), 10.0),
+    ],
 )
-def test_tracks_the_whole_rim(tmp_path, preset, orientation_max_deg):
-    code, m = _run(tmp_path, preset)
+def test_tracks_the_whole_rim(tmp_path, preset, sets, orientation_max_deg):
+    code, m = _run(tmp_path, preset, *sets)
     t = m["tracking"]
     assert code == 0 and m["outcome"] == "completed", m["reason"]
     assert t["coverage"] >= 0.99

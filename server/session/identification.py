@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 from scenes.arms import TOOLS
+from scenes.workpiece import Workpiece
 from server.cell.mujoco_cell import MujocoCell
 from server.control.kinematics import DualArmModel
 from server.control.payload import PayloadEstimate, identify_payload
@@ -98,11 +99,20 @@ def plant_payload(cell: MujocoCell) -> tuple[float, np.ndarray]:
     return float(m.body_subtreemass[b]), com
 
 
-def identify(preset: Preset, *, poses_deg=POSES_DEG) -> IdentificationResult:
-    """Run the routine on a cell built from the preset's `cell` settings (its own MuJoCo cell)."""
+def identify(
+    preset: Preset,
+    *,
+    base_dir: Path | None = None,
+    workpiece: Workpiece | None = None,
+    poses_deg=POSES_DEG,
+) -> IdentificationResult:
+    """Run the routine on a cell built from the preset's `cell` settings (its own MuJoCo cell).
+    `workpiece`: the one already resolved for the run; otherwise resolved as `duet run` does,
+    a mesh path against `base_dir` (the preset's folder)."""
     from server.session.setup import cell_config, controller_model, resolve_workpiece
 
-    workpiece = resolve_workpiece(preset)
+    if workpiece is None:
+        workpiece = resolve_workpiece(preset, base_dir)
     cell = MujocoCell(cell_config(preset, workpiece))
     kin: DualArmModel = controller_model(preset, cell.config)
     q_home = kin.home()

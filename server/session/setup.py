@@ -304,7 +304,7 @@ def controller_payload(preset: Preset, cell: MujocoCell) -> tuple[tuple[float, n
         return (float(stored["mass_kg"]), com), f"identification accepted {stored['accepted_at']}"
     cache = key + json.dumps(c.model_dump(mode="json"), sort_keys=True)
     if cache not in _IDENTIFIED:
-        res = ident.identify(preset)
+        res = ident.identify(preset, workpiece=cell.config.workpiece)
         _IDENTIFIED[cache] = (res.estimate.mass_kg, res.estimate.com_in_sensor_m)
     return _IDENTIFIED[cache], "identified before the run (none stored for this cell)"
 
