@@ -67,6 +67,10 @@ class CellOptions:
     tool_extra_mass_kg: float = 0.0
     tool_extra_mass_in_tool_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     clearance_margin_m: float = 0.05
+    # False: the arms, the tool's stem and the holder collide with nothing (the tip still touches
+    # the part and the table) — the cell before arm collisions. Only the base calibration uses
+    # it: its joint moves between touches are not planned around the artifact and its holder.
+    arm_collisions: bool = True
 
     @property
     def tool_spec(self) -> ToolSpec:
@@ -142,7 +146,9 @@ def _tool_xml(tool: ToolSpec, opts: CellOptions) -> str:
         tool.tip_radius_m,
     )
     tip_rgba = "0.8 0.8 0.85 1" if tool.kind == "stylus" else "0.9 0.75 0.2 1"
-    arm_col = f'contype="{TOOL_ARM_BIT}" conaffinity="{_TOOL_ARM_AFFINITY}" ' + _margin(
+    arm_bit, arm_affinity = (TOOL_ARM_BIT, _TOOL_ARM_AFFINITY) if opts.arm_collisions else (0, 0)
+    tip_affinity = _TIP_AFFINITY if opts.arm_collisions else TABLE_BIT | WORKPIECE_BIT
+    arm_col = f'contype="{arm_bit}" conaffinity="{arm_affinity}" ' + _margin(
         opts.clearance_margin_m
     )
     # the stem's collision capsule ends where the ball / cutter begins (its cap inside the tip)
@@ -171,7 +177,7 @@ def _tool_xml(tool: ToolSpec, opts: CellOptions) -> str:
       <geom name="tool_arm/tool_stem" type="capsule" size="{rs:.9g}"
             fromto="0 0 0 0 0 {stem_end:.9g}" rgba="0 0 0 0" {arm_col} mass="0"/>
       <geom name="tool_arm/tool_tip" type="sphere" size="{r:.9g}" pos="0 0 {tl:.9g}"
-            rgba="{tip_rgba}" contype="{TIP_BIT}" conaffinity="{_TIP_AFFINITY}" friction="{opts.friction:.9g} 0.005 0.0001"
+            rgba="{tip_rgba}" contype="{TIP_BIT}" conaffinity="{tip_affinity}" friction="{opts.friction:.9g} 0.005 0.0001"
             condim="3" solref="0.004 1" mass="{tool.tool_mass_kg * (1 - tool.shank_mass_fraction):.9g}"/>
       <site name="tool_arm/tool_point" pos="0 0 {tl:.9g}" size="0.004"/>
       {extra}
@@ -215,9 +221,11 @@ def build_cell_xml(workpiece: Workpiece, opts: CellOptions = CellOptions()) -> s
         workpiece, opts.workpiece_in_holder, opts.friction, wp_affinity
     )
     margin = opts.clearance_margin_m
-    part_col = f'contype="{PART_ARM_BIT}" conaffinity="{TABLE_BIT | WORKPIECE_BIT}" ' + _margin(
-        margin
+    part_bit, part_affinity = (
+        (PART_ARM_BIT, TABLE_BIT | WORKPIECE_BIT) if opts.arm_collisions else (0, 0)
     )
+    tool_bit, tool_affinity = (TOOL_ARM_BIT, _TOOL_ARM_AFFINITY) if opts.arm_collisions else (0, 0)
+    part_col = f'contype="{part_bit}" conaffinity="{part_affinity}" ' + _margin(margin)
     holder_xml = (
         f'<geom name="part_arm/holder" type="cylinder" size="0.06 {lay.holder_length_m / 2:.9g}" '
         f'pos="0 0 {lay.holder_length_m / 2:.9g}" rgba="0.25 0.25 0.3 1" {part_col} '
@@ -247,12 +255,12 @@ def build_cell_xml(workpiece: Workpiece, opts: CellOptions = CellOptions()) -> s
         lay.tool_arm,
         lay.tool_arm_base,
         _tool_xml(tool, opts),
-        TOOL_ARM_BIT,
-        _TOOL_ARM_AFFINITY,
+        tool_bit,
+        tool_affinity,
         margin,
     )
     part_arm = _arm_xml(
-        lay.part_arm, lay.part_arm_base, holder_xml, PART_ARM_BIT, TABLE_BIT | WORKPIECE_BIT, margin
+        lay.part_arm, lay.part_arm_base, holder_xml, part_bit, part_affinity, margin
     )
     # the gripper holds the part: its wrist and holder touch it by design
     excludes = (

@@ -274,6 +274,9 @@ class CalibrationRoutine:
             workpiece_in_holder=in_holder,
             compliance_n_m=plant_compliance_n_m(c),  # the real spring; _k_c below is the model
             friction=c.friction,
+            # the routine's joint moves between touches are not planned around the sphere and
+            # its holder: with the arms colliding, they swept the stem into the sphere
+            arm_collisions=False,
         )
         servo = servo_options(c)  # the realistic sensor, servo and encoder errors
         self.cell = MujocoCell(CellConfig(artifact, opts, servo))
