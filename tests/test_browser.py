@@ -548,7 +548,9 @@ def test_calibration_panel_runs_shows_residuals_and_accepts(bench: Bench, page) 
     for p in summary["points"]:
         assert f"{p['residual_mm']:.4f}" in text, f"pose {p['pose_index']}'s residual not shown"
     assert f"{summary['translation_error_mm']:.3f} mm" in text  # the error against the truth
-    assert summary["translation_error_mm"] < 1.0 and summary["rotation_error_deg"] < 0.1
+    # realistic cell (issue 15's encoder and artifact errors): 1.10–1.15 mm measured; see
+    # test_calibration_runs
+    assert summary["translation_error_mm"] < 1.5 and summary["rotation_error_deg"] < 0.1
     assert len(panel.contacts.points) == 9 and len(panel.centres.points) == 3
     assert panel.contacts.visible and panel.centres.visible
     set_panel_minimized(page, True)
@@ -945,7 +947,8 @@ def test_collision_error_map_is_drawn_on_an_uploaded_part(bench: Bench, page) ->
     v = wall.mesh.vertices.copy()
     top = v[:, 2] > wall.mesh.bounds[1, 2] - 1e-9
     v[top, 2] += 0.05 * (v[top, 1] + 0.15)
-    sloped = trimesh.Trimesh(v, wall.mesh.faces, process=False)
+    # in millimetres: the first upload button is the New task panel's, whose unit is mm
+    sloped = trimesh.Trimesh(v * 1000.0, wall.mesh.faces, process=False)
     version = bench.live.geometry()[0]
     upload(page, "sloped_wall.stl", sloped.export(file_type="stl"))
     wait_until(
