@@ -65,7 +65,7 @@ def test_recovers_the_offset_base_within_1_5_mm_and_0_1_deg(calibrated):
     dt0, dr0 = pose_error(prior, result.T_true)
     assert dt0 > 0.004 and np.degrees(dr0) > 0.9  # the nominal model is really 5 mm / 1° off
     dt_mm, dr_deg = result.error_vs_truth
-    # 1 mm held on the ideal cell; the realistic default (issue 15: encoder zeros 0.01° RMS on
+    # 1 mm held before issue 15; its realistic default (encoder zeros 0.01° RMS on
     # ~1.5 m of arm, the sphere's radius ± 0.02 mm, the catalogue payload) gave 1.10 mm / 0.05°
     assert dt_mm < 1.5 and dr_deg < 0.1, (dt_mm, dr_deg)
     assert result.residual_rms_mm < 0.5 and result.acceptable
