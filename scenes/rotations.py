@@ -45,6 +45,17 @@ def matrix_to_rpy(R: np.ndarray) -> np.ndarray:
     return np.array([0.0, pitch, math.atan2(-R[0, 1], R[1, 1])])
 
 
+def rpy_deg_to_matrix(rpy_deg) -> np.ndarray:
+    """`rpy_to_matrix` of a preset's `rpy_deg`."""
+    return rpy_to_matrix(np.deg2rad(np.asarray(rpy_deg, dtype=float)))
+
+
+def matrix_to_rpy_deg(R, decimals: int = 6) -> tuple[float, float, float]:
+    """A preset's `rpy_deg` for R (rounded to `decimals`, no −0.0): the inverse of
+    `rpy_deg_to_matrix`."""
+    return tuple(round(math.degrees(a), decimals) + 0.0 for a in matrix_to_rpy(R))  # type: ignore[return-value]
+
+
 def matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
     """Rotation matrix → unit quaternion (w, x, y, z), w ≥ 0."""
     R = np.asarray(R, dtype=float)

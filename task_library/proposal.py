@@ -30,7 +30,7 @@ from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
-from task_library.migration import matrix_to_rpy_deg
+from scenes.rotations import matrix_to_rpy_deg
 from task_library.schema import MESH_SUFFIXES, SCHEMA_VERSION, Preset
 from task_library.storage import validate
 

@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from scenes.arms import rpy_to_matrix
+from scenes.rotations import matrix_to_rpy_deg, rpy_deg_to_matrix
 from server.session.loop import Session
 from server.session.setup import prepare
-from task_library.migration import matrix_to_rpy_deg, migrate, rpy_deg_to_matrix
+from task_library.migration import migrate
 from task_library.schema import SCHEMA_VERSION
 from task_library.storage import PresetError, load, read_file, validate
 

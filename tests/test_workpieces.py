@@ -302,3 +302,38 @@ def test_import_rejects_too_many_faces(tmp_path: Path, monkeypatch: pytest.Monke
     trimesh.creation.icosphere(subdivisions=3, radius=0.05).export(path)
     with pytest.raises(MeshImportError, match="faces"):
         load_mesh_workpiece(path, cache_dir=tmp_path)
+
+
+def test_the_session_and_the_panels_resolve_one_part(tmp_path: Path) -> None:
+    """One rule (`scenes.resolve`): a millimetre mesh with a seam plane, relative to the preset's
+    folder, is the same part for the run and for the 3-D view; a bad mesh parameter is refused
+    by both with the same message naming the field."""
+    from server.session.setup import resolve_workpiece
+    from task_library.schema import Preset
+    from task_library.storage import PresetError, load
+    from web_panels.workpiece_source import WorkpieceError, resolve
+
+    trimesh.creation.cylinder(radius=40.0, height=30.0, sections=64).export(tmp_path / "c.stl")
+    data = load("disc_single").model_dump(mode="json")
+    data["cell"].update(
+        workpiece="c.stl",
+        workpiece_params={},
+        mesh_unit="mm",
+        seam_plane={"point_mm": [0.0, 0.0, 15.0], "normal": [0.0, 0.0, 1.0]},
+    )
+    preset = Preset.model_validate(data)
+    run_part, view_part = resolve_workpiece(preset, tmp_path), resolve(preset, tmp_path)
+    np.testing.assert_array_equal(run_part.mesh.vertices, view_part.mesh.vertices)
+    np.testing.assert_allclose(run_part.mesh.extents, [0.08, 0.08, 0.03], atol=1e-6)
+    np.testing.assert_array_equal(run_part.seam.points_m, view_part.seam.points_m)
+    assert np.allclose(run_part.seam.points_m[:, 2], 0.015)
+    assert view_part.mesh is not run_part.mesh  # each caller has its own copy
+
+    data["cell"]["workpiece_params"] = {"radius_m": 0.1}
+    bad = Preset.model_validate(data)
+    with pytest.raises(PresetError) as run_err:
+        resolve_workpiece(bad, tmp_path)
+    with pytest.raises(WorkpieceError) as view_err:
+        resolve(bad, tmp_path)
+    assert str(run_err.value) == str(view_err.value)
+    assert "cell.workpiece_params: radius_m not accepted" in str(view_err.value)

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import viser
 
-from task_library.migration import matrix_to_rpy_deg
+from scenes.rotations import matrix_to_rpy_deg
 from web_panels.form import Form
 from web_panels.guard import Guard
 from web_panels.number_field import NumberField, Vec3Field

@@ -18,7 +18,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from scenes.families import FAMILIES, min_radius_m
-from scenes.rotations import rot_z, rpy_to_matrix
+from scenes.rotations import matrix_to_rpy_deg, rot_z, rpy_to_matrix
 from scenes.workpieces import build_workpiece
 from server.session.runner import run_preset
 from task_library.migration import migrate
@@ -35,14 +35,6 @@ class Case(NamedTuple):
     family: str
     seed: int
     speed_mm_s: float
-
-
-def _rpy_deg(R: np.ndarray) -> list[float]:
-    """Inverse of `rpy_to_matrix` (R = Rz Ry Rx), degrees."""
-    p = -math.asin(max(-1.0, min(1.0, float(R[2, 0]))))
-    r = math.atan2(float(R[2, 1]), float(R[2, 2]))
-    y = math.atan2(float(R[1, 0]), float(R[0, 0]))
-    return [round(math.degrees(a), 9) for a in (r, p, y)]
 
 
 def _start_index(family: str, seam) -> int:
@@ -116,7 +108,12 @@ def generality_preset(
             "compliance_n_mm": 5.0,
             "friction": 0.1,
         },
-        "start": {"tool_in_workpiece": {"xyz_mm": start.round(6).tolist(), "rpy_deg": _rpy_deg(R)}},
+        "start": {
+            "tool_in_workpiece": {
+                "xyz_mm": start.round(6).tolist(),
+                "rpy_deg": matrix_to_rpy_deg(R),
+            }
+        },
         "redundancy": {"mode": "single"},
         "moves": [approach, track, retract],
     }

@@ -23,7 +23,7 @@ from server.control.kinematics import DualArmModel
 from server.control.task_controller import CompiledMove, TaskController
 from server.control.wrench import GRAVITY_WORLD
 from server.session.installation import controller_layout, true_layout
-from task_library.schema import CellSpec, PoseSpec, Preset, SeamPlaneSpec
+from task_library.schema import CellSpec, PoseSpec, Preset
 from task_library.storage import PresetError
 
 
@@ -31,60 +31,16 @@ def pose_from_spec(p: PoseSpec) -> Pose:
     return Pose.from_xyz_rpy(np.array(p.xyz_mm) / 1000.0, np.deg2rad(p.rpy_deg))
 
 
-# A mesh file's parameters (its unit is `cell.mesh_unit`): `decomposition_budget_s` bounds a
-# non-extrusion's convex decomposition (past it, the convex hull stands in, with its measured
-# error).
-MESH_PARAMS = ("decomposition_budget_s",)
-
-
 def resolve_workpiece(preset: Preset, base_dir: Path | None = None) -> Workpiece:
-    from scenes.workpieces import WORKPIECES, UnknownWorkpieceError, WorkpieceError, build_workpiece
-
-    name = preset.cell.workpiece
-    if name in WORKPIECES:
-        try:
-            return build_workpiece(name, **preset.cell.workpiece_params)
-        except (TypeError, WorkpieceError) as e:
-            raise PresetError(f"cell.workpiece_params: {e} (workpiece {name!r})") from None
-    if Path(name).suffix.lower() in (".stl", ".obj", ".glb"):
-        from scenes.mesh_import import MeshImportError, load_mesh_workpiece
-
-        path = Path(name) if Path(name).is_absolute() or base_dir is None else base_dir / name
-        params = dict(preset.cell.workpiece_params)
-        unknown = sorted(set(params) - set(MESH_PARAMS))
-        if unknown:
-            raise PresetError(
-                f"cell.workpiece_params: {', '.join(unknown)} not accepted for a mesh file; "
-                f"accepted: {', '.join(MESH_PARAMS)}"
-            )
-        budget = float(params.get("decomposition_budget_s", 10.0))
-        if not 0.0 < budget <= 600.0:
-            raise PresetError(
-                f"cell.workpiece_params.decomposition_budget_s must be in (0, 600] s, got {budget}"
-            )
-        try:
-            wp = load_mesh_workpiece(path, scale=preset.cell.mesh_scale, time_budget_s=budget)
-        except MeshImportError as e:
-            raise PresetError(f"cell.workpiece: {e}") from None
-        return with_seam_plane(wp, preset.cell.seam_plane)
-    try:
-        build_workpiece(name)
-    except UnknownWorkpieceError as e:
-        raise PresetError(f"cell.workpiece: {e}") from None
-    raise PresetError(f"cell.workpiece: unknown workpiece {name!r}")  # pragma: no cover
-
-
-def with_seam_plane(wp: Workpiece, plane: SeamPlaneSpec | None) -> Workpiece:
-    """A mesh's seam from `cell.seam_plane` (metrics only), or the mesh as it is."""
-    if plane is None:
-        return wp
-    from scenes.mesh_seam import with_section_seam
+    """The preset's part by the rule the panels use too (`scenes.resolve`); PresetError naming
+    the field when it cannot be had."""
+    from scenes.resolve import resolve_cell_workpiece
     from scenes.workpieces import WorkpieceError
 
     try:
-        return with_section_seam(wp, np.array(plane.point_mm) / 1000.0, np.array(plane.normal))
+        return resolve_cell_workpiece(preset.cell, base_dir)
     except WorkpieceError as e:
-        raise PresetError(f"cell.seam_plane: {e}") from None
+        raise PresetError(str(e)) from None
 
 
 @dataclass
