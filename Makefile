@@ -16,7 +16,7 @@ STAMP := $(VENV)/.installed
 help:
 	@echo "make venv       create/update $(VENV) (pip install -e '.[test]')"
 	@echo "make run        start the workbench (duet serve) on http://127.0.0.1:8080"
-	@echo "make test       ruff check, ruff format --check, chromium if missing, pytest -q"
+	@echo "make test       ruff check, ruff format --check, chromium if missing, pytest (parallel, then serial)"
 	@echo "make lint       ruff check + ruff format --check"
 	@echo "make format     ruff check --fix + ruff format"
 	@echo "make bench      run every benchmarks/bench_*.py"
@@ -45,8 +45,11 @@ lint: venv
 browser:
 	bash .ci/ensure-chromium
 
+# The simulation-bound tests on every core (pytest-xdist), then, alone, the tests that start
+# servers and browsers or measure pacing (marked `serial` by tests/conftest.py).
 test: lint browser
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n auto -m "not serial"
+	$(BIN)/pytest -q -m serial
 
 format: venv
 	$(BIN)/ruff check --fix .

@@ -45,7 +45,7 @@ _TOOL_ARM_AFFINITY = PART_ARM_BIT | TABLE_BIT | WORKPIECE_BIT
 
 # Servo tuning. Reflected motor inertia dominates an industrial joint (gear ratios ~100+), which
 # makes the joint inertia nearly configuration independent and lets one kp/kv pair hold everywhere:
-# ω_servo ≈ 150 rad/s, ζ ≈ 0.8–1 with the link inertia on top (DESIGN §4: stiff inner servo).
+# ω_servo ≈ 150 rad/s, ζ ≈ 0.8–1 with the link inertia on top (a stiff inner servo).
 _ARMATURE_KG_M2 = (30.0, 30.0, 20.0, 2.0, 2.0, 1.0)
 _KP_NM_RAD = (1.5e6, 1.5e6, 1.0e6, 6.75e4, 6.75e4, 3.4e4)
 _KV_NMS_RAD = (1.5e4, 1.5e4, 1.0e4, 7.2e2, 7.2e2, 3.6e2)

@@ -88,7 +88,7 @@ class PoseSpec(_Spec):
 
 
 class CuttingSpec(_Spec):
-    """The burr cutter's process (DESIGN: deburring). The spindle runs whenever the tool is the
+    """The burr cutter's process (README: deburring). The spindle runs whenever the tool is the
     burr cutter; the cutting force is u · (burr section) · feed / (ω · r), r the cutter radius."""
 
     specific_energy_j_mm3: Annotated[float, Field(gt=0, le=20)] = Field(
@@ -319,7 +319,7 @@ class TrackingSpec(_Spec):
 
     on `velocity`: the tangent from the measured tool velocity (robust to friction);
     on `force`: the normal from the measured contact force; `both`: both.
-    The gain is K_tr [1/s]; keep it about 0.5–1× the force gain (DESIGN of the controller).
+    The gain is K_tr [1/s]; keep it about 0.5–1× the force gain (README: tuning from the physics).
     """
 
     mode: Literal["off", "velocity", "force", "both"] = "off"

@@ -21,6 +21,22 @@ def _plate() -> Workpiece:
     return Workpiece("plate", box, (box,), 0.0, None)
 
 
+# Modules whose tests start servers, browsers or worker clusters, or measure wall-clock pacing:
+# they run alone after the rest (`make test`: `pytest -n auto -m "not serial"`, then
+# `pytest -m serial`), so that no other test competes with them for the cores.
+SERIAL_MODULES = frozenset({
+    "test_api.py", "test_api_fuzz.py", "test_api_hardening.py", "test_api_sweeps.py",
+    "test_browser.py", "test_browser_robustness.py", "test_workbench_door.py",
+    "test_live_session.py", "test_pacing.py", "test_sweep_runs.py",
+})  # fmt: skip
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.path.name in SERIAL_MODULES:
+            item.add_marker(pytest.mark.serial)
+
+
 @pytest.fixture(scope="session")
 def plate() -> Workpiece:
     return _plate()
