@@ -186,8 +186,29 @@ def _tool_xml(tool: ToolSpec, opts: CellOptions) -> str:
 </body>"""
 
 
-def _workpiece_xml(wp: Workpiece, pose: Pose, friction: float, affinity: int) -> tuple[str, str]:
-    """(assets, body) for the workpiece: one mesh asset + geom per convex collision piece."""
+BURR_BODY = "workpiece/burr"
+BURR_PARKED_M = (0.0, 0.0, -1.0)  # where the burr contact waits when no burr is under the cutter
+
+
+def burr_contact_xml(width_m: float, length_m: float, friction: float) -> str:
+    """The uncut burr under the burr cutter as MuJoCo material: a box that only the tool tip
+    touches (contype 0, conaffinity = the tip's bit: no clearance or collision pair sees it), in
+    a body welded to the workpiece. The cutting process (`server/cell/cutting.py`) moves the body
+    each control period so that the box's top face (local +y) is the burr's support under the
+    cutter; local x runs along the edge (half-length `length_m`), z across it (the burr's width)."""
+    return (
+        f'<body name="{BURR_BODY}" pos="{_v(BURR_PARKED_M)}">'
+        f'<geom name="{BURR_BODY}" type="box" size="{length_m:.9g} 0.001 {width_m / 2:.9g}" '
+        f'pos="0 -0.001 0" rgba="0.8 0.3 0.2 0" contype="0" conaffinity="{TIP_BIT}" '
+        f'solref="0.004 1" mass="0" friction="{friction:.9g} 0.005 0.0001"/></body>'
+    )
+
+
+def _workpiece_xml(
+    wp: Workpiece, pose: Pose, friction: float, affinity: int, extra: str = ""
+) -> tuple[str, str]:
+    """(assets, body) for the workpiece: one mesh asset + geom per convex collision piece, and
+    `extra` bodies welded to it."""
     assets, geoms = [], []
     for k, piece in enumerate(wp.collision_pieces):
         assets.append(
@@ -206,7 +227,7 @@ def _workpiece_xml(wp: Workpiece, pose: Pose, friction: float, affinity: int) ->
     body = (
         f'<body name="workpiece" {_pose_attrs(pose)}>'
         f'<inertial pos="{_v(c)}" mass="1.5" diaginertia="0.01 0.01 0.01"/>'
-        f'<site name="workpiece/frame" size="0.01"/>' + "".join(geoms) + "</body>"
+        f'<site name="workpiece/frame" size="0.01"/>' + "".join(geoms) + extra + "</body>"
     )
     return "\n".join(assets), body
 
@@ -217,8 +238,18 @@ def build_cell_xml(workpiece: Workpiece, opts: CellOptions = CellOptions()) -> s
     tool = opts.tool_spec
     # a part the part arm holds can crash into the table; one clamped on the table rests on it
     wp_affinity = TABLE_BIT if opts.holder == "part_arm" else 0
+    # the burr as material in contact (deburring): only for the burr cutter on an edge with a seam
+    burr = tool.kind == "burr" and workpiece.seam is not None
     wp_assets, wp_body = _workpiece_xml(
-        workpiece, opts.workpiece_in_holder, opts.friction, wp_affinity
+        workpiece,
+        opts.workpiece_in_holder,
+        opts.friction,
+        wp_affinity,
+        burr_contact_xml(
+            float(workpiece.params.get("burr_thickness_m", 0.002)), tool.tip_radius_m, opts.friction
+        )
+        if burr
+        else "",
     )
     margin = opts.clearance_margin_m
     part_bit, part_affinity = (
@@ -279,6 +310,12 @@ def build_cell_xml(workpiece: Workpiece, opts: CellOptions = CellOptions()) -> s
                 f'<position name="{arm.name}/{j.name}" joint="{arm.name}/{j.name}" kp="{kp}" '
                 f'kv="{kv}" inheritrange="1"/>'
             )
+    burr_sensor = (
+        f'\n    <contact name="truth/tip_on_burr" geom1="tool_arm/tool_tip" geom2="{BURR_BODY}" '
+        f'data="found force" reduce="netforce" num="1"/>'
+        if burr
+        else ""
+    )
     home_q = np.concatenate([lay.tool_arm.home_rad, np.zeros(3), lay.part_arm.home_rad])
     home_ctrl = np.concatenate([lay.tool_arm.home_rad, lay.part_arm.home_rad])
     return f"""<mujoco model="duet_cell">
@@ -302,7 +339,7 @@ def build_cell_xml(workpiece: Workpiece, opts: CellOptions = CellOptions()) -> s
     <!-- simulation truth (metrics only): contacts found and the net force, world axes, that the
          tool tip exerts on the workpiece -->
     <contact name="truth/tip_on_workpiece" geom1="tool_arm/tool_tip" body2="workpiece"
-             data="found force" reduce="netforce" num="1"/>
+             data="found force" reduce="netforce" num="1"/>{burr_sensor}
   </sensor>
   <keyframe><key name="home" qpos="{_v(home_q)}" ctrl="{_v(home_ctrl)}"/></keyframe>
 </mujoco>"""

@@ -111,11 +111,16 @@ def _process(**params) -> CuttingProcess:
     return CuttingProcess(BurrMap(wp.seam), CuttingParams(), CUTTER_R)
 
 
-def _pass(process: CuttingProcess, v_m_s: float, x0=-0.14, x1=0.14, y_off=0.0) -> list[np.ndarray]:
+def _pass(
+    process: CuttingProcess, v_m_s: float, x0=-0.14, x1=0.14, y_off=0.0, press_n=15.0
+) -> list[np.ndarray]:
+    """The cutter fed along the edge, touching the nominal edge (y_off = 0) and pressed on it
+    with press_n (the part's contact force on it, along the edge normal +y)."""
     forces = []
+    f_contact, no_burr = np.array([0.0, press_n, 0.0]), np.zeros(3)
     for x in np.arange(x0, x1, v_m_s * DT):
-        p = np.array([x, 0.06 + CUTTER_R + y_off, 0.01])  # cutter touching the nominal edge
-        forces.append(process.update(p, p, DT))
+        p = np.array([x, 0.06 + CUTTER_R + y_off, 0.01])
+        forces.append(process.update(p, p, f_contact, no_burr, DT))
     return forces
 
 
@@ -146,7 +151,7 @@ def test_a_second_pass_cuts_nothing_and_the_burr_is_gone():
 
 def test_a_cutter_held_off_the_edge_leaves_the_burr():
     pr = _process()
-    forces = _pass(pr, 0.01, y_off=0.003)  # 3 mm out: above the 2 mm peak
+    forces = _pass(pr, 0.01, y_off=0.003, press_n=0.0)  # 3 mm out: above the 2 mm peak
     assert all(not f.any() for f in forces)
     np.testing.assert_array_equal(pr.burr.height_m, pr.burr.initial_m)
 

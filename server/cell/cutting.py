@@ -1,23 +1,44 @@
 """The deburring process: a ball burr cutter removing a burr along an edge (plant side only).
 
 Geometry. The burr stands out of the nominal edge along its outward normal n with height h(s)
-over the arc length s of the edge, and a width `burr_width_m` across it. The cutter is a sphere
-of radius r at the tool point; at an along-edge offset Δs from its centre its surface reaches down
-to c_n − √(r² − Δs²) along n, where c_n is the centre's distance from the nominal edge. Every cell
-of the burr map under the cutter is cut down to that depth: the burr the controller never sees
-is removed as the cutter passes, once.
+over the arc length s of the edge, and a width b (`burr_width_m`) across it: a height map, one
+cell per 0.2 mm. The cutter is a sphere of radius r at the tool point; at an along-edge offset
+Δs from its centre its surface reaches down to c_n − √(r² − a² − Δs²) along n, where c_n is the
+centre's distance from the nominal edge and a its offset across the edge beyond the burr's width.
 
-Force (power balance). Cutting a section A at feed v_f removes Q = A·v_f of material per second;
-the spindle delivers the power P = u·Q (u the specific cutting energy) at the cutter's surface
-speed ω·r, so the cutting force is F_t = u·A·v_f/(ω·r), the textbook model. A is the burr just
-ahead of the cutter down to the deepest its surface reaches; v_f the speed along the edge at
-which the robot carries the cutter (its mount: the cutter's own jitter on the compliance is not
-feed — taken per control period it would act as a delayed damper several times critical on the
-tool's mass, and oscillate). So the force does not depend on µm-scale jitter of the contact, as
-one taken from the volume removed per period would (every µm inwards shaves the footprint).
-Plunging without feed is not modelled (it is not how an edge is deburred). It acts against the feed (the motion of the cutter
-along the edge); a normal component k_n·F_t pushes the cutter off the edge. The tooth-passing
-ripple multiplies both by 1 + a·sin(2π f_z t) with f_z = teeth · spindle speed.
+The burr is material in contact: it carries the cutter until it is cut.
+* Contact. The uncut burr is a MuJoCo body (`scenes/cell_mjcf.py: burr_contact_xml`, a box only
+  the tool tip touches) that this process puts under the cutter every control period, its top at
+  the burr's *support*: the lowest the cutter's centre can be without entering the uncut burr,
+  over the stretch it will cover in the period. So the burr pushes back with a stiff contact
+  force F_b along n (MuJoCo's soft contact, the same stiffness as the part's edge, friction µ of
+  the cell) and the normal force the controller regulates is carried by the burr and the nominal
+  edge together: by the burr alone while the cutter rides on it.
+* Removal (power balance, the thrust limits the rate). Cutting removes material at the rate
+  Q the cutter's thrust allows: a cut of section A at feed v_f removes Q = A·v_f and takes the
+  tangential force F_t = u·Q/(ω·r) (u the specific cutting energy, ω·r the cutter's surface
+  speed: the spindle power u·Q delivered at that speed) and the thrust F_n = k_n·F_t (k_n the
+  process's normal/tangential force ratio). The burr's contact force *is* that thrust, so in a
+  period dt the cutter removes at most
+      ΔV = κ·F_b·dt,   κ = ω·r / (k_n·u)   [m³ per N·s]
+  — it sinks into the burr by the depth ε whose shell between its surface and the surface ε
+  deeper holds ΔV (cells are cut to the sunk surface, never below the nominal edge, and never
+  deeper than the cutter's lowest point above the edge: it cannot sink through the part).
+* Cutting force. F_t = u·(ΔV/dt)/(ω·r) of the volume actually removed, against the feed (the
+  motion of the cutter's mount along the edge: the compliance's µm jitter is not feed), faded
+  in over the first 0.1 mm/s of feed (a plunge without feed turns the spindle: a torque about its
+  axis, no net force). The tooth-passing ripple multiplies it by 1 + a·sin(2π f_z t) with f_z =
+  teeth · spindle speed. The normal component is the burr contact's own force (MuJoCo's).
+
+Consequence (the residual burr). Feeding at v_f along a burr of height h while pressed with the
+normal force F_N, the cutter can take the depth a = κ·F_N / (b·v_f) when it rides on the burr;
+where a ≥ h it cuts down to the nominal edge (then the edge carries F_N − F_b, F_b = k_n·F_t),
+elsewhere it rides up and leaves the residual h − κ·F_N/(b·v_f): more at a higher feed or a lower
+force. With the preset's steel (u = 2 J/mm³), 12 000 rpm, r = 6 mm, k_n = 0.5: κ = 7.5 mm³/(N·s),
+so 15 N removes 113 mm³/s, a 2 × 2 mm burr section at up to 28 mm/s. While riding, F_t = F_b/k_n
+whatever the feed. Cutting-force setpoint: the feed law regulates the force resisting the feed
+that the tool exerts on the part — F_t *plus* the contact friction on the edge and on the burr
+(µ·F_N); the normal setpoint is the whole normal contact force, the burr's push-back included.
 """
 
 from __future__ import annotations
@@ -36,7 +57,7 @@ _MAP_SPACING_M = 0.2e-3  # burr map resolution along the edge
 class CuttingParams:
     specific_energy_j_m3: float = 2.0e9  # u: steel ≈ 2–3 J/mm³, aluminium ≈ 0.7 J/mm³
     spindle_rpm: float = 12000.0
-    normal_ratio: float = 0.5  # k_n: normal / tangential cutting force
+    normal_ratio: float = 0.5  # k_n: thrust / tangential cutting force (milling K_r/K_t ≈ 0.3–0.6)
     teeth: int = 6
     ripple_fraction: float = 0.1  # amplitude of the tooth-passing force ripple
     burr_width_m: float = 0.002  # burr extent across the edge (the cutter covers it)
@@ -48,6 +69,12 @@ class CuttingParams:
     @property
     def tooth_frequency_hz(self) -> float:
         return self.teeth * self.spindle_rpm / 60.0
+
+    @property
+    def removal_m3_per_n_s(self) -> float:
+        """κ = ω·r/(k_n·u) per metre of cutter radius: times r, the volume a newton of thrust
+        removes per second."""
+        return self.omega_rad_s / (self.normal_ratio * self.specific_energy_j_m3)
 
 
 class BurrMap:
@@ -85,61 +112,126 @@ class BurrMap:
 
 
 class CuttingProcess:
-    """Per control period: cut the burr under the cutter, return the cutting force on the tool."""
+    """Per control period: cut the burr under the cutter at the rate its thrust allows, return
+    the cutting force on the tool, and place the uncut burr's support for the next period."""
 
     def __init__(self, burr: BurrMap, params: CuttingParams, cutter_radius_m: float) -> None:
         self.burr = burr
         self.params = params
         self.radius_m = cutter_radius_m
         self._k_force = params.specific_energy_j_m3 / (params.omega_rad_s * cutter_radius_m)
-        self._half_cells = math.ceil(cutter_radius_m / burr.spacing_m)
-        self._hint = 0
-        self._p_prev: np.ndarray | None = None
-        self.removed_volume_m3 = 0.0
+        self.kappa_m3_per_n_s = params.removal_m3_per_n_s * cutter_radius_m  # κ = ω r/(k_n u)
+        self._half_cells = math.ceil(cutter_radius_m / burr.spacing_m) + 1
+        self._cell_volume = burr.spacing_m * params.burr_width_m  # m³ per m of height
+        self.reset()
 
     def reset(self) -> None:
         self.burr.reset()
         self._hint, self._p_prev, self.removed_volume_m3 = 0, None, 0.0
+        self.support_pose: tuple[np.ndarray, np.ndarray] | None = None
+        self.thrust_n = 0.0  # the thrust applied as a force (beyond the burr contact's)
+
+    def _footprint(self, p: np.ndarray):
+        """(index, c_n, along offset, a², cell slice) of the cutter at p, or None when it passes
+        beside the burr (across the edge farther than r beyond the burr's half-width)."""
+        b = self.burr
+        i = self._hint = b.nearest(p, self._hint)
+        rel = p - b.points_m[i]
+        n, t = b.normals[i], b.tangents[i]
+        c_n = float(rel @ n)
+        along = float(rel @ t)
+        across = math.sqrt(max(float(rel @ rel) - c_n * c_n - along * along, 0.0))
+        a = max(across - 0.5 * self.params.burr_width_m, 0.0)
+        if a >= self.radius_m:
+            return None
+        lo, hi = max(0, i - self._half_cells), min(len(b.s_m), i + self._half_cells + 1)
+        return i, c_n, along, a * a, slice(lo, hi)
 
     def update(
-        self, p_cutter_wp_m: np.ndarray, p_mount_wp_m: np.ndarray, dt_s: float
+        self,
+        p_cutter_wp_m: np.ndarray,
+        p_mount_wp_m: np.ndarray,
+        f_contact_wp_n: np.ndarray,
+        f_burr_wp_n: np.ndarray,
+        dt_s: float,
     ) -> np.ndarray:
         """Cutter centre and where the robot holds it (the tool point without the compliance's
-        deflection), workpiece frame, after a period of dt_s → force on the tool (3,), workpiece
-        axes, without ripple. Removes the burr it cut from the map."""
+        deflection), workpiece frame; the mean contact force on the cutter over the period that
+        just ended — all of it (part and burr) and the burr's alone, workpiece axes → the cutting
+        force on the tool (3,), workpiece axes, without ripple. Removes what it cut from the map
+        and sets `support_pose` for the next period."""
         p_prev, self._p_prev = self._p_prev, p_mount_wp_m.copy()
-        if p_prev is None:
+        thrust_prev, self.thrust_n = self.thrust_n, 0.0
+        fp = self._footprint(p_cutter_wp_m)
+        if fp is None:
+            self.support_pose = None
             return np.zeros(3)
-        b = self.burr
-        i = self._hint = b.nearest(p_cutter_wp_m, self._hint)
-        rel = p_cutter_wp_m - b.points_m[i]
-        n, t = b.normals[i], b.tangents[i]
-        c_n = float(rel @ n)  # cutter centre's distance out of the nominal edge
-        across = rel - c_n * n - float(rel @ t) * t  # offset across the edge (burr width)
-        r = self.radius_m
-        a2 = float(across @ across)
-        if a2 >= r * r:
-            return np.zeros(3)  # passes above or below the edge
-        lo, hi = max(0, i - self._half_cells), min(len(b.s_m), i + self._half_cells + 1)
-        ds = b.s_m[lo:hi] - (b.s_m[i] + float(rel @ t))
+        i, c_n, along, a2, sl = fp
+        b, r = self.burr, self.radius_m
+        t, n = b.tangents[i], b.normals[i]
+        ds = b.s_m[sl] - (b.s_m[i] + along)
         chord2 = r * r - a2 - ds * ds
-        # how far along n the cutter's surface reaches at each cell (never below the nominal edge)
-        reach = np.where(chord2 > 0.0, np.maximum(c_n - np.sqrt(np.abs(chord2)), 0.0), np.inf)
-        h = b.height_m[lo:hi]
-        v_along = float((p_mount_wp_m - p_prev) @ t) / dt_s
+        inside = chord2 > 0.0
+        lowest = c_n - math.sqrt(r * r - a2)  # the cutter's lowest point above the nominal edge
+        v_along = 0.0 if p_prev is None else float((p_mount_wp_m - p_prev) @ t) / dt_s
+        # the section the cutter is engaging: the burr just ahead of it down to its lowest point
+        # (read before this period's cut)
         ahead = (ds > 0.0) if v_along >= 0.0 else (ds < 0.0)
-        # the section the cutter is about to engage: the burr just ahead of it, down to the
-        # deepest its surface reaches (read before this period's cut)
-        section = float(np.max(h[ahead], initial=0.0)) - max(c_n - math.sqrt(r * r - a2), 0.0)
-        cut = np.maximum(h - reach, 0.0)
-        if cut.any():
-            b.height_m[lo:hi] = h - cut
-            self.removed_volume_m3 += float(cut.sum()) * b.spacing_m * self.params.burr_width_m
-        if section <= 0.0:
+        section = float(np.max(b.height_m[sl][ahead & inside], initial=0.0)) - max(lowest, 0.0)
+        # the normal force it presses on the part with (on the edge it could all go into the burr)
+        f_press = max(float(f_contact_wp_n @ n), 0.0) + thrust_prev
+        if f_press > 0.0 and inside.any():
+            self._cut(sl, inside, c_n - np.sqrt(chord2[inside]), lowest,
+                      self.kappa_m3_per_n_s * f_press * dt_s)  # fmt: skip
+        self.support_pose = self._support(i, along, a2, sl)
+        if p_prev is None or section <= 0.0:
             return np.zeros(3)
         f_t = self._k_force * section * self.params.burr_width_m * abs(v_along)  # u·A·v/(ω r)
+        # the thrust k_n·F_t: what the burr's contact does not already carry
+        f_b = max(float(f_burr_wp_n @ n), 0.0)
+        self.thrust_n = max(self.params.normal_ratio * f_t - f_b, 0.0)
         feed_dir = t if v_along >= 0.0 else -t
-        return -f_t * feed_dir + self.params.normal_ratio * f_t * n
+        return -f_t * feed_dir + self.thrust_n * n
+
+    def _cut(self, sl: slice, inside: np.ndarray, reach: np.ndarray, lowest: float, dv: float) -> float:
+        """Sink the cutter's surface (`reach` along n per cell inside its footprint) by the depth
+        that removes dv [m³], at most until its lowest point (`lowest` above the nominal edge)
+        reaches the edge; returns the volume removed."""
+        h_all = self.burr.height_m[sl]
+        h = h_all[inside]
+        if not (h > 0.0).any():
+            return 0.0
+        eps_max = max(lowest, 0.0)
+        # removed height per cell at sinking depth ε: clip(h − reach + ε, 0, h), piecewise linear
+        eps = np.concatenate([reach - h, reach, [eps_max]])
+        eps = np.unique(np.minimum(eps, eps_max))
+        vol = np.clip(h[None, :] - reach[None, :] + eps[:, None], 0.0, h[None, :]).sum(axis=1)
+        vol *= self._cell_volume
+        e = float(np.interp(min(dv, vol[-1]), vol, eps))
+        new = np.minimum(h, np.maximum(reach - e, 0.0))
+        removed = float((h - new).sum()) * self._cell_volume
+        h_all[inside] = new
+        self.burr.height_m[sl] = h_all
+        self.removed_volume_m3 += removed
+        return removed
+
+    def _support(self, i: int, along: float, a2: float, sl: slice):
+        """The uncut burr's top under the cutter: the pose (origin, R = [t n t×n]) of the burr
+        body, workpiece frame, whose top face is the lowest the cutter's lowest point can be
+        without entering the burr, or None when there is no burr there (the edge carries it)."""
+        b, r = self.burr, self.radius_m
+        h = b.height_m[sl]
+        ds = b.s_m[sl] - (b.s_m[i] + along)
+        chord2 = r * r - a2 - ds * ds
+        ok = (chord2 > 0.0) & (h > 0.0)
+        if not ok.any():
+            return None
+        top = float(np.max(h[ok] + np.sqrt(chord2[ok]))) - math.sqrt(r * r - a2)
+        if top <= 0.0:
+            return None
+        t, n = b.tangents[i], b.normals[i]
+        origin = b.points_m[i] + along * t + top * n
+        return origin, np.column_stack([t, n, np.cross(t, n)])
 
     def ripple(self, t_s: np.ndarray) -> np.ndarray:
         """Tooth-passing factor 1 + a·sin(2π f_z t) at the physics steps' times."""

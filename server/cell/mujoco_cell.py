@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 
 from scenes.arms import ARM_NAMES, JOINT_NAMES
-from scenes.cell_mjcf import CellOptions, build_cell_xml, servo_gains
+from scenes.cell_mjcf import BURR_BODY, BURR_PARKED_M, CellOptions, build_cell_xml, servo_gains
 from scenes.workpiece import Workpiece
 from server.cell.clearance import ClearanceMonitor
 from server.cell.cutting import BurrMap, CuttingParams, CuttingProcess
@@ -122,7 +122,16 @@ class MujocoCell(RobotCell):
             raise RuntimeError("actuators must be declared in joint order")
         self._cmd_fifo: deque[np.ndarray] = deque()
         self._neg_vmax = -self._vmax
-        self._truth_rows = np.zeros((self._substeps, 4))  # (N, 4) contact sensor per step
+        # the burr's contact sensor, when there is one, follows the tip's (one read)
+        burr_sensor = [s for s in range(m.nsensor) if m.sensor(s).name == "truth/tip_on_burr"]
+        self._truth_width = 4
+        if burr_sensor:
+            if m.sensor_adr[burr_sensor[0]] != self._truth_adr + 4:
+                raise RuntimeError("the burr contact sensor must follow the tip's")
+            self._truth_width = 8
+        # (N, 4 | 8) contact sensors per step: found, net force — tip on the part (and on the burr)
+        self._truth_rows = np.zeros((self._substeps, self._truth_width))
+        self._burr_force_world = np.zeros(3)
         self.process: CuttingProcess | None = None
         self._cut_world = np.zeros(3)
         if config.cutting is not None and config.cell.tool_spec.kind == "burr":
@@ -132,6 +141,9 @@ class MujocoCell(RobotCell):
                     config.cutting,
                     config.cell.tool_spec.tip_radius_m,
                 )
+                if not burr_sensor:
+                    raise RuntimeError("the burr cutter's cell has no burr contact")
+                self._burr_body = m.body(BURR_BODY).id
                 self._tool_body = m.body("tool_arm/tool").id
                 self._ft_site = m.site("tool_arm/ft_site").id
                 self._tip_in_sensor = np.array(config.cell.tool_spec.tool_point_in_sensor.xyz_m)
@@ -162,6 +174,8 @@ class MujocoCell(RobotCell):
         if self.process is not None:
             self.process.reset()
             self._cut_world = np.zeros(3)
+            self._burr_force_world = np.zeros(3)
+            self._place_burr(None)
 
     def read(self) -> CellReading:
         """The latest sample. Pure: reading twice gives the same values (the sensor's noise is
@@ -221,7 +235,8 @@ class MujocoCell(RobotCell):
         )
         ctrl_rows = q_rows + self._kv_over_kp * qd_rows  # (N, 12)
         cut = self._cutting_wrenches() if self.process is not None else None
-        ctrl, sensors, a, truth = d.ctrl, d.sensordata, self._truth_adr, self._truth_rows
+        ctrl, sensors, truth = d.ctrl, d.sensordata, self._truth_rows
+        a, a_end = self._truth_adr, self._truth_adr + self._truth_width
         fa, dt, ft = self._force_adr, m.opt.timestep, self.ft
         for k in range(self._substeps):
             ctrl[:] = ctrl_rows[k]  # actuators are declared in joint order
@@ -231,11 +246,17 @@ class MujocoCell(RobotCell):
             mujoco.mj_step(m, d)
             # the tip's contact with the workpiece from MuJoCo's contact sensor (found, net force
             # in world axes): reading the contact list from Python costs more than a step
-            truth[k] = sensors[a : a + 4]
+            truth[k] = sensors[a:a_end]
             ft.sample(sensors[fa : fa + 6], dt)  # the F/T electronics filter at this rate
         # truth is the period's mean: one physics step alone aliases contact micro-motion
-        self._truth_force = truth[:, 1:].sum(axis=0) / self._substeps
-        self._truth_contact = 2 * int(np.count_nonzero(truth[:, 0] > 0.0)) >= self._substeps
+        if self._truth_width == 8:  # the burr is part of the workpiece: one contact force
+            self._burr_force_world = truth[:, 5:8].sum(axis=0) / self._substeps
+            found = (truth[:, 0] > 0.0) | (truth[:, 4] > 0.0)
+            self._truth_force = (truth[:, 1:4].sum(axis=0) / self._substeps) + self._burr_force_world
+        else:
+            found = truth[:, 0] > 0.0
+            self._truth_force = truth[:, 1:4].sum(axis=0) / self._substeps
+        self._truth_contact = 2 * int(np.count_nonzero(found)) >= self._substeps
         self._q_ref = q_rows[-1]
         self._qd_servo = qd_rows[-1]
         self.ft.advance(self.control_period_s)
@@ -255,14 +276,33 @@ class MujocoCell(RobotCell):
         # the tool point where the robot holds it: the sensor frame carried rigidly to the tip
         R_s = d.site_xmat[self._ft_site].reshape(3, 3)
         p_mount = d.site_xpos[self._ft_site] + R_s @ self._tip_in_sensor
+        # last period's mean contact forces on the cutter (the sensors give the tip's on them)
         f_w = R_w_wp @ self.process.update(
-            (p_tip - o_wp) @ R_w_wp, (p_mount - o_wp) @ R_w_wp, self.control_period_s
+            (p_tip - o_wp) @ R_w_wp,
+            (p_mount - o_wp) @ R_w_wp,
+            -self._truth_force @ R_w_wp,  # the part's (and the burr's) push on the tool
+            -self._burr_force_world @ R_w_wp,
+            self.control_period_s,
         )
+        self._place_burr(self.process.support_pose)
         ripple = self.process.ripple(d.time + self._step_times)
         self._cut_world = f_w * float(ripple.mean())
         tool = np.concatenate([f_w, np.cross(p_tip - d.xipos[self._tool_body], f_w)])
         wp = np.concatenate([-f_w, np.cross(p_tip - d.xipos[self._wp_body], -f_w)])
         return tool, wp, ripple
+
+    def _place_burr(self, pose: tuple[np.ndarray, np.ndarray] | None) -> None:
+        """Put the uncut burr's support under the cutter (workpiece frame), or park it."""
+        m, b = self.model, self._burr_body
+        if pose is None:
+            m.body_pos[b] = BURR_PARKED_M
+            m.body_quat[b] = (1.0, 0.0, 0.0, 0.0)
+            return
+        origin, R = pose
+        m.body_pos[b] = origin
+        q = np.empty(4)
+        mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).ravel())
+        m.body_quat[b] = q
 
     def truth(self) -> Truth:
         """Ground truth over the last control period (contact force averaged over its steps)."""
