@@ -54,7 +54,11 @@ def test_deburr_dual_holds_the_cutting_force_and_removes_the_burr(tmp_path):
     d = m["deburring"]
     assert code == 0 and m["completed"], m["reason"]
     assert d["cutting_force_rms_error_n"] <= 0.10 * d["cutting_force_setpoint_n"], d
+    t = m["tracking"]
+    assert t["force_error_rms_n"] <= 0.10 * t["force_setpoint_n"], t  # the normal force, true
+    # 15 N removes up to 113 mm³/s (cutting.py): more than the burr the adapted feed brings
     assert d["residual_burr_max_mm"] <= 0.1, d
+    assert 0.0 <= d["residual_burr_rms_mm"] <= d["residual_burr_max_mm"], d
     assert d["removed_fraction"] > 0.99
     assert d["feed_at_max_burr_m_s"] <= 0.6 * d["feed_at_min_burr_m_s"], d
     assert d["regulated_fraction"] > 0.8  # the law was in its range for most of the cut
@@ -69,6 +73,10 @@ def test_constant_feed_lets_the_cutting_force_follow_the_burr(tmp_path):
     assert code == 0 and m["completed"], m["reason"]
     assert d["cutting_force_max_n"] >= 2.0 * d["cutting_force_min_n"], d
     assert d["cutting_force_rms_error_n"] is None  # no setpoint: nothing was regulated
+    t = m["tracking"]
+    assert t["force_error_rms_n"] <= 0.10 * t["force_setpoint_n"], t
+    assert d["residual_burr_passed_max_mm"] is not None
+    assert 0.0 <= d["residual_burr_rms_mm"] <= d["residual_burr_max_mm"], d
 
 
 # --- the process model in the cell ----------------------------------------------------------
@@ -90,6 +98,29 @@ def test_doubling_the_feed_doubles_the_cutting_force(tmp_path):
         forces.append(float(np.mean(_middle(_tangential_cutting_force(tel, 1)))))
     assert forces[0] > 0.5  # it really cut
     assert forces[1] / forces[0] == pytest.approx(2.0, rel=0.15), forces
+
+
+@pytest.mark.slow
+def test_the_cutter_rides_up_on_the_burr_at_a_high_feed_or_a_low_force(tmp_path):
+    """A constant 2 mm burr, 40 mm of it: the residual burr the cutter leaves behind grows with
+    the feed at a fixed normal force and shrinks with the force at a fixed feed (the law
+    h − κ·F/(b·v) of cutting.py; κ = 7.5 mm³/(N·s) here)."""
+    residual = {}
+    for force, feed in ((5, 10), (5, 20), (5, 30), (10, 20), (20, 20)):
+        code, m, _ = _run(tmp_path, "deburr_constant_feed",
+                          "cell.workpiece_params.burr_height_min_m=0.002",
+                          "cell.workpiece_params.burr_height_max_m=0.002",
+                          "moves.deburr.stop.distance_mm=40",
+                          f"moves.deburr.directions.x.velocity_mm_s={feed}",
+                          f"moves.deburr.directions.y.force_n={force}", out=f"f{force}v{feed}")  # fmt: skip
+        assert code == 0 and m["completed"], m["reason"]
+        residual[force, feed] = m["deburring"]["residual_burr_passed_rms_mm"]
+    # measured: 0.14 < 0.88 < 1.52 mm (law in steady state 0.12, 1.06, 1.37)
+    assert residual[5, 10] < residual[5, 20] < residual[5, 30], residual
+    assert residual[5, 30] > 1.0, residual  # riding on the burr: most of it is left
+    # measured: 0.88 > 0.07 > 0.00 mm
+    assert residual[5, 20] > residual[10, 20] > residual[20, 20], residual
+    assert residual[20, 20] < 0.01, residual  # enough force: cut down to the nominal edge
 
 
 @pytest.mark.slow
@@ -154,6 +185,69 @@ def test_a_cutter_held_off_the_edge_leaves_the_burr():
     forces = _pass(pr, 0.01, y_off=0.003, press_n=0.0)  # 3 mm out: above the 2 mm peak
     assert all(not f.any() for f in forces)
     np.testing.assert_array_equal(pr.burr.height_m, pr.burr.initial_m)
+
+
+def _ride(h_m: float, v_m_s: float, press_n: float, length_m: float = 0.08) -> CuttingProcess:
+    """The cutter fed along a constant burr h, pressed along the edge normal with press_n and
+    resting where the process puts the uncut burr's support (a rigid burr: what the MuJoCo box
+    does up to its µm-scale softness) — the burr carrying it while there is burr under it."""
+    pr = _process(burr_height_min_m=h_m, burr_height_max_m=h_m)
+    top, f_contact, f_burr = 0.0, np.zeros(3), np.zeros(3)
+    for x in np.arange(-length_m / 2, length_m / 2, v_m_s * DT):
+        p = np.array([x, 0.06 + CUTTER_R + top, 0.01])  # on the support, or the nominal edge
+        pr.update(p, p, f_contact, f_burr, DT)
+        top = 0.0 if pr.support_pose is None else float(pr.support_pose[0][1] - 0.06)
+        f_contact = np.array([0.0, press_n, 0.0])
+        f_burr = f_contact if top > 0.0 else np.zeros(3)
+    return pr
+
+
+def _steady_residual_m(pr: CuttingProcess) -> float:
+    """Mean burr left on x = 0 … 30 mm: the pass's second half (the cutter set down on top of the
+    burr at x = −40 mm settles within 25 mm), ending 10 mm behind where it stopped."""
+    x = pr.burr.points_m[:, 0]
+    return float(pr.burr.height_m[(x > 0.0) & (x < 0.03)].mean())
+
+
+def test_the_residual_burr_follows_the_thrust_law():
+    """Riding on a 2 mm burr, the cutter takes the depth κ·F/(b·v) the thrust allows: the
+    residual is h − κ·F/(b·v), more at a higher feed, less with more force, none once κ·F ≥
+    b·v·h. Measured (mm) at 5 / 10 / 15 N × 5, 10, 20, 30 mm/s:
+    5 N: 0, 0.12, 1.06, 1.37; 10 N: 0, 0, 0.12, 0.74; 15 N: 0, 0, 0, 0.12."""
+    h = 0.002
+    prm = CuttingParams()
+    kappa = prm.omega_rad_s * CUTTER_R / (prm.normal_ratio * prm.specific_energy_j_m3)
+    table = {}
+    for f in (5.0, 10.0, 15.0):
+        for v in (0.005, 0.01, 0.02, 0.03):
+            table[f, v] = res = _steady_residual_m(_ride(h, v, f))
+            law = max(h - kappa * f / (prm.burr_width_m * v), 0.0)
+            assert res == pytest.approx(law, abs=0.01e-3), (f, v, res, law)
+    for f in (5.0, 10.0, 15.0):  # grows with the feed
+        row = [table[f, v] for v in (0.005, 0.01, 0.02, 0.03)]
+        assert all(a <= b for a, b in zip(row, row[1:])), row
+    for v in (0.01, 0.02, 0.03):  # shrinks with the force
+        col = [table[f, v] for f in (5.0, 10.0, 15.0)]
+        assert all(a >= b for a, b in zip(col, col[1:])), col
+    assert table[5.0, 0.03] > 1.0e-3 and table[15.0, 0.005] == 0.0
+
+
+def test_the_burr_carries_the_cutter_until_it_is_cut():
+    """Pressed without feed, the cutter stands on the burr's support and sinks into it at the
+    rate κ·F / (contact area) — not to the nominal edge at once."""
+    h = 0.002
+    pr = _process(burr_height_min_m=h, burr_height_max_m=h)
+    p = np.array([0.0, 0.06 + CUTTER_R + h, 0.01])  # resting on top of the burr
+    f = np.array([0.0, 10.0, 0.0])
+    tops = []
+    for _ in range(50):
+        pr.update(p, p, f, f, DT)
+        assert pr.support_pose is not None  # burr under it: it still carries the cutter
+        tops.append(float(pr.support_pose[0][1] - 0.06))
+        p = np.array([0.0, 0.06 + CUTTER_R + tops[-1], 0.01])
+    assert 0.0 < tops[-1] < tops[0] <= h  # sinking, still above the edge after 0.2 s
+    removed = pr.removed_volume_m3
+    assert removed == pytest.approx(pr.kappa_m3_per_n_s * 10.0 * 50 * DT, rel=1e-6)
 
 
 def test_feed_law_settles_at_the_same_rate_whatever_the_burr():

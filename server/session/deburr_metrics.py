@@ -6,6 +6,11 @@ error is judged where the feed law is in its range: the cutter is cutting and th
 is below its maximum (at maximum feed there is too little burr to load the cutter: nothing to
 regulate). `edge` samples are those over burr at least 10 % of the largest, so that the slivers
 where the burr starts and ends do not decide the force range.
+
+The residual burr is the plant's burr map after the run (`server/cell/cutting.py`: the burr
+carries the cutter and is cut only as fast as the thrust allows): max and RMS over the cells that
+carried burr, and over the stretch the cutter's centre passed while cutting (`passed`: what it
+left behind, not what it never reached).
 """
 
 from __future__ import annotations
@@ -24,6 +29,10 @@ if TYPE_CHECKING:
 
 _EDGE_FRACTION = 0.1
 _FEED_AT_MAX = 0.98  # a commanded feed above this fraction of the maximum counts as saturated
+
+
+def _rms_mm(h_m: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(h_m**2)) * 1000.0) if h_m.size else 0.0
 
 
 def deburring_phase(session: Session, tracking: np.ndarray) -> np.ndarray:
@@ -92,6 +101,9 @@ def deburring_metrics(session: Session, phase: np.ndarray) -> dict[str, Any] | N
         "feed_min_m_s": float(np.min(feed[cutting])) if cutting.any() else None,
         "feed_max_m_s": float(np.max(feed[cutting])) if cutting.any() else None,
         "residual_burr_max_mm": float(burr.height_m.max() * 1000.0),
+        "residual_burr_rms_mm": _rms_mm(burr.height_m[burr.initial_m > 0.0]),
+        "residual_burr_passed_max_mm": None,
+        "residual_burr_passed_rms_mm": None,
         "removed_fraction": float(1.0 - burr.height_m.sum() / burr.initial_m.sum())
         if burr.initial_m.sum() > 0
         else 1.0,
@@ -102,6 +114,12 @@ def deburring_metrics(session: Session, phase: np.ndarray) -> dict[str, Any] | N
     if cutting.any():
         t = d.time_s[cutting]
         out["cycle_time_s"] = float(t[-1] - t[0])
+        # the stretch the cutter's centre went along while cutting (ahead of it: not yet cut)
+        s_cut = d.s_m[cutting]
+        passed = (burr.s_m >= s_cut.min()) & (burr.s_m <= s_cut.max()) & (burr.initial_m > 0.0)
+        if passed.any():
+            out["residual_burr_passed_max_mm"] = float(burr.height_m[passed].max() * 1000.0)
+            out["residual_burr_passed_rms_mm"] = _rms_mm(burr.height_m[passed])
     if h_max > 0:
         hi, lo = h0 >= 0.9 * h_max, h0 <= 0.1 * h_max
         if hi.any():
