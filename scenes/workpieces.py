@@ -787,7 +787,9 @@ def deburr_edge(
     starts and ends at h_min (default 0) with zero slope; h_min = h_max gives a constant burr and
     both 0 none at all (process-model checks). Choice: `mesh` and the single collision piece are the nominal (deburred)
     plate, and the burr is a separate `visual_pieces` strip. MuJoCo geometry cannot be removed while
-    the simulation runs, so the process model removes the burr using `seam.burr_height_m`. The seam
+    the simulation runs, so the process model (`server/cell/cutting.py`) keeps the burr as a
+    height map from `seam.burr_height_m` and makes it material in contact with a box it moves
+    under the cutter at the uncut burr's support, cutting the map as fast as the thrust allows. The seam
     is the nominal edge at mid-thickness (the target), stopping `end_margin_m` short of the ends so
     the stylus never rides off a corner; not closed.
     """
@@ -832,7 +834,7 @@ def deburr_edge(
         seam,
         0.0,
         f"plate {length_m * 1e3:.0f} × {width_m * 1e3:.0f} × {thickness_m * 1e3:.0f} mm with a "
-        f"burr up to {burr_height_max_m * 1e3:.1f} mm on its +y edge (burr: visual only)",
+        f"burr up to {burr_height_max_m * 1e3:.1f} mm on its +y edge (the burr: a plant-side material model, cutting.py)",
         {
             "length_m": length_m,
             "width_m": width_m,

@@ -89,14 +89,18 @@ class PoseSpec(_Spec):
 
 class CuttingSpec(_Spec):
     """The burr cutter's process (DESIGN: deburring). The spindle runs whenever the tool is the
-    burr cutter; the cutting force is u · (burr section) · feed / (ω · r), r the cutter radius."""
+    burr cutter; the cutting force is u · (burr section) · feed / (ω · r), r the cutter radius, its
+    thrust k_n times that, and the burr carries the cutter until it is cut: the cutter removes at
+    most ω·r/(k_n·u) m³ per second per newton it presses with (server/cell/cutting.py)."""
 
     specific_energy_j_mm3: Annotated[float, Field(gt=0, le=20)] = Field(
         default=2.0, description="u: steel ≈ 2–3, aluminium ≈ 0.7 J/mm³"
     )
     spindle_rpm: Annotated[float, Field(gt=0, le=100000)] = 12000.0
     normal_ratio: Annotated[float, Field(ge=0, le=5)] = Field(
-        default=0.5, description="normal / tangential cutting force"
+        default=0.5,
+        description="k_n: thrust (normal) / tangential cutting force; sets the removal rate per "
+        "newton of normal force, ω·r/(k_n·u)",
     )
     teeth: Annotated[int, Field(ge=1, le=64)] = 6
     ripple_fraction: Annotated[float, Field(ge=0, le=1)] = Field(

@@ -213,7 +213,7 @@ def test_the_residual_burr_follows_the_thrust_law():
     """Riding on a 2 mm burr, the cutter takes the depth κ·F/(b·v) the thrust allows: the
     residual is h − κ·F/(b·v), more at a higher feed, less with more force, none once κ·F ≥
     b·v·h. Measured (mm) at 5 / 10 / 15 N × 5, 10, 20, 30 mm/s:
-    5 N: 0, 0.12, 1.06, 1.37; 10 N: 0, 0, 0.12, 0.74; 15 N: 0, 0, 0, 0.12."""
+    5 N: 0, 0.115, 1.06, 1.37; 10 N: 0, 0, 0.115, 0.74; 15 N: 0, 0, 0, 0.115."""
     h = 0.002
     prm = CuttingParams()
     kappa = prm.omega_rad_s * CUTTER_R / (prm.normal_ratio * prm.specific_energy_j_m3)

@@ -9,33 +9,37 @@ centre's distance from the nominal edge and a its offset across the edge beyond 
 The burr is material in contact: it carries the cutter until it is cut.
 * Contact. The uncut burr is a MuJoCo body (`scenes/cell_mjcf.py: burr_contact_xml`, a box only
   the tool tip touches) that this process puts under the cutter every control period, its top at
-  the burr's *support*: the lowest the cutter's centre can be without entering the uncut burr,
-  over the stretch it will cover in the period. So the burr pushes back with a stiff contact
-  force F_b along n (MuJoCo's soft contact, the same stiffness as the part's edge, friction µ of
-  the cell) and the normal force the controller regulates is carried by the burr and the nominal
-  edge together: by the burr alone while the cutter rides on it.
-* Removal (power balance, the thrust limits the rate). Cutting removes material at the rate
-  Q the cutter's thrust allows: a cut of section A at feed v_f removes Q = A·v_f and takes the
-  tangential force F_t = u·Q/(ω·r) (u the specific cutting energy, ω·r the cutter's surface
-  speed: the spindle power u·Q delivered at that speed) and the thrust F_n = k_n·F_t (k_n the
-  process's normal/tangential force ratio). The burr's contact force *is* that thrust, so in a
-  period dt the cutter removes at most
-      ΔV = κ·F_b·dt,   κ = ω·r / (k_n·u)   [m³ per N·s]
-  — it sinks into the burr by the depth ε whose shell between its surface and the surface ε
-  deeper holds ΔV (cells are cut to the sunk surface, never below the nominal edge, and never
-  deeper than the cutter's lowest point above the edge: it cannot sink through the part).
-* Cutting force. F_t = u·(ΔV/dt)/(ω·r) of the volume actually removed, against the feed (the
-  motion of the cutter's mount along the edge: the compliance's µm jitter is not feed), faded
-  in over the first 0.1 mm/s of feed (a plunge without feed turns the spindle: a torque about its
-  axis, no net force). The tooth-passing ripple multiplies it by 1 + a·sin(2π f_z t) with f_z =
-  teeth · spindle speed. The normal component is the burr contact's own force (MuJoCo's).
+  the burr's *support*: the lowest the cutter's lowest point can be without entering the uncut
+  burr at its current place. So the burr pushes back with a stiff contact force F_b along n
+  (MuJoCo's soft contact with the part edge's stiffness, the cell's friction µ), and the normal
+  force the controller regulates is carried by the burr and the nominal edge together — by the
+  burr alone while the cutter rides on it.
+* Cutting force (power balance). Cutting a section A at feed v_f removes Q = A·v_f of material
+  per second; the spindle delivers the power u·Q (u the specific cutting energy) at the cutter's
+  surface speed ω·r, so the tangential force is F_t = u·A·v_f/(ω·r), the textbook model, against
+  the feed. A is the burr just ahead of the cutter down to its lowest point; v_f the speed along
+  the edge at which the robot carries the cutter (its mount: the cutter's own µm jitter on the
+  compliance is not feed — taken per control period it would act as a delayed damper and
+  oscillate, as would a force taken from the volume removed per period). Plunging without feed
+  gives no net force (the spindle's torque). The cut's thrust is F_n = k_n·F_t along n (k_n the
+  process's normal/tangential force ratio): the burr contact carries it where the cutter rides;
+  what it does not carry is applied as a force. The tooth-passing ripple multiplies both by
+  1 + a·sin(2π f_z t) with f_z = teeth · spindle speed.
+* Removal (the thrust limits the rate). The same balance read backwards: a thrust F_n cuts
+  Q = F_n·ω·r/(k_n·u). So in a period dt the cutter removes at most
+      ΔV = κ·F·dt,   κ = ω·r / (k_n·u)   [m³ per N·s],
+  F the normal force it presses on the part with (the part's contact, the burr's and the thrust
+  applied: on the edge all of it can go into the burr before the cutter lifts off). It sinks into
+  the burr by the depth ε whose shell between its surface and the surface ε deeper holds ΔV:
+  cells are cut to the sunk surface, never below the nominal edge and never deeper than the
+  cutter's lowest point above it (it cannot sink through the part).
 
 Consequence (the residual burr). Feeding at v_f along a burr of height h while pressed with the
 normal force F_N, the cutter can take the depth a = κ·F_N / (b·v_f) when it rides on the burr;
-where a ≥ h it cuts down to the nominal edge (then the edge carries F_N − F_b, F_b = k_n·F_t),
+where a ≥ h it cuts down to the nominal edge (then the edge carries F_N − k_n·F_t),
 elsewhere it rides up and leaves the residual h − κ·F_N/(b·v_f): more at a higher feed or a lower
 force. With the preset's steel (u = 2 J/mm³), 12 000 rpm, r = 6 mm, k_n = 0.5: κ = 7.5 mm³/(N·s),
-so 15 N removes 113 mm³/s, a 2 × 2 mm burr section at up to 28 mm/s. While riding, F_t = F_b/k_n
+so 15 N removes 113 mm³/s, a 2 × 2 mm burr section at up to 28 mm/s. While riding, F_t = F_N/k_n
 whatever the feed. Cutting-force setpoint: the feed law regulates the force resisting the feed
 that the tool exerts on the part — F_t *plus* the contact friction on the edge and on the burr
 (µ·F_N); the normal setpoint is the whole normal contact force, the burr's push-back included.
@@ -74,6 +78,8 @@ class CuttingParams:
     def removal_m3_per_n_s(self) -> float:
         """κ = ω·r/(k_n·u) per metre of cutter radius: times r, the volume a newton of thrust
         removes per second."""
+        if self.normal_ratio <= 0.0:
+            return math.inf  # no thrust: nothing limits the rate (the cut is geometric)
         return self.omega_rad_s / (self.normal_ratio * self.specific_energy_j_m3)
 
 
