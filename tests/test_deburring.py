@@ -225,10 +225,10 @@ def test_the_residual_burr_follows_the_thrust_law():
             assert res == pytest.approx(law, abs=0.01e-3), (f, v, res, law)
     for f in (5.0, 10.0, 15.0):  # grows with the feed
         row = [table[f, v] for v in (0.005, 0.01, 0.02, 0.03)]
-        assert all(a <= b for a, b in zip(row, row[1:])), row
+        assert all(np.diff(row) >= 0.0), row
     for v in (0.01, 0.02, 0.03):  # shrinks with the force
         col = [table[f, v] for f in (5.0, 10.0, 15.0)]
-        assert all(a >= b for a, b in zip(col, col[1:])), col
+        assert all(np.diff(col) <= 0.0), col
     assert table[5.0, 0.03] > 1.0e-3 and table[15.0, 0.005] == 0.0
 
 

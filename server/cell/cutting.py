@@ -199,7 +199,9 @@ class CuttingProcess:
         feed_dir = t if v_along >= 0.0 else -t
         return -f_t * feed_dir + self.thrust_n * n
 
-    def _cut(self, sl: slice, inside: np.ndarray, reach: np.ndarray, lowest: float, dv: float) -> float:
+    def _cut(
+        self, sl: slice, inside: np.ndarray, reach: np.ndarray, lowest: float, dv: float
+    ) -> float:
         """Sink the cutter's surface (`reach` along n per cell inside its footprint) by the depth
         that removes dv [m³], at most until its lowest point (`lowest` above the nominal edge)
         reaches the edge; returns the volume removed."""

@@ -252,7 +252,9 @@ class MujocoCell(RobotCell):
         if self._truth_width == 8:  # the burr is part of the workpiece: one contact force
             self._burr_force_world = truth[:, 5:8].sum(axis=0) / self._substeps
             found = (truth[:, 0] > 0.0) | (truth[:, 4] > 0.0)
-            self._truth_force = (truth[:, 1:4].sum(axis=0) / self._substeps) + self._burr_force_world
+            self._truth_force = (
+                truth[:, 1:4].sum(axis=0) / self._substeps
+            ) + self._burr_force_world
         else:
             found = truth[:, 0] > 0.0
             self._truth_force = truth[:, 1:4].sum(axis=0) / self._substeps
