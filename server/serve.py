@@ -16,6 +16,7 @@ from typing import Any
 from server.bind import is_loopback
 from server.cell.geometry import GeomInfo
 from server.session.calibration_runner import CalibrationRunner
+from server.session.identification_runner import IdentificationRunner
 from server.session.live import (
     Jog,
     LiveSession,
@@ -132,6 +133,7 @@ def start_workbench(
             data_dir=out_root,
             verbose=verbose,
             calibration=CalibrationRunner(speed=speed),  # paced like the live session
+            identification=IdentificationRunner(speed=speed),
             token=token,
             # one core stays with the live session's loop
             sweeps=WorkbenchSweeps(

@@ -573,6 +573,61 @@ def test_calibration_panel_runs_shows_residuals_and_accepts(bench: Bench, page) 
     wait_until(page, lambda: bench.wb.scene.visible, 5, "the live cell back in view")
 
 
+def test_identification_panel_identifies_accepts_and_the_next_run_compensates_it(
+    bench: Bench, page
+) -> None:
+    """`duet identify` in the workbench (issue 15): the tool arm's static poses listed as they
+    are measured, the fit with its 1σ and residuals against the simulated truth; Accept stores
+    it for the cell and the next run's controller compensates exactly that payload."""
+    load_preset(page, bench, QUICK)
+    panel = bench.wb.identification
+    view = panel.identification.view
+    open_folder(page, "Payload identification")
+    seq = bench.live.snapshot().seq
+    click_button(page, "Run identification")
+    wait_until(page, lambda: view().state == "running", 10, "the identification running")
+    wait_until(page, lambda: view().poses_done >= 2, 30, f"two static poses ({view().message})")
+    assert not bench.wb.scene.visible and panel.cell_view.scene.visible  # its cell is shown
+    wait_until(page, lambda: "raw force [N]" in body_text(page), 10, "the poses measured")
+    wait_until(page, lambda: view().state == "pending", 60, f"the result ({view().message})")
+    wait_until(page, lambda: "torque residual" in body_text(page), 10, "the residual table")
+    s = view().summary
+    text = body_text(page)
+    assert f"{s['mass_kg']:.4f} ± {s['mass_sigma_kg']:.4f} kg" in text
+    for k, r in enumerate(s["residuals_per_pose"]):
+        assert f"{np.linalg.norm(r[:3]):.4f}" in text, f"pose {k + 1}'s residual not shown"
+    assert f"{s['truth']['com_error_mm']:.2f} mm" in text  # the error against the truth
+    # issue 15's bound for `duet identify`: 2 % of the mass, 2 mm of the centre of mass
+    assert abs(s["truth"]["mass_error_fraction"]) < 0.02 and s["truth"]["com_error_mm"] < 2.0
+    assert len(view().poses_deg) == view().poses_total == 6
+    assert bench.live.snapshot().seq > seq, "the live loop stopped publishing"
+
+    click_button(page, "Accept payload")
+    wait_until(page, lambda: view().state == "accepted", 10, "the accepted identification")
+    store = Path(os.environ["DUET_CONFIG_DIR"]) / "payload_identification.json"
+    stored = json.loads(store.read_text())["cells"][s["cell"]]
+    assert stored["mass_kg"] == s["mass_kg"] and stored["com_in_sensor_mm"] == s["com_in_sensor_mm"]
+    wait_until(page, lambda: bench.wb.scene.visible, 5, "the live cell back in view")
+    # the next run loads the stored identification: its controller compensates that payload
+    click_button(page, "Reset")
+    wait_until(
+        page, lambda: "accepted" in bench.live.snapshot().payload_source, 15, "the run reloaded"
+    )
+    click_button(page, "Run")
+    wait_until(page, lambda: bench.live.snapshot().sim_time_s > 0.5, 15, "the run going")
+    snap = bench.live.snapshot()
+    assert snap.payload_mass_kg == pytest.approx(s["mass_kg"], rel=1e-12)
+    np.testing.assert_allclose(snap.payload_com_mm, s["com_in_sensor_mm"], rtol=1e-12)
+    wait_until(
+        page,
+        lambda: f"the live cell's controller: {s['mass_kg']:.4f} kg" in body_text(page),
+        10,
+        "what the controller uses, shown",
+    )
+    click_button(page, "Stop")
+    wait_until(page, lambda: bench.live.snapshot().state == "done", 20, "the controlled stop")
+
+
 # --- issue 12: teach a new task by clicks alone, and run what was taught ----------------------
 def _aim_and_click(page, bench: Bench, target_wp: np.ndarray, out_wp: np.ndarray) -> np.ndarray:
     """Point the camera at `target_wp` (workpiece frame) from outside along `out_wp` and a bit

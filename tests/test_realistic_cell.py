@@ -154,6 +154,42 @@ def test_runs_use_the_stored_identification_and_never_the_plants_constants():
     assert run.controller.estimator.mass_kg == pytest.approx(0.7001)
 
 
+@pytest.mark.slow
+def test_the_workbench_runner_identifies_and_an_accepted_result_is_what_the_next_run_uses():
+    """The identification panel's runner (its own thread and cell, unpaced here): the poses
+    arrive one by one, the result waits for a decision; a rejected one is not stored, an
+    accepted one is the next run's payload."""
+    import time
+
+    from server.session.identification_runner import IdentificationRunner
+
+    preset = load("disc_single")
+    runner = IdentificationRunner(speed=float("inf"))
+    seen: set[int] = set()
+    for decision in ("reject", "accept"):
+        runner.start(preset, None, ["cell.seed=3"])
+        t0 = time.monotonic()
+        while runner.view().state == "running" and time.monotonic() - t0 < 60:
+            seen.add(runner.view().poses_done)
+            time.sleep(0.01)
+        view = runner.view()
+        assert view.state == "pending", view.message
+        assert view.poses_done == view.poses_total == len(ident.POSES_DEG)
+        s = view.summary
+        assert abs(s["truth"]["mass_error_fraction"]) < 0.02 and s["truth"]["com_error_mm"] < 2
+        getattr(runner, decision)()
+        assert runner.view().state == f"{decision}ed"
+        if decision == "reject":
+            assert ident.load_identification(s["cell"]) is None
+    assert len(seen) > 2  # progress was published while it ran
+    seeded = preset.model_copy(update={"cell": preset.cell.model_copy(update={"seed": 3})})
+    run = prepare(seeded)
+    assert "accepted" in run.payload_source
+    assert run.controller.estimator.mass_kg == s["mass_kg"]
+    np.testing.assert_allclose(run.controller.estimator.com_m * 1e3, s["com_in_sensor_mm"])
+    runner.close()
+
+
 # --- collisions and clearances ---------------------------------------------------------------
 def _plunge_beside_the_rim() -> dict:
     """disc_single's stylus tilted 60° outwards, its ball 15 mm outside the rim at the top face:

@@ -2,9 +2,8 @@
 
 The routine runs on its own thread and its own simulated cell (`CalibrationPort`); this panel
 only starts it and draws its views. While a calibration runs or waits for a decision, the 3-D
-view shows the calibration cell (the part arm holding the sphere) instead of the live cell, with
-every contact point (red) and fitted sphere centre (green); the live session is paused first so
-that both never compete for the CPU. The result shows the transform, the residual per sphere
+view shows the calibration cell (the part arm holding the sphere) instead of the live cell
+(`routine_cell`), with every contact point (red) and fitted sphere centre (green). The result shows the transform, the residual per sphere
 pose, its 1σ uncertainty and the error against the simulated truth.
 """
 
@@ -17,17 +16,18 @@ import viser
 
 from server.session.views import CalibrationView
 from web_panels.guard import Guard
-from web_panels.scene_view import SceneView
+from web_panels.routine_cell import (
+    SHOWN_STATES,
+    STATE_COLOR,
+    RoutineCellView,
+    pause_live,
+    settings_list,
+)
 from web_panels.session_port import CalibrationPort, SessionPort
 
+__all__ = ["SHOWN_STATES", "CalibrationPanel", "result_markdown", "settings_list"]
+
 CONTACT_RGB, CENTRE_RGB = (230, 30, 30), (30, 180, 60)
-SHOWN_STATES = ("running", "pending")  # the calibration cell replaces the live one in 3-D
-STATE_COLOR = {"pending": "blue", "accepted": "green", "rejected": "yellow", "failed": "red"}
-
-
-def settings_list(text: str) -> list[str]:
-    """`key=value; key=value` (or one per line) → the list `duet calibrate --set` takes."""
-    return [s.strip() for s in text.replace("\n", ";").split(";") if s.strip()]
 
 
 def _vec(v: Any, fmt: str = "{:.3f}") -> str:
@@ -82,7 +82,8 @@ class CalibrationPanel:
         self.run_button.on_click(guard.wrap(self._on_run, "calibration"))
         self.accept_button.on_click(guard.wrap(self._on_accept, "accept calibration"))
         self.reject_button.on_click(guard.wrap(self._on_reject, "reject calibration"))
-        self.scene = SceneView(server, root="/calibration", environment=False)
+        self.cell_view = RoutineCellView(server, "/calibration", calibration.geometry)
+        self.scene = self.cell_view.scene
         self.contacts = scene.add_point_cloud(
             "/calibration_touches/contacts", np.zeros((1, 3)), CONTACT_RGB,
             point_size=0.006, precision="float32", visible=False,
@@ -91,15 +92,13 @@ class CalibrationPanel:
             "/calibration_touches/centres", np.zeros((1, 3)), CENTRE_RGB,
             point_size=0.014, precision="float32", visible=False,
         )  # fmt: skip
-        self._drawn_version = -1
         self._last_seq = -1
         self._last_state = "idle"
         self._n_drawn = (0, 0)
 
     # --- callbacks (viser's thread pool) -----------------------------------------------------
     def _on_run(self, event: Any) -> None:
-        if self.session.snapshot().state == "running":
-            self.session.pause()  # the live run waits; the calibration has the CPU
+        pause_live(self.session)
         self.calibration.start(
             settings_list(self.settings.value), int(self.poses.value), int(self.touches.value)
         )
@@ -110,16 +109,13 @@ class CalibrationPanel:
     def _on_reject(self, event: Any) -> None:
         self.calibration.reject()
 
+    def view(self) -> Any:
+        return self.calibration.view()
+
     # --- the pusher --------------------------------------------------------------------------
     def update_fast(self, view: CalibrationView) -> None:
         """The calibration cell's bodies (inside `server.atomic()`)."""
-        if view.geometry_version != self._drawn_version:
-            version, geoms = self.calibration.geometry()
-            self.scene.rebuild(geoms, view.body_names, None, lambda _e: None)
-            self._drawn_version = version
-        self.scene.set_visible(view.state in SHOWN_STATES)
-        if view.state in SHOWN_STATES and len(view.body_poses):
-            self.scene.update(view)
+        self.cell_view.update(view)
 
     def update_slow(self, view: CalibrationView) -> None:
         """Status, touches, result and buttons when the view changed."""

@@ -15,8 +15,8 @@ import numpy as np
 import viser
 
 from task_library.schema import Preset
-from web_panels.calibration_panel import settings_list
 from web_panels.guard import Guard
+from web_panels.routine_cell import settings_list
 
 if TYPE_CHECKING:
     from server.sweep.service import SweepView

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Protocol
 
 from server.cell.geometry import GeomInfo
-from server.session.views import CalibrationView, Snapshot
+from server.session.views import CalibrationView, IdentificationView, Snapshot
 from task_library.schema import Preset
 
 
@@ -67,6 +67,24 @@ class CalibrationPort(Protocol):
     ) -> None: ...
 
     def view(self) -> CalibrationView: ...
+
+    def geometry(self) -> tuple[int, Sequence[GeomInfo]]: ...
+
+    def accept(self) -> str: ...
+
+    def reject(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class IdentificationPort(Protocol):
+    """A payload identification beside the live session
+    (`server.session.identification_runner`); like `CalibrationPort`. `start` identifies the
+    cell of `preset` with `settings` (`key=value`) applied."""
+
+    def start(self, preset: Preset, base_dir: Path | None, settings: list[str] = ...) -> None: ...
+
+    def view(self) -> IdentificationView: ...
 
     def geometry(self) -> tuple[int, Sequence[GeomInfo]]: ...
 

@@ -22,12 +22,13 @@ from scenes.workpiece import Workpiece
 from web_panels import http_gate
 from web_panels.arms_panel import ArmsPanel
 from web_panels.burr_overlay import BurrOverlay
-from web_panels.calibration_panel import SHOWN_STATES, CalibrationPanel
+from web_panels.calibration_panel import CalibrationPanel
 from web_panels.collision_overlay import CollisionErrorOverlay
 from web_panels.direction_panel import DirectionPanel
 from web_panels.editor import PresetEditor
 from web_panels.form import Form
 from web_panels.guard import Guard
+from web_panels.identification_panel import IdentificationPanel
 from web_panels.jog_panel import JogPanel
 from web_panels.move_settings_panel import MoveSettingsPanel
 from web_panels.moves_panel import MovesPanel
@@ -39,7 +40,7 @@ from web_panels.redundancy_panel import RedundancyPanel
 from web_panels.robustness_panel import RobustnessPanel, SweepPort
 from web_panels.run_panel import RunPanel
 from web_panels.scene_view import WORKPIECE_BODY, SceneView
-from web_panels.session_port import CalibrationPort, SessionPort
+from web_panels.session_port import CalibrationPort, IdentificationPort, SessionPort
 from web_panels.teach_panel import TeachPanel
 from web_panels.workpiece_source import resolve
 
@@ -64,6 +65,7 @@ class Workbench:
         calibration: CalibrationPort | None = None,
         token: str | None = None,
         sweeps: SweepPort | None = None,
+        identification: IdentificationPort | None = None,
     ) -> None:
         """`token`: every page and websocket request must carry it (see `http_gate`); without
         one only this server's loopback names and same-origin websockets are answered."""
@@ -110,6 +112,15 @@ class Workbench:
         self.calibration = (
             CalibrationPanel(server, self.guard, session, calibration) if calibration else None
         )
+        self.identification = (
+            IdentificationPanel(server, self.guard, session, identification)
+            if identification
+            else None
+        )
+        # panels whose routine runs on a cell of its own, shown instead of the live one
+        self._routines: list[Any] = [
+            p for p in (self.calibration, self.identification) if p is not None
+        ]
         self.robustness = (
             RobustnessPanel(server, self.guard, self.editor, sweeps) if sweeps else None
         )
@@ -139,6 +150,8 @@ class Workbench:
         self._pusher.join(timeout=5)
         if self.calibration is not None:
             self.calibration.calibration.close()
+        if self.identification is not None:
+            self.identification.identification.close()
         if self.robustness is not None:
             self.robustness.sweeps.close()
         self.server.stop()
@@ -215,13 +228,13 @@ class Workbench:
                 if snap.geometry_version != self._drawn_version:
                     self._rebuild(snap)
                     last_seq = -1
-                cal = self.calibration.calibration.view() if self.calibration else None
-                calibrating = cal is not None and cal.state in SHOWN_STATES
+                views = [(p, p.view()) for p in self._routines]
+                in_routine = any(p.cell_view.shown(v) for p, v in views)
                 with self.server.atomic():
-                    self.scene.set_visible(not calibrating)  # one cell at a time in 3-D
-                    self.overlays.set_visible(not calibrating)
-                    if cal is not None:
-                        self.calibration.update_fast(cal)
+                    self.scene.set_visible(not in_routine)  # one cell at a time in 3-D
+                    self.overlays.set_visible(not in_routine)
+                    for p, v in views:
+                        p.update_fast(v)
                     if snap.seq != last_seq:
                         last_seq = snap.seq
                         self.scene.update(snap)
@@ -234,8 +247,8 @@ class Workbench:
                     self.arms.update(snap)
                     self.overlays.update_slow(snap)
                     self.burr.update(snap)
-                    if cal is not None:
-                        self.calibration.update_slow(cal)
+                    for p, v in views:
+                        p.update_slow(v)
                     if self.robustness is not None:
                         self.robustness.update()
             except Exception:  # the display may glitch; it must not stop

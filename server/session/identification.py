@@ -15,10 +15,11 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import mujoco
 import numpy as np
@@ -29,6 +30,7 @@ from server.cell.mujoco_cell import MujocoCell
 from server.control.kinematics import DualArmModel
 from server.control.payload import PayloadEstimate, identify_payload
 from server.session.calibration_store import cell_key, config_dir
+from server.session.routine import CellRoutine
 from task_library.schema import Preset
 
 # tool-arm wrist offsets from home (A4, A5, A6) [deg]: gravity turned about all three sensor axes
@@ -52,12 +54,58 @@ class IdentificationError(RuntimeError):
     """The routine could not finish (collision, unreachable pose, ill-conditioned fit)."""
 
 
-@dataclass(frozen=True)
+# an identification this uncertain (1σ) cannot be accepted: the bounds `duet identify` is held to
+MAX_MASS_SIGMA_FRACTION = 0.02
+MAX_COM_SIGMA_M = 0.002
+
+
+@dataclass
 class IdentificationResult:
+    """A fitted payload, pending the operator's decision (`accept` stores it for `key`)."""
+
     estimate: PayloadEstimate
     poses_deg: tuple[tuple[float, float, float], ...]
     truth_mass_kg: float
     truth_com_in_sensor_m: np.ndarray
+    key: str = ""  # the store's key: cell and tool
+    catalogue: tuple[float, np.ndarray] | None = None  # what the controller knows without it
+    status: Literal["pending", "accepted", "rejected"] = "pending"
+
+    @property
+    def acceptable(self) -> bool:
+        e = self.estimate
+        return (
+            e.mass_sigma_kg <= MAX_MASS_SIGMA_FRACTION * e.mass_kg
+            and float(np.max(e.com_sigma_m)) <= MAX_COM_SIGMA_M
+        )
+
+    def accept(self) -> None:
+        """Store as this cell's payload: every later run's controller uses it."""
+        if self.status != "pending":
+            raise IdentificationError(f"this identification was already {self.status}")
+        if not self.acceptable:
+            raise IdentificationError(
+                "the fit is too uncertain to accept (1σ above 2 % of the mass or 2 mm of the "
+                "centre of mass): the previous identification is kept"
+            )
+        save_identification(self.key, self)
+        self.status = "accepted"
+
+    def reject(self) -> None:
+        if self.status != "pending":
+            raise IdentificationError(f"this identification was already {self.status}")
+        self.status = "rejected"
+
+    def summary(self) -> dict[str, Any]:
+        """`to_json` plus the decision, for a viewer."""
+        out = self.to_json()
+        out.update(cell=self.key, acceptable=self.acceptable, status=self.status)
+        if self.catalogue is not None:
+            out["catalogue"] = {
+                "mass_kg": self.catalogue[0],
+                "com_in_sensor_mm": (np.asarray(self.catalogue[1]) * 1e3).tolist(),
+            }
+        return out
 
     def to_json(self) -> dict[str, Any]:
         e = self.estimate
@@ -84,6 +132,23 @@ class IdentificationResult:
         }
 
 
+@dataclass(frozen=True)
+class StaticPoseEvent:
+    """One static pose measured: the wrist offsets and the averaged raw F/T reading."""
+
+    pose_index: int
+    pose_deg: tuple[float, float, float]
+    wrench_sensor: np.ndarray  # (6,) [N, N·m], raw (offset and weight included)
+    sim_time_s: float
+    kind: Literal["pose"] = "pose"
+
+
+@dataclass(frozen=True)
+class IdentificationResultEvent:
+    result: IdentificationResult
+    kind: Literal["result"] = "result"
+
+
 def plant_payload(cell: MujocoCell) -> tuple[float, np.ndarray]:
     """Simulation truth: mass beyond the measuring plane and its centre of mass in the sensor
     frame at zero compliance deflection."""
@@ -99,6 +164,77 @@ def plant_payload(cell: MujocoCell) -> tuple[float, np.ndarray]:
     return float(m.body_subtreemass[b]), com
 
 
+class IdentificationRoutine(CellRoutine):
+    """One identification on a cell built from the preset's `cell` settings (its own MuJoCo
+    cell). `workpiece`: the one already resolved for the run; otherwise resolved as `duet run`
+    does, a mesh path against `base_dir` (the preset's folder).
+
+        routine = IdentificationRoutine(preset)
+        for event in routine.events():    # StaticPoseEvent per pose, then the result event
+            ...
+        routine.result.accept()           # stored for this cell and tool
+    """
+
+    collision_error = IdentificationError
+
+    def __init__(
+        self,
+        preset: Preset,
+        *,
+        base_dir: Path | None = None,
+        workpiece: Workpiece | None = None,
+        poses_deg=POSES_DEG,
+        on_tick: Callable[[], None] | None = None,
+    ) -> None:
+        from server.session.setup import cell_config, controller_model, resolve_workpiece
+
+        if workpiece is None:
+            workpiece = resolve_workpiece(preset, base_dir)
+        super().__init__(MujocoCell(cell_config(preset, workpiece)), on_tick)
+        self.preset = preset
+        self.poses_deg = tuple(tuple(float(x) for x in p) for p in poses_deg)
+        self.kin: DualArmModel = controller_model(preset, self.cell.config)
+        self.q_home = self.kin.home()
+        self.cell.reset(self.q_home)
+        self.result: IdentificationResult | None = None
+
+    def events(self) -> Iterator[StaticPoseEvent | IdentificationResultEvent]:
+        rotations, wrenches = [], []
+        n = len(self.poses_deg)
+        for k, pose in enumerate(self.poses_deg):
+            self.doing = f"pose {k + 1}/{n} {pose}"
+            target = self.q_home.copy()
+            target[3:6] += np.deg2rad(pose)
+            self._move_to(target)
+            readings = self._hold(_AVERAGE_S)
+            self.kin.update(np.mean([r.q_rad for r in readings], axis=0))
+            rotations.append(self.kin.rotation("tool_arm/ft_site").copy())  # a pinocchio view
+            wrenches.append(np.mean([r.wrench_sensor for r in readings], axis=0))
+            yield StaticPoseEvent(k, pose, wrenches[-1], readings[-1].time_s)
+        self.doing = "the fit"
+        est = identify_payload(rotations, wrenches)
+        m_true, c_true = plant_payload(self.cell)
+        self.result = IdentificationResult(
+            est, self.poses_deg, m_true, c_true, store_key(self.preset),
+            catalogue_payload(self.preset),
+        )  # fmt: skip
+        yield IdentificationResultEvent(self.result)
+
+    def run(self) -> IdentificationResult:
+        for _ in self.events():
+            pass
+        assert self.result is not None
+        return self.result
+
+    def _move_to(self, target: np.ndarray) -> None:
+        for _ in range(round(6.0 / self.dt)):
+            err = target - self.cell.read().q_rad
+            if np.max(np.abs(err)) < 2e-3:
+                break
+            self._step(np.clip(_MOVE_GAIN_PER_S * err, -_MOVE_VMAX_RAD_S, _MOVE_VMAX_RAD_S))
+        self._hold(_SETTLE_S)
+
+
 def identify(
     preset: Preset,
     *,
@@ -106,58 +242,10 @@ def identify(
     workpiece: Workpiece | None = None,
     poses_deg=POSES_DEG,
 ) -> IdentificationResult:
-    """Run the routine on a cell built from the preset's `cell` settings (its own MuJoCo cell).
-    `workpiece`: the one already resolved for the run; otherwise resolved as `duet run` does,
-    a mesh path against `base_dir` (the preset's folder)."""
-    from server.session.setup import cell_config, controller_model, resolve_workpiece
-
-    if workpiece is None:
-        workpiece = resolve_workpiece(preset, base_dir)
-    cell = MujocoCell(cell_config(preset, workpiece))
-    kin: DualArmModel = controller_model(preset, cell.config)
-    q_home = kin.home()
-    cell.reset(q_home)
-    dt = cell.control_period_s
-    rotations, wrenches = [], []
-    for pose in poses_deg:
-        target = q_home.copy()
-        target[3:6] += np.deg2rad(pose)
-        _move_to(cell, target, dt)
-        hit = cell.collision()
-        if hit is not None:
-            raise IdentificationError(
-                f"pose {pose}: {hit.body_a} touched {hit.body_b}; choose poses in free air"
-            )
-        samples = []
-        qs = []
-        for _ in range(round(_AVERAGE_S / dt)):
-            cell.command(np.zeros(12))
-            cell.step()
-            r = cell.read()
-            samples.append(r.wrench_sensor)
-            qs.append(r.q_rad)
-        kin.update(np.mean(qs, axis=0))
-        rotations.append(kin.rotation("tool_arm/ft_site").copy())  # a view into pinocchio data
-        wrenches.append(np.mean(samples, axis=0))
-    est = identify_payload(rotations, wrenches)
-    m_true, c_true = plant_payload(cell)
-    return IdentificationResult(est, tuple(poses_deg), m_true, c_true)
-
-
-def _move_to(cell: MujocoCell, target: np.ndarray, dt: float) -> None:
-    for _ in range(round(6.0 / dt)):
-        q = cell.read().q_rad
-        err = target - q
-        if np.max(np.abs(err)) < 2e-3:
-            break
-        qd = np.clip(_MOVE_GAIN_PER_S * err, -_MOVE_VMAX_RAD_S, _MOVE_VMAX_RAD_S)
-        cell.command(qd)
-        cell.step()
-        if cell.collision() is not None:
-            return
-    for _ in range(round(_SETTLE_S / dt)):
-        cell.command(np.zeros(12))
-        cell.step()
+    """The routine run to its end on the caller's thread (`duet identify`, before a run)."""
+    return IdentificationRoutine(
+        preset, base_dir=base_dir, workpiece=workpiece, poses_deg=poses_deg
+    ).run()
 
 
 # --- the store ---------------------------------------------------------------------------------

@@ -434,6 +434,9 @@ class LiveSession:
             clearance_min_mm=arm_clearances(run.cell.clearance.min_m * 1e3),
             clearance_margin_mm=run.cell.clearance.margin_m * 1e3,
             T_workpiece_tool=loaded_tool_in_workpiece(run, q) if self._state == "idle" else None,
+            payload_mass_kg=ctl.estimator.mass_kg,
+            payload_com_mm=tuple(float(v) * 1e3 for v in ctl.estimator.com_m),
+            payload_source=run.payload_source,
         )
         for a in (snap.body_poses, snap.T_world_task, snap.joint_margins, snap.trace_world_m):
             a.setflags(write=False)

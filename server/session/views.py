@@ -14,7 +14,14 @@ import numpy as np
 
 from task_library.schema import Preset
 
-__all__ = ["BurrView", "CalibrationState", "CalibrationView", "Snapshot", "State"]
+__all__ = [
+    "BurrView",
+    "CalibrationState",
+    "CalibrationView",
+    "IdentificationView",
+    "Snapshot",
+    "State",
+]
 
 State = Literal["idle", "running", "paused", "done"]
 
@@ -63,6 +70,10 @@ class Snapshot:
     clearance_now_mm: tuple[float, float] = (0.0, 0.0)
     clearance_min_mm: tuple[float, float] = (0.0, 0.0)
     clearance_margin_mm: float = 0.0
+    # the payload the controller compensates (its estimator's), and where it came from
+    payload_mass_kg: float = 0.0
+    payload_com_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    payload_source: str = ""
 
 
 @dataclass(frozen=True)
@@ -78,7 +89,8 @@ class BurrView:
     height_m: np.ndarray  # (n,)
 
 
-CalibrationState = Literal["idle", "running", "pending", "accepted", "rejected", "failed"]
+RoutineState = Literal["idle", "running", "pending", "accepted", "rejected", "failed"]
+CalibrationState = RoutineState
 
 
 @dataclass(frozen=True)
@@ -96,3 +108,23 @@ class CalibrationView:
     poses_done: int = 0
     poses_total: int = 0
     summary: dict[str, Any] | None = None  # CalibrationResult.summary() once solved
+
+
+@dataclass(frozen=True)
+class IdentificationView:
+    """What a viewer may read about the current payload identification (read-only arrays)."""
+
+    seq: int
+    state: RoutineState
+    message: str
+    geometry_version: int  # changes with each new routine (its own cell)
+    body_names: tuple[str, ...] = ()
+    body_poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))  # xyz + wxyz, world
+    poses_deg: tuple[tuple[float, float, float], ...] = ()  # the static poses measured so far
+    wrenches: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))  # raw, per pose
+    poses_total: int = 0
+    summary: dict[str, Any] | None = None  # IdentificationResult.summary() once fitted
+
+    @property
+    def poses_done(self) -> int:
+        return len(self.poses_deg)
