@@ -12,9 +12,10 @@ import json
 import numpy as np
 import pytest
 
-from scenes.arms import DEFAULT_LAYOUT
+from scenes.arms import DEFAULT_LAYOUT, TOOLS
 from server.cli import main
 from server.control.base_calibration import pose_error
+from server.session import identification as ident
 from server.session.calibration import (
     CalibrationRoutine,
     PoseEvent,
@@ -28,8 +29,8 @@ from server.session.calibration_store import (
     store_path,
 )
 from task_library.calibration import CalibrationSpec, validate_calibration
-from task_library.overrides import apply_to_data
-from task_library.storage import PresetError
+from task_library.overrides import apply_overrides, apply_to_data
+from task_library.storage import PresetError, load
 
 pytestmark = pytest.mark.slow
 
@@ -102,6 +103,30 @@ def test_feedforward_task_halves_its_force_error_with_the_calibration(
     assert orientation["calibrated"] < 3.0 < 10.0 < orientation["nominal"], orientation
 
 
+def test_the_routine_compensates_the_accepted_identification_never_the_plants_payload():
+    """The touches' gravity compensation and deflection model use the payload identified and
+    accepted for this cell and tool (here on a run's cell of the same installation), else the
+    tool's catalogue data; the plant's payload never."""
+    spec = _spec(*OFFSET)
+    before = CalibrationRoutine(spec)
+    catalogue = TOOLS[spec.cell.tool].payload_mass_kg
+    assert before.payload[0] == catalogue and "catalogue" in before.payload_source
+    m_true, _ = ident.plant_payload(before.cell)
+    assert abs(m_true - catalogue) > 0.1  # the realistic plant is not the catalogue
+    run_cell = apply_overrides(load("disc_single"), OFFSET)
+    result = ident.identify(run_cell)
+    assert result.key == ident.store_key(spec.cell)  # the same cell and tool
+    result.accept()
+    routine = CalibrationRoutine(spec)
+    mass, com = routine.payload
+    assert mass == result.estimate.mass_kg and "identification accepted" in routine.payload_source
+    np.testing.assert_allclose(com, result.estimate.com_in_sensor_m, atol=1e-12)
+    ctl = routine._controller()  # the controller of each touch
+    assert ctl.estimator.mass_kg == mass
+    np.testing.assert_allclose(ctl.estimator.com_m, com, atol=1e-12)
+    assert abs(mass - m_true) < 0.02 * m_true
+
+
 def _store_before(key: str) -> bytes:
     T = DEFAULT_LAYOUT.part_arm_base.matrix()  # tool-arm base at the origin: T_toolbase_partbase
     T[2, 3] += 0.001
@@ -148,7 +173,9 @@ def test_degenerate_poses_fail_through_the_cli_and_keep_the_previous_calibration
 
 
 def test_cli_writes_the_figures_and_saves_only_when_accepted(tmp_path, capsys):
-    """A short calibration (3 poses, 3 touches each) of the nominal cell through `duet calibrate`."""
+    """A short calibration (3 poses, 3 touches each) of the nominal cell through `duet calibrate`,
+    after `duet identify` (the realistic tool is heavier than its catalogue data)."""
+    assert main(["identify", "disc_single", "--out", str(tmp_path / "ident"), "--accept"]) == 0
     sets = ["poses_deg=[[8.1, -14.3, 48.5, 0.0, -34.2, 0.0], [-8.1, -17.9, 44.4, 0.0, -26.4, 0.0], "
             "[0.0, -30.8, 42.2, 0.0, -21.5, 0.0]]", "touches.per_pose=3"]  # fmt: skip
     argv = ["calibrate", "--out", str(tmp_path)]
@@ -157,6 +184,7 @@ def test_cli_writes_the_figures_and_saves_only_when_accepted(tmp_path, capsys):
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "against the simulated truth" in out and "pass --accept" in out
+    assert "payload 0.7" in out and "identification accepted" in out
     record = json.loads((tmp_path / "calibration.json").read_text())
     for key in ("translation_error_mm", "rotation_error_deg", "residual_rms_mm", "points"):
         assert key in record

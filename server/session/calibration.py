@@ -53,8 +53,15 @@ from server.control.kinematics import DualArmModel
 from server.control.task_controller import CompiledMove, TaskController, TickReport
 from server.control.wrench import GRAVITY_WORLD
 from server.session.calibration_store import StoredCalibration, cell_key, save_calibration
+from server.session.identification import catalogue_payload, stored_payload
 from server.session.installation import controller_layout, true_layout
-from server.session.setup import plant_compliance_n_m, pose_from_spec, servo_options
+from server.session.routine import CellRoutine
+from server.session.setup import (
+    plant_compliance_n_m,
+    plant_tool_extra_mass,
+    pose_from_spec,
+    servo_options,
+)
 from task_library.calibration import CalibrationSpec
 from task_library.schema import (
     DirectionsSpec,
@@ -251,12 +258,13 @@ def touch_directions(d0: np.ndarray, n: int, cone_rad: float) -> list[np.ndarray
     return out
 
 
-class CalibrationRoutine:
+class CalibrationRoutine(CellRoutine):
     """One calibration run on the simulated cell (see the module docstring)."""
+
+    collision_error = CalibrationError
 
     def __init__(self, spec: CalibrationSpec, *, on_tick: Callable[[], None] | None = None) -> None:
         self.spec = spec
-        self.on_tick = on_tick
         c = spec.cell
         self.tool = TOOLS[c.tool]
         self.radius_m = spec.sphere_radius_mm / 1000.0  # nominal: what the fit assumes
@@ -274,13 +282,19 @@ class CalibrationRoutine:
             workpiece_in_holder=in_holder,
             compliance_n_m=plant_compliance_n_m(c),  # the real spring; _k_c below is the model
             friction=c.friction,
+            **plant_tool_extra_mass(c),  # the same tool as the runs': heavier than its catalogue
             # the routine's joint moves between touches are not planned around the sphere and
             # its holder: with the arms colliding, they swept the stem into the sphere
             arm_collisions=False,
         )
         servo = servo_options(c)  # the realistic sensor, servo and encoder errors
-        self.cell = MujocoCell(CellConfig(artifact, opts, servo))
-        self.dt = servo.control_period_s
+        super().__init__(MujocoCell(CellConfig(artifact, opts, servo)), on_tick)
+        # the payload the controller compensates and the deflection model uses: the accepted
+        # identification of this cell and tool, else the tool's catalogue data (never the plant's)
+        self.payload, self.payload_source = stored_payload(c) or (
+            catalogue_payload(c),
+            "tool catalogue (no identification)",
+        )
         # what the controller knows: the nominal base, or the calibration accepted before
         self.prior_layout, self.prior_note = controller_layout(c)
         self.kin = DualArmModel(
@@ -290,7 +304,6 @@ class CalibrationRoutine:
         self.cell_key = cell_key(c)
         self.result: CalibrationResult | None = None
         self.points: list[CalibrationPoint] = []
-        self._qd = np.zeros(12)
         self._A = self.kin.arms["tool_arm"].cols
         self._B = self.kin.arms["part_arm"].cols
         T_w_tb = self.prior_layout.tool_arm_base.matrix()
@@ -310,25 +323,18 @@ class CalibrationRoutine:
         T = T_pb_w @ T_w_sphere
         return T[:3, 3].copy(), T[:3, 2].copy()
 
-    # --- low-level motion (this routine is the loop: the single writer of the cell) -------
-    def _step(self, qd: np.ndarray) -> None:
-        self.cell.command(qd)
-        self.cell.step()
-        self._qd = qd
-        if self.on_tick is not None:
-            self.on_tick()
-
-    def _hold(self, seconds: float) -> list:
-        readings = []
-        for _ in range(max(1, round(seconds / self.dt))):
-            self._step(np.zeros(12))
-            readings.append(self.cell.read())
-        return readings
+    # --- low-level motion (this routine is the single writer of its cell: `CellRoutine`) ---
+    def _controller(self) -> TaskController:
+        """A controller for one touch (its own tare), compensating `self.payload`."""
+        return TaskController(
+            self.kin, self.tool, RedundancySpec(mode="single"), self.dt, payload=self.payload
+        )
 
     def _joint_move(self, q_goal: np.ndarray, what: str, rate_fraction: float = 0.5) -> None:
         """Synchronous quintic from rest to rest, each joint within `rate_fraction` of its speed
         limit: the servo integrates the commanded velocities, so the reference lands on the goal
         without a feedback tail."""
+        self.doing = what
         q0 = self.cell.read().q_rad
         delta = q_goal - q0
         if float(np.abs(delta).max()) < _JOINT_TOL_RAD:
@@ -397,6 +403,7 @@ class CalibrationRoutine:
     ) -> TouchEvent:  # fmt: skip
         t = self.spec.touches
         what = f"pose {pose_index + 1}, touch {touch_index + 1}"
+        self.doing = what
         r_contact = self.radius_m + self.tool.tip_radius_m
         start_tb = centre_pred_tb - d * (r_contact + standoff_m)
         q_now = self.cell.read().q_rad
@@ -404,7 +411,7 @@ class CalibrationRoutine:
         q_start[self._B] = q_now[self._B]
         self._joint_move(q_start, what)
         self._hold(_SETTLE_S)
-        ctl = TaskController(self.kin, self.tool, RedundancySpec(mode="single"), self.dt)
+        ctl = self._controller()
         raw, q = self._mean_wrench(_TARE_S)  # free air: averaged, so the bias carries no noise
         ctl.tare(raw, q)
         gains = GainsSpec(compliance_n_mm=self.spec.cell.compliance_n_mm, force_gain_per_s=10.0)
@@ -434,7 +441,7 @@ class CalibrationRoutine:
         self._controller_move(ctl, hold, lambda r: samples.append((r.q_rad, r.wrench_sensor)))
         n = max(1, round(t.measure_s / self.dt))
         centres, forces = [], []
-        m_g = self.tool.payload_mass_kg * GRAVITY_WORLD
+        m_g = self.payload[0] * GRAVITY_WORLD
         for q_s, w_s in samples[-n:]:
             self.kin.update(q_s)
             R_w_s = self.kin.rotation("tool_arm/ft_site")

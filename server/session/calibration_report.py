@@ -79,7 +79,13 @@ def calibrate(
     routine = CalibrationRoutine(spec)
     touches: list[dict[str, Any]] = []
     print(routine.prior_note, file=out)
-    record: dict[str, Any] = {"cell": routine.cell_key, "prior": routine.prior_note}
+    payload_note = f"payload {routine.payload[0]:.4f} kg: {routine.payload_source}"
+    print(payload_note, file=out)
+    record: dict[str, Any] = {
+        "cell": routine.cell_key,
+        "prior": routine.prior_note,
+        "payload": payload_note,
+    }
     ok = False
     try:
         for ev in routine.events():

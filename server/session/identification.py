@@ -31,7 +31,7 @@ from server.control.kinematics import DualArmModel
 from server.control.payload import PayloadEstimate, identify_payload
 from server.session.calibration_store import cell_key, config_dir
 from server.session.routine import CellRoutine
-from task_library.schema import Preset
+from task_library.schema import CellSpec, Preset
 
 # tool-arm wrist offsets from home (A4, A5, A6) [deg]: gravity turned about all three sensor axes
 POSES_DEG = (
@@ -249,8 +249,11 @@ def identify(
 
 
 # --- the store ---------------------------------------------------------------------------------
-def store_key(preset: Preset) -> str:
-    return f"{cell_key(preset.cell)}/{preset.cell.tool}"
+def store_key(preset: Preset | CellSpec) -> str:
+    """A payload belongs to a cell's installation and its tool (not to its workpiece: the base
+    calibration's sphere cell shares it with the runs of that cell)."""
+    cell = preset.cell if isinstance(preset, Preset) else preset
+    return f"{cell_key(cell)}/{cell.tool}"
 
 
 def store_path() -> Path:
@@ -294,7 +297,18 @@ def save_identification(key: str, result: IdentificationResult, path: Path | Non
         raise
 
 
-def catalogue_payload(preset: Preset) -> tuple[float, np.ndarray]:
+def catalogue_payload(preset: Preset | CellSpec) -> tuple[float, np.ndarray]:
     """The tool's catalogue data (what the controller knows without identification)."""
-    tool = TOOLS[preset.cell.tool]
+    cell = preset.cell if isinstance(preset, Preset) else preset
+    tool = TOOLS[cell.tool]
     return tool.payload_mass_kg, tool.payload_com_in_sensor_m
+
+
+def stored_payload(cell: CellSpec) -> tuple[tuple[float, np.ndarray], str] | None:
+    """(mass, centre of mass in the sensor frame) of the accepted identification of this cell
+    and tool, and where it comes from; None when none was accepted."""
+    stored = load_identification(store_key(cell))
+    if stored is None:
+        return None
+    com = np.array(stored["com_in_sensor_mm"], dtype=float) / 1000.0
+    return (float(stored["mass_kg"]), com), f"identification accepted {stored['accepted_at']}"

@@ -133,9 +133,18 @@ def plant_compliance_n_m(c: CellSpec) -> float:
     return c.compliance_n_mm * 1000.0 * (1.0 + frac)
 
 
+def plant_tool_extra_mass(c: CellSpec) -> dict[str, object]:
+    """The plant's tool is heavier than its catalogue data (`model_error`), on every cell of
+    that tool: `CellOptions` fields."""
+    err = c.model_error
+    return {
+        "tool_extra_mass_kg": 0.0 if c.ideal else err.tool_extra_mass_g / 1000.0,
+        "tool_extra_mass_in_tool_m": tuple(np.array(err.tool_extra_mass_in_tool_mm) / 1000.0),
+    }
+
+
 def cell_config(preset: Preset, workpiece: Workpiece) -> CellConfig:
     c = preset.cell
-    err = c.model_error
     opts = CellOptions(
         tool=c.tool,
         # the plant stands where it really is; the controller's model is built in `prepare`
@@ -144,8 +153,7 @@ def cell_config(preset: Preset, workpiece: Workpiece) -> CellConfig:
         workpiece_in_holder=pose_from_spec(c.workpiece_pose),
         compliance_n_m=plant_compliance_n_m(c),
         friction=c.friction,
-        tool_extra_mass_kg=0.0 if c.ideal else err.tool_extra_mass_g / 1000.0,
-        tool_extra_mass_in_tool_m=tuple(np.array(err.tool_extra_mass_in_tool_mm) / 1000.0),
+        **plant_tool_extra_mass(c),
     )
     servo = servo_options(c)
     cut = c.cutting
@@ -297,11 +305,10 @@ def controller_payload(preset: Preset, cell: MujocoCell) -> tuple[tuple[float, n
         return ident.plant_payload(cell), "plant (ideal cell)"
     if c.payload_model == "nominal":
         return ident.catalogue_payload(preset), "tool catalogue (no identification)"
-    key = ident.store_key(preset)
-    stored = ident.load_identification(key)
+    stored = ident.stored_payload(c)
     if stored is not None:
-        com = np.array(stored["com_in_sensor_mm"], dtype=float) / 1000.0
-        return (float(stored["mass_kg"]), com), f"identification accepted {stored['accepted_at']}"
+        return stored
+    key = ident.store_key(preset)
     cache = key + json.dumps(c.model_dump(mode="json"), sort_keys=True)
     if cache not in _IDENTIFIED:
         res = ident.identify(preset, workpiece=cell.config.workpiece)
