@@ -17,6 +17,7 @@ from server.cli import main
 from server.control.base_calibration import pose_error
 from server.session import identification as ident
 from server.session.calibration import (
+    CalibrationError,
     CalibrationRoutine,
     PoseEvent,
     TouchEvent,
@@ -49,10 +50,12 @@ def _spec(*sets: str) -> CalibrationSpec:
 
 @pytest.fixture(scope="module")
 def calibrated(tmp_path_factory):
-    """One calibration of the offset cell, accepted into a store of this module's own."""
+    """One calibration of the offset cell, accepted into a store of this module's own, after
+    the payload identification of that cell (the realistic tool is heavier than its catalogue)."""
     store = tmp_path_factory.mktemp("store")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("DUET_CONFIG_DIR", str(store))
+        ident.identify(apply_overrides(load("disc_single"), OFFSET)).accept()
         routine = CalibrationRoutine(_spec(*OFFSET))
         events = list(routine.events())
         result = routine.result
@@ -61,13 +64,19 @@ def calibrated(tmp_path_factory):
 
 
 def test_recovers_the_offset_base_within_1_5_mm_and_0_1_deg(calibrated):
+    """On the realistic cell, arms colliding with the sphere, its holder and each other: the
+    moves between touches go round the sphere, and no unplanned contact stops the routine."""
     routine, events, result, _ = calibrated
+    assert routine.cell.config.cell.arm_collisions and routine.cell.collision() is None
+    assert "identification accepted" in routine.payload_source
     prior = routine._part_base_T(routine.prior_layout)
     dt0, dr0 = pose_error(prior, result.T_true)
     assert dt0 > 0.004 and np.degrees(dr0) > 0.9  # the nominal model is really 5 mm / 1° off
     dt_mm, dr_deg = result.error_vs_truth
-    # 1 mm held before issue 15; its realistic default (encoder zeros 0.01° RMS on
-    # ~1.5 m of arm, the sphere's radius ± 0.02 mm, the catalogue payload) gave 1.10 mm / 0.05°
+    # 1 mm held before issue 15; its realistic default (encoder zeros 0.01° RMS on ~1.5 m of
+    # arm, the sphere's radius ± 0.02 mm, a tool 0.12 kg heavier than its catalogue) with the
+    # identified payload and the moves round the sphere: 1.19 mm / 0.026° (catalogue payload:
+    # 1.05 mm / 0.027°; before the moves round the sphere, arms not colliding: 1.00 mm / 0.042°)
     assert dt_mm < 1.5 and dr_deg < 0.1, (dt_mm, dr_deg)
     assert result.residual_rms_mm < 0.5 and result.acceptable
     # it says how sure it is, and the truth lies within that
@@ -125,6 +134,27 @@ def test_the_routine_compensates_the_accepted_identification_never_the_plants_pa
     assert ctl.estimator.mass_kg == mass
     np.testing.assert_allclose(ctl.estimator.com_m, com, atol=1e-12)
     assert abs(mass - m_true) < 0.02 * m_true
+
+
+def test_a_joint_move_straight_to_a_touch_collides_and_stops_the_routine(monkeypatch):
+    """What the moves round the sphere avoid: the joints' shortest way from the third touch's
+    end to the fourth's start sweeps the stem into the sphere or the ball into the holder. The cell's collision detection
+    stops the routine with a message naming both bodies (as a robot's own would)."""
+    spec = _spec(*OFFSET)
+    routine = CalibrationRoutine(spec)
+
+    def straight(centre_tb, d, start_tb, via, what):
+        q_now = routine.cell.read().q_rad
+        q = routine._tool_ik(start_tb, d, q_now, what)
+        q[routine._B] = q_now[routine._B]
+        routine._joint_move(q, what)
+
+    monkeypatch.setattr(routine, "_transfer", straight)
+    # seen: the stem into the sphere (workpiece), the ball into the holder (part_arm/flange_body)
+    with pytest.raises(CalibrationError, match=r"pose 1, touch 4: collision: tool_arm/tool "
+                       r"\(tool_arm/tool_\w+\) touched (workpiece|part_arm/flange_body)"):  # fmt: skip
+        list(routine.events())
+    assert routine.result is None
 
 
 def _store_before(key: str) -> bytes:
@@ -188,7 +218,8 @@ def test_cli_writes_the_figures_and_saves_only_when_accepted(tmp_path, capsys):
     record = json.loads((tmp_path / "calibration.json").read_text())
     for key in ("translation_error_mm", "rotation_error_deg", "residual_rms_mm", "points"):
         assert key in record
-    assert len(record["points"]) == 3 and record["translation_error_mm"] < 1.0
+    # as the full calibration's bound (measured 1.01 mm with 3 × 3 touches)
+    assert len(record["points"]) == 3 and record["translation_error_mm"] < 1.5
     assert record["status"] == "pending"
     assert load_calibration("duet_cell") is None  # not accepted: nothing stored
     with pytest.raises(PresetError, match="per_pose"):

@@ -11,6 +11,14 @@ arm's forward kinematics, so the pairs of centres give the base transform (`base
 Each pose's prediction uses what is known so far (the prior model, then the fitted transform),
 so a first touch 20 mm off still hits and later touches are short.
 
+The cell is the realistic one: arms, stem and holder collide, and an unplanned contact stops the
+routine (`CalibrationError` naming both bodies). So the moves between touches are planned round
+the artifact: out along the stylus to a safe clearance, round the sphere at it (by the central
+touch's direction, away from the holder and the wrist's singular direction), then in along the
+next touch's line; to and from the park pose through an approach point further out. The
+touches' gravity compensation uses the payload identified and accepted for the cell and tool
+(`duet identify`), else the tool's catalogue data — never the plant's.
+
 Python API for a UI (events are immutable; the routine runs on the caller's thread):
 
     routine = CalibrationRoutine(spec)
@@ -91,8 +99,18 @@ class TouchMissedError(CalibrationError):
 # Joint-space moves between touches: quintic profiles within these limits.
 _JOINT_TOL_RAD = 3e-4
 _JOINT_ACCEL_RAD_S2 = 3.0
+_APPROACH_ATTEMPTS = 3
+_STEADY_FRACTION = 0.5  # a hold measuring less than this of its force had no real contact
 _SETTLE_S = 0.06  # let the compliance and the servo come to rest before taring / measuring
 _TARE_S = 0.04
+# Moves between touches stay clear of the artifact: out along the stylus to this clearance between
+# the ball and the sphere, round the sphere at it, then in along the next touch's direction; from
+# and to the park pose through an approach point this much further out.
+_SAFE_CLEARANCE_M = 0.015
+_APPROACH_EXTRA_M = 0.03
+_WAYPOINT_M = 0.002  # spacing of the straight and round waypoints
+_WAYPOINT_RAD = math.radians(2.0)
+_MAX_WAYPOINT_STEP_RAD = 0.3  # a larger joint step between waypoints is a change of posture
 # |sin A5| below this is close to the wrist singularity (the controller damps below ~3°)
 _MIN_SIN_A5 = math.sin(math.radians(5.0))
 # the stylus points forward and 20° down at the park pose: level, the wrist would be near A5 = 0
@@ -283,9 +301,6 @@ class CalibrationRoutine(CellRoutine):
             compliance_n_m=plant_compliance_n_m(c),  # the real spring; _k_c below is the model
             friction=c.friction,
             **plant_tool_extra_mass(c),  # the same tool as the runs': heavier than its catalogue
-            # the routine's joint moves between touches are not planned around the sphere and
-            # its holder: with the arms colliding, they swept the stem into the sphere
-            arm_collisions=False,
         )
         servo = servo_options(c)  # the realistic sensor, servo and encoder errors
         super().__init__(MujocoCell(CellConfig(artifact, opts, servo)), on_tick)
@@ -311,6 +326,7 @@ class CalibrationRoutine(CellRoutine):
         self._T_w_tb = T_w_tb
         self._k_c = c.compliance_n_mm * 1000.0
         self._miss = ""
+        self._last_centre_tb: np.ndarray | None = None  # the sphere touched last
 
     # --- frames ----------------------------------------------------------------------------
     def _part_base_T(self, layout: CellLayout) -> np.ndarray:
@@ -334,28 +350,142 @@ class CalibrationRoutine(CellRoutine):
         """Synchronous quintic from rest to rest, each joint within `rate_fraction` of its speed
         limit: the servo integrates the commanded velocities, so the reference lands on the goal
         without a feedback tail."""
+        self._joint_path([q_goal], what, rate_fraction)
+
+    def _joint_path(
+        self, waypoints: list[np.ndarray], what: str, rate_fraction: float = 0.5
+    ) -> None:
+        """From rest to rest through `waypoints` (joint space, straight between them) on one
+        quintic time scaling of the path: with waypoints a few mm apart on a Cartesian path the
+        tool follows that path, not the joints' shortest way."""
         self.doing = what
-        q0 = self.cell.read().q_rad
-        delta = q_goal - q0
-        if float(np.abs(delta).max()) < _JOINT_TOL_RAD:
+        pts = np.array([self.cell.read().q_rad, *waypoints])
+        seg = np.abs(np.diff(pts, axis=0))  # (n, 12)
+        travel = seg.sum(axis=0)  # each joint's path length
+        if float(travel.max()) < _JOINT_TOL_RAD:
             return
         vmax = rate_fraction * self.kin.velocity_limit
         amax = _JOINT_ACCEL_RAD_S2 * self.kin.velocity_limit / self.kin.velocity_limit.min()
         T = max(
-            float(np.max(1.875 * np.abs(delta) / vmax)),  # peak velocity of a quintic: 1.875 Δ/T
-            float(np.max(np.sqrt(5.7735 * np.abs(delta) / amax))),  # peak accel: 5.77 Δ/T²
+            float(np.max(1.875 * travel / vmax)),  # peak velocity of a quintic: 1.875 Δ/T
+            float(np.max(np.sqrt(5.7735 * travel / amax))),  # peak accel: 5.77 Δ/T²
             4 * self.dt,
         )
+        # path parameter: each segment's length in the slowest joint's time at full rate
+        length = np.concatenate([[0.0], np.cumsum((seg / vmax).max(axis=1))])
+        length /= length[-1]
         n = math.ceil(T / self.dt)
-        T = n * self.dt
+
+        def at(u: float) -> np.ndarray:
+            k = min(int(np.searchsorted(length, u, side="right")) - 1, len(pts) - 2)
+            w = (u - length[k]) / max(length[k + 1] - length[k], 1e-15)
+            return pts[k] + w * (pts[k + 1] - pts[k])
+
+        prev = pts[0]
         for i in range(n):
-            # the mean rate over the period [t_i, t_i+1] integrates exactly to Δ
-            s0, s1 = _quintic(i / n), _quintic((i + 1) / n)
-            self._step(delta * ((s1 - s0) / self.dt))
+            # the mean rate over the period [t_i, t_i+1] integrates exactly to the path
+            nxt = pts[-1] if i == n - 1 else at(_quintic((i + 1) / n))
+            self._step((nxt - prev) / self.dt)
+            prev = nxt
         self._hold(4 * self.dt)
-        err = float(np.abs(self.cell.read().q_rad - q_goal).max())
+        err = float(np.abs(self.cell.read().q_rad - pts[-1]).max())
         if err > 20 * _JOINT_TOL_RAD:
             raise CalibrationError(f"{what}: the joint move ended {err:.4f} rad off its goal")
+
+    # --- moves clear of the artifact -----------------------------------------------------------
+    def _stylus_tb(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(ball centre, stylus direction) in the tool-base frame, rigid model."""
+        T = self._T_tb_w @ self.kin.forward(q, "tool_arm/tool_point")
+        return T[:3, 3].copy(), T[:3, 2].copy()
+
+    def _waypoints(
+        self, points: list[np.ndarray], dirs: list[np.ndarray], q_seed: np.ndarray, what: str
+    ) -> list[np.ndarray]:
+        """Tool-arm joints along a Cartesian path (tool-base frame), each IK seeded with the
+        last so that the posture is kept; the part arm stays where it is."""
+        qs, q = [], q_seed.copy()
+        for p_tb, d_tb in zip(points, dirs, strict=True):
+            p_w = (self._T_w_tb @ np.append(p_tb, 1.0))[:3]
+            res = solve_point_axis_ik(
+                self.kin, "tool_arm/tool_point", p_w, self._T_w_tb[:3, :3] @ d_tb, q,
+                margin_fraction=0.03,
+            )  # fmt: skip
+            step = float(np.abs(res.q - q)[self._A].max())
+            near_singular = abs(math.sin(res.q[self._A][4])) < _MIN_SIN_A5
+            if not res.converged or step > _MAX_WAYPOINT_STEP_RAD or near_singular:
+                raise CalibrationError(
+                    f"{what}: the tool arm cannot follow the path round the sphere (waypoint "
+                    f"{len(qs) + 1}/{len(points)}: converged {res.converged}, joint step "
+                    f"{step:.3f} rad, A5 {math.degrees(res.q[self._A][4]):.1f}°)"
+                )
+            q = res.q.copy()
+            q[self._B] = q_seed[self._B]
+            qs.append(q)
+        return qs
+
+    @staticmethod
+    def _line(a: np.ndarray, b: np.ndarray) -> list[np.ndarray]:
+        n = max(1, math.ceil(float(np.linalg.norm(b - a)) / _WAYPOINT_M))
+        return [a + (b - a) * (k / n) for k in range(1, n + 1)]
+
+    @staticmethod
+    def _slerp(a: np.ndarray, b: np.ndarray, n: int) -> list[np.ndarray]:
+        angle = math.acos(max(-1.0, min(1.0, float(a @ b))))
+        if angle < 1e-9:
+            return [b.copy() for _ in range(n)]
+        return [
+            (math.sin((1 - t) * angle) * a + math.sin(t * angle) * b) / math.sin(angle)
+            for t in (k / n for k in range(1, n + 1))
+        ]
+
+    def _retreat_path(
+        self, centre_tb: np.ndarray, radius_m: float, q: np.ndarray
+    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Back along the stylus until the ball is `radius_m` from the sphere's centre."""
+        p, d = self._stylus_tb(q)
+        along = float((centre_tb - p) @ d)  # the centre's distance ahead along the stylus
+        lateral = float(np.linalg.norm(centre_tb - p - along * d))
+        back = math.sqrt(max(radius_m**2 - lateral**2, 0.0)) - along
+        if back <= 0.0:
+            return [], []
+        pts = self._line(p, p - back * d)
+        return pts, [d] * len(pts)
+
+    def _transfer(
+        self, centre_tb: np.ndarray, d: np.ndarray, start_tb: np.ndarray, via: np.ndarray, what: str
+    ) -> None:
+        """To the start of the touch along `d`, clear of the sphere: from near it out along the
+        stylus, round it at a safe radius by the central direction `via`, in along `d`; from further away (the park pose)
+        by a joint move to an approach point on the touch's line, then in along it."""
+        q_now = self.cell.read().q_rad
+        r_start = float(np.linalg.norm(centre_tb - start_tb))
+        r_safe = max(r_start, self.radius_m + self.tool.tip_radius_m + _SAFE_CLEARANCE_M)
+        p, _ = self._stylus_tb(q_now)
+        if float(np.linalg.norm(p - centre_tb)) > r_safe + _APPROACH_EXTRA_M:
+            far = centre_tb - d * (r_safe + _APPROACH_EXTRA_M)
+            q_far = self._tool_ik(far, d, q_now, f"{what}: approach")
+            q_far[self._B] = q_now[self._B]
+            self._joint_move(q_far, f"{what}: approach")
+            pts = self._line(far, start_tb)
+            self._joint_path(self._waypoints(pts, [d] * len(pts), q_far, what), f"{what}: approach")
+            return
+        pts, dirs = self._retreat_path(centre_tb, r_safe, q_now)
+        p_out, d_out = (pts[-1], dirs[-1]) if pts else self._stylus_tb(q_now)
+        u = (centre_tb - p_out) / np.linalg.norm(centre_tb - p_out)
+        for target in (via, d):  # by the central direction: a direct arc between two oblique
+            # touches can pass the wrist's singular direction (A5 = 0, seen: 1.3°)
+            angle = math.acos(max(-1.0, min(1.0, float(u @ target))))
+            n = max(1, math.ceil(angle / _WAYPOINT_RAD))
+            for uu, dd in zip(
+                self._slerp(u, target, n), self._slerp(d_out, target, n), strict=True
+            ):
+                pts.append(centre_tb - r_safe * uu)
+                dirs.append(dd / np.linalg.norm(dd))
+            u, d_out = target, target
+        line = self._line(pts[-1], start_tb)
+        pts += line
+        dirs += [d] * len(line)
+        self._joint_path(self._waypoints(pts, dirs, q_now, what), f"{what}: round the sphere")
 
     def _controller_move(self, ctl: TaskController, move: MoveSpec, on_reading=None) -> TickReport:
         compiled = CompiledMove.from_spec(move)
@@ -399,17 +529,14 @@ class CalibrationRoutine(CellRoutine):
 
     def _touch(
         self, pose_index: int, touch_index: int, centre_pred_tb: np.ndarray, d: np.ndarray,
-        standoff_m: float,
+        standoff_m: float, d0: np.ndarray,
     ) -> TouchEvent:  # fmt: skip
         t = self.spec.touches
         what = f"pose {pose_index + 1}, touch {touch_index + 1}"
         self.doing = what
         r_contact = self.radius_m + self.tool.tip_radius_m
         start_tb = centre_pred_tb - d * (r_contact + standoff_m)
-        q_now = self.cell.read().q_rad
-        q_start = self._tool_ik(start_tb, d, q_now, what)
-        q_start[self._B] = q_now[self._B]
-        self._joint_move(q_start, what)
+        self._transfer(centre_pred_tb, d, start_tb, d0, what)
         self._hold(_SETTLE_S)
         ctl = self._controller()
         raw, q = self._mean_wrench(_TARE_S)  # free air: averaged, so the bias carries no noise
@@ -423,14 +550,6 @@ class CalibrationRoutine(CellRoutine):
             gains=gains,
             max_duration_s=3.0 * travel_mm / t.approach_speed_mm_s + 1.0,
         )
-        end = self._controller_move(ctl, approach)
-        if not end.contact or end.force_n < t.contact_force_n:
-            self._miss = (
-                f"{what}: no contact within {travel_mm:.0f} mm of travel: the sphere is not "
-                "where the model predicts (check the artifact, the pose, or the nominal base pose)"
-            )
-            return TouchEvent(pose_index, touch_index, d, False, None, 0.0, self.cell.read().time_s)
-        samples: list[tuple[np.ndarray, np.ndarray]] = []
         hold = MoveSpec(
             name="hold",
             directions=DirectionsSpec(z=TranslationDirection(force_n=t.hold_force_n)),
@@ -438,18 +557,41 @@ class CalibrationRoutine(CellRoutine):
             gains=gains,
             max_duration_s=t.hold_s + 1.0,
         )
-        self._controller_move(ctl, hold, lambda r: samples.append((r.q_rad, r.wrench_sensor)))
         n = max(1, round(t.measure_s / self.dt))
-        centres, forces = [], []
         m_g = self.payload[0] * GRAVITY_WORLD
-        for q_s, w_s in samples[-n:]:
-            self.kin.update(q_s)
-            R_w_s = self.kin.rotation("tool_arm/ft_site")
-            f_contact_w = R_w_s @ ctl.estimator.contact_wrench(w_s, R_w_s)[:3]
-            # the compliance gives way to gravity and to the contact: d = (m g − F_contact)/K_c
-            p = self.kin.position("tool_arm/tool_point") + (m_g - f_contact_w) / self._k_c
-            centres.append((self._T_tb_w @ np.append(p, 1.0))[:3])
-            forces.append(float(np.linalg.norm(f_contact_w)))
+        for _attempt in range(_APPROACH_ATTEMPTS):
+            end = self._controller_move(ctl, approach)
+            if not end.contact or end.force_n < t.contact_force_n:
+                self._miss = (
+                    f"{what}: no contact within {travel_mm:.0f} mm of travel: the sphere is not "
+                    "where the model predicts (check the artifact, the pose, or the nominal base "
+                    "pose)"
+                )
+                return TouchEvent(
+                    pose_index, touch_index, d, False, None, 0.0, self.cell.read().time_s
+                )
+            samples: list[tuple[np.ndarray, np.ndarray]] = []
+            self._controller_move(
+                ctl, hold, lambda r, out=samples: out.append((r.q_rad, r.wrench_sensor))
+            )
+            centres, forces = [], []
+            for q_s, w_s in samples[-n:]:
+                self.kin.update(q_s)
+                R_w_s = self.kin.rotation("tool_arm/ft_site")
+                f_contact_w = R_w_s @ ctl.estimator.contact_wrench(w_s, R_w_s)[:3]
+                # the compliance gives way to gravity and to the contact: d = (m g − F_contact)/K_c
+                p = self.kin.position("tool_arm/tool_point") + (m_g - f_contact_w) / self._k_c
+                centres.append((self._T_tb_w @ np.append(p, 1.0))[:3])
+                forces.append(float(np.linalg.norm(f_contact_w)))
+            if np.mean(forces) >= _STEADY_FRACTION * t.hold_force_n:
+                break
+            # the approach stopped on a spike of sensor noise in free air (seen at 0.5 N RMS:
+            # 3.1 N against a 3 N threshold): not a contact to measure; approach on from here
+        else:
+            raise CalibrationError(
+                f"{what}: no steady contact force after {_APPROACH_ATTEMPTS} approaches "
+                f"(the hold measured {np.mean(forces):.2f} N of {t.hold_force_n} N)"
+            )
         back = MoveSpec(
             name="back_off",
             directions=DirectionsSpec(z=TranslationDirection(velocity_mm_s=-t.approach_speed_mm_s)),
@@ -477,8 +619,15 @@ class CalibrationRoutine(CellRoutine):
         return np.array(self.spec.park_tool_point_mm) / 1000.0
 
     def _park(self, what: str) -> None:
-        """Tool arm to the park pose, clear of wherever the part arm takes the sphere."""
+        """Tool arm to the park pose, clear of wherever the part arm takes the sphere: first
+        out along the stylus, away from the sphere it touched last."""
         q_now = self.cell.read().q_rad
+        if self._last_centre_tb is not None:
+            r_out = self.radius_m + self.tool.tip_radius_m + _SAFE_CLEARANCE_M + _APPROACH_EXTRA_M
+            pts, dirs = self._retreat_path(self._last_centre_tb, r_out, q_now)
+            if pts:
+                self._joint_path(self._waypoints(pts, dirs, q_now, what), f"{what}: retreat")
+                q_now = self.cell.read().q_rad
         q_park = self._tool_ik(self._park_point(), _PARK_DIRECTION, q_now, f"{what}: the park pose")
         q_park[self._B] = q_now[self._B]
         self._joint_move(q_park, f"{what}: parking the tool arm")
@@ -534,7 +683,7 @@ class CalibrationRoutine(CellRoutine):
             ) / 1000.0
             touched: list[np.ndarray] = []
             for j, d in enumerate(touch_directions(d0, spec.touches.per_pose, cone)):
-                ev = self._touch(k, j, c_pred, d, standoff)
+                ev = self._touch(k, j, c_pred, d, standoff, d0)
                 yield ev
                 if not ev.contact:
                     raise TouchMissedError(self._miss)
@@ -548,6 +697,7 @@ class CalibrationRoutine(CellRoutine):
                 np.array(touched), self.radius_m + self.tool.tip_radius_m, c_pred
             )
             a_pts.append(fit.centre_m)
+            self._last_centre_tb = fit.centre_m
             b_pts.append(b_k)
             self.points.append(CalibrationPoint(k, fit.centre_m, b_k, fit.rms_m * 1000.0, 0.0))
             yield PoseEvent(k, fit.centre_m, b_k, fit.rms_m * 1000.0, len(touched))
