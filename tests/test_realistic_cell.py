@@ -119,6 +119,31 @@ def test_a_retare_ramps_the_bias_without_a_step_in_the_estimate():
     assert np.max(np.abs(np.diff(np.r_[2.0, f]))) <= 2.0 / 50 + 1e-12
 
 
+def test_the_identification_store_keeps_other_cells_and_never_overwrites_a_corrupt_file(
+    tmp_path,
+):
+    """The same versioned store as the base calibration's (`server/session/json_store.py`)."""
+    from server.control.payload import regressor
+
+    Rs = [_random_rotation(np.random.default_rng(k)) for k in range(4)]
+    theta = np.array([0.7, 0.1, -0.2, 0.3, 0.0, 0.0, 0.07, 0.01, 0.02, -0.01])
+    est = identify_payload(Rs, [regressor(R) @ theta for R in Rs])
+    res = ident.IdentificationResult(est, ((0.0, 0.0, 0.0),), 0.7, np.zeros(3))
+    path = tmp_path / "payload.json"
+    ident.save_identification("a/stylus", res, path)
+    ident.save_identification("b/stylus", res, path)
+    assert ident.load_identification("a/stylus", path)["mass_kg"] == est.mass_kg
+    assert ident.load_identification("c/stylus", path) is None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["payload.json"]  # no temporary left
+    path.write_text("{ not json", encoding="utf-8")
+    with pytest.raises(ident.IdentificationError, match="not a readable identification file"):
+        ident.save_identification("a/stylus", res, path)
+    assert path.read_text(encoding="utf-8") == "{ not json"
+    path.write_text('{"schema_version": 9, "cells": {}}', encoding="utf-8")
+    with pytest.raises(ident.IdentificationError, match="expected schema_version 1"):
+        ident.load_identification("a/stylus", path)
+
+
 # --- identification on the simulated cell ----------------------------------------------------
 @pytest.mark.slow
 def test_duet_identify_finds_the_plants_payload_within_2_percent_and_2_mm():

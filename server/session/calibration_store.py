@@ -1,9 +1,8 @@
 """Accepted base calibrations, saved with the cell configuration.
 
-One JSON file in the user's config folder (`$DUET_CONFIG_DIR`, default `~/.config/duet`) holds,
-per cell, the accepted pose of the part arm's base in the tool arm's base frame. Writing is
-atomic (temporary file in the same folder, then `os.replace`), so a crash never leaves half a file
-and a rejected or failed calibration never touches the previous one.
+One JSON file in the user's config folder (`json_store`: versioned, written atomically) holds,
+per cell, the accepted pose of the part arm's base in the tool arm's base frame; a rejected or
+failed calibration never touches the previous one.
 
 A cell is identified by `cell_key`: its scene plus, in simulation, the installation offset of the
 part arm (a different offset is a different physical installation, which needs its own
@@ -13,8 +12,6 @@ calibration — like a robot that was moved). A real cell would use its installa
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -22,10 +19,21 @@ from typing import Any
 
 import numpy as np
 
+from server.session.json_store import STORE_VERSION, config_dir, read_cells, write_cell
 from task_library.schema import CellSpec
 
+__all__ = [
+    "STORE_VERSION",
+    "CalibrationStoreError",
+    "StoredCalibration",
+    "cell_key",
+    "config_dir",
+    "load_calibration",
+    "save_calibration",
+    "store_path",
+]
+
 FILE_NAME = "cell_calibration.json"
-STORE_VERSION = 1
 
 
 class CalibrationStoreError(ValueError):
@@ -40,10 +48,6 @@ class StoredCalibration:
     details: dict[str, Any]  # residuals, uncertainty, number of points (for people, not code)
 
 
-def config_dir() -> Path:
-    return Path(os.environ.get("DUET_CONFIG_DIR", Path.home() / ".config" / "duet"))
-
-
 def store_path() -> Path:
     return config_dir() / FILE_NAME
 
@@ -56,24 +60,10 @@ def cell_key(cell: CellSpec) -> str:
     return f"{cell.scene}+offset{json.dumps(offset.model_dump(mode='json'), separators=(',', ':'))}"
 
 
-def _read(path: Path) -> dict[str, Any]:
-    if not path.is_file():
-        return {"schema_version": STORE_VERSION, "cells": {}}
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as e:
-        raise CalibrationStoreError(f"{path}: not a readable calibration file ({e})") from None
-    if not isinstance(data, dict) or data.get("schema_version") != STORE_VERSION:
-        raise CalibrationStoreError(f"{path}: unknown format (expected schema_version 1)")
-    if not isinstance(data.get("cells"), dict):
-        raise CalibrationStoreError(f"{path}: 'cells' must be a table of calibrations")
-    return data
-
-
 def load_calibration(key: str, path: Path | None = None) -> StoredCalibration | None:
     """The accepted calibration of cell `key`, or None when there is none."""
     path = path or store_path()
-    entry = _read(path)["cells"].get(key)
+    entry = read_cells(path, CalibrationStoreError, "calibration")["cells"].get(key)
     if entry is None:
         return None
     try:
@@ -93,28 +83,16 @@ def save_calibration(
 ) -> StoredCalibration:
     """Store (replace) the calibration of cell `key`; the other cells' entries are kept."""
     path = path or store_path()
-    data = _read(path)  # a corrupt file is reported, not overwritten
     stored = StoredCalibration(
         key,
         np.array(T_toolbase_partbase, dtype=float),
         datetime.now(UTC).isoformat(timespec="seconds"),
         details,
     )
-    data["cells"][key] = {
+    entry = {
         "T_toolbase_partbase": stored.T_toolbase_partbase.tolist(),
         "accepted_at": stored.accepted_at,
         "details": details,
     }
-    text = json.dumps(data, indent=2)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_cell(path, key, entry, CalibrationStoreError, "calibration")
     return stored

@@ -12,9 +12,6 @@ then on every run of that cell uses it for gravity compensation and tare.
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -29,7 +26,8 @@ from scenes.workpiece import Workpiece
 from server.cell.mujoco_cell import MujocoCell
 from server.control.kinematics import DualArmModel
 from server.control.payload import PayloadEstimate, identify_payload
-from server.session.calibration_store import cell_key, config_dir
+from server.session.calibration_store import cell_key
+from server.session.json_store import config_dir, read_cells, write_cell
 from server.session.routine import CellRoutine
 from task_library.schema import CellSpec, Preset
 
@@ -47,7 +45,6 @@ _MOVE_VMAX_RAD_S = 2.0
 _SETTLE_S = 0.25  # the compliance rings at ~15 Hz with ζ = 0.7: settled well within this
 _AVERAGE_S = 0.2
 FILE_NAME = "payload_identification.json"
-STORE_VERSION = 1
 
 
 class IdentificationError(RuntimeError):
@@ -261,40 +258,26 @@ def store_path() -> Path:
 
 
 def load_identification(key: str, path: Path | None = None) -> dict[str, Any] | None:
+    """The accepted identification of `key` (cell and tool), or None when there is none."""
     path = path or store_path()
-    if not path.is_file():
+    entry = read_cells(path, IdentificationError, "identification")["cells"].get(key)
+    if entry is None:
         return None
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-        entry = data["cells"].get(key)
-        if entry is None:
-            return None
         float(entry["mass_kg"])
         if len(entry["com_in_sensor_mm"]) != 3:
             raise ValueError("com_in_sensor_mm must hold 3 numbers")
+        str(entry["accepted_at"])
         return entry
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise IdentificationError(f"{path}: not a readable identification file ({e})") from None
+    except (ValueError, KeyError, TypeError) as e:
+        raise IdentificationError(f"{path}: identification of {key!r} is invalid ({e})") from None
 
 
 def save_identification(key: str, result: IdentificationResult, path: Path | None = None) -> None:
-    """Store (replace) the identification of `key` atomically; other entries are kept."""
-    path = path or store_path()
-    data: dict[str, Any] = {"schema_version": STORE_VERSION, "cells": {}}
-    if path.is_file():
-        data = json.loads(path.read_text(encoding="utf-8"))
+    """Store (replace) the identification of `key`; other entries are kept."""
     entry = result.to_json()
     entry["accepted_at"] = datetime.now(UTC).isoformat(timespec="seconds")
-    data["cells"][key] = entry
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(json.dumps(data, indent=2))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_cell(path or store_path(), key, entry, IdentificationError, "identification")
 
 
 def catalogue_payload(preset: Preset | CellSpec) -> tuple[float, np.ndarray]:
