@@ -75,8 +75,10 @@ def test_recovers_the_offset_base_within_1_5_mm_and_0_1_deg(calibrated):
     dt_mm, dr_deg = result.error_vs_truth
     # 1 mm held before issue 15; its realistic default (encoder zeros 0.01° RMS on ~1.5 m of
     # arm, the sphere's radius ± 0.02 mm, a tool 0.12 kg heavier than its catalogue) with the
-    # identified payload and the moves round the sphere: 1.19 mm / 0.026° (catalogue payload:
-    # 1.05 mm / 0.027°; before the moves round the sphere, arms not colliding: 1.00 mm / 0.042°)
+    # identified payload, the moves round the sphere and the touches through the control loop:
+    # 1.39 mm / 0.036° (catalogue payload: 1.14 mm / 0.026°; over cell.seed 0-3 the error
+    # spreads 0.38-1.39 mm either way, the 10 % compliance error biasing the deflection model
+    # about as much as the catalogue's 0.12 kg)
     assert dt_mm < 1.5 and dr_deg < 0.1, (dt_mm, dr_deg)
     assert result.residual_rms_mm < 0.5 and result.acceptable
     # it says how sure it is, and the truth lies within that

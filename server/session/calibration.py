@@ -2,7 +2,9 @@
 
 The part arm presents a calibration sphere at several poses. At each pose the tool arm touches
 the sphere from a few directions with guarded force-controlled moves (the `TaskController`:
-approach along the stylus until a force threshold, hold a small force, back off). Only what a
+approach along the stylus until a force threshold, hold a small force, back off), run through
+the one control loop of every run (`Session.step` in `loop.py`: tick, move sequencing, collision
+stop, controlled stop); the joint-space moves between touches are the routine's own. Only what a
 real cell measures is used: joint angles and the F/T reading give each touch's ball centre in
 the tool-arm base frame (rigid kinematics + the compliance deflection (m g − F)/K_c); a sphere
 fit gives the sphere's centre. The same centre in the part-arm base frame comes from the part
@@ -58,13 +60,15 @@ from server.control.base_calibration import (
 )
 from server.control.ik import solve_point_axis_ik
 from server.control.kinematics import DualArmModel
-from server.control.task_controller import CompiledMove, TaskController, TickReport
+from server.control.task_controller import CompiledMove, TaskController
 from server.control.wrench import GRAVITY_WORLD
 from server.session.calibration_store import StoredCalibration, cell_key, save_calibration
 from server.session.identification import catalogue_payload, stored_payload
 from server.session.installation import controller_layout, true_layout
+from server.session.loop import Session
 from server.session.routine import CellRoutine
 from server.session.setup import (
+    PreparedRun,
     plant_compliance_n_m,
     plant_tool_extra_mass,
     pose_from_spec,
@@ -487,21 +491,42 @@ class CalibrationRoutine(CellRoutine):
         dirs += [d] * len(line)
         self._joint_path(self._waypoints(pts, dirs, q_now, what), f"{what}: round the sphere")
 
-    def _controller_move(self, ctl: TaskController, move: MoveSpec, on_reading=None) -> TickReport:
-        compiled = CompiledMove.from_spec(move)
-        reading = self.cell.read()
-        ctl.start_move(compiled, reading.q_rad)
-        while True:
-            tick = ctl.tick(reading.q_rad, reading.qd_rad_s, reading.wrench_sensor)
-            self._step(tick.qd_cmd)
-            reading = self.cell.read()
-            if on_reading is not None:
-                on_reading(reading)
-            if tick.outcome == "completed":
-                return tick
-            if tick.outcome is not None:
-                self._step(np.zeros(12))
-                raise CalibrationError(f"{move.name}: stopped with {tick.outcome} ({tick.reason})")
+    def _controller_moves(
+        self,
+        ctl: TaskController,
+        moves: list[MoveSpec],
+        watch: Callable[[Session], str | None] | None = None,
+    ) -> Session:
+        """Force-controlled moves through the control loop (`Session.step`, as every run): the
+        controller's tick, move sequencing, the cell's step and collision stop, and the
+        controlled stop at the end (rest for `STOP_SETTLE_S`). `watch(session)` after each
+        period may end the moves (`abort`, its reason). Returns the finished session; any end
+        but `completed` or a watched abort raises."""
+        run = PreparedRun(
+            preset=None,  # type: ignore[arg-type]  # the loop reads the cell, controller, moves
+            workpiece=self.cell.config.workpiece, cell=self.cell, kin=self.kin, controller=ctl,
+            moves=[CompiledMove.from_spec(m) for m in moves], q_start=self.cell.read().q_rad,
+            reachable=True,
+        )  # fmt: skip
+        session = Session(run)
+        session.begin_here()
+        watched = False
+        while not session.state.done:
+            session.step()
+            if watch is not None and not watched and session.state.outcome is None:
+                reason = watch(session)
+                if reason is not None:
+                    session.abort(reason)
+                    watched = True
+            if self.on_tick is not None:
+                self.on_tick()
+        outcome = session.state.outcome
+        if outcome != "completed" and not (watched and outcome == "aborted"):
+            move = session.state.moves[-1].name if session.state.moves else moves[0].name
+            raise CalibrationError(
+                f"{self.doing}: {move} stopped with {outcome} ({session.state.reason})"
+            )
+        return session
 
     # --- one touch -------------------------------------------------------------------------
     def _tool_ik(self, point_tb: np.ndarray, d_tb: np.ndarray, q_seed: np.ndarray, what: str):
@@ -557,11 +582,34 @@ class CalibrationRoutine(CellRoutine):
             gains=gains,
             max_duration_s=t.hold_s + 1.0,
         )
+        back = MoveSpec(
+            name="back_off",
+            directions=DirectionsSpec(z=TranslationDirection(velocity_mm_s=-t.approach_speed_mm_s)),
+            stop=StopSpec(distance_mm=t.back_off_mm),
+            gains=gains,
+            max_duration_s=5.0,
+        )
         n = max(1, round(t.measure_s / self.dt))
-        m_g = self.payload[0] * GRAVITY_WORLD
         for _attempt in range(_APPROACH_ATTEMPTS):
-            end = self._controller_move(ctl, approach)
-            if not end.contact or end.force_n < t.contact_force_n:
+            samples: list[tuple[np.ndarray, np.ndarray]] = []
+
+            def watch(session: Session, samples=samples) -> str | None:
+                ended = len(session.state.moves)  # 1: in the hold, 2: backing off
+                if ended == 1 and not samples:  # the approach has just ended
+                    end = ctl.last_report
+                    if not end.contact or end.force_n < t.contact_force_n:
+                        return "no contact"
+                if ended == 1:
+                    r = self.cell.read()
+                    samples.append((r.q_rad, r.wrench_sensor))
+                elif ended == 2 and self._mean_contact(ctl, samples[-n:])[1] < (
+                    _STEADY_FRACTION * t.hold_force_n
+                ):
+                    return "no steady contact"
+                return None
+
+            session = self._controller_moves(ctl, [approach, hold, back], watch)
+            if session.state.reason == "no contact":
                 self._miss = (
                     f"{what}: no contact within {travel_mm:.0f} mm of travel: the sphere is not "
                     "where the model predicts (check the artifact, the pose, or the nominal base "
@@ -570,40 +618,35 @@ class CalibrationRoutine(CellRoutine):
                 return TouchEvent(
                     pose_index, touch_index, d, False, None, 0.0, self.cell.read().time_s
                 )
-            samples: list[tuple[np.ndarray, np.ndarray]] = []
-            self._controller_move(
-                ctl, hold, lambda r, out=samples: out.append((r.q_rad, r.wrench_sensor))
-            )
-            centres, forces = [], []
-            for q_s, w_s in samples[-n:]:
-                self.kin.update(q_s)
-                R_w_s = self.kin.rotation("tool_arm/ft_site")
-                f_contact_w = R_w_s @ ctl.estimator.contact_wrench(w_s, R_w_s)[:3]
-                # the compliance gives way to gravity and to the contact: d = (m g − F_contact)/K_c
-                p = self.kin.position("tool_arm/tool_point") + (m_g - f_contact_w) / self._k_c
-                centres.append((self._T_tb_w @ np.append(p, 1.0))[:3])
-                forces.append(float(np.linalg.norm(f_contact_w)))
-            if np.mean(forces) >= _STEADY_FRACTION * t.hold_force_n:
-                break
+            # the first sample is the approach's last period: the hold's are the rest
+            centre, force = self._mean_contact(ctl, samples[1:][-n:])
+            if session.state.outcome == "completed":
+                return TouchEvent(
+                    pose_index, touch_index, d, True, centre, force, self.cell.read().time_s
+                )
             # the approach stopped on a spike of sensor noise in free air (seen at 0.5 N RMS:
             # 3.1 N against a 3 N threshold): not a contact to measure; approach on from here
-        else:
-            raise CalibrationError(
-                f"{what}: no steady contact force after {_APPROACH_ATTEMPTS} approaches "
-                f"(the hold measured {np.mean(forces):.2f} N of {t.hold_force_n} N)"
-            )
-        back = MoveSpec(
-            name="back_off",
-            directions=DirectionsSpec(z=TranslationDirection(velocity_mm_s=-t.approach_speed_mm_s)),
-            stop=StopSpec(distance_mm=t.back_off_mm),
-            gains=gains,
-            max_duration_s=5.0,
+        raise CalibrationError(
+            f"{what}: no steady contact force after {_APPROACH_ATTEMPTS} approaches "
+            f"(the hold measured {force:.2f} N of {t.hold_force_n} N)"
         )
-        self._controller_move(ctl, back)
-        return TouchEvent(
-            pose_index, touch_index, d, True, np.mean(centres, axis=0), float(np.mean(forces)),
-            self.cell.read().time_s,
-        )  # fmt: skip
+
+    def _mean_contact(
+        self, ctl: TaskController, samples: list[tuple[np.ndarray, np.ndarray]]
+    ) -> tuple[np.ndarray, float]:
+        """(ball centre in the tool-base frame, |contact force|) averaged over the samples
+        (joint angles, raw F/T reading), from what a real cell measures."""
+        m_g = self.payload[0] * GRAVITY_WORLD
+        centres, forces = [], []
+        for q_s, w_s in samples:
+            self.kin.update(q_s)
+            R_w_s = self.kin.rotation("tool_arm/ft_site")
+            f_contact_w = R_w_s @ ctl.estimator.contact_wrench(w_s, R_w_s)[:3]
+            # the compliance gives way to gravity and to the contact: d = (m g − F_contact)/K_c
+            p = self.kin.position("tool_arm/tool_point") + (m_g - f_contact_w) / self._k_c
+            centres.append((self._T_tb_w @ np.append(p, 1.0))[:3])
+            forces.append(float(np.linalg.norm(f_contact_w)))
+        return np.mean(centres, axis=0), float(np.mean(forces))
 
     def _central_direction(self, z_holder_tb: np.ndarray) -> np.ndarray:
         """Towards the sphere's face (−z of the holder, levelled), pitched down: a level stylus

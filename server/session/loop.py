@@ -72,7 +72,18 @@ class Session:
         r.cell.reset(r.q_start)
         reading = r.cell.read()
         r.controller.tare(reading.wrench_sensor, reading.q_rad)
-        r.controller.start_move(r.moves[0], reading.q_rad)
+        self._start_first_move()
+
+    def begin_here(self) -> None:
+        """Run the moves from where the cell stands, the controller tared by the caller: a
+        routine on a cell of its own (the base calibration's touches) drives its moves through
+        this loop, between moves of its own."""
+        self.started = True
+        self._start_first_move()
+
+    def _start_first_move(self) -> None:
+        reading = self.run.cell.read()
+        self.run.controller.start_move(self.run.moves[0], reading.q_rad)
         self._move_start_s = reading.time_s
 
     def abort(self, reason: str) -> None:
