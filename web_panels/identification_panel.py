@@ -130,7 +130,9 @@ class IdentificationPanel:
 
     def update_slow(self, view: IdentificationView) -> None:
         """Status, poses, result, buttons when the view changed; what the live run uses."""
-        self.controller.content = controller_markdown(self.session.snapshot())
+        text = controller_markdown(self.session.snapshot())
+        if text != self.controller.content:  # each assignment is a message to every browser
+            self.controller.content = text
         if view.seq == self._last_seq:
             return
         self._last_seq = view.seq
