@@ -591,21 +591,22 @@ class CalibrationRoutine(CellRoutine):
         )
         n = max(1, round(t.measure_s / self.dt))
         for _attempt in range(_APPROACH_ATTEMPTS):
-            samples: list[tuple[np.ndarray, np.ndarray]] = []
+            samples: list[tuple[np.ndarray, np.ndarray]] = []  # the hold's (q, raw wrench)
+            checked: list[bool] = []  # the hold's contact was checked
 
-            def watch(session: Session, samples=samples) -> str | None:
+            def watch(session: Session, samples=samples, checked=checked) -> str | None:
                 ended = len(session.state.moves)  # 1: in the hold, 2: backing off
-                if ended == 1 and not samples:  # the approach has just ended
-                    end = ctl.last_report
-                    if not end.contact or end.force_n < t.contact_force_n:
-                        return "no contact"
                 if ended == 1:
+                    if not samples:  # the approach has just ended: on contact?
+                        end = ctl.last_report
+                        if not end.contact or end.force_n < t.contact_force_n:
+                            return "no contact"
                     r = self.cell.read()
                     samples.append((r.q_rad, r.wrench_sensor))
-                elif ended == 2 and self._mean_contact(ctl, samples[-n:])[1] < (
-                    _STEADY_FRACTION * t.hold_force_n
-                ):
-                    return "no steady contact"
+                elif ended == 2 and not checked:  # the hold has just ended: was it in contact?
+                    checked.append(True)
+                    if self._mean_contact(ctl, samples[-n:])[1] < _STEADY_FRACTION * t.hold_force_n:
+                        return "no steady contact"
                 return None
 
             session = self._controller_moves(ctl, [approach, hold, back], watch)
