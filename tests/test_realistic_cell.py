@@ -119,6 +119,31 @@ def test_a_retare_ramps_the_bias_without_a_step_in_the_estimate():
     assert np.max(np.abs(np.diff(np.r_[2.0, f]))) <= 2.0 / 50 + 1e-12
 
 
+def test_the_identification_store_keeps_other_cells_and_never_overwrites_a_corrupt_file(
+    tmp_path,
+):
+    """The same versioned store as the base calibration's (`server/session/json_store.py`)."""
+    from server.control.payload import regressor
+
+    Rs = [_random_rotation(np.random.default_rng(k)) for k in range(4)]
+    theta = np.array([0.7, 0.1, -0.2, 0.3, 0.0, 0.0, 0.07, 0.01, 0.02, -0.01])
+    est = identify_payload(Rs, [regressor(R) @ theta for R in Rs])
+    res = ident.IdentificationResult(est, ((0.0, 0.0, 0.0),), 0.7, np.zeros(3))
+    path = tmp_path / "payload.json"
+    ident.save_identification("a/stylus", res, path)
+    ident.save_identification("b/stylus", res, path)
+    assert ident.load_identification("a/stylus", path)["mass_kg"] == est.mass_kg
+    assert ident.load_identification("c/stylus", path) is None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["payload.json"]  # no temporary left
+    path.write_text("{ not json", encoding="utf-8")
+    with pytest.raises(ident.IdentificationError, match="not a readable identification file"):
+        ident.save_identification("a/stylus", res, path)
+    assert path.read_text(encoding="utf-8") == "{ not json"
+    path.write_text('{"schema_version": 9, "cells": {}}', encoding="utf-8")
+    with pytest.raises(ident.IdentificationError, match="expected schema_version 1"):
+        ident.load_identification("a/stylus", path)
+
+
 # --- identification on the simulated cell ----------------------------------------------------
 @pytest.mark.slow
 def test_duet_identify_finds_the_plants_payload_within_2_percent_and_2_mm():
@@ -152,6 +177,42 @@ def test_runs_use_the_stored_identification_and_never_the_plants_constants():
     assert run.payload[0] == pytest.approx(0.7001)  # the stored value, not the plant's 0.72
     assert "accepted" in run.payload_source
     assert run.controller.estimator.mass_kg == pytest.approx(0.7001)
+
+
+@pytest.mark.slow
+def test_the_workbench_runner_identifies_and_an_accepted_result_is_what_the_next_run_uses():
+    """The identification panel's runner (its own thread and cell, unpaced here): the poses
+    arrive one by one, the result waits for a decision; a rejected one is not stored, an
+    accepted one is the next run's payload."""
+    import time
+
+    from server.session.identification_runner import IdentificationRunner
+
+    preset = load("disc_single")
+    runner = IdentificationRunner(speed=float("inf"))
+    seen: set[int] = set()
+    for decision in ("reject", "accept"):
+        runner.start(preset, None, ["cell.seed=3"])
+        t0 = time.monotonic()
+        while runner.view().state == "running" and time.monotonic() - t0 < 60:
+            seen.add(runner.view().poses_done)
+            time.sleep(0.01)
+        view = runner.view()
+        assert view.state == "pending", view.message
+        assert view.poses_done == view.poses_total == len(ident.POSES_DEG)
+        s = view.summary
+        assert abs(s["truth"]["mass_error_fraction"]) < 0.02 and s["truth"]["com_error_mm"] < 2
+        getattr(runner, decision)()
+        assert runner.view().state == f"{decision}ed"
+        if decision == "reject":
+            assert ident.load_identification(s["cell"]) is None
+    assert len(seen) > 2  # progress was published while it ran
+    seeded = preset.model_copy(update={"cell": preset.cell.model_copy(update={"seed": 3})})
+    run = prepare(seeded)
+    assert "accepted" in run.payload_source
+    assert run.controller.estimator.mass_kg == s["mass_kg"]
+    np.testing.assert_allclose(run.controller.estimator.com_m * 1e3, s["com_in_sensor_mm"])
+    runner.close()
 
 
 # --- collisions and clearances ---------------------------------------------------------------

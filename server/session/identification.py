@@ -12,13 +12,11 @@ then on every run of that cell uses it for gravity compensation and tare.
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import mujoco
 import numpy as np
@@ -28,8 +26,10 @@ from scenes.workpiece import Workpiece
 from server.cell.mujoco_cell import MujocoCell
 from server.control.kinematics import DualArmModel
 from server.control.payload import PayloadEstimate, identify_payload
-from server.session.calibration_store import cell_key, config_dir
-from task_library.schema import Preset
+from server.session.calibration_store import cell_key
+from server.session.json_store import config_dir, read_cells, write_cell
+from server.session.routine import CellRoutine
+from task_library.schema import CellSpec, Preset
 
 # tool-arm wrist offsets from home (A4, A5, A6) [deg]: gravity turned about all three sensor axes
 POSES_DEG = (
@@ -45,19 +45,64 @@ _MOVE_VMAX_RAD_S = 2.0
 _SETTLE_S = 0.25  # the compliance rings at ~15 Hz with ζ = 0.7: settled well within this
 _AVERAGE_S = 0.2
 FILE_NAME = "payload_identification.json"
-STORE_VERSION = 1
 
 
 class IdentificationError(RuntimeError):
     """The routine could not finish (collision, unreachable pose, ill-conditioned fit)."""
 
 
-@dataclass(frozen=True)
+# an identification this uncertain (1σ) cannot be accepted: the bounds `duet identify` is held to
+MAX_MASS_SIGMA_FRACTION = 0.02
+MAX_COM_SIGMA_M = 0.002
+
+
+@dataclass
 class IdentificationResult:
+    """A fitted payload, pending the operator's decision (`accept` stores it for `key`)."""
+
     estimate: PayloadEstimate
     poses_deg: tuple[tuple[float, float, float], ...]
     truth_mass_kg: float
     truth_com_in_sensor_m: np.ndarray
+    key: str = ""  # the store's key: cell and tool
+    catalogue: tuple[float, np.ndarray] | None = None  # what the controller knows without it
+    status: Literal["pending", "accepted", "rejected"] = "pending"
+
+    @property
+    def acceptable(self) -> bool:
+        e = self.estimate
+        return (
+            e.mass_sigma_kg <= MAX_MASS_SIGMA_FRACTION * e.mass_kg
+            and float(np.max(e.com_sigma_m)) <= MAX_COM_SIGMA_M
+        )
+
+    def accept(self) -> None:
+        """Store as this cell's payload: every later run's controller uses it."""
+        if self.status != "pending":
+            raise IdentificationError(f"this identification was already {self.status}")
+        if not self.acceptable:
+            raise IdentificationError(
+                "the fit is too uncertain to accept (1σ above 2 % of the mass or 2 mm of the "
+                "centre of mass): the previous identification is kept"
+            )
+        save_identification(self.key, self)
+        self.status = "accepted"
+
+    def reject(self) -> None:
+        if self.status != "pending":
+            raise IdentificationError(f"this identification was already {self.status}")
+        self.status = "rejected"
+
+    def summary(self) -> dict[str, Any]:
+        """`to_json` plus the decision, for a viewer."""
+        out = self.to_json()
+        out.update(cell=self.key, acceptable=self.acceptable, status=self.status)
+        if self.catalogue is not None:
+            out["catalogue"] = {
+                "mass_kg": self.catalogue[0],
+                "com_in_sensor_mm": (np.asarray(self.catalogue[1]) * 1e3).tolist(),
+            }
+        return out
 
     def to_json(self) -> dict[str, Any]:
         e = self.estimate
@@ -84,6 +129,23 @@ class IdentificationResult:
         }
 
 
+@dataclass(frozen=True)
+class StaticPoseEvent:
+    """One static pose measured: the wrist offsets and the averaged raw F/T reading."""
+
+    pose_index: int
+    pose_deg: tuple[float, float, float]
+    wrench_sensor: np.ndarray  # (6,) [N, N·m], raw (offset and weight included)
+    sim_time_s: float
+    kind: Literal["pose"] = "pose"
+
+
+@dataclass(frozen=True)
+class IdentificationResultEvent:
+    result: IdentificationResult
+    kind: Literal["result"] = "result"
+
+
 def plant_payload(cell: MujocoCell) -> tuple[float, np.ndarray]:
     """Simulation truth: mass beyond the measuring plane and its centre of mass in the sensor
     frame at zero compliance deflection."""
@@ -99,6 +161,77 @@ def plant_payload(cell: MujocoCell) -> tuple[float, np.ndarray]:
     return float(m.body_subtreemass[b]), com
 
 
+class IdentificationRoutine(CellRoutine):
+    """One identification on a cell built from the preset's `cell` settings (its own MuJoCo
+    cell). `workpiece`: the one already resolved for the run; otherwise resolved as `duet run`
+    does, a mesh path against `base_dir` (the preset's folder).
+
+        routine = IdentificationRoutine(preset)
+        for event in routine.events():    # StaticPoseEvent per pose, then the result event
+            ...
+        routine.result.accept()           # stored for this cell and tool
+    """
+
+    collision_error = IdentificationError
+
+    def __init__(
+        self,
+        preset: Preset,
+        *,
+        base_dir: Path | None = None,
+        workpiece: Workpiece | None = None,
+        poses_deg=POSES_DEG,
+        on_tick: Callable[[], None] | None = None,
+    ) -> None:
+        from server.session.setup import cell_config, controller_model, resolve_workpiece
+
+        if workpiece is None:
+            workpiece = resolve_workpiece(preset, base_dir)
+        super().__init__(MujocoCell(cell_config(preset, workpiece)), on_tick)
+        self.preset = preset
+        self.poses_deg = tuple(tuple(float(x) for x in p) for p in poses_deg)
+        self.kin: DualArmModel = controller_model(preset, self.cell.config)
+        self.q_home = self.kin.home()
+        self.cell.reset(self.q_home)
+        self.result: IdentificationResult | None = None
+
+    def events(self) -> Iterator[StaticPoseEvent | IdentificationResultEvent]:
+        rotations, wrenches = [], []
+        n = len(self.poses_deg)
+        for k, pose in enumerate(self.poses_deg):
+            self.doing = f"pose {k + 1}/{n} {pose}"
+            target = self.q_home.copy()
+            target[3:6] += np.deg2rad(pose)
+            self._move_to(target)
+            readings = self._hold(_AVERAGE_S)
+            self.kin.update(np.mean([r.q_rad for r in readings], axis=0))
+            rotations.append(self.kin.rotation("tool_arm/ft_site").copy())  # a pinocchio view
+            wrenches.append(np.mean([r.wrench_sensor for r in readings], axis=0))
+            yield StaticPoseEvent(k, pose, wrenches[-1], readings[-1].time_s)
+        self.doing = "the fit"
+        est = identify_payload(rotations, wrenches)
+        m_true, c_true = plant_payload(self.cell)
+        self.result = IdentificationResult(
+            est, self.poses_deg, m_true, c_true, store_key(self.preset),
+            catalogue_payload(self.preset),
+        )  # fmt: skip
+        yield IdentificationResultEvent(self.result)
+
+    def run(self) -> IdentificationResult:
+        for _ in self.events():
+            pass
+        assert self.result is not None
+        return self.result
+
+    def _move_to(self, target: np.ndarray) -> None:
+        for _ in range(round(6.0 / self.dt)):
+            err = target - self.cell.read().q_rad
+            if np.max(np.abs(err)) < 2e-3:
+                break
+            self._step(np.clip(_MOVE_GAIN_PER_S * err, -_MOVE_VMAX_RAD_S, _MOVE_VMAX_RAD_S))
+        self._hold(_SETTLE_S)
+
+
 def identify(
     preset: Preset,
     *,
@@ -106,63 +239,18 @@ def identify(
     workpiece: Workpiece | None = None,
     poses_deg=POSES_DEG,
 ) -> IdentificationResult:
-    """Run the routine on a cell built from the preset's `cell` settings (its own MuJoCo cell).
-    `workpiece`: the one already resolved for the run; otherwise resolved as `duet run` does,
-    a mesh path against `base_dir` (the preset's folder)."""
-    from server.session.setup import cell_config, controller_model, resolve_workpiece
-
-    if workpiece is None:
-        workpiece = resolve_workpiece(preset, base_dir)
-    cell = MujocoCell(cell_config(preset, workpiece))
-    kin: DualArmModel = controller_model(preset, cell.config)
-    q_home = kin.home()
-    cell.reset(q_home)
-    dt = cell.control_period_s
-    rotations, wrenches = [], []
-    for pose in poses_deg:
-        target = q_home.copy()
-        target[3:6] += np.deg2rad(pose)
-        _move_to(cell, target, dt)
-        hit = cell.collision()
-        if hit is not None:
-            raise IdentificationError(
-                f"pose {pose}: {hit.body_a} touched {hit.body_b}; choose poses in free air"
-            )
-        samples = []
-        qs = []
-        for _ in range(round(_AVERAGE_S / dt)):
-            cell.command(np.zeros(12))
-            cell.step()
-            r = cell.read()
-            samples.append(r.wrench_sensor)
-            qs.append(r.q_rad)
-        kin.update(np.mean(qs, axis=0))
-        rotations.append(kin.rotation("tool_arm/ft_site").copy())  # a view into pinocchio data
-        wrenches.append(np.mean(samples, axis=0))
-    est = identify_payload(rotations, wrenches)
-    m_true, c_true = plant_payload(cell)
-    return IdentificationResult(est, tuple(poses_deg), m_true, c_true)
-
-
-def _move_to(cell: MujocoCell, target: np.ndarray, dt: float) -> None:
-    for _ in range(round(6.0 / dt)):
-        q = cell.read().q_rad
-        err = target - q
-        if np.max(np.abs(err)) < 2e-3:
-            break
-        qd = np.clip(_MOVE_GAIN_PER_S * err, -_MOVE_VMAX_RAD_S, _MOVE_VMAX_RAD_S)
-        cell.command(qd)
-        cell.step()
-        if cell.collision() is not None:
-            return
-    for _ in range(round(_SETTLE_S / dt)):
-        cell.command(np.zeros(12))
-        cell.step()
+    """The routine run to its end on the caller's thread (`duet identify`, before a run)."""
+    return IdentificationRoutine(
+        preset, base_dir=base_dir, workpiece=workpiece, poses_deg=poses_deg
+    ).run()
 
 
 # --- the store ---------------------------------------------------------------------------------
-def store_key(preset: Preset) -> str:
-    return f"{cell_key(preset.cell)}/{preset.cell.tool}"
+def store_key(preset: Preset | CellSpec) -> str:
+    """A payload belongs to a cell's installation and its tool (not to its workpiece: the base
+    calibration's sphere cell shares it with the runs of that cell)."""
+    cell = preset.cell if isinstance(preset, Preset) else preset
+    return f"{cell_key(cell)}/{cell.tool}"
 
 
 def store_path() -> Path:
@@ -170,43 +258,40 @@ def store_path() -> Path:
 
 
 def load_identification(key: str, path: Path | None = None) -> dict[str, Any] | None:
+    """The accepted identification of `key` (cell and tool), or None when there is none."""
     path = path or store_path()
-    if not path.is_file():
+    entry = read_cells(path, IdentificationError, "identification")["cells"].get(key)
+    if entry is None:
         return None
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-        entry = data["cells"].get(key)
-        if entry is None:
-            return None
         float(entry["mass_kg"])
         if len(entry["com_in_sensor_mm"]) != 3:
             raise ValueError("com_in_sensor_mm must hold 3 numbers")
+        str(entry["accepted_at"])
         return entry
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise IdentificationError(f"{path}: not a readable identification file ({e})") from None
+    except (ValueError, KeyError, TypeError) as e:
+        raise IdentificationError(f"{path}: identification of {key!r} is invalid ({e})") from None
 
 
 def save_identification(key: str, result: IdentificationResult, path: Path | None = None) -> None:
-    """Store (replace) the identification of `key` atomically; other entries are kept."""
-    path = path or store_path()
-    data: dict[str, Any] = {"schema_version": STORE_VERSION, "cells": {}}
-    if path.is_file():
-        data = json.loads(path.read_text(encoding="utf-8"))
+    """Store (replace) the identification of `key`; other entries are kept."""
     entry = result.to_json()
     entry["accepted_at"] = datetime.now(UTC).isoformat(timespec="seconds")
-    data["cells"][key] = entry
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(json.dumps(data, indent=2))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_cell(path or store_path(), key, entry, IdentificationError, "identification")
 
 
-def catalogue_payload(preset: Preset) -> tuple[float, np.ndarray]:
+def catalogue_payload(preset: Preset | CellSpec) -> tuple[float, np.ndarray]:
     """The tool's catalogue data (what the controller knows without identification)."""
-    tool = TOOLS[preset.cell.tool]
+    cell = preset.cell if isinstance(preset, Preset) else preset
+    tool = TOOLS[cell.tool]
     return tool.payload_mass_kg, tool.payload_com_in_sensor_m
+
+
+def stored_payload(cell: CellSpec) -> tuple[tuple[float, np.ndarray], str] | None:
+    """(mass, centre of mass in the sensor frame) of the accepted identification of this cell
+    and tool, and where it comes from; None when none was accepted."""
+    stored = load_identification(store_key(cell))
+    if stored is None:
+        return None
+    com = np.array(stored["com_in_sensor_mm"], dtype=float) / 1000.0
+    return (float(stored["mass_kg"]), com), f"identification accepted {stored['accepted_at']}"
