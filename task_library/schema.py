@@ -402,7 +402,10 @@ class StopSpec(_Spec):
     combine: Literal["any", "all"] = "any"
     force_above_n: Annotated[float, Field(gt=0, le=MAX_FORCE_N)] | None = None
     force_below_n: Annotated[float, Field(gt=0, le=MAX_FORCE_N)] | None = None
-    distance_mm: Annotated[float, Field(gt=0, le=1e5)] | None = None
+    distance_mm: Annotated[float, Field(gt=0, le=1e5)] | None = Field(
+        default=None,
+        description="travel of the task origin along the velocity-controlled directions [mm]",
+    )
     angle_deg: Annotated[float, Field(gt=0, le=36000)] | None = None
     closed_loop: bool = Field(
         default=False, description="back near the start point after turning at least 270°"

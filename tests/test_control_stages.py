@@ -505,3 +505,13 @@ def test_the_feed_law_is_compiled_in_si():
     )  # fmt: skip
     assert compile_move(spec).feed == FeedSettings(0, 4.0, 3.0, 0.002, 0.01, 0.02, 0.05)
     assert compile_move(_track_move()).feed is None
+
+
+def test_travel_is_measured_along_the_velocity_controlled_directions():
+    """A pass along an edge (x at a feed, y and z pushing) travels along x only: the tool's
+    motion along the pushed directions follows the part and must not end the pass early."""
+    from server.control.move import travel_axes
+
+    assert travel_axes([False, True, True, False, False, False]) == (0,)
+    assert travel_axes([False, True, False, False, False, False]) == (0, 2)
+    assert travel_axes([True, True, True, False, False, False]) == (0, 1, 2)  # nothing else

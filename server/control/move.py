@@ -36,6 +36,15 @@ def normal_axis(force_mask, setpoint) -> int | None:
     return best
 
 
+def travel_axes(force_mask) -> tuple[int, ...]:
+    """The translations along which a move's travel (`stop.distance_mm`, the closed loop's start)
+    is measured: the velocity-controlled ones. Along a force-controlled direction the tool only
+    follows the part (and jitters with the contact): counting that motion would end a pass
+    along an edge short of its length. All three when every translation is force-controlled."""
+    axes = tuple(i for i in range(3) if not force_mask[i])
+    return axes or (0, 1, 2)
+
+
 def tangent_axis(force_mask, setpoint) -> int:
     """The velocity-controlled translation with the largest |setpoint| (0 when none is)."""
     best = None
@@ -74,6 +83,7 @@ class CompiledMove:
     contact_threshold_n: float  # contact is a force above this
     require_contact: bool  # once touched, losing contact stops the run (`contact_lost`)
     tangent_axis: int  # 0..2, see `tangent_axis`
+    travel_axes: tuple[int, ...]  # translations whose motion counts as travel, see `travel_axes`
     normal_axis: int | None  # 0..2, see `normal_axis`
     tracking: TrackingSettings | None
     feed: FeedSettings | None  # deburring's feed law (run by `feed.FeedAdapter`), or None
@@ -139,6 +149,7 @@ def compile_move(move: MoveSpec) -> CompiledMove:
         contact_threshold_n=move.contact_threshold_n,
         require_contact=move.require_contact,
         tangent_axis=tangent_axis(mask, sp),
+        travel_axes=travel_axes(mask),
         normal_axis=normal_axis(mask, sp),
         tracking=tracking,
         feed=FeedSettings.from_spec(move.feed) if move.feed.enabled else None,

@@ -5,8 +5,9 @@ Each kind is a small frozen value in SI units; `is_met` decides it from what a r
 measures (force magnitude, contact, the move's progress), never from the seam.
 
 Progress (`MoveProgress`) is the measured motion of the task frame relative to the workpiece:
-distance travelled by its origin and angle turned by its axes (tool rotation plus frame spin),
-integrated from the measured twist each tick.
+distance travelled by its origin along the move's velocity-controlled directions (what the move
+commands; along a force-controlled one the tool only follows the part) and angle turned by its
+axes (tool rotation plus frame spin), integrated from the measured twist each tick.
 """
 
 from __future__ import annotations
@@ -138,7 +139,8 @@ class MoveProgress:
 
 
 def advance(progress: MoveProgress, speed_m_s: float, turn_rate_rad_s: float, dt: float) -> None:
-    """Integrate one tick of measured motion: |v| and |ω| of the task frame on the workpiece."""
+    """Integrate one tick of measured motion of the task frame on the workpiece: its speed along
+    the move's travel axes (`move.travel_axes`) and |ω|."""
     progress.distance_m += speed_m_s * dt
     progress.angle_rad += turn_rate_rad_s * dt
 

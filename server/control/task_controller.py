@@ -340,14 +340,15 @@ class TaskController:
         return [w[0] + wt[0], w[1] + wt[1], w[2] + wt[2]]
 
     def _stop_conditions(self, tw_meas, spin_rate, force_n, contact, p_task_wp):
-        """Progress over the workpiece (distance, angle with the frame spin), then the rule.
+        """Progress over the workpiece (distance along the velocity-controlled directions, angle
+        with the frame spin), then the rule.
         tw_meas: rows v, ω (task axes); p_task_wp: task origin in the workpiece frame."""
         pr, dt = self.progress, self.dt
-        (v0, v1, v2), w = tw_meas
+        v, w = tw_meas
         axis = self.frame.z_tool_in_task
         wf = [w[i] + spin_rate * axis[i] for i in range(3)]  # tool rotation + frame spin
-        advance(pr, math.sqrt(v0 * v0 + v1 * v1 + v2 * v2),
-                math.sqrt(wf[0] ** 2 + wf[1] ** 2 + wf[2] ** 2), dt)  # fmt: skip
+        travel = math.sqrt(sum(v[i] * v[i] for i in self.move.travel_axes))
+        advance(pr, travel, math.sqrt(wf[0] ** 2 + wf[1] ** 2 + wf[2] ** 2), dt)
         chk = check_stop(
             self.move.stop, force_n=force_n, contact=contact, progress=pr,
             p_task_wp=p_task_wp, dt=dt,
