@@ -57,7 +57,7 @@ from server.control.task_frame import (
     wrench_in_task,
 )
 from server.control.tracking import ContactPointFilter, FrameTracker, SpeedOverride
-from server.control.wrench import ContactWrenchEstimator
+from server.control.wrench import GRAVITY_WORLD, ContactWrenchEstimator
 from task_library.schema import RedundancySpec
 
 __all__ = ["ARMS", "OUTCOMES", "CompiledMove", "Outcome", "TaskController", "TickReport"]
@@ -129,7 +129,9 @@ class TaskController:
         )
         self.limiter = VelocityLimiter(kin, control_period_s, delay_samples=delay_samples)
         self._delay_samples = delay_samples
-        self.contact_point = ContactPointFilter(control_period_s, _FORCE_FILTER_S)
+        # the whole payload hangs on the compliance (the carrier moves with the tool): its weight
+        # sags the ball by m·g/K_c (`tracking.ContactPointFilter`)
+        self.contact_point = ContactPointFilter(control_period_s, _FORCE_FILTER_S, mass)
         # sensor origin in the tool-point frame (same axes: it sits back along the tool's z)
         self._p_tp_sensor = -tool.tool_point_in_sensor.translation
         self._holder_on_arm = kin.holder == "part_arm"
@@ -161,6 +163,7 @@ class TaskController:
         self.frame = start_frame(move.attached_to, move.R_offset, move.p_offset, self.frame)
         self.move = move
         self.redundancy.restart()
+        self.contact_point.reset()
         dt = self.dt
         self.override = SpeedOverride(
             dt,
@@ -261,7 +264,10 @@ class TaskController:
         p_tp_wp = ((p_w_tp - p_w_wp) @ R_w_wp).tolist() if self._needs_tp_wp else None
         if self.tracker is not None:
             v_tan = t_cmd[move.tangent_axis]
-            w = self._track(w, (R_w_wp.T @ R).tolist(), wl[:3], p_tp_wp, contact, v_tan, force_n)
+            g_wp = (R_w_wp[2] * GRAVITY_WORLD[2]).tolist()  # Rᵀ g, g along world z
+            w = self._track(
+                w, (R_w_wp.T @ R).tolist(), wl[:3], p_tp_wp, contact, v_tan, force_n, g_wp
+            )
         w = clamp_norm3(w, move.max_rate_rad_s)
         w_arm, spin_rate = split_spin(w, frame.z_tool_in_task) if on_tool else (w, 0.0)
         frame.spin(spin_rate, dt)
@@ -314,14 +320,18 @@ class TaskController:
             kin.jacobian(_TOOL_POINT), J_wp,
         )  # fmt: skip
 
-    def _track(self, w, R_wp_task, f_task, p_tp_wp, contact, v_tan, force_n) -> list[float]:
+    def _track(
+        self, w, R_wp_task, f_task, p_tp_wp, contact, v_tan, force_n, g_wp
+    ) -> list[float]:
         """ω + the tracker's turn (in contact, while the tool moves); keeps the contact-point
         filter and the stall watch running. R_wp_task: task axes in the workpiece frame (rows);
-        p_tp_wp: tool point, workpiece frame; v_tan: commanded tangential speed [m/s]."""
+        p_tp_wp: tool point, workpiece frame; v_tan: commanded tangential speed [m/s]; g_wp:
+        gravity in workpiece axes."""
         c = self.move.compliance_m_n
         f0, f1, f2 = f_task
-        # the compliance's deflection F / K_c in the workpiece frame: R_wp_task f
-        self.contact_point.update([(r[0] * f0 + r[1] * f1 + r[2] * f2) * c for r in R_wp_task])
+        # the compliance's deflection (F − m g) / K_c in the workpiece frame (F there: R_wp_task f)
+        f_wp = [r[0] * f0 + r[1] * f1 + r[2] * f2 for r in R_wp_task]
+        self.contact_point.update(f_wp, c, g_wp)
         self._stall_state = None
         if not contact:
             self.tracker.reset_trail()
