@@ -216,3 +216,42 @@ def test_an_unreachable_start_is_a_named_outcome_not_a_crash(tmp_path):
     code, m = _run(tmp_path, "disc_single", "start.tool_in_workpiece.xyz_mm=[-3000, 0, 15]")
     assert code == 1 and m["outcome"] == "unreachable" and not m["completed"]
     assert "start pose" in m["reason"]
+
+
+def test_the_contact_point_estimate_is_the_plants_ball_centre():
+    """The tracker's contact point (tool point − (F − m g) / K_c, low-passed) against the plant's
+    ball centre passed through the same low-pass, on the ideal cell in steady tracking of
+    `ring_3d_dual` (the part arm turns the ring: a world-fixed error turns in its frame and reads
+    as a heading error). Without the payload's weight on the compliance the estimate sat
+    (−0.38, −0.49, −0.86) mm off in task axes, a −0.78° heading bias."""
+    from server.session.loop import Session
+    from server.session.setup import prepare
+    from task_library.overrides import apply_overrides
+    from task_library.storage import load
+
+    s = Session(prepare(apply_overrides(load("ring_3d_dual"), ["cell.ideal=true"])))
+    ctl, cell = s.run.controller, s.run.cell
+    s.begin()
+    true_f, errs = None, []
+    while not s.state.done:
+        s.step()
+        r = ctl.last_report
+        if r is None or ctl.tracker is None or not r.contact:
+            true_f = None
+            continue
+        # the controller's estimate was formed from the reading before the step: compare it
+        # with the ball where that reading was taken (the truth one period earlier, `prev`)
+        tr = cell.truth()
+        true_wp = (tr[0] - tr[1][:3, 3]) @ tr[1][:3, :3]
+        if true_f is None:
+            true_f, prev = true_wp.copy(), true_wp
+        est = np.array(ctl.contact_point.point_wp_m)
+        true_f += ctl.contact_point.alpha * (prev - true_f)
+        prev = true_wp
+        if ctl.progress.time_s > 1.0:
+            R_task_wp = (r.R_world_task.T @ tr[1][:3, :3])  # workpiece → task axes
+            errs.append(R_task_wp @ (est - true_f))
+    e = np.array(errs)
+    assert len(e) > 1000
+    mean = np.abs(e.mean(axis=0))
+    assert mean.max() < 1e-4, f"estimate − ball centre, task axes: {e.mean(axis=0) * 1e3} mm"

@@ -62,8 +62,10 @@ class CurvatureEstimator:
         self.P = np.diag([1.0, 1e4, 1e8])
         self.x = np.zeros(3)
 
-    def update(self, theta_meas_rad: float, ds_m: float) -> None:
-        """Advance by the travel ds since the last update and fuse one heading measurement."""
+    def update(self, theta_meas_rad: float, ds_m: float, back_m: float | None = None) -> None:
+        """Advance by the travel ds since the last update and fuse one heading measurement,
+        the tangent's heading `back_m` behind the present point (default c/2: a chord's middle;
+        more when the contact point is a delayed estimate)."""
         if not self.started:
             self.x = np.array([theta_meas_rad, 0.0, 0.0])
             self.started = True
@@ -82,7 +84,7 @@ class CurvatureEstimator:
         ])  # fmt: skip
         x = F @ self.x
         P = F @ self.P @ F.T + Q
-        H = self.H
+        H = self.H if back_m is None else np.array([1.0, -back_m, 0.5 * back_m * back_m])
         r = self.r_density / ds  # variance of one sample taken over ds of travel
         innov = theta_meas_rad - H @ x
         innov = math.atan2(math.sin(innov), math.cos(innov))

@@ -52,6 +52,7 @@ class FrameTracker:
         max_rate_rad_s: float,
         lead_s: float = 0.0,
         curvature_model: bool = False,
+        point_lag_s: float = 0.0,
     ) -> None:
         self.on_velocity = mode in ("velocity", "both")
         self.on_force = mode in ("force", "both") and normal_axis is not None
@@ -78,6 +79,7 @@ class FrameTracker:
         self.curv_axis = axes[0] if use else None
         self.curvature = CurvatureEstimator(chord_m) if self.curv_axis is not None else None
         self.lead_s = lead_s
+        self.point_lag_s = point_lag_s  # the contact-point estimate's own delay (its filter)
         self._basis: tuple[tuple[float, ...], tuple[float, ...]] | None = None
         self._heading = 0.0
         self._p_last: tuple[float, float, float] | None = None
@@ -86,6 +88,15 @@ class FrameTracker:
     def curvature_per_m(self) -> float:
         """The estimated curvature of the ball centre's path (signed about the turning axis)."""
         return self.curvature.curvature_per_m if self.curvature is not None else 0.0
+
+    def start_rate_rad_s(self, speed_m_s: float) -> float:
+        """The turn rate the contour may demand at the start, before anything is measured: the
+        commanded speed times the largest curvature the curvature model's prior cannot exclude
+        over the override's look-ahead (0 without the model: nothing is assumed)."""
+        if self.curvature is None:
+            return 0.0
+        v = abs(speed_m_s)
+        return v * self.curvature.max_curvature_over(v * OVERRIDE_LOOKAHEAD_S)
 
     def reset_trail(self) -> None:
         self._trail.clear()
@@ -151,7 +162,8 @@ class FrameTracker:
                 )
                 c = _cross(self.e_t, u)
                 span_s = self._t - t_then
-                lag = span_s / 2.0  # the chord lags the tangent by ω_ff·Δt/2
+                # the chord lags the tangent by ω_ff·Δt/2, and the estimate by its filter's τ
+                lag = span_s / 2.0 + self.point_lag_s
                 for i in range(3):
                     e[i] += c[i] + ff[i] * mask[i] * lag
                 active = True
@@ -160,7 +172,10 @@ class FrameTracker:
                     pl = self._p_last
                     ds = 0.0 if pl is None else math.dist(pl, (px, py, pz))
                     theta = self._frame_heading(R_wp_task) + math.asin(max(-1.0, min(1.0, c[a])))
-                    self.curvature.update(theta, ds)
+                    # the chord's direction is the tangent c/2 back, plus the filter's delay
+                    chord = math.sqrt(n2)
+                    back = chord * (0.5 + (self.point_lag_s / span_s if span_s > 0 else 0.0))
+                    self.curvature.update(theta, ds, back)
                     if speed_m_s is not None:
                         v_t = abs(speed_m_s)
                     else:
@@ -171,6 +186,8 @@ class FrameTracker:
                     ahead = v_t * self.curvature.max_curvature_over(reach)
             if self.curvature is not None:
                 self._p_last = (px, py, pz)
+                if not active and speed_m_s is not None:  # no chord yet: the prior's rate
+                    ahead = self.start_rate_rad_s(speed_m_s)
         if self.on_force and self.e_n is not None:
             ft = sum(f_task[i] * self.e_t[i] for i in range(3))
             fp = [f_task[i] - ft * self.e_t[i] for i in range(3)]
@@ -182,6 +199,7 @@ class FrameTracker:
                 active = True
         if not active:
             self.angle_error_rad = 0.0
+            self.rate_ahead = ahead
             return [ff[i] * mask[i] for i in range(3)]
         e = [e[i] * mask[i] for i in range(3)]
         self.angle_error_rad = math.asin(min(1.0, math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)))
@@ -219,41 +237,49 @@ class ContactPointFilter:
     offset a along the tangent of a contour of radius R reads as a heading error a/R (measured on
     `ring_3d_dual`: −0.78° mean, ≈ −0.4 mm / 55 mm, before this term was in).
 
-    The deflection is low-passed (no sensor noise in the chord) in the workpiece frame: filtered
-    in task axes it would go stale, and jump, whenever the frame turns. It runs on every tick of a
-    tracking move, in contact or not, and starts each move at its first value (from zero it would
-    move the contact point by the whole deflection over the first ticks: a false chord)."""
+    The estimate is low-passed (no sensor noise in the chord) as a whole — tool point and
+    deflection through the same filter, in the workpiece frame. Filtering the deflection alone
+    (as before) put the unfiltered tool point against a deflection τ old: while the force builds
+    up after the approach (5 → 20 N, 3 mm of radial deflection in ~0.4 s) the arm advances
+    radially and the ball does not, and the estimate moved radially by τ·ḋ ≈ 0.2 mm, a false
+    turn of ~4° over the first 3 mm chord. Filtered as a whole, the estimate is the ball's path
+    delayed by τ: the chord lags the tangent by τ more, which the tracker adds to its lead
+    (`FrameTracker(point_lag_s=τ)`). In the workpiece frame: filtered in task axes it would go
+    stale, and jump, whenever the frame turns. It runs on every tick of a tracking move, in
+    contact or not, and starts each move at its first value (from zero it would move the
+    contact point by the whole deflection over the first ticks: a false chord)."""
 
     def __init__(self, dt_s: float, tau_s: float, moving_mass_kg: float = 0.0) -> None:
         self.alpha = dt_s / (tau_s + dt_s)
+        self.tau_s = tau_s
         self.moving_mass_kg = float(moving_mass_kg)
-        self.deflection_wp_m = [0.0, 0.0, 0.0]
+        self.point_wp_m = [0.0, 0.0, 0.0]
         self._primed = False
 
     def reset(self) -> None:
-        """A new move: the next update sets the deflection instead of filtering towards it."""
+        """A new move: the next update sets the estimate instead of filtering towards it."""
         self._primed = False
 
     def update(
         self,
+        tool_point_wp_m: list[float],
         force_wp_n: list[float],
         compliance_m_n: float,
         gravity_wp_m_s2: list[float] | None = None,
-    ) -> None:
-        """force_wp_n: measured contact force (tool on workpiece), workpiece axes [N];
+    ) -> list[float]:
+        """The filtered contact point, workpiece frame [m]. tool_point_wp_m: the rigid tool
+        point; force_wp_n: measured contact force (tool on workpiece), workpiece axes [N];
         gravity_wp_m_s2: gravity in workpiece axes (None: the weight's sag is left out)."""
         m = self.moving_mass_kg if gravity_wp_m_s2 is not None else 0.0
         g = gravity_wp_m_s2 or (0.0, 0.0, 0.0)
-        x = [(force_wp_n[i] - m * g[i]) * compliance_m_n for i in range(3)]
-        d = self.deflection_wp_m
+        c = compliance_m_n
+        x = [tool_point_wp_m[i] - (force_wp_n[i] - m * g[i]) * c for i in range(3)]
+        p = self.point_wp_m
         a = self.alpha if self._primed else 1.0
         self._primed = True
         for i in range(3):
-            d[i] += a * (x[i] - d[i])
-
-    def contact_point_wp(self, tool_point_wp_m: list[float]) -> list[float]:
-        d = self.deflection_wp_m
-        return [tool_point_wp_m[i] - d[i] for i in range(3)]
+            p[i] += a * (x[i] - p[i])
+        return list(p)
 
 
 class SpeedOverride:
@@ -268,12 +294,23 @@ class SpeedOverride:
         self.minimum = minimum
         self.value = 1.0
 
-    def update(self, rate_demand_rad_s: float, max_rate_rad_s: float) -> float:
+    def start(self, rate_demand_rad_s: float, max_rate_rad_s: float) -> float:
+        """Begin at the override the demand allows instead of at 1: a move that starts on a
+        contour it knows nothing about starts slow rather than slowing down over τ after the
+        first chord (at 50 mm/s the 0.2 s to slow down are 10 mm, a 18° turn at r = 32 mm)."""
+        self.value = 1.0
+        self.value = self._target(rate_demand_rad_s, max_rate_rad_s)
+        return self.value
+
+    def _target(self, rate_demand_rad_s: float, max_rate_rad_s: float) -> float:
         limit = self.rate_fraction * max_rate_rad_s
         if rate_demand_rad_s <= 0.0:
             target = 1.0
         else:
             target = min(1.0, self.value * limit / rate_demand_rad_s)
-        target = max(self.minimum, target)
+        return max(self.minimum, target)
+
+    def update(self, rate_demand_rad_s: float, max_rate_rad_s: float) -> float:
+        target = self._target(rate_demand_rad_s, max_rate_rad_s)
         self.value += self.alpha * (target - self.value)
         return self.value
