@@ -301,17 +301,17 @@ def test_tracking_on_force_turns_the_normal_onto_the_measured_force():
 def test_contact_point_filter_and_speed_override():
     f = ContactPointFilter(DT, 0.03)
     assert f.alpha == DT / 0.034
-    # the first update of a move sets the estimate: tool point − F / K_c
-    assert f.update([0.5, 0.0, 0.0], [1.0, 0.0, 0.0], 0.001) == [0.5 - 0.001, 0.0, 0.0]
-    # then tool point and deflection are low-passed together: a force build-up that the arm's
-    # advance matches (the ball stands still) leaves the estimate where it is
-    assert f.update([0.501, 0.0, 0.0], [2.0, 0.0, 0.0], 0.001) == pytest.approx([0.499, 0, 0])
+    f.update([1.0, 0.0, 0.0], 0.001)  # the first update of a move sets the deflection
+    assert f.contact_point_wp([0.5, 0.0, 0.0]) == [0.5 - 0.001, 0.0, 0.0]
+    f.update([2.0, 0.0, 0.0], 0.001)  # then it is low-passed
+    assert f.contact_point_wp([0.5, 0.0, 0.0]) == pytest.approx([0.5 - 0.001 * (1 + f.alpha), 0, 0])
     f.reset()
-    assert f.update([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.001) == [0.0, 0.0, 0.0]
+    f.update([0.0, 0.0, 0.0], 0.001)
+    assert f.deflection_wp_m == [0.0, 0.0, 0.0]
     # the payload hangs on the compliance: its weight sags the ball by m g / K_c
     sag = ContactPointFilter(DT, 0.03, moving_mass_kg=0.6)
-    p = sag.update([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 1 / 5000.0, [0.0, 0.0, -9.81])
-    assert p == pytest.approx([0, 0, -0.6 * 9.81 / 5000])
+    sag.update([0.0, 0.0, 0.0], 1 / 5000.0, [0.0, 0.0, -9.81])
+    assert sag.contact_point_wp([0.0, 0.0, 0.0]) == pytest.approx([0, 0, -0.6 * 9.81 / 5000])
     ov = SpeedOverride(DT, tau_s=0.2, rate_fraction=0.8, minimum=0.1)
     alpha = DT / 0.204
     assert ov.update(2.0, 1.0) == 1.0 + alpha * (0.4 - 1.0)  # demand 2 vs limit 0.8 → target 0.4

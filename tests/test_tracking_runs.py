@@ -219,8 +219,8 @@ def test_an_unreachable_start_is_a_named_outcome_not_a_crash(tmp_path):
 
 
 def test_the_contact_point_estimate_is_the_plants_ball_centre():
-    """The tracker's contact point (tool point − (F − m g) / K_c, low-passed) against the plant's
-    ball centre passed through the same low-pass, on the ideal cell in steady tracking of
+    """The tracker's contact point (tool point − (F − m g) / K_c, the deflection low-passed)
+    against the plant's ball centre, on the ideal cell in steady tracking of
     `ring_3d_dual` (the part arm turns the ring: a world-fixed error turns in its frame and reads
     as a heading error). Without the payload's weight on the compliance the estimate sat
     (−0.38, −0.49, −0.86) mm off in task axes, a −0.78° heading bias."""
@@ -240,17 +240,19 @@ def test_the_contact_point_estimate_is_the_plants_ball_centre():
             true_f = None
             continue
         # the controller's estimate was formed from the reading before the step: compare it
-        # with the ball where that reading was taken (the truth one period earlier, `prev`)
+        # with the ball where that reading was taken (the truth one period earlier)
         tr = cell.truth()
         true_wp = (tr[0] - tr[1][:3, 3]) @ tr[1][:3, :3]
         if true_f is None:
-            true_f, prev = true_wp.copy(), true_wp
-        est = np.array(ctl.contact_point.point_wp_m)
-        true_f += ctl.contact_point.alpha * (prev - true_f)
-        prev = true_wp
+            true_f = true_wp
+        tp = ctl.kin.pose("tool_arm/tool_point")[:3, 3]
+        T_wp = ctl.kin.pose("workpiece")
+        tp_wp = ((tp - T_wp[:3, 3]) @ T_wp[:3, :3]).tolist()
+        est = np.array(ctl.contact_point.contact_point_wp(tp_wp))
+        est_minus, true_f = est - true_f, true_wp
         if ctl.progress.time_s > 1.0:
             R_task_wp = (r.R_world_task.T @ tr[1][:3, :3])  # workpiece → task axes
-            errs.append(R_task_wp @ (est - true_f))
+            errs.append(R_task_wp @ est_minus)
     e = np.array(errs)
     assert len(e) > 1000
     mean = np.abs(e.mean(axis=0))

@@ -197,7 +197,6 @@ class TaskController:
                 min_force_n=move.contact_threshold_n,
                 max_rate_rad_s=move.max_rate_rad_s,
                 lead_s=self._delay_samples * dt,
-                point_lag_s=self.contact_point.tau_s,
             )
             if self.tracker.curvature is not None:  # start at the speed its prior allows
                 v0 = float(move.setpoint[move.tangent_axis])
@@ -333,15 +332,16 @@ class TaskController:
         gravity in workpiece axes."""
         c = self.move.compliance_m_n
         f0, f1, f2 = f_task
-        # the ball: tool point − (F − m g) / K_c, filtered, workpiece frame (F there: R_wp_task f)
+        # the compliance's deflection (F − m g) / K_c in the workpiece frame (F there: R_wp_task f)
         f_wp = [r[0] * f0 + r[1] * f1 + r[2] * f2 for r in R_wp_task]
-        p_contact_wp = self.contact_point.update(p_tp_wp, f_wp, c, g_wp)
+        self.contact_point.update(f_wp, c, g_wp)
         self._stall_state = None
         if not contact:
             self.tracker.reset_trail()
             if self.stall is not None:
                 self.stall.reset()
             return w
+        p_contact_wp = self.contact_point.contact_point_wp(p_tp_wp)
         if self.stall is not None:
             self._stall_state = st = self.stall.update(p_contact_wp, v_tan, force_n)
             if st.stalled:  # the measured tangent is noise now: hold the frame

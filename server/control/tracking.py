@@ -237,49 +237,42 @@ class ContactPointFilter:
     offset a along the tangent of a contour of radius R reads as a heading error a/R (measured on
     `ring_3d_dual`: −0.78° mean, ≈ −0.4 mm / 55 mm, before this term was in).
 
-    The estimate is low-passed (no sensor noise in the chord) as a whole — tool point and
-    deflection through the same filter, in the workpiece frame. Filtering the deflection alone
-    (as before) put the unfiltered tool point against a deflection τ old: while the force builds
-    up after the approach (5 → 20 N, 3 mm of radial deflection in ~0.4 s) the arm advances
-    radially and the ball does not, and the estimate moved radially by τ·ḋ ≈ 0.2 mm, a false
-    turn of ~4° over the first 3 mm chord. Filtered as a whole, the estimate is the ball's path
-    delayed by τ: the chord lags the tangent by τ more, which the tracker adds to its lead
-    (`FrameTracker(point_lag_s=τ)`). In the workpiece frame: filtered in task axes it would go
-    stale, and jump, whenever the frame turns. It runs on every tick of a tracking move, in
-    contact or not, and starts each move at its first value (from zero it would move the
-    contact point by the whole deflection over the first ticks: a false chord)."""
+    The deflection is low-passed (no sensor noise in the chord) in the workpiece frame: filtered
+    in task axes it would go stale, and jump, whenever the frame turns. It runs on every tick of a
+    tracking move, in contact or not, and starts each move at its first value (from zero it would
+    move the contact point by the whole deflection over the first ticks: a false chord)."""
 
     def __init__(self, dt_s: float, tau_s: float, moving_mass_kg: float = 0.0) -> None:
         self.alpha = dt_s / (tau_s + dt_s)
         self.tau_s = tau_s
         self.moving_mass_kg = float(moving_mass_kg)
-        self.point_wp_m = [0.0, 0.0, 0.0]
+        self.deflection_wp_m = [0.0, 0.0, 0.0]
         self._primed = False
 
     def reset(self) -> None:
-        """A new move: the next update sets the estimate instead of filtering towards it."""
+        """A new move: the next update sets the deflection instead of filtering towards it."""
         self._primed = False
 
     def update(
         self,
-        tool_point_wp_m: list[float],
         force_wp_n: list[float],
         compliance_m_n: float,
         gravity_wp_m_s2: list[float] | None = None,
-    ) -> list[float]:
-        """The filtered contact point, workpiece frame [m]. tool_point_wp_m: the rigid tool
-        point; force_wp_n: measured contact force (tool on workpiece), workpiece axes [N];
+    ) -> None:
+        """force_wp_n: measured contact force (tool on workpiece), workpiece axes [N];
         gravity_wp_m_s2: gravity in workpiece axes (None: the weight's sag is left out)."""
         m = self.moving_mass_kg if gravity_wp_m_s2 is not None else 0.0
         g = gravity_wp_m_s2 or (0.0, 0.0, 0.0)
-        c = compliance_m_n
-        x = [tool_point_wp_m[i] - (force_wp_n[i] - m * g[i]) * c for i in range(3)]
-        p = self.point_wp_m
+        x = [(force_wp_n[i] - m * g[i]) * compliance_m_n for i in range(3)]
+        d = self.deflection_wp_m
         a = self.alpha if self._primed else 1.0
         self._primed = True
         for i in range(3):
-            p[i] += a * (x[i] - p[i])
-        return list(p)
+            d[i] += a * (x[i] - d[i])
+
+    def contact_point_wp(self, tool_point_wp_m: list[float]) -> list[float]:
+        d = self.deflection_wp_m
+        return [tool_point_wp_m[i] - d[i] for i in range(3)]
 
 
 class SpeedOverride:
