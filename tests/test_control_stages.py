@@ -301,14 +301,39 @@ def test_tracking_on_force_turns_the_normal_onto_the_measured_force():
 def test_contact_point_filter_and_speed_override():
     f = ContactPointFilter(DT, 0.03)
     assert f.alpha == DT / 0.034
-    f.update([0.001, 0.0, 0.0])
-    assert f.contact_point_wp([0.5, 0.0, 0.0]) == [0.5 - 0.001 * f.alpha, 0.0, 0.0]
+    f.update([1.0, 0.0, 0.0], 0.001)  # the first update of a move sets the deflection
+    assert f.contact_point_wp([0.5, 0.0, 0.0]) == [0.5 - 0.001, 0.0, 0.0]
+    f.update([2.0, 0.0, 0.0], 0.001)  # then it is low-passed
+    assert f.contact_point_wp([0.5, 0.0, 0.0]) == pytest.approx([0.5 - 0.001 * (1 + f.alpha), 0, 0])
+    f.reset()
+    f.update([0.0, 0.0, 0.0], 0.001)
+    assert f.deflection_wp_m == [0.0, 0.0, 0.0]
+    # the payload hangs on the compliance: its weight sags the ball by m g / K_c
+    sag = ContactPointFilter(DT, 0.03, moving_mass_kg=0.6)
+    sag.update([0.0, 0.0, 0.0], 1 / 5000.0, [0.0, 0.0, -9.81])
+    assert sag.contact_point_wp([0.0, 0.0, 0.0]) == pytest.approx([0, 0, -0.6 * 9.81 / 5000])
     ov = SpeedOverride(DT, tau_s=0.2, rate_fraction=0.8, minimum=0.1)
     alpha = DT / 0.204
     assert ov.update(2.0, 1.0) == 1.0 + alpha * (0.4 - 1.0)  # demand 2 vs limit 0.8 → target 0.4
     assert ov.update(0.0, 1.0) > ov.value - 1e-15  # no demand: back towards 1
     low = SpeedOverride(DT, tau_s=0.2, rate_fraction=0.8, minimum=0.1)
     assert low.update(100.0, 1.0) == 1.0 + alpha * (0.1 - 1.0)  # never below the minimum
+    start = SpeedOverride(DT, tau_s=0.2, rate_fraction=0.8, minimum=0.1)
+    assert start.start(2.0, 1.0) == 0.4  # starts where the demand settles, not at 1
+    assert start.start(100.0, 1.0) == 0.1 and start.start(0.0, 1.0) == 1.0
+
+
+def test_the_curvature_model_starts_slow_until_its_first_chord():
+    kw = dict(mode="velocity", gain_per_s=4.0, feedforward=True, tangent_axis=0, normal_axis=1,
+              normal_sign=1.0, rotation_mask=np.array([0.0, 0.0, 1.0]), chord_m=0.003,
+              min_force_n=1.0, max_rate_rad_s=0.5)  # fmt: skip
+    tr = FrameTracker(**kw, curvature_model=True)
+    # the prior (σ_κ = 100 /m, σ_κ' = 1e4 /m²): 2σ of κ over the 0.2 s look-ahead (4 mm)
+    prior = 0.02 * 2.0 * math.sqrt(1e4 + 0.004**2 * 1e8)
+    assert tr.start_rate_rad_s(0.02) == pytest.approx(prior, rel=1e-9)
+    tr.update([0.0, 0.0, 0.0], np.eye(3).tolist(), [0.0, 20.0, 0.0], DT, 0.02)
+    assert tr.rate_ahead == pytest.approx(prior, rel=1e-9)  # no chord yet
+    assert FrameTracker(**kw).start_rate_rad_s(0.02) == 0.0  # without the model: nothing assumed
 
 
 # --- redundancy resolution ------------------------------------------------------------------
