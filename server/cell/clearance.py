@@ -70,6 +70,7 @@ class ClearanceMonitor:
         for k, pairs in enumerate(CLEARANCE_KINDS.values()):
             for a, b in pairs:
                 self._kind[a, b] = self._kind[b, a] = k
+        self._kind_lists, self._cls_list = self._kind.tolist(), self._cls.tolist()
         self.reset()
 
     def reset(self) -> None:
@@ -78,26 +79,31 @@ class ClearanceMonitor:
         self.collision: Collision | None = None
 
     def scan(self, d: mujoco.MjData) -> bool:
-        """Update from the contact list; True when this scan found the first collision."""
-        self.now_m = np.full(len(KIND_NAMES), self.margin_m)
-        if d.ncon == 0:
-            return False
-        geoms = d.contact.geom  # (ncon, 2)
-        dist = d.contact.dist  # (ncon,)
-        kind = self._kind[self._cls[geoms[:, 0]], self._cls[geoms[:, 1]]]
-        sel = kind >= 0
-        if not sel.any():
-            return False
-        np.minimum.at(self.now_m, kind[sel], np.minimum(dist[sel], self.margin_m))
+        """Update from the contact list; True when this scan found the first collision.
+
+        A plain loop over the list: it holds a handful of contacts (each arm geom near another),
+        where numpy's fancy indexing and `minimum.at` cost ~10× more per period."""
+        margin = self.margin_m
+        now = [margin] * len(KIND_NAMES)
+        hit = -1
+        if d.ncon:
+            con = d.contact
+            kinds, cls = self._kind_lists, self._cls_list
+            hit_dist = 0.0
+            for i, ((ga, gb), dist) in enumerate(zip(con.geom.tolist(), con.dist.tolist())):
+                k = kinds[cls[ga]][cls[gb]]
+                if k < 0:
+                    continue
+                if dist < now[k]:
+                    now[k] = dist
+                if dist < hit_dist:  # the deepest unplanned contact of this scan
+                    hit, hit_dist = i, dist
+        self.now_m = np.array(now)
         np.minimum(self.min_m, self.now_m, out=self.min_m)
-        if self.collision is not None:
+        if hit < 0 or self.collision is not None:
             return False
-        hit = np.flatnonzero(sel & (dist < 0.0))
-        if hit.size == 0:
-            return False
-        i = int(hit[np.argmin(dist[hit])])
         m = self.model
-        ga, gb = int(geoms[i, 0]), int(geoms[i, 1])
+        ga, gb = (int(g) for g in d.contact.geom[hit])
         self.collision = Collision(
             m.body(m.geom_bodyid[ga]).name,
             m.body(m.geom_bodyid[gb]).name,

@@ -50,7 +50,7 @@ class FTSensorOptions:
 class FTSensor:
     """Turns the exact wrench at the measuring plane into what the sensor electronics report.
 
-    `sample(w_true, dt)` is called once per physics step (the filter runs at that rate);
+    `sample(w_true, dt)` runs the filter over one physics step (`sample_rows` over several);
     `reading()` returns the filtered value plus offset and noise, once per control period.
     """
 
@@ -70,6 +70,7 @@ class FTSensor:
         self._noise = s * np.asarray(o.noise_rms, dtype=float)
         self._filtered: np.ndarray | None = None
         self._ideal = s == 0.0
+        self._weights_for: tuple[int, float] | None = None
 
     def sample(self, w_true: np.ndarray, dt_s: float) -> None:
         """One physics step of the low-pass on the true wrench."""
@@ -79,6 +80,26 @@ class FTSensor:
             return
         a = 1.0 - np.exp(-dt_s * 2 * np.pi * bw)  # exact discrete first-order lag
         self._filtered += a * (w_true - self._filtered)
+
+    def sample_rows(self, rows: np.ndarray, dt_s: float) -> None:
+        """`sample` on each row of (N, 6) in turn — N physics steps of the low-pass in one
+        product: f_N = cᴺ f_0 + Σₖ a cᴺ⁻¹⁻ᵏ wₖ with c = 1 − a."""
+        bw = self.options.bandwidth_hz
+        if self._ideal or bw <= 0:
+            self._filtered = rows[-1].copy()
+            return
+        if self._filtered is None:
+            self._filtered = rows[0].copy()
+            rows = rows[1:]
+        n = len(rows)
+        if n == 0:
+            return
+        if self._weights_for != (n, dt_s):
+            c = float(np.exp(-dt_s * 2 * np.pi * bw))
+            self._weights = (1.0 - c) * c ** np.arange(n - 1, -1, -1)  # (N,)
+            self._decay_n = c**n
+            self._weights_for = (n, dt_s)
+        self._filtered = self._decay_n * self._filtered + self._weights @ rows
 
     def advance(self, dt_s: float) -> None:
         """Let the offset drift over dt (once per control period)."""

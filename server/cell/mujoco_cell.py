@@ -122,7 +122,18 @@ class MujocoCell(RobotCell):
             raise RuntimeError("actuators must be declared in joint order")
         self._cmd_fifo: deque[np.ndarray] = deque()
         self._neg_vmax = -self._vmax
-        self._truth_rows = np.zeros((self._substeps, 4))  # (N, 4) contact sensor per step
+        # F/T force, torque, then the truth contact sensor: one slice of sensordata per step
+        if self._truth_adr != self._force_adr + 6:
+            raise RuntimeError("the truth contact sensor must follow the F/T sensor (one read)")
+        self._sensor_rows = np.zeros((self._substeps, 10))  # (N, 10) sensors after each step
+        # The arm geoms' gap only lists near pairs as inactive contacts (no force) for the
+        # clearance scan, which reads the contact list once per period, after the last step. It
+        # is on for that step only: the other steps' forces are the same without it and their
+        # contact lists are never read, and the near pairs (the tool's stem a few mm from the
+        # part, an arm near the table) cost more collision tests than the contact itself.
+        self._gap_on = m.geom_gap.copy()
+        self._gap_off = np.zeros_like(self._gap_on)
+        self._gap_toggles = bool(self._gap_on.any()) and self._substeps > 1
         self.process: CuttingProcess | None = None
         self._cut_world = np.zeros(3)
         if config.cutting is not None and config.cell.tool_spec.kind == "burr":
@@ -151,8 +162,14 @@ class MujocoCell(RobotCell):
         self._qd_cmd = np.zeros(12)
         self._cmd_fifo = deque(np.zeros(12) for _ in range(self.config.servo.delay_samples))
         mujoco.mj_forward(m, d)
-        for _ in range(max(0, round(settle_s / m.opt.timestep))):
-            mujoco.mj_step(m, d)
+        settle = max(0, round(settle_s / m.opt.timestep))
+        if settle > 1 and self._gap_toggles:
+            m.geom_gap[:] = self._gap_off
+            mujoco.mj_step(m, d, settle - 1)
+            m.geom_gap[:] = self._gap_on
+            settle = 1
+        if settle:
+            mujoco.mj_step(m, d, settle)
         d.time = 0.0
         self.ft.reset()
         self.ft.sample(self._ideal_wrench(), m.opt.timestep)
@@ -221,21 +238,26 @@ class MujocoCell(RobotCell):
         )
         ctrl_rows = q_rows + self._kv_over_kp * qd_rows  # (N, 12)
         cut = self._cutting_wrenches() if self.process is not None else None
-        ctrl, sensors, a, truth = d.ctrl, d.sensordata, self._truth_adr, self._truth_rows
-        fa, dt, ft = self._force_adr, m.opt.timestep, self.ft
-        for k in range(self._substeps):
+        ctrl, sensors, rows, n = d.ctrl, d.sensordata, self._sensor_rows, self._substeps
+        lo = self._force_adr
+        hi = lo + 10
+        if self._gap_toggles:
+            m.geom_gap[:] = self._gap_off
+        for k in range(n):
             ctrl[:] = ctrl_rows[k]  # actuators are declared in joint order
             if cut is not None:
                 d.xfrc_applied[self._tool_body] = cut[0] * cut[2][k]
                 d.xfrc_applied[self._wp_body] = cut[1] * cut[2][k]
+            if k == n - 1 and self._gap_toggles:
+                m.geom_gap[:] = self._gap_on  # the clearance scan reads this step's contacts
             mujoco.mj_step(m, d)
-            # the tip's contact with the workpiece from MuJoCo's contact sensor (found, net force
-            # in world axes): reading the contact list from Python costs more than a step
-            truth[k] = sensors[a : a + 4]
-            ft.sample(sensors[fa : fa + 6], dt)  # the F/T electronics filter at this rate
+            # F/T wrench, and the tip's contact with the workpiece from MuJoCo's contact sensor
+            # (found, net force in world axes): reading the contact list costs more than a step
+            rows[k] = sensors[lo:hi]
+        self.ft.sample_rows(rows[:, :6], m.opt.timestep)  # the F/T filter at the physics rate
         # truth is the period's mean: one physics step alone aliases contact micro-motion
-        self._truth_force = truth[:, 1:].sum(axis=0) / self._substeps
-        self._truth_contact = 2 * int(np.count_nonzero(truth[:, 0] > 0.0)) >= self._substeps
+        self._truth_force = rows[:, 7:].sum(axis=0) / n
+        self._truth_contact = 2 * int(np.count_nonzero(rows[:, 6] > 0.0)) >= n
         self._q_ref = q_rows[-1]
         self._qd_servo = qd_rows[-1]
         self.ft.advance(self.control_period_s)
