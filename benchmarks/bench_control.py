@@ -7,8 +7,8 @@ For `ring_3d_dual` (two arms, relative mode, every null-space objective on, 3-D 
   physics — everything) and the real-time factor;
 - the controller tick (read → command, the hot path) from the run's own telemetry: median,
   mean, p99 [µs];
-- the bare physics of one control period (N × `mj_step`, nothing else) timed on the states the
-  run went through while in contact: copies of the cell's `MjData` taken every
+- the bare physics of one control period (its `mj_step` calls as the cell makes them, nothing
+  else: `MujocoCell.bare_physics`) timed on the states the run went through while in contact: copies of the cell's `MjData` taken every
   `CAPTURE_EVERY` periods in contact, each stepped one period from a fresh copy.
 
 On a shared machine the whole-run period also counts the time other processes held the cores;
@@ -31,6 +31,7 @@ import time
 import mujoco
 import numpy as np
 
+from server.cell.mujoco_cell import MujocoCell
 from server.session.loop import Session
 from server.session.setup import prepare
 from task_library.storage import load
@@ -40,15 +41,17 @@ CAPTURE_EVERY = 50  # periods between captured in-contact states
 REPEATS = 5  # periods of physics timed per captured state
 
 
-def _physics_period_us(model: mujoco.MjModel, states: list[mujoco.MjData], n: int) -> list[float]:
-    """Time of one control period's physics (n mj_step) from each captured state [µs]."""
+def _physics_period_us(cell: MujocoCell, states: list[mujoco.MjData]) -> list[float]:
+    """Time of one control period's physics (`MujocoCell.bare_physics`: the period's mj_step
+    calls as the cell makes them, nothing else) from each captured state [µs]."""
+    model = cell.model
     d = mujoco.MjData(model)
     out = []
     for s in states:
         for _ in range(REPEATS):
             mujoco.mj_copyData(d, model, s)
             t0 = time.perf_counter()
-            mujoco.mj_step(model, d, n)
+            cell.bare_physics(d)
             out.append((time.perf_counter() - t0) * 1e6)
     return out
 
@@ -72,8 +75,7 @@ def bench(name: str) -> dict[str, float]:
     tel = session.telemetry
     tick = tel["tick_us"]
     sim = float(tel["time_s"][-1] - tel["time_s"][0]) + cell.control_period_s
-    n = round(cell.control_period_s / m.opt.timestep)
-    physics = statistics.median(_physics_period_us(m, states, n))
+    physics = statistics.median(_physics_period_us(cell, states))
     period_us = wall / periods * 1e6
     return {
         "tick_median_us": float(np.median(tick)),

@@ -90,7 +90,8 @@ class ClearanceMonitor:
             con = d.contact
             kinds, cls = self._kind_lists, self._cls_list
             hit_dist = 0.0
-            for i, ((ga, gb), dist) in enumerate(zip(con.geom.tolist(), con.dist.tolist())):
+            pairs = zip(con.geom.tolist(), con.dist.tolist(), strict=True)
+            for i, ((ga, gb), dist) in enumerate(pairs):
                 k = kinds[cls[ga]][cls[gb]]
                 if k < 0:
                     continue

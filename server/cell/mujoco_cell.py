@@ -94,6 +94,10 @@ class MujocoCell(RobotCell):
         self._truth_adr = m.sensor_adr[m.sensor("truth/tip_on_workpiece").id]
         if self._torque_adr != self._force_adr + 3:
             raise RuntimeError("the F/T torque sensor must follow the force sensor (one read)")
+        # views into MjData (its buffers never move): no attribute look-ups per period
+        self._wp_xmat = self.data.xmat[self._wp_body].reshape(3, 3)
+        self._wp_xpos = self.data.xpos[self._wp_body]
+        self._tip_xpos = self.data.site_xpos[self._tool_site]
         self._compliance_qadr = np.array(
             [m.jnt_qposadr[m.joint(f"tool_arm/compliance_{a}").id] for a in "xyz"]
         )
@@ -216,7 +220,8 @@ class MujocoCell(RobotCell):
 
     def command(self, qd_rad_s: np.ndarray) -> None:
         qd = np.array(qd_rad_s, dtype=float)  # a copy: the caller may reuse its array
-        if qd.shape != (12,) or not np.isfinite(qd).all():
+        # a finite sum means every value is finite (one reduction instead of two)
+        if qd.shape != (12,) or not (math.isfinite(qd.sum()) or np.isfinite(qd).all()):
             raise ValueError(f"joint velocity command must be 12 finite values, got {qd!r}")
         self._cmd_fifo.append(qd)
         self._qd_cmd = self._cmd_fifo.popleft()
@@ -266,6 +271,19 @@ class MujocoCell(RobotCell):
             self.brake()
 
     # --- simulation only ---------------------------------------------------------------------
+    def bare_physics(self, d: mujoco.MjData) -> None:
+        """One control period of MuJoCo physics on `d` as `step` runs it (the gap on for the last
+        step only), with the actuator controls held: what the cell needs, nothing of the servo,
+        sensors or scan (for benchmarks)."""
+        m, n = self.model, self._substeps
+        if self._gap_toggles:
+            m.geom_gap[:] = self._gap_off
+            mujoco.mj_step(m, d, n - 1)
+            m.geom_gap[:] = self._gap_on
+            mujoco.mj_step(m, d)
+        else:
+            mujoco.mj_step(m, d, n)
+
     def _cutting_wrenches(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Cut for the period that just ended; (tool wrench, workpiece wrench, ripple per step)
         to apply during the next one: the cutting force at the tool point and its reaction on
@@ -291,10 +309,10 @@ class MujocoCell(RobotCell):
         d = self.data
         force, contact = self._truth_force, self._truth_contact
         T = _EYE4.copy()  # (np.eye itself costs ~10 µs per call)
-        T[:3, :3] = d.xmat[self._wp_body].reshape(3, 3)
-        T[:3, 3] = d.xpos[self._wp_body]
+        T[:3, :3] = self._wp_xmat
+        T[:3, 3] = self._wp_xpos
         return Truth(
-            d.site_xpos[self._tool_site].copy(),
+            self._tip_xpos.copy(),
             T,
             contact,
             math.sqrt(float(force @ force)),

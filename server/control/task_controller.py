@@ -75,6 +75,24 @@ for _a in (_ZERO6, _ZERO12):
     _a.setflags(write=False)
 
 
+class Measurement(NamedTuple):
+    """Stage 1's output: the task frame and what is measured in it at this tick's q."""
+
+    R: np.ndarray  # (3, 3) task axes in world
+    p: np.ndarray  # (3,) task origin, world [m]
+    R_w_wp: np.ndarray  # (3, 3) workpiece axes in world
+    p_w_wp: np.ndarray  # (3,) workpiece origin, world [m]
+    J_rel: np.ndarray  # (6, 12) relative twist at the task origin, world axes
+    twist_meas: np.ndarray  # (2, 3) rows v, ω: measured relative twist, task axes
+    wrench: np.ndarray  # (6,) contact wrench, tool on workpiece, task axes
+    wrench_l: list[float]  # the same as floats
+    force_n: float  # |contact force| [N]
+    contact: bool  # force above the move's contact threshold
+    p_tp_wp: list[float] | None  # tool point in the workpiece frame (when a stage needs it)
+    on_tool: bool  # the frame is attached to the tool
+    at_tool_point: bool  # … with its origin at the tool point
+
+
 class TickReport(NamedTuple):
     """Everything one tick decided and measured (arrays are the tick's own, never reused)."""
 
@@ -229,18 +247,52 @@ class TaskController:
 
     # --- the tick ------------------------------------------------------------------------
     def tick(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> TickReport:
-        move, frame, dt = self.move, self.frame, self.dt
+        move, frame = self.move, self.frame
         assert move is not None and frame is not None, "start_move first"
         if not math.isfinite(q.sum() + qd.sum() + wrench_raw.sum()):
             return self._halt(Stop("aborted", "non-finite measurement"))
-        self.kin.update(q)
         # 1. task frame: pose, relative Jacobian, measured twist and contact wrench in it
+        m = self._measure(q, qd, wrench_raw)
+        # 2. hybrid law per direction, the feed law, the speed limit
+        ov = self.override.value
+        t_cmd = hybrid_twist(*self._lists, m.wrench_l, ov)
+        if self.feed is not None:  # deburring: the feed follows the force resisting it
+            a = self.feed.axis
+            t_cmd[a] = self.feed.update(m.wrench_l[a] * self.feed.sign) * ov
+        v = clamp_norm3(t_cmd[:3], move.max_speed_m_s)
+        # 3. tracking turns the frame; the rate limit; the spin about the tool's axis
+        w = t_cmd[3:]
+        if self.tracker is not None:
+            w = self._track(w, m, t_cmd[move.tangent_axis])
+        w = clamp_norm3(w, move.max_rate_rad_s)
+        w_arm, spin_rate = split_spin(w, frame.z_tool_in_task) if m.on_tool else (w, 0.0)
+        frame.spin(spin_rate, self.dt)
+        # 4. redundancy resolution of the relative twist, world axes: R v, R ω
+        t_world = (np.array((v, w_arm)) @ m.R.T).ravel()
+        res = self.redundancy.resolve(m.J_rel, t_world, q, m.R_w_wp)
+        # 5. safety, a blocked tool; else the velocity limits and the move's own stop
+        m_min, stop = self._safety(q, res, m)
+        stop = stop or self._blocked(t_cmd[move.tangent_axis], m.force_n)
+        qd_cmd = res.qd
+        if stop is None:
+            qd_cmd = self.limiter.limit(q, qd_cmd, near_limits=m_min < DAMPER_ZONE)
+            stop = self._stop_conditions(m, spin_rate)
+        self.progress.time_s += self.dt
+        if stop is not None and stop.outcome != "completed":
+            qd_cmd = np.zeros(12)
+            self.limiter.stopped()
+        return self._report(qd_cmd, stop, m, v + w, res)
+
+    # --- pieces of the tick --------------------------------------------------------------
+    def _measure(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> Measurement:
+        """Stage 1 (`task_frame`) at q: the frame's pose, J_rel, the measured twist and wrench."""
+        frame = self.frame
+        self.kin.update(q)
         R_w_tp, p_w_tp, R_w_wp, p_w_wp, J_tp, J_wp = self._attachment_frames()
         R_att = frame.R_att_task
         R, p = task_pose(frame, R_att, R_w_tp, p_w_tp, R_w_wp, p_w_wp)
         on_tool, at_tp = frame.attached_to == "tool", frame.at_tool_point
         J_rel = relative_jacobian(J_tp, J_wp, p, p_w_tp, p_w_wp, at_tool_point=at_tp)  # (6, 12)
-        tw_meas = twist_in_task(J_rel, qd, R)  # (2, 3)
         R_t_s = R_att.T if on_tool else R.T @ R_w_tp
         contact_s = self.estimator.contact_wrench(wrench_raw, R_w_tp)
         wrench = wrench_in_task(
@@ -248,56 +300,12 @@ class TaskController:
         )
         wl = wrench.tolist()
         force_n = math.sqrt(wl[0] ** 2 + wl[1] ** 2 + wl[2] ** 2)
-        contact = force_n > move.contact_threshold_n
-        # 2. hybrid law, feed law, speed limit
-        ov = self.override.value
-        t_cmd = hybrid_twist(*self._lists, wl, ov)
-        if self.feed is not None:  # deburring: the feed follows the force resisting it
-            a = self.feed.axis
-            t_cmd[a] = self.feed.update(wl[a] * self.feed.sign) * ov
-        v = clamp_norm3(t_cmd[:3], move.max_speed_m_s)
-        # 3. tracking turns the frame; rate limit; spin about the tool's axis
-        w = t_cmd[3:]
         p_tp_wp = ((p_w_tp - p_w_wp) @ R_w_wp).tolist() if self._needs_tp_wp else None
-        if self.tracker is not None:
-            v_tan = t_cmd[move.tangent_axis]
-            w = self._track(w, (R_w_wp.T @ R).tolist(), wl[:3], p_tp_wp, contact, v_tan, force_n)
-        w = clamp_norm3(w, move.max_rate_rad_s)
-        w_arm, spin_rate = split_spin(w, frame.z_tool_in_task) if on_tool else (w, 0.0)
-        frame.spin(spin_rate, dt)
-        # 4. redundancy resolution
-        t_world = (np.array((v, w_arm)) @ R.T).ravel()  # (6,) world axes: R v, R ω
-        res = self.redundancy.resolve(J_rel, t_world, q, R_w_wp)
-        # 5. safety, velocity limits
-        ql = q.tolist()
-        ml = self.monitor.margins_list(ql)  # (12,) fraction of range to the nearer limit
-        m_min = min(ml)
-        keep = self.conditions if self.mode == "single" else None  # the part arm stands still
-        self.conditions = self.monitor.conditions(ql, ml, keep)
-        stop = self.safety.check(
-            self._limits, qd_cmd=res.qd, force_n=force_n, q=q, margin_min=m_min,
-            conditions=self.conditions, sigma_min=res.sigma_min, contact=self.contact_watch,
-            contact_now=contact,
+        return Measurement(
+            R, p, R_w_wp, p_w_wp, J_rel, twist_in_task(J_rel, qd, R), wrench, wl, force_n,
+            force_n > self.move.contact_threshold_n, p_tp_wp, on_tool, at_tp,
         )  # fmt: skip
-        qd_cmd = res.qd
-        if stop is None and (st := self._stall_state) is not None and st.blocked:
-            stop = Stop(
-                "blocked",
-                f"the tool stopped along the tangent (contact point at {st.speed_m_s * 1e3:.1f} "
-                f"mm/s, {abs(t_cmd[move.tangent_axis]) * 1e3:.0f} mm/s commanded) with the "
-                f"force risen to {force_n:.1f} N; the frame was held",
-            )
-        if stop is None:  # 6. the move's own stop conditions
-            qd_cmd = self.limiter.limit(q, qd_cmd, near_limits=m_min < DAMPER_ZONE)
-            p_wp = p_tp_wp if at_tp else ((p - p_w_wp) @ R_w_wp).tolist()
-            stop = self._stop_conditions(tw_meas.tolist(), spin_rate, force_n, contact, p_wp)
-        self.progress.time_s += dt
-        if stop is not None and stop.outcome != "completed":
-            qd_cmd = np.zeros(12)
-            self.limiter.stopped()
-        return self._report(qd_cmd, stop, wrench, v + w, tw_meas, R, p, res, force_n, contact)
 
-    # --- pieces of the tick --------------------------------------------------------------
     def _attachment_frames(self):
         """Tool point and workpiece: poses (world) and Jacobians (None: the workpiece is fixed)."""
         kin = self.kin
@@ -314,23 +322,24 @@ class TaskController:
             kin.jacobian(_TOOL_POINT), J_wp,
         )  # fmt: skip
 
-    def _track(self, w, R_wp_task, f_task, p_tp_wp, contact, v_tan, force_n) -> list[float]:
+    def _track(self, w: list[float], m: Measurement, v_tan: float) -> list[float]:
         """ω + the tracker's turn (in contact, while the tool moves); keeps the contact-point
-        filter and the stall watch running. R_wp_task: task axes in the workpiece frame (rows);
-        p_tp_wp: tool point, workpiece frame; v_tan: commanded tangential speed [m/s]."""
+        filter and the stall watch running. v_tan: commanded tangential speed [m/s]."""
         c = self.move.compliance_m_n
+        f_task = m.wrench_l[:3]
         f0, f1, f2 = f_task
+        R_wp_task = (m.R_w_wp.T @ m.R).tolist()  # task axes in the workpiece frame (rows)
         # the compliance's deflection F / K_c in the workpiece frame: R_wp_task f
         self.contact_point.update([(r[0] * f0 + r[1] * f1 + r[2] * f2) * c for r in R_wp_task])
         self._stall_state = None
-        if not contact:
+        if not m.contact:
             self.tracker.reset_trail()
             if self.stall is not None:
                 self.stall.reset()
             return w
-        p_contact_wp = self.contact_point.contact_point_wp(p_tp_wp)
+        p_contact_wp = self.contact_point.contact_point_wp(m.p_tp_wp)
         if self.stall is not None:
-            self._stall_state = st = self.stall.update(p_contact_wp, v_tan, force_n)
+            self._stall_state = st = self.stall.update(p_contact_wp, v_tan, m.force_n)
             if st.stalled:  # the measured tangent is noise now: hold the frame
                 self.tracker.reset_trail()
                 self.tracker.angle_error_rad = 0.0
@@ -339,31 +348,58 @@ class TaskController:
         self.override.update(self.tracker.rate_ahead, self.move.max_rate_rad_s)
         return [w[0] + wt[0], w[1] + wt[1], w[2] + wt[2]]
 
-    def _stop_conditions(self, tw_meas, spin_rate, force_n, contact, p_task_wp):
-        """Progress over the workpiece (distance, angle with the frame spin), then the rule.
-        tw_meas: rows v, ω (task axes); p_task_wp: task origin in the workpiece frame."""
+    def _safety(self, q: np.ndarray, res, m: Measurement) -> tuple[float, Stop | None]:
+        """The arms' condition at q, then the run-ending checks; (smallest joint margin, stop)."""
+        ql = q.tolist()
+        ml = self.monitor.margins_list(ql)  # (12,) fraction of range to the nearer limit
+        m_min = min(ml)
+        keep = self.conditions if self.mode == "single" else None  # the part arm stands still
+        self.conditions = self.monitor.conditions(ql, ml, keep)
+        stop = self.safety.check(
+            self._limits, qd_cmd=res.qd, force_n=m.force_n, q=q, margin_min=m_min,
+            conditions=self.conditions, sigma_min=res.sigma_min, contact=self.contact_watch,
+            contact_now=m.contact,
+        )  # fmt: skip
+        return m_min, stop
+
+    def _blocked(self, v_tan: float, force_n: float) -> Stop | None:
+        """The stall watch's verdict of this tick (`_track` ran it): the tool is blocked."""
+        st = self._stall_state
+        if st is None or not st.blocked:
+            return None
+        return Stop(
+            "blocked",
+            f"the tool stopped along the tangent (contact point at {st.speed_m_s * 1e3:.1f} "
+            f"mm/s, {abs(v_tan) * 1e3:.0f} mm/s commanded) with the force risen to "
+            f"{force_n:.1f} N; the frame was held",
+        )
+
+    def _stop_conditions(self, m: Measurement, spin_rate: float) -> Stop | None:
+        """Progress over the workpiece (distance, angle with the frame spin), then the rule."""
         pr, dt = self.progress, self.dt
-        (v0, v1, v2), w = tw_meas
+        (v0, v1, v2), w = m.twist_meas.tolist()
         axis = self.frame.z_tool_in_task
         wf = [w[i] + spin_rate * axis[i] for i in range(3)]  # tool rotation + frame spin
         advance(pr, math.sqrt(v0 * v0 + v1 * v1 + v2 * v2),
                 math.sqrt(wf[0] ** 2 + wf[1] ** 2 + wf[2] ** 2), dt)  # fmt: skip
+        # the task origin in the workpiece frame
+        p_wp = m.p_tp_wp if m.at_tool_point else ((m.p - m.p_w_wp) @ m.R_w_wp).tolist()
         chk = check_stop(
-            self.move.stop, force_n=force_n, contact=contact, progress=pr,
-            p_task_wp=p_task_wp, dt=dt,
+            self.move.stop, force_n=m.force_n, contact=m.contact, progress=pr,
+            p_task_wp=p_wp, dt=dt,
         )  # fmt: skip
         return None if chk.outcome is None else Stop(chk.outcome, chk.reason)
 
-    def _report(self, qd_cmd, stop, wrench, t_cmd, tw_meas, R, p, res, force_n, contact):
+    def _report(self, qd_cmd, stop, m: Measurement, t_cmd, res) -> TickReport:
         rep = TickReport(
             qd_cmd=qd_cmd,
             outcome=None if stop is None else stop.outcome,
             reason="" if stop is None else stop.reason,
-            wrench_task=wrench,
+            wrench_task=m.wrench,
             twist_cmd_task=np.array(t_cmd),
-            twist_meas_task=tw_meas.ravel(),
-            R_world_task=R,
-            p_world_task=p,
+            twist_meas_task=m.twist_meas.ravel(),
+            R_world_task=m.R,
+            p_world_task=m.p,
             conditions=self.conditions,
             damping=res.damping,
             sigma_min=res.sigma_min,
@@ -372,8 +408,8 @@ class TaskController:
             tracking_angle_error_rad=self.tracker.angle_error_rad if self.tracker else 0.0,
             feed_force_n=self.feed.force_n if self.feed else 0.0,
             speed_override=self.override.value,
-            contact=contact,
-            force_n=force_n,
+            contact=m.contact,
+            force_n=m.force_n,
         )
         self.last_report = rep
         return rep
