@@ -114,7 +114,7 @@ class ArmObjectives:
         return (
             (float(wc_in_base_m[0]), float(wc_in_base_m[1])),
             (J[0].tolist(), J[1].tolist()),
-            None if q_posture is None else list(map(float, q_posture)),
+            None if q_posture is None else np.asarray(q_posture, dtype=float).tolist(),
         )
 
     def gradients(

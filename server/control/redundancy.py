@@ -116,7 +116,7 @@ class RedundancyResolver:
 
     def nullspace_velocity(self, q: np.ndarray) -> np.ndarray:
         """(12,) z = −Σ kᵢ ∇Hᵢ over both arms, scaled down to `MAX_NULLSPACE_RATE`."""
-        qd_null = np.zeros(12)
+        z: list[float] = []  # arms in column order; floats: cheaper than numpy on 6-vectors
         kin = self.kin
         for arm, obj in self.objectives.items():
             cols = self.cols[arm]
@@ -126,12 +126,13 @@ class RedundancyResolver:
                 Jwc = Rb.T @ kin.jacobian(_WRIST_CENTRE[arm])[:3, cols]  # (3, 6)
             else:
                 Jwc = _ZERO_3x6  # the only objectives that need it are off
-            qd_null[cols] = obj.weighted_gradient(
-                q[cols].tolist(), wc, Jwc, self.q_posture[cols], self.gains
-            )
-        qd_null *= -1.0
-        n = float(np.abs(qd_null).max())
-        return qd_null * (MAX_NULLSPACE_RATE / n) if n > MAX_NULLSPACE_RATE else qd_null
+            g = obj.weighted_gradient(q[cols].tolist(), wc, Jwc, self.q_posture[cols], self.gains)
+            z += [-gi for gi in g]
+        n = max(map(abs, z))
+        if n > MAX_NULLSPACE_RATE:
+            s = MAX_NULLSPACE_RATE / n
+            z = [zi * s for zi in z]
+        return np.array(z)
 
     def part_motion(self, R_world_wp: np.ndarray) -> np.ndarray:
         """(6,) feedforward mode: part-arm joint velocities that turn the part about its axis."""

@@ -167,7 +167,7 @@ class SafetyMonitor:
         """The first check that fires, or None. margin_min: the smallest joint margin (fraction
         of range); `contact` (None: contact not required) is advanced only when every check
         before it passes."""
-        if not math.isfinite(float(qd_cmd.sum())):
+        if not math.isfinite(sum(qd_cmd.tolist())):  # (a float sum: cheaper than numpy's)
             return Stop("aborted", "non-finite joint command")
         if force_n > limits.max_force_n:
             return Stop(
@@ -205,17 +205,26 @@ class VelocityLimiter:
         self.lower, self.upper = kin.lower, kin.upper
         self.dqd_max = MAX_JOINT_ACCEL * dt_s  # [rad/s] per tick
         self.inv_vmax = 1.0 / (VELOCITY_FRACTION * kin.velocity_limit)  # (12,)
+        self._inv_vmax = self.inv_vmax.tolist()
         self.lookahead_s = (delay_samples + STOP_LOOKAHEAD) * dt_s
         self.qd_prev = np.zeros(12)
 
     def limit(self, q: np.ndarray, qd_cmd: np.ndarray, *, near_limits: bool) -> np.ndarray:
-        dq = qd_cmd - self.qd_prev
-        step = float(np.abs(dq).max())
-        if step > self.dqd_max:
-            qd_cmd = self.qd_prev + dq * (self.dqd_max / step)
-        scale = float((np.abs(qd_cmd) * self.inv_vmax).max())
+        # the two scalings in plain floats: a max over 12 floats costs less than numpy's
+        # reduction of a 12-array, and this runs every tick (same operations, same result)
+        cmd, prev = qd_cmd.tolist(), self.qd_prev.tolist()
+        dq = [c - p for c, p in zip(cmd, prev, strict=True)]
+        step = max(map(abs, dq))
+        scaled = step > self.dqd_max
+        if scaled:
+            s = self.dqd_max / step
+            cmd = [p + d * s for p, d in zip(prev, dq, strict=True)]
+        scale = max(abs(c) * k for c, k in zip(cmd, self._inv_vmax, strict=True))
         if scale > 1.0:
-            qd_cmd = qd_cmd / scale
+            cmd = [c / scale for c in cmd]
+            scaled = True
+        if scaled:
+            qd_cmd = np.array(cmd)
         if near_limits:
             room = np.where(qd_cmd > 0, self.upper - q, q - self.lower)
             over = np.abs(qd_cmd) * self.lookahead_s / np.maximum(room, 1e-9)

@@ -249,7 +249,8 @@ class TaskController:
     def tick(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> TickReport:
         move, frame = self.move, self.frame
         assert move is not None and frame is not None, "start_move first"
-        if not math.isfinite(q.sum() + qd.sum() + wrench_raw.sum()):
+        ql = q.tolist()  # (float sums: a numpy reduction of a 12-array costs more)
+        if not math.isfinite(sum(ql) + sum(qd.tolist()) + sum(wrench_raw.tolist())):
             return self._halt(Stop("aborted", "non-finite measurement"))
         # 1. task frame: pose, relative Jacobian, measured twist and contact wrench in it
         m = self._measure(q, qd, wrench_raw)
@@ -271,7 +272,7 @@ class TaskController:
         t_world = (np.array((v, w_arm)) @ m.R.T).ravel()
         res = self.redundancy.resolve(m.J_rel, t_world, q, m.R_w_wp)
         # 5. safety, a blocked tool; else the velocity limits and the move's own stop
-        m_min, stop = self._safety(q, res, m)
+        m_min, stop = self._safety(q, ql, res, m)
         stop = stop or self._blocked(t_cmd[move.tangent_axis], m.force_n)
         qd_cmd = res.qd
         if stop is None:
@@ -348,9 +349,9 @@ class TaskController:
         self.override.update(self.tracker.rate_ahead, self.move.max_rate_rad_s)
         return [w[0] + wt[0], w[1] + wt[1], w[2] + wt[2]]
 
-    def _safety(self, q: np.ndarray, res, m: Measurement) -> tuple[float, Stop | None]:
-        """The arms' condition at q, then the run-ending checks; (smallest joint margin, stop)."""
-        ql = q.tolist()
+    def _safety(self, q: np.ndarray, ql: list[float], res, m: Measurement):
+        """The arms' condition at q (ql: as floats), then the run-ending checks; (smallest joint
+        margin, stop or None)."""
         ml = self.monitor.margins_list(ql)  # (12,) fraction of range to the nearer limit
         m_min = min(ml)
         keep = self.conditions if self.mode == "single" else None  # the part arm stands still
