@@ -71,6 +71,7 @@ class FTSensor:
         self._filtered: np.ndarray | None = None
         self._ideal = s == 0.0
         self._weights_for: tuple[int, float] | None = None
+        self._drift_for: float | None = None
 
     def sample(self, w_true: np.ndarray, dt_s: float) -> None:
         """One physics step of the low-pass on the true wrench."""
@@ -104,9 +105,10 @@ class FTSensor:
     def advance(self, dt_s: float) -> None:
         """Let the offset drift over dt (once per control period)."""
         if not self._ideal:
-            self.bias = self.bias + self._drift_per_sqrt_s * np.sqrt(dt_s) * self._rng.normal(
-                size=6
-            )
+            if self._drift_for != dt_s:  # the step's RMS drift, computed once per period length
+                self._drift_step = self._drift_per_sqrt_s * np.sqrt(dt_s)
+                self._drift_for = dt_s
+            self.bias = self.bias + self._drift_step * self._rng.normal(size=6)
 
     def reading(self, w_true_now: np.ndarray) -> np.ndarray:
         """(6,) what the sensor reports: filtered wrench + offset + noise."""

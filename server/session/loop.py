@@ -168,30 +168,23 @@ class Session:
         move = self.run.moves[self.state.move_index]
         T = truth.T_world_workpiece
         c0, c1 = report.conditions
-        # flat, in telemetry.COLUMNS order (tests/test_telemetry.py checks the two agree)
-        v = [reading.time_s, float(self.state.move_index)]
-        v += reading.q_rad.tolist()
-        v += qd_cmd.tolist()
-        v += report.wrench_task.tolist()
-        v += move.setpoint_list
-        v += move.force_mask_list
-        v += report.twist_cmd_task.tolist()
-        v += report.twist_meas_task.tolist()
-        v += report.p_world_task.tolist()
-        v += report.R_world_task.ravel().tolist()
-        v += truth.tool_point_world_m.tolist()
-        v += T[:3, :3].ravel().tolist()
-        v += T[:3, 3].tolist()
-        v += (float(truth.contact), truth.contact_force_n)
-        v += truth.contact_force_world_n.tolist()
-        v += (c0.manipulability, c1.manipulability, c0.min_joint_margin, c1.min_joint_margin)
-        v += (c0.wrist, c1.wrist, c0.elbow, c1.elbow, c0.shoulder_m, c1.shoulder_m)
-        v += (report.damping, report.task_residual)
-        v += report.motion_share
-        v.append(report.tracking_angle_error_rad)
-        v += truth.cutting_force_world_n.tolist()
-        v += truth.clearance_m.tolist()
-        v += (report.speed_override, report.feed_force_n, tick_us)
+        # flat, in telemetry.COLUMNS order (tests/test_telemetry.py checks the two agree); one
+        # list display: cheaper than two dozen `+=`
+        v = [
+            reading.time_s, float(self.state.move_index),
+            *reading.q_rad.tolist(), *qd_cmd.tolist(), *report.wrench_task.tolist(),
+            *move.setpoint_list, *move.force_mask_list,
+            *report.twist_cmd_task.tolist(), *report.twist_meas_task.tolist(),
+            *report.p_world_task.tolist(), *report.R_world_task.ravel().tolist(),
+            *truth.tool_point_world_m.tolist(), *T[:3, :3].ravel().tolist(), *T[:3, 3].tolist(),
+            float(truth.contact), truth.contact_force_n, *truth.contact_force_world_n.tolist(),
+            c0.manipulability, c1.manipulability, c0.min_joint_margin, c1.min_joint_margin,
+            c0.wrist, c1.wrist, c0.elbow, c1.elbow, c0.shoulder_m, c1.shoulder_m,
+            report.damping, report.task_residual, *report.motion_share,
+            report.tracking_angle_error_rad,
+            *truth.cutting_force_world_n.tolist(), *truth.clearance_m.tolist(),
+            report.speed_override, report.feed_force_n, tick_us,
+        ]  # fmt: skip
         self.telemetry.append_values(v)
 
     # --- headless --------------------------------------------------------------------------
