@@ -100,7 +100,7 @@ class FTSensor:
             self._weights = (1.0 - c) * c ** np.arange(n - 1, -1, -1)  # (N,)
             self._decay_n = c**n
             self._weights_for = (n, dt_s)
-        self._filtered = self._decay_n * self._filtered + self._weights @ rows
+        self._filtered = self._decay_n * self._filtered + self._weights.dot(rows)
 
     def advance(self, dt_s: float) -> None:
         """Let the offset drift over dt (once per control period)."""

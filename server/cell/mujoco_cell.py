@@ -315,7 +315,7 @@ class MujocoCell(RobotCell):
             self._tip_xpos.copy(),
             T,
             contact,
-            math.sqrt(float(force @ force)),
+            math.sqrt(float(force.dot(force))),
             force,
             d.qpos[self._compliance_qadr].copy(),
             self._cut_world.copy(),

@@ -141,6 +141,7 @@ class ArmObjectives:
         ctx = self._context(wc_in_base_m, J_wc_base, q_posture)
         total = [0.0] * 6
         for name, k in gains.items():
-            g = self._GRADIENTS[name](self, q, ctx)
-            total = [t + k * gi for t, gi in zip(total, g, strict=True)]
+            for i, gi in enumerate(self._GRADIENTS[name](self, q, ctx)):
+                if gi:  # most gradients are sparse (wrist: A5 only; limits: mostly 0)
+                    total[i] += k * gi
         return total

@@ -98,7 +98,7 @@ class RedundancyResolver:
                 qd[B] = self.part_motion(R_world_wp)
                 if red.part_motion.feedforward_to_tool:
                     # the part's own motion moved to the task frame: J_rel,B q̇_B (sign included)
-                    t_arm = t_world - J_rel[:, B] @ qd[B]
+                    t_arm = t_world - J_rel[:, B].dot(qd[B])
             res = resolve(
                 J_rel[:, A], t_arm, None,
                 damping_max=red.damping_max, sigma_threshold=red.singular_value_threshold,
@@ -121,9 +121,9 @@ class RedundancyResolver:
         for arm, obj in self.objectives.items():
             cols = self.cols[arm]
             Rb = self.base_R[arm]
-            wc = Rb.T @ (kin.position(_WRIST_CENTRE[arm]) - self.base_p[arm])
+            wc = Rb.T.dot(kin.position(_WRIST_CENTRE[arm]) - self.base_p[arm])
             if self._needs_wc_jacobian:
-                Jwc = Rb.T @ kin.jacobian(_WRIST_CENTRE[arm])[:3, cols]  # (3, 6)
+                Jwc = Rb.T.dot(kin.jacobian(_WRIST_CENTRE[arm])[:3, cols])  # (3, 6)
             else:
                 Jwc = _ZERO_3x6  # the only objectives that need it are off
             g = obj.weighted_gradient(q[cols].tolist(), wc, Jwc, self.q_posture[cols], self.gains)
@@ -148,10 +148,9 @@ class RedundancyResolver:
 
 def motion_share(J_rel: np.ndarray, qd: np.ndarray) -> tuple[float, float]:
     """(tool arm, part arm): each arm's twist J_arm q̇_arm · the relative twist (lever-weighted)."""
-    # (6, 2, 1, 6) @ (2, 6, 1) → (6, 2, 1, 1): [i, a] is row i of arm a's J_a q̇_a
-    per_arm = (J_rel.reshape(6, 2, 1, 6) @ qd.reshape(2, 6, 1)).reshape(6, 2).tolist()
+    tw_a, tw_b = J_rel[:, :6].dot(qd[:6]).tolist(), J_rel[:, 6:].dot(qd[6:]).tolist()
     sa = sb = 0.0
-    for (a, b), s in zip(per_arm, _LEVER2, strict=True):
+    for a, b, s in zip(tw_a, tw_b, _LEVER2, strict=True):
         c = (a + b) * s
         sa += a * c
         sb += b * c

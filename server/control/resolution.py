@@ -41,7 +41,7 @@ def resolve(
     """J (6, n), t (6,), w_inv (n,) inverse joint weights (None: all 1), z (n,) null-space
     velocity."""
     JWi = J if w_inv is None else J * w_inv  # (6, n): J W⁻¹
-    A = JWi @ J.T  # (6, 6): J W⁻¹ Jᵀ
+    A = JWi.dot(J.T)  # (6, 6): J W⁻¹ Jᵀ
     eig, _, _ = _dsyevd(A, compute_v=0)
     sigma_min = math.sqrt(max(float(eig[0]), 0.0))
     lam2 = 0.0
@@ -49,10 +49,10 @@ def resolve(
         lam2 = damping_max**2 * (1.0 - (sigma_min / sigma_threshold) ** 2)
         A = A + lam2 * np.eye(6)
     # J_W⁺ x = W⁻¹ Jᵀ A⁻¹ x; one solve serves the task and the null-space term
-    rhs = t if z is None else t - J @ z
+    rhs = t if z is None else t - J.dot(z)
     _, y, info = _dposv(A, rhs)
     if info != 0:  # exactly singular and undamped: least-squares fallback
         y = np.linalg.lstsq(A, rhs, rcond=None)[0]
-    qd = JWi.T @ y if z is None else JWi.T @ y + z  # J_W⁺ t + (I − J_W⁺ J) z
-    residual = float(np.linalg.norm(J @ qd - t)) if lam2 > 0 else 0.0
+    qd = JWi.T.dot(y) if z is None else JWi.T.dot(y) + z  # J_W⁺ t + (I − J_W⁺ J) z
+    residual = float(np.linalg.norm(J.dot(qd) - t)) if lam2 > 0 else 0.0
     return Resolution(qd, math.sqrt(lam2), sigma_min, residual)

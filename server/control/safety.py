@@ -85,7 +85,7 @@ class ArmMonitor:
 
     def condition(self, arm: str, q_list: list[float], margin: float) -> ArmCondition:
         wc = self.kin.position(self._wc[arm]) - self._base_p[arm]
-        xy = wc.tolist()[:2] if self._base_R_is_eye[arm] else (wc @ self._base_R[arm]).tolist()[:2]
+        xy = wc.tolist()[:2] if self._base_R_is_eye[arm] else wc.dot(self._base_R[arm]).tolist()[:2]
         k = 0 if arm == "tool_arm" else 6
         return self.objectives[arm].condition(q_list[k + 2], q_list[k + 4], xy, margin)
 

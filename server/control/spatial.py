@@ -20,7 +20,7 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def norm3(v: np.ndarray) -> float:
     """Euclidean norm of a small vector (np.linalg.norm has a large fixed overhead)."""
-    return math.sqrt(float(v @ v))
+    return math.sqrt(float(v.dot(v)))
 
 
 def skew(p: np.ndarray) -> np.ndarray:
@@ -32,7 +32,7 @@ def skew(p: np.ndarray) -> np.ndarray:
 def shift_jacobian(J: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Jacobian (6, n) at point a → at point b = a + r (same axes): v_b = v_a + ω × r."""
     out = J.copy()
-    out[:3] -= skew(r) @ J[3:]  # ω × r = −r × ω
+    out[:3] -= skew(r).dot(J[3:])  # ω × r = −r × ω
     return out
 
 

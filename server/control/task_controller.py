@@ -269,7 +269,7 @@ class TaskController:
         w_arm, spin_rate = split_spin(w, frame.z_tool_in_task) if m.on_tool else (w, 0.0)
         frame.spin(spin_rate, self.dt)
         # 4. redundancy resolution of the relative twist, world axes: R v, R ω
-        t_world = (np.array((v, w_arm)) @ m.R.T).ravel()
+        t_world = np.array((v, w_arm)).dot(m.R.T).ravel()
         res = self.redundancy.resolve(m.J_rel, t_world, q, m.R_w_wp)
         # 5. safety, a blocked tool; else the velocity limits and the move's own stop
         m_min, stop = self._safety(q, ql, res, m)
@@ -294,14 +294,14 @@ class TaskController:
         R, p = task_pose(frame, R_att, R_w_tp, p_w_tp, R_w_wp, p_w_wp)
         on_tool, at_tp = frame.attached_to == "tool", frame.at_tool_point
         J_rel = relative_jacobian(J_tp, J_wp, p, p_w_tp, p_w_wp, at_tool_point=at_tp)  # (6, 12)
-        R_t_s = R_att.T if on_tool else R.T @ R_w_tp
+        R_t_s = R_att.T if on_tool else R.T.dot(R_w_tp)
         contact_s = self.estimator.contact_wrench(wrench_raw, R_w_tp)
         wrench = wrench_in_task(
             contact_s, R_t_s, self._p_tp_sensor, R, None if at_tp else p - p_w_tp
         )
         wl = wrench.tolist()
         force_n = math.sqrt(wl[0] ** 2 + wl[1] ** 2 + wl[2] ** 2)
-        p_tp_wp = ((p_w_tp - p_w_wp) @ R_w_wp).tolist() if self._needs_tp_wp else None
+        p_tp_wp = (p_w_tp - p_w_wp).dot(R_w_wp).tolist() if self._needs_tp_wp else None
         return Measurement(
             R, p, R_w_wp, p_w_wp, J_rel, twist_in_task(J_rel, qd, R), wrench, wl, force_n,
             force_n > self.move.contact_threshold_n, p_tp_wp, on_tool, at_tp,
@@ -329,7 +329,7 @@ class TaskController:
         c = self.move.compliance_m_n
         f_task = m.wrench_l[:3]
         f0, f1, f2 = f_task
-        R_wp_task = (m.R_w_wp.T @ m.R).tolist()  # task axes in the workpiece frame (rows)
+        R_wp_task = m.R_w_wp.T.dot(m.R).tolist()  # task axes in the workpiece frame (rows)
         # the compliance's deflection F / K_c in the workpiece frame: R_wp_task f
         self.contact_point.update([(r[0] * f0 + r[1] * f1 + r[2] * f2) * c for r in R_wp_task])
         self._stall_state = None
@@ -384,7 +384,7 @@ class TaskController:
         advance(pr, math.sqrt(v0 * v0 + v1 * v1 + v2 * v2),
                 math.sqrt(wf[0] ** 2 + wf[1] ** 2 + wf[2] ** 2), dt)  # fmt: skip
         # the task origin in the workpiece frame
-        p_wp = m.p_tp_wp if m.at_tool_point else ((m.p - m.p_w_wp) @ m.R_w_wp).tolist()
+        p_wp = m.p_tp_wp if m.at_tool_point else (m.p - m.p_w_wp).dot(m.R_w_wp).tolist()
         chk = check_stop(
             self.move.stop, force_n=m.force_n, contact=m.contact, progress=pr,
             p_task_wp=p_wp, dt=dt,

@@ -56,7 +56,7 @@ class FrameOnAttachment:
         if not self.spin_rad or self.attached_to != "tool":
             return self.R0
         c, s = math.cos(self.spin_rad), math.sin(self.spin_rad)
-        return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))) @ self.R0
+        return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))).dot(self.R0)
 
     def spin(self, rate_rad_s: float, dt: float) -> None:
         self.spin_rad += rate_rad_s * dt
@@ -89,10 +89,10 @@ def task_pose(
 ) -> TaskPose:
     """Pose of the task frame in world from the attachment frame's pose."""
     if frame.attached_to == "tool":
-        R = R_world_tp @ R_att_task
-        p = p_world_tp + R_world_tp @ frame.p_m if frame.has_offset else p_world_tp
+        R = R_world_tp.dot(R_att_task)
+        p = p_world_tp + R_world_tp.dot(frame.p_m) if frame.has_offset else p_world_tp
         return TaskPose(R, p)
-    return TaskPose(R_world_wp @ R_att_task, p_world_wp + R_world_wp @ frame.p_m)
+    return TaskPose(R_world_wp.dot(R_att_task), p_world_wp + R_world_wp.dot(frame.p_m))
 
 
 def relative_jacobian(
@@ -114,13 +114,13 @@ def relative_jacobian(
     # J − shift(J_wp, r) without the copy shift_jacobian makes (this runs every tick):
     # v_wp at the task origin = v_wp + ω_wp × r = v_wp − [r]× ω_wp
     J = J - J_workpiece  # (6, 12)
-    J[:3] += skew(p_task - p_workpiece) @ J_workpiece[3:]
+    J[:3] += skew(p_task - p_workpiece).dot(J_workpiece[3:])
     return J
 
 
 def twist_in_task(J_rel: np.ndarray, qd: np.ndarray, R_world_task: np.ndarray) -> np.ndarray:
     """(2, 3) rows Rᵀv, Rᵀω: the measured relative twist at the task origin, task axes."""
-    return (J_rel @ qd).reshape(2, 3) @ R_world_task
+    return J_rel.dot(qd).reshape(2, 3).dot(R_world_task)
 
 
 def wrench_in_task(
@@ -136,7 +136,7 @@ def wrench_in_task(
     p_task_minus_tool_point_world: task origin minus tool point, world axes [m] (None: the task
     origin is the tool point)."""
     # sensor origin in task coordinates
-    p_task_sensor = R_task_sensor @ p_sensor_in_tool_point
+    p_task_sensor = R_task_sensor.dot(p_sensor_in_tool_point)
     if p_task_minus_tool_point_world is not None:
-        p_task_sensor = p_task_sensor - R_world_task.T @ p_task_minus_tool_point_world
+        p_task_sensor = p_task_sensor - R_world_task.T.dot(p_task_minus_tool_point_world)
     return wrench_to_frame(wrench_sensor, R_task_sensor, p_task_sensor)
