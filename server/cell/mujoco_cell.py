@@ -261,8 +261,10 @@ class MujocoCell(RobotCell):
             rows[k] = sensors[lo:hi]
         self.ft.sample_rows(rows[:, :6], m.opt.timestep)  # the F/T filter at the physics rate
         # truth is the period's mean: one physics step alone aliases contact micro-motion
-        self._truth_force = rows[:, 7:].sum(axis=0) / n
-        self._truth_contact = 2 * int(np.count_nonzero(rows[:, 6] > 0.0)) >= n
+        # (over N ≤ a few rows: floats, summed in row order as numpy's axis-0 sum does)
+        contact_rows = rows[:, 6:].tolist()  # found, net force (3)
+        self._truth_force = np.array([sum(r[i] for r in contact_rows) / n for i in (1, 2, 3)])
+        self._truth_contact = 2 * sum(1 for r in contact_rows if r[0] > 0.0) >= n
         self._q_ref = q_rows[-1]
         self._qd_servo = qd_rows[-1]
         self.ft.advance(self.control_period_s)

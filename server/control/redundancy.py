@@ -70,6 +70,8 @@ class RedundancyResolver:
         self.w_inv = np.concatenate(
             [np.full(6, 1.0 / tool_arm_weight), np.full(6, 1.0 / part_arm_weight)]
         )  # (12,) W⁻¹ diagonal
+        # W = I (the default weights) needs no scaling of J: J · 1 is J, and skips a 6×12 product
+        self._w_inv_or_none = None if bool((self.w_inv == 1.0).all()) else self.w_inv
 
     @property
     def weights(self) -> tuple[float, float]:
@@ -87,7 +89,7 @@ class RedundancyResolver:
         A, B = self.cols["tool_arm"], self.cols["part_arm"]
         if self.mode == "relative":
             res = resolve(
-                J_rel, t_world, self.w_inv, z=self._nullspace_preference(q),
+                J_rel, t_world, self._w_inv_or_none, z=self._nullspace_preference(q),
                 damping_max=red.damping_max, sigma_threshold=red.singular_value_threshold,
             )  # fmt: skip
             qd = res.qd
