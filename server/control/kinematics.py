@@ -105,6 +105,9 @@ class DualArmModel:
             self._add_frame(model, "workpiece", 0, _se3(layout.fixture) * _se3(workpiece_in_holder))
         self.model = model
         self.data = model.createData()
+        # the frame placements' vector, looked up once: `data.oMf` builds a new proxy per access
+        # (~1 µs, as much as a frame Jacobian); the vector itself is updated in place
+        self._oMf = self.data.oMf
         self.frame_ids = {f.name: i for i, f in enumerate(model.frames)}
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
@@ -132,13 +135,13 @@ class DualArmModel:
 
     def pose(self, frame: str) -> np.ndarray:
         """T_world_frame (4, 4) from the last `update`."""
-        return self.data.oMf[self.frame_ids[frame]].homogeneous
+        return self._oMf[self.frame_ids[frame]].homogeneous
 
     def position(self, frame: str) -> np.ndarray:
-        return self.data.oMf[self.frame_ids[frame]].translation
+        return self._oMf[self.frame_ids[frame]].translation
 
     def rotation(self, frame: str) -> np.ndarray:
-        return self.data.oMf[self.frame_ids[frame]].rotation
+        return self._oMf[self.frame_ids[frame]].rotation
 
     def jacobian(self, frame: str) -> np.ndarray:
         """(6, 12) Jacobian of `frame`: twist [v; ω] at the frame origin, world axes."""
