@@ -15,7 +15,9 @@ with the part it holds (`<exclude>`). Arm geoms carry gap = `clearance_margin_m`
 Measured on MuJoCo 4.0.1: a pair's margin and gap are the *sums* of the two geoms' values, a
 contact is listed when dist < margin + gap and active only when dist < margin. So every pair with
 an arm geom closer than the gap is listed as an *inactive* contact (no force until they touch),
-which is how the cell measures clearances without a distance query per pair; the tip ↔
+which is how the cell measures clearances without a distance query per pair (the cell turns
+the gap on for the last physics step of each control period only, the one whose contact list it
+scans: the near pairs' extra collision tests in the other steps change no force); the tip ↔
 workpiece contact keeps margin = gap = 0 (a margin here would push before the surfaces touch).
 """
 
