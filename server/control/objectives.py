@@ -110,10 +110,10 @@ class ArmObjectives:
 
     @staticmethod
     def _context(wc_in_base_m, J_wc_base, q_posture):
-        J = np.asarray(J_wc_base)
+        x, y = np.asarray(wc_in_base_m, dtype=float)[:2].tolist()
         return (
-            (float(wc_in_base_m[0]), float(wc_in_base_m[1])),
-            (J[0].tolist(), J[1].tolist()),
+            (x, y),
+            tuple(np.asarray(J_wc_base)[:2].tolist()),
             None if q_posture is None else np.asarray(q_posture, dtype=float).tolist(),
         )
 

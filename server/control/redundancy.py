@@ -55,7 +55,10 @@ class RedundancyResolver:
         self.mode = redundancy.mode
         self.objectives = {a: ArmObjectives(kin.arms[a].spec) for a in ARMS}
         self.cols = {a: kin.arms[a].cols for a in ARMS}
-        self.base_R = {a: kin.layout.base(a).rotation for a in ARMS}
+        self.base_R = {  # None where it is exactly the identity (no product needed)
+            a: None if np.array_equal(R, np.eye(3)) else R
+            for a, R in ((a, kin.layout.base(a).rotation) for a in ARMS)
+        }
         self.base_p = {a: kin.layout.base(a).translation for a in ARMS}
         self.gains = {  # the objectives switched on, with their gains
             name: float(k) for name, k in redundancy.objectives.model_dump().items() if k
@@ -122,10 +125,14 @@ class RedundancyResolver:
         kin = self.kin
         for arm, obj in self.objectives.items():
             cols = self.cols[arm]
-            Rb = self.base_R[arm]
-            wc = Rb.T.dot(kin.position(_WRIST_CENTRE[arm]) - self.base_p[arm])
+            Rb = self.base_R[arm]  # None: the arm's base has the world's axes
+            wc = kin.position(_WRIST_CENTRE[arm]) - self.base_p[arm]
+            if Rb is not None:  # into base axes
+                wc = Rb.T.dot(wc)
             if self._needs_wc_jacobian:
-                Jwc = Rb.T.dot(kin.jacobian(_WRIST_CENTRE[arm])[:3, cols])  # (3, 6)
+                Jwc = kin.jacobian(_WRIST_CENTRE[arm])[:3, cols]  # (3, 6)
+                if Rb is not None:
+                    Jwc = Rb.T.dot(Jwc)
             else:
                 Jwc = _ZERO_3x6  # the only objectives that need it are off
             g = obj.weighted_gradient(q[cols].tolist(), wc, Jwc, self.q_posture[cols], self.gains)
