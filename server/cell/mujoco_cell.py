@@ -116,6 +116,7 @@ class MujocoCell(RobotCell):
             if len(servo.joint_offset_rad)
             else np.zeros(12)
         )
+        self._has_q_offset = bool(self._q_offset.any())
         self.clearance = ClearanceMonitor(m, margin_m=config.cell.clearance_margin_m)
         self._truth_force = np.zeros(3)
         self._truth_contact = False
@@ -189,9 +190,10 @@ class MujocoCell(RobotCell):
         drawn once per period, in `step`), so a progress display cannot change a run."""
         d = self.data
         # fancy indexing copies: the reading owns its arrays
-        return CellReading(
-            float(d.time), d.qpos[self._qadr] + self._q_offset, d.qvel[self._dadr], self._w.copy()
-        )
+        q = d.qpos[self._qadr]
+        if self._has_q_offset:
+            q += self._q_offset
+        return CellReading(float(d.time), q, d.qvel[self._dadr], self._w.copy())
 
     def _sample_sensor(self) -> None:
         """The F/T reading of this period: the sensor model plus any extra white noise."""

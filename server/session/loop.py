@@ -169,14 +169,15 @@ class Session:
         T = truth.T_world_workpiece
         c0, c1 = report.conditions
         # flat, in telemetry.COLUMNS order (tests/test_telemetry.py checks the two agree); one
-        # list display: cheaper than two dozen `+=`
+        # list display, adjacent arrays joined first: fewer calls than two dozen `+=` / tolist
+        head = np.concatenate((reading.q_rad, qd_cmd, report.wrench_task))
+        frames = np.concatenate(
+            (report.twist_cmd_task, report.twist_meas_task, report.p_world_task,
+             report.R_world_task.ravel(), truth.tool_point_world_m, T[:3, :3].ravel(), T[:3, 3])
+        )  # fmt: skip
         v = [
-            reading.time_s, float(self.state.move_index),
-            *reading.q_rad.tolist(), *qd_cmd.tolist(), *report.wrench_task.tolist(),
-            *move.setpoint_list, *move.force_mask_list,
-            *report.twist_cmd_task.tolist(), *report.twist_meas_task.tolist(),
-            *report.p_world_task.tolist(), *report.R_world_task.ravel().tolist(),
-            *truth.tool_point_world_m.tolist(), *T[:3, :3].ravel().tolist(), *T[:3, 3].tolist(),
+            reading.time_s, float(self.state.move_index), *head.tolist(),
+            *move.setpoint_list, *move.force_mask_list, *frames.tolist(),
             float(truth.contact), truth.contact_force_n, *truth.contact_force_world_n.tolist(),
             c0.manipulability, c1.manipulability, c0.min_joint_margin, c1.min_joint_margin,
             c0.wrist, c1.wrist, c0.elbow, c1.elbow, c0.shoulder_m, c1.shoulder_m,
