@@ -40,23 +40,27 @@ def wrench_to_frame(wrench_s: np.ndarray, R_t_s: np.ndarray, p_t_s: np.ndarray) 
     """Wrench [f; m] given at the origin of frame s, in s axes → at the origin of frame t, t axes.
 
     R_t_s rotates s axes into t axes; p_t_s is the origin of s in t. f_t = R f_s,
-    m_t = R m_s + p × (R f_s). In plain floats: it runs every control tick, where three
-    `tolist` calls and ~40 float operations cost less than the six numpy calls of the matrix
-    form.
+    m_t = R m_s + p × (R f_s).
     """
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_t_s.tolist()
-    a0, a1, a2, b0, b1, b2 = wrench_s.tolist()
-    x, y, z = p_t_s.tolist()
+    return np.array(wrench_to_frame_floats(wrench_s.tolist(), R_t_s.tolist(), p_t_s.tolist()))
+
+
+def wrench_to_frame_floats(
+    wrench_s: list[float], R_t_s: list[list[float]], p_t_s: list[float]
+) -> list[float]:
+    """`wrench_to_frame` on plain floats (6, 3 rows of 3, 3): it runs every control tick, where
+    ~40 float operations cost less than the six numpy calls of the matrix form."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_t_s
+    a0, a1, a2, b0, b1, b2 = wrench_s
+    x, y, z = p_t_s
     f0 = r00 * a0 + r01 * a1 + r02 * a2
     f1 = r10 * a0 + r11 * a1 + r12 * a2
     f2 = r20 * a0 + r21 * a1 + r22 * a2
-    return np.array(
-        (
-            f0,
-            f1,
-            f2,
-            r00 * b0 + r01 * b1 + r02 * b2 + (y * f2 - z * f1),
-            r10 * b0 + r11 * b1 + r12 * b2 + (z * f0 - x * f2),
-            r20 * b0 + r21 * b1 + r22 * b2 + (x * f1 - y * f0),
-        )
-    )
+    return [
+        f0,
+        f1,
+        f2,
+        r00 * b0 + r01 * b1 + r02 * b2 + (y * f2 - z * f1),
+        r10 * b0 + r11 * b1 + r12 * b2 + (z * f0 - x * f2),
+        r20 * b0 + r21 * b1 + r22 * b2 + (x * f1 - y * f0),
+    ]

@@ -54,7 +54,7 @@ from server.control.task_frame import (
     start_frame,
     task_pose,
     twist_in_task,
-    wrench_in_task,
+    wrench_in_task_floats,
 )
 from server.control.tracking import ContactPointFilter, FrameTracker, SpeedOverride
 from server.control.wrench import ContactWrenchEstimator
@@ -149,7 +149,7 @@ class TaskController:
         self._delay_samples = delay_samples
         self.contact_point = ContactPointFilter(control_period_s, _FORCE_FILTER_S)
         # sensor origin in the tool-point frame (same axes: it sits back along the tool's z)
-        self._p_tp_sensor = -tool.tool_point_in_sensor.translation
+        self._p_tp_sensor = (-tool.tool_point_in_sensor.translation).tolist()
         self._holder_on_arm = kin.holder == "part_arm"
         self._T_w_wp_fixed: np.ndarray | None = None
         self.move: CompiledMove | None = None
@@ -249,11 +249,11 @@ class TaskController:
     def tick(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> TickReport:
         move, frame = self.move, self.frame
         assert move is not None and frame is not None, "start_move first"
-        ql = q.tolist()  # (float sums: a numpy reduction of a 12-array costs more)
-        if not math.isfinite(sum(ql) + sum(qd.tolist()) + sum(wrench_raw.tolist())):
+        ql, w_raw = q.tolist(), wrench_raw.tolist()  # (float sums: cheaper than numpy's)
+        if not math.isfinite(sum(ql) + sum(qd.tolist()) + sum(w_raw)):
             return self._halt(Stop("aborted", "non-finite measurement"))
         # 1. task frame: pose, relative Jacobian, measured twist and contact wrench in it
-        m = self._measure(q, qd, wrench_raw)
+        m = self._measure(q, qd, w_raw)
         # 2. hybrid law per direction, the feed law, the speed limit
         ov = self.override.value
         t_cmd = hybrid_twist(*self._lists, m.wrench_l, ov)
@@ -285,8 +285,9 @@ class TaskController:
         return self._report(qd_cmd, stop, m, v + w, res)
 
     # --- pieces of the tick --------------------------------------------------------------
-    def _measure(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> Measurement:
-        """Stage 1 (`task_frame`) at q: the frame's pose, J_rel, the measured twist and wrench."""
+    def _measure(self, q: np.ndarray, qd: np.ndarray, wrench_raw: list[float]) -> Measurement:
+        """Stage 1 (`task_frame`) at q: the frame's pose, J_rel, the measured twist and wrench
+        (the raw F/T reading as floats)."""
         frame = self.frame
         self.kin.update(q)
         R_w_tp, p_w_tp, R_w_wp, p_w_wp, J_tp, J_wp = self._attachment_frames()
@@ -295,11 +296,11 @@ class TaskController:
         on_tool, at_tp = frame.attached_to == "tool", frame.at_tool_point
         J_rel = relative_jacobian(J_tp, J_wp, p, p_w_tp, p_w_wp, at_tool_point=at_tp)  # (6, 12)
         R_t_s = R_att.T if on_tool else R.T.dot(R_w_tp)
-        contact_s = self.estimator.contact_wrench(wrench_raw, R_w_tp)
-        wrench = wrench_in_task(
-            contact_s, R_t_s, self._p_tp_sensor, R, None if at_tp else p - p_w_tp
+        contact_s = self.estimator.contact_wrench_floats(wrench_raw, R_w_tp.tolist())
+        wl = wrench_in_task_floats(
+            contact_s, R_t_s.tolist(), self._p_tp_sensor, R, None if at_tp else p - p_w_tp
         )
-        wl = wrench.tolist()
+        wrench = np.array(wl)
         force_n = math.sqrt(wl[0] ** 2 + wl[1] ** 2 + wl[2] ** 2)
         p_tp_wp = (p_w_tp - p_w_wp).dot(R_w_wp).tolist() if self._needs_tp_wp else None
         return Measurement(

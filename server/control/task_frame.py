@@ -24,7 +24,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
-from server.control.spatial import shift_jacobian, skew, wrench_to_frame
+from server.control.spatial import shift_jacobian, skew, wrench_to_frame_floats
 
 
 class TaskPose(NamedTuple):
@@ -135,8 +135,27 @@ def wrench_in_task(
     p_sensor_in_tool_point: sensor origin in the tool-point frame [m];
     p_task_minus_tool_point_world: task origin minus tool point, world axes [m] (None: the task
     origin is the tool point)."""
-    # sensor origin in task coordinates
-    p_task_sensor = R_task_sensor.dot(p_sensor_in_tool_point)
+    return np.array(
+        wrench_in_task_floats(
+            wrench_sensor.tolist(), R_task_sensor.tolist(), p_sensor_in_tool_point.tolist(),
+            R_world_task, p_task_minus_tool_point_world,
+        )
+    )  # fmt: skip
+
+
+def wrench_in_task_floats(
+    wrench_sensor: list[float],
+    R_task_sensor: list[list[float]],
+    p_sensor_in_tool_point: list[float],
+    R_world_task: np.ndarray,
+    p_task_minus_tool_point_world: np.ndarray | None,
+) -> list[float]:
+    """`wrench_in_task` with the wrench, R_task_sensor and the sensor offset as plain floats
+    (the tick's form)."""
+    # sensor origin in task coordinates: R_task_sensor p
+    x, y, z = p_sensor_in_tool_point
+    p_task_sensor = [r[0] * x + r[1] * y + r[2] * z for r in R_task_sensor]
     if p_task_minus_tool_point_world is not None:
-        p_task_sensor = p_task_sensor - R_world_task.T.dot(p_task_minus_tool_point_world)
-    return wrench_to_frame(wrench_sensor, R_task_sensor, p_task_sensor)
+        d = R_world_task.T.dot(p_task_minus_tool_point_world).tolist()
+        p_task_sensor = [p_task_sensor[i] - d[i] for i in range(3)]
+    return wrench_to_frame_floats(wrench_sensor, R_task_sensor, p_task_sensor)

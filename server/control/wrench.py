@@ -62,10 +62,16 @@ class ContactWrenchEstimator:
 
     def contact_wrench(self, wrench_raw: np.ndarray, R_world_sensor: np.ndarray) -> np.ndarray:
         """(6,) wrench the tool exerts on the environment, at the sensor origin, sensor axes."""
+        return np.array(self.contact_wrench_floats(wrench_raw.tolist(), R_world_sensor.tolist()))
+
+    def contact_wrench_floats(
+        self, wrench_raw: list[float], R_world_sensor: list[list[float]]
+    ) -> list[float]:
+        """`contact_wrench` on plain floats (the tick's form)."""
         if self._ramp_left > 0:
             self.bias = self.bias + self._bias_step
             self._bias = self.bias.tolist()
             self._ramp_left -= 1
-        g = self._gravity_reading(R_world_sensor.tolist())
+        g = self._gravity_reading(R_world_sensor)
         b = self._bias
-        return np.array([r - b[i] - g[i] for i, r in enumerate(wrench_raw.tolist())])
+        return [r - b[i] - g[i] for i, r in enumerate(wrench_raw)]
