@@ -46,6 +46,7 @@ from server.control.safety import (
     Stop,
     VelocityLimiter,
 )
+from server.control.spatial import relative_rotation, rotate, rotate_back
 from server.control.stall import StallDetector
 from server.control.stop_conditions import ClosedLoop, MoveProgress, advance, check_stop
 from server.control.task_frame import (
@@ -53,7 +54,7 @@ from server.control.task_frame import (
     relative_jacobian,
     start_frame,
     task_pose,
-    twist_in_task,
+    twist_in_task_floats,
     wrench_in_task_floats,
 )
 from server.control.tracking import ContactPointFilter, FrameTracker, SpeedOverride
@@ -79,11 +80,13 @@ class Measurement(NamedTuple):
     """Stage 1's output: the task frame and what is measured in it at this tick's q."""
 
     R: np.ndarray  # (3, 3) task axes in world
+    R_l: list[list[float]]  # the same as floats (rows)
     p: np.ndarray  # (3,) task origin, world [m]
     R_w_wp: np.ndarray  # (3, 3) workpiece axes in world
+    R_w_wp_l: list[list[float]]  # the same as floats (rows)
     p_w_wp: np.ndarray  # (3,) workpiece origin, world [m]
     J_rel: np.ndarray  # (6, 12) relative twist at the task origin, world axes
-    twist_meas: np.ndarray  # (2, 3) rows v, ω: measured relative twist, task axes
+    twist_meas: list[float]  # (6) v, ω: measured relative twist, task axes
     wrench: np.ndarray  # (6,) contact wrench, tool on workpiece, task axes
     wrench_l: list[float]  # the same as floats
     force_n: float  # |contact force| [N]
@@ -269,7 +272,7 @@ class TaskController:
         w_arm, spin_rate = split_spin(w, frame.z_tool_in_task) if m.on_tool else (w, 0.0)
         frame.spin(spin_rate, self.dt)
         # 4. redundancy resolution of the relative twist, world axes: R v, R ω
-        t_world = np.array((v, w_arm)).dot(m.R.T).ravel()
+        t_world = np.array(rotate(m.R_l, v) + rotate(m.R_l, w_arm))
         res = self.redundancy.resolve(m.J_rel, t_world, q, m.R_w_wp)
         # 5. safety, a blocked tool; else the velocity limits and the move's own stop
         m_min, stop = self._safety(q, ql, res, m)
@@ -302,10 +305,11 @@ class TaskController:
         )
         wrench = np.array(wl)
         force_n = math.sqrt(wl[0] ** 2 + wl[1] ** 2 + wl[2] ** 2)
-        p_tp_wp = (p_w_tp - p_w_wp).dot(R_w_wp).tolist() if self._needs_tp_wp else None
+        R_l, R_w_wp_l = R.tolist(), R_w_wp.tolist()
+        p_tp_wp = rotate_back(R_w_wp_l, (p_w_tp - p_w_wp).tolist()) if self._needs_tp_wp else None
         return Measurement(
-            R, p, R_w_wp, p_w_wp, J_rel, twist_in_task(J_rel, qd, R), wrench, wl, force_n,
-            force_n > self.move.contact_threshold_n, p_tp_wp, on_tool, at_tp,
+            R, R_l, p, R_w_wp, R_w_wp_l, p_w_wp, J_rel, twist_in_task_floats(J_rel, qd, R_l),
+            wrench, wl, force_n, force_n > self.move.contact_threshold_n, p_tp_wp, on_tool, at_tp,
         )  # fmt: skip
 
     def _attachment_frames(self):
@@ -330,7 +334,7 @@ class TaskController:
         c = self.move.compliance_m_n
         f_task = m.wrench_l[:3]
         f0, f1, f2 = f_task
-        R_wp_task = m.R_w_wp.T.dot(m.R).tolist()  # task axes in the workpiece frame (rows)
+        R_wp_task = relative_rotation(m.R_w_wp_l, m.R_l)  # task axes in the workpiece frame
         # the compliance's deflection F / K_c in the workpiece frame: R_wp_task f
         self.contact_point.update([(r[0] * f0 + r[1] * f1 + r[2] * f2) * c for r in R_wp_task])
         self._stall_state = None
@@ -379,13 +383,13 @@ class TaskController:
     def _stop_conditions(self, m: Measurement, spin_rate: float) -> Stop | None:
         """Progress over the workpiece (distance, angle with the frame spin), then the rule."""
         pr, dt = self.progress, self.dt
-        (v0, v1, v2), w = m.twist_meas.tolist()
+        v0, v1, v2, *w = m.twist_meas
         axis = self.frame.z_tool_in_task
         wf = [w[i] + spin_rate * axis[i] for i in range(3)]  # tool rotation + frame spin
         advance(pr, math.sqrt(v0 * v0 + v1 * v1 + v2 * v2),
                 math.sqrt(wf[0] ** 2 + wf[1] ** 2 + wf[2] ** 2), dt)  # fmt: skip
         # the task origin in the workpiece frame
-        p_wp = m.p_tp_wp if m.at_tool_point else (m.p - m.p_w_wp).dot(m.R_w_wp).tolist()
+        p_wp = m.p_tp_wp if m.at_tool_point else rotate_back(m.R_w_wp_l, (m.p - m.p_w_wp).tolist())
         chk = check_stop(
             self.move.stop, force_n=m.force_n, contact=m.contact, progress=pr,
             p_task_wp=p_wp, dt=dt,
@@ -399,7 +403,7 @@ class TaskController:
             reason="" if stop is None else stop.reason,
             wrench_task=m.wrench,
             twist_cmd_task=np.array(t_cmd),
-            twist_meas_task=m.twist_meas.ravel(),
+            twist_meas_task=np.array(m.twist_meas),
             R_world_task=m.R,
             p_world_task=m.p,
             conditions=self.conditions,

@@ -24,7 +24,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
-from server.control.spatial import shift_jacobian, skew, wrench_to_frame_floats
+from server.control.spatial import rotate_back, shift_jacobian, skew, wrench_to_frame_floats
 
 
 class TaskPose(NamedTuple):
@@ -120,7 +120,15 @@ def relative_jacobian(
 
 def twist_in_task(J_rel: np.ndarray, qd: np.ndarray, R_world_task: np.ndarray) -> np.ndarray:
     """(2, 3) rows Rᵀv, Rᵀω: the measured relative twist at the task origin, task axes."""
-    return J_rel.dot(qd).reshape(2, 3).dot(R_world_task)
+    return np.array(twist_in_task_floats(J_rel, qd, R_world_task.tolist())).reshape(2, 3)
+
+
+def twist_in_task_floats(
+    J_rel: np.ndarray, qd: np.ndarray, R_world_task: list[list[float]]
+) -> list[float]:
+    """`twist_in_task` as 6 floats Rᵀv, Rᵀω (R as 3 rows of 3 floats: the tick's form)."""
+    t = J_rel.dot(qd).tolist()
+    return rotate_back(R_world_task, t[:3]) + rotate_back(R_world_task, t[3:])
 
 
 def wrench_in_task(
