@@ -95,6 +95,7 @@ class MujocoCell(RobotCell):
         if self._torque_adr != self._force_adr + 3:
             raise RuntimeError("the F/T torque sensor must follow the force sensor (one read)")
         # views into MjData (its buffers never move): no attribute look-ups per period
+        self._qpos, self._qvel = self.data.qpos, self.data.qvel
         self._wp_xmat = self.data.xmat[self._wp_body].reshape(3, 3)
         self._wp_xpos = self.data.xpos[self._wp_body]
         self._tip_xpos = self.data.site_xpos[self._tool_site]
@@ -188,12 +189,11 @@ class MujocoCell(RobotCell):
     def read(self) -> CellReading:
         """The latest sample. Pure: reading twice gives the same values (the sensor's noise is
         drawn once per period, in `step`), so a progress display cannot change a run."""
-        d = self.data
         # fancy indexing copies: the reading owns its arrays
-        q = d.qpos[self._qadr]
+        q = self._qpos[self._qadr]
         if self._has_q_offset:
             q += self._q_offset
-        return CellReading(float(d.time), q, d.qvel[self._dadr], self._w.copy())
+        return CellReading(float(self.data.time), q, self._qvel[self._dadr], self._w.copy())
 
     def _sample_sensor(self) -> None:
         """The F/T reading of this period: the sensor model plus any extra white noise."""

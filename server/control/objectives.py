@@ -114,7 +114,9 @@ class ArmObjectives:
         return (
             (x, y),
             tuple(np.asarray(J_wc_base)[:2].tolist()),
-            None if q_posture is None else np.asarray(q_posture, dtype=float).tolist(),
+            q_posture
+            if q_posture is None or isinstance(q_posture, list)
+            else np.asarray(q_posture, dtype=float).tolist(),
         )
 
     def gradients(

@@ -69,6 +69,17 @@ class RedundancyResolver:
         self._qd_null: np.ndarray | None = None
         self._qd_null_age = 0
 
+    @property
+    def q_posture(self) -> np.ndarray:
+        """(12,) the posture objective's reference (the controller's tare sets it)."""
+        return self._q_posture
+
+    @q_posture.setter
+    def q_posture(self, q: np.ndarray) -> None:
+        self._q_posture = np.array(q, dtype=float)
+        self._q_posture.setflags(write=False)  # replaced, never edited: the floats below hold
+        self._q_posture_l = self._q_posture.tolist()
+
     def set_weights(self, tool_arm_weight: float, part_arm_weight: float) -> None:
         self.w_inv = np.concatenate(
             [np.full(6, 1.0 / tool_arm_weight), np.full(6, 1.0 / part_arm_weight)]
@@ -123,6 +134,7 @@ class RedundancyResolver:
         """(12,) z = −Σ kᵢ ∇Hᵢ over both arms, scaled down to `MAX_NULLSPACE_RATE`."""
         z: list[float] = []  # arms in column order; floats: cheaper than numpy on 6-vectors
         kin = self.kin
+        ql = q.tolist()
         for arm, obj in self.objectives.items():
             cols = self.cols[arm]
             Rb = self.base_R[arm]  # None: the arm's base has the world's axes
@@ -135,7 +147,7 @@ class RedundancyResolver:
                     Jwc = Rb.T.dot(Jwc)
             else:
                 Jwc = _ZERO_3x6  # the only objectives that need it are off
-            g = obj.weighted_gradient(q[cols].tolist(), wc, Jwc, self.q_posture[cols], self.gains)
+            g = obj.weighted_gradient(ql[cols], wc, Jwc, self._q_posture_l[cols], self.gains)
             z += [-gi for gi in g]
         n = max(map(abs, z))
         if n > MAX_NULLSPACE_RATE:

@@ -20,6 +20,7 @@ import numpy as np
 
 from server.control.kinematics import DualArmModel
 from server.control.objectives import ArmCondition, ArmObjectives
+from server.control.spatial import rotate_back
 
 Outcome = Literal[
     "completed",
@@ -72,6 +73,8 @@ class ArmMonitor:
         self._base_p = {a: kin.layout.base(a).translation for a in objectives}
         self._base_R = {a: kin.layout.base(a).rotation for a in objectives}
         self._base_R_is_eye = {a: bool(np.allclose(R, np.eye(3))) for a, R in self._base_R.items()}
+        self._base_p_l = {a: p.tolist() for a, p in self._base_p.items()}
+        self._base_R_l = {a: R.tolist() for a, R in self._base_R.items()}
 
     def margins(self, q: np.ndarray) -> np.ndarray:
         """(12,) each joint's distance to its nearer limit, as a fraction of its range."""
@@ -84,8 +87,11 @@ class ArmMonitor:
         ]
 
     def condition(self, arm: str, q_list: list[float], margin: float) -> ArmCondition:
-        wc = self.kin.position(self._wc[arm]) - self._base_p[arm]
-        xy = wc.tolist()[:2] if self._base_R_is_eye[arm] else wc.dot(self._base_R[arm]).tolist()[:2]
+        # the wrist centre in the arm's base, in plain floats (one numpy call)
+        x, y, z = self.kin.position(self._wc[arm]).tolist()
+        bx, by, bz = self._base_p_l[arm]
+        wc = (x - bx, y - by, z - bz)
+        xy = wc[:2] if self._base_R_is_eye[arm] else rotate_back(self._base_R_l[arm], wc)[:2]
         k = 0 if arm == "tool_arm" else 6
         return self.objectives[arm].condition(q_list[k + 2], q_list[k + 4], xy, margin)
 
