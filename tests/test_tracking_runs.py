@@ -251,7 +251,7 @@ def test_the_contact_point_estimate_is_the_plants_ball_centre():
         est = np.array(ctl.contact_point.contact_point_wp(tp_wp))
         est_minus, true_f = est - true_f, true_wp
         if ctl.progress.time_s > 1.0:
-            R_task_wp = (r.R_world_task.T @ tr[1][:3, :3])  # workpiece → task axes
+            R_task_wp = r.R_world_task.T @ tr[1][:3, :3]  # workpiece → task axes
             errs.append(R_task_wp @ est_minus)
     e = np.array(errs)
     assert len(e) > 1000

@@ -94,6 +94,11 @@ class MujocoCell(RobotCell):
         self._truth_adr = m.sensor_adr[m.sensor("truth/tip_on_workpiece").id]
         if self._torque_adr != self._force_adr + 3:
             raise RuntimeError("the F/T torque sensor must follow the force sensor (one read)")
+        # views into MjData (its buffers never move): no attribute look-ups per period
+        self._qpos, self._qvel = self.data.qpos, self.data.qvel
+        self._wp_xmat = self.data.xmat[self._wp_body].reshape(3, 3)
+        self._wp_xpos = self.data.xpos[self._wp_body]
+        self._tip_xpos = self.data.site_xpos[self._tool_site]
         self._compliance_qadr = np.array(
             [m.jnt_qposadr[m.joint(f"tool_arm/compliance_{a}").id] for a in "xyz"]
         )
@@ -112,6 +117,7 @@ class MujocoCell(RobotCell):
             if len(servo.joint_offset_rad)
             else np.zeros(12)
         )
+        self._has_q_offset = bool(self._q_offset.any())
         self.clearance = ClearanceMonitor(m, margin_m=config.cell.clearance_margin_m)
         self._truth_force = np.zeros(3)
         self._truth_contact = False
@@ -122,16 +128,28 @@ class MujocoCell(RobotCell):
             raise RuntimeError("actuators must be declared in joint order")
         self._cmd_fifo: deque[np.ndarray] = deque()
         self._neg_vmax = -self._vmax
-        # the burr's contact sensor, when there is one, follows the tip's (one read)
+        # F/T force, torque, the truth contact sensor and, with a burr, the burr's contact
+        # sensor follow one another in sensordata: one slice read per step
+        if self._truth_adr != self._force_adr + 6:
+            raise RuntimeError("the truth contact sensor must follow the F/T sensor (one read)")
         burr_sensor = [s for s in range(m.nsensor) if m.sensor(s).name == "truth/tip_on_burr"]
-        self._truth_width = 4
+        self._sensor_width = 10
         if burr_sensor:
             if m.sensor_adr[burr_sensor[0]] != self._truth_adr + 4:
                 raise RuntimeError("the burr contact sensor must follow the tip's")
-            self._truth_width = 8
-        # (N, 4 | 8) contact sensors per step: found, net force — tip on the part (and on the burr)
-        self._truth_rows = np.zeros((self._substeps, self._truth_width))
+            self._sensor_width = 14
+        # (N, 10 | 14) sensors after each step: F/T (6), tip on the part: found, net force (4)
+        # [, tip on the burr: found, net force (4)]
+        self._sensor_rows = np.zeros((self._substeps, self._sensor_width))
         self._burr_force_world = np.zeros(3)
+        # The arm geoms' gap only lists near pairs as inactive contacts (no force) for the
+        # clearance scan, which reads the contact list once per period, after the last step. It
+        # is on for that step only: the other steps' forces are the same without it and their
+        # contact lists are never read, and the near pairs (the tool's stem a few mm from the
+        # part, an arm near the table) cost more collision tests than the contact itself.
+        self._gap_on = m.geom_gap.copy()
+        self._gap_off = np.zeros_like(self._gap_on)
+        self._gap_toggles = bool(self._gap_on.any()) and self._substeps > 1
         self.process: CuttingProcess | None = None
         self._cut_world = np.zeros(3)
         if config.cutting is not None and config.cell.tool_spec.kind == "burr":
@@ -163,8 +181,14 @@ class MujocoCell(RobotCell):
         self._qd_cmd = np.zeros(12)
         self._cmd_fifo = deque(np.zeros(12) for _ in range(self.config.servo.delay_samples))
         mujoco.mj_forward(m, d)
-        for _ in range(max(0, round(settle_s / m.opt.timestep))):
-            mujoco.mj_step(m, d)
+        settle = max(0, round(settle_s / m.opt.timestep))
+        if settle > 1 and self._gap_toggles:
+            m.geom_gap[:] = self._gap_off
+            mujoco.mj_step(m, d, settle - 1)
+            m.geom_gap[:] = self._gap_on
+            settle = 1
+        if settle:
+            mujoco.mj_step(m, d, settle)
         d.time = 0.0
         self.ft.reset()
         self.ft.sample(self._ideal_wrench(), m.opt.timestep)
@@ -180,11 +204,11 @@ class MujocoCell(RobotCell):
     def read(self) -> CellReading:
         """The latest sample. Pure: reading twice gives the same values (the sensor's noise is
         drawn once per period, in `step`), so a progress display cannot change a run."""
-        d = self.data
         # fancy indexing copies: the reading owns its arrays
-        return CellReading(
-            float(d.time), d.qpos[self._qadr] + self._q_offset, d.qvel[self._dadr], self._w.copy()
-        )
+        q = self._qpos[self._qadr]
+        if self._has_q_offset:
+            q += self._q_offset
+        return CellReading(float(self.data.time), q, self._qvel[self._dadr], self._w.copy())
 
     def _sample_sensor(self) -> None:
         """The F/T reading of this period: the sensor model plus any extra white noise."""
@@ -213,7 +237,8 @@ class MujocoCell(RobotCell):
 
     def command(self, qd_rad_s: np.ndarray) -> None:
         qd = np.array(qd_rad_s, dtype=float)  # a copy: the caller may reuse its array
-        if qd.shape != (12,) or not np.isfinite(qd).all():
+        # a finite sum means every value is finite (one reduction instead of two)
+        if qd.shape != (12,) or not (math.isfinite(qd.sum()) or np.isfinite(qd).all()):
             raise ValueError(f"joint velocity command must be 12 finite values, got {qd!r}")
         self._cmd_fifo.append(qd)
         self._qd_cmd = self._cmd_fifo.popleft()
@@ -235,30 +260,36 @@ class MujocoCell(RobotCell):
         )
         ctrl_rows = q_rows + self._kv_over_kp * qd_rows  # (N, 12)
         cut = self._cutting_wrenches() if self.process is not None else None
-        ctrl, sensors, truth = d.ctrl, d.sensordata, self._truth_rows
-        a, a_end = self._truth_adr, self._truth_adr + self._truth_width
-        fa, dt, ft = self._force_adr, m.opt.timestep, self.ft
-        for k in range(self._substeps):
+        ctrl, sensors, rows, n = d.ctrl, d.sensordata, self._sensor_rows, self._substeps
+        lo = self._force_adr
+        hi = lo + self._sensor_width
+        if self._gap_toggles:
+            m.geom_gap[:] = self._gap_off
+        for k in range(n):
             ctrl[:] = ctrl_rows[k]  # actuators are declared in joint order
             if cut is not None:
                 d.xfrc_applied[self._tool_body] = cut[0] * cut[2][k]
                 d.xfrc_applied[self._wp_body] = cut[1] * cut[2][k]
+            if k == n - 1 and self._gap_toggles:
+                m.geom_gap[:] = self._gap_on  # the clearance scan reads this step's contacts
             mujoco.mj_step(m, d)
-            # the tip's contact with the workpiece from MuJoCo's contact sensor (found, net force
-            # in world axes): reading the contact list from Python costs more than a step
-            truth[k] = sensors[a:a_end]
-            ft.sample(sensors[fa : fa + 6], dt)  # the F/T electronics filter at this rate
+            # F/T wrench, and the tip's contact with the workpiece (and the burr) from MuJoCo's
+            # contact sensors (found, net force in world axes): the contact list costs more
+            rows[k] = sensors[lo:hi]
+        self.ft.sample_rows(rows[:, :6], m.opt.timestep)  # the F/T filter at the physics rate
         # truth is the period's mean: one physics step alone aliases contact micro-motion
-        if self._truth_width == 8:  # the burr is part of the workpiece: one contact force
-            self._burr_force_world = truth[:, 5:8].sum(axis=0) / self._substeps
-            found = (truth[:, 0] > 0.0) | (truth[:, 4] > 0.0)
-            self._truth_force = (
-                truth[:, 1:4].sum(axis=0) / self._substeps
-            ) + self._burr_force_world
+        # (over N ≤ a few rows: floats, summed in row order as numpy's axis-0 sum does)
+        contact_rows = rows[:, 6:].tolist()  # found, net force (3) [, on the burr: the same]
+        force = [sum(r[i] for r in contact_rows) / n for i in (1, 2, 3)]
+        if self._sensor_width == 14:  # the burr is part of the workpiece: one contact force
+            burr = [sum(r[i] for r in contact_rows) / n for i in (5, 6, 7)]
+            self._burr_force_world = np.array(burr)
+            force = [f + b for f, b in zip(force, burr, strict=True)]
+            found = sum(1 for r in contact_rows if r[0] > 0.0 or r[4] > 0.0)
         else:
-            found = truth[:, 0] > 0.0
-            self._truth_force = truth[:, 1:4].sum(axis=0) / self._substeps
-        self._truth_contact = 2 * int(np.count_nonzero(found)) >= self._substeps
+            found = sum(1 for r in contact_rows if r[0] > 0.0)
+        self._truth_force = np.array(force)
+        self._truth_contact = 2 * found >= n
         self._q_ref = q_rows[-1]
         self._qd_servo = qd_rows[-1]
         self.ft.advance(self.control_period_s)
@@ -267,6 +298,19 @@ class MujocoCell(RobotCell):
             self.brake()
 
     # --- simulation only ---------------------------------------------------------------------
+    def bare_physics(self, d: mujoco.MjData) -> None:
+        """One control period of MuJoCo physics on `d` as `step` runs it (the gap on for the last
+        step only), with the actuator controls held: what the cell needs, nothing of the servo,
+        sensors or scan (for benchmarks)."""
+        m, n = self.model, self._substeps
+        if self._gap_toggles:
+            m.geom_gap[:] = self._gap_off
+            mujoco.mj_step(m, d, n - 1)
+            m.geom_gap[:] = self._gap_on
+            mujoco.mj_step(m, d)
+        else:
+            mujoco.mj_step(m, d, n)
+
     def _cutting_wrenches(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Cut for the period that just ended; (tool wrench, workpiece wrench, ripple per step)
         to apply during the next one: the cutting force at the tool point and its reaction on
@@ -311,13 +355,13 @@ class MujocoCell(RobotCell):
         d = self.data
         force, contact = self._truth_force, self._truth_contact
         T = _EYE4.copy()  # (np.eye itself costs ~10 µs per call)
-        T[:3, :3] = d.xmat[self._wp_body].reshape(3, 3)
-        T[:3, 3] = d.xpos[self._wp_body]
+        T[:3, :3] = self._wp_xmat
+        T[:3, 3] = self._wp_xpos
         return Truth(
-            d.site_xpos[self._tool_site].copy(),
+            self._tip_xpos.copy(),
             T,
             contact,
-            math.sqrt(float(force @ force)),
+            math.sqrt(float(force.dot(force))),
             force,
             d.qpos[self._compliance_qadr].copy(),
             self._cut_world.copy(),

@@ -110,11 +110,13 @@ class ArmObjectives:
 
     @staticmethod
     def _context(wc_in_base_m, J_wc_base, q_posture):
-        J = np.asarray(J_wc_base)
+        x, y = np.asarray(wc_in_base_m, dtype=float)[:2].tolist()
         return (
-            (float(wc_in_base_m[0]), float(wc_in_base_m[1])),
-            (J[0].tolist(), J[1].tolist()),
-            None if q_posture is None else list(map(float, q_posture)),
+            (x, y),
+            tuple(np.asarray(J_wc_base)[:2].tolist()),
+            q_posture
+            if q_posture is None or isinstance(q_posture, list)
+            else np.asarray(q_posture, dtype=float).tolist(),
         )
 
     def gradients(
@@ -141,6 +143,7 @@ class ArmObjectives:
         ctx = self._context(wc_in_base_m, J_wc_base, q_posture)
         total = [0.0] * 6
         for name, k in gains.items():
-            g = self._GRADIENTS[name](self, q, ctx)
-            total = [t + k * gi for t, gi in zip(total, g, strict=True)]
+            for i, gi in enumerate(self._GRADIENTS[name](self, q, ctx)):
+                if gi:  # most gradients are sparse (wrist: A5 only; limits: mostly 0)
+                    total[i] += k * gi
         return total

@@ -55,7 +55,10 @@ class RedundancyResolver:
         self.mode = redundancy.mode
         self.objectives = {a: ArmObjectives(kin.arms[a].spec) for a in ARMS}
         self.cols = {a: kin.arms[a].cols for a in ARMS}
-        self.base_R = {a: kin.layout.base(a).rotation for a in ARMS}
+        self.base_R = {  # None where it is exactly the identity (no product needed)
+            a: None if np.array_equal(R, np.eye(3)) else R
+            for a, R in ((a, kin.layout.base(a).rotation) for a in ARMS)
+        }
         self.base_p = {a: kin.layout.base(a).translation for a in ARMS}
         self.gains = {  # the objectives switched on, with their gains
             name: float(k) for name, k in redundancy.objectives.model_dump().items() if k
@@ -66,10 +69,23 @@ class RedundancyResolver:
         self._qd_null: np.ndarray | None = None
         self._qd_null_age = 0
 
+    @property
+    def q_posture(self) -> np.ndarray:
+        """(12,) the posture objective's reference (the controller's tare sets it)."""
+        return self._q_posture
+
+    @q_posture.setter
+    def q_posture(self, q: np.ndarray) -> None:
+        self._q_posture = np.array(q, dtype=float)
+        self._q_posture.setflags(write=False)  # replaced, never edited: the floats below hold
+        self._q_posture_l = self._q_posture.tolist()
+
     def set_weights(self, tool_arm_weight: float, part_arm_weight: float) -> None:
         self.w_inv = np.concatenate(
             [np.full(6, 1.0 / tool_arm_weight), np.full(6, 1.0 / part_arm_weight)]
         )  # (12,) W⁻¹ diagonal
+        # W = I (the default weights) needs no scaling of J: J · 1 is J, and skips a 6×12 product
+        self._w_inv_or_none = None if bool((self.w_inv == 1.0).all()) else self.w_inv
 
     @property
     def weights(self) -> tuple[float, float]:
@@ -87,7 +103,7 @@ class RedundancyResolver:
         A, B = self.cols["tool_arm"], self.cols["part_arm"]
         if self.mode == "relative":
             res = resolve(
-                J_rel, t_world, self.w_inv, z=self._nullspace_preference(q),
+                J_rel, t_world, self._w_inv_or_none, z=self._nullspace_preference(q),
                 damping_max=red.damping_max, sigma_threshold=red.singular_value_threshold,
             )  # fmt: skip
             qd = res.qd
@@ -98,7 +114,7 @@ class RedundancyResolver:
                 qd[B] = self.part_motion(R_world_wp)
                 if red.part_motion.feedforward_to_tool:
                     # the part's own motion moved to the task frame: J_rel,B q̇_B (sign included)
-                    t_arm = t_world - J_rel[:, B] @ qd[B]
+                    t_arm = t_world - J_rel[:, B].dot(qd[B])
             res = resolve(
                 J_rel[:, A], t_arm, None,
                 damping_max=red.damping_max, sigma_threshold=red.singular_value_threshold,
@@ -116,22 +132,28 @@ class RedundancyResolver:
 
     def nullspace_velocity(self, q: np.ndarray) -> np.ndarray:
         """(12,) z = −Σ kᵢ ∇Hᵢ over both arms, scaled down to `MAX_NULLSPACE_RATE`."""
-        qd_null = np.zeros(12)
+        z: list[float] = []  # arms in column order; floats: cheaper than numpy on 6-vectors
         kin = self.kin
+        ql = q.tolist()
         for arm, obj in self.objectives.items():
             cols = self.cols[arm]
-            Rb = self.base_R[arm]
-            wc = Rb.T @ (kin.position(_WRIST_CENTRE[arm]) - self.base_p[arm])
+            Rb = self.base_R[arm]  # None: the arm's base has the world's axes
+            wc = kin.position(_WRIST_CENTRE[arm]) - self.base_p[arm]
+            if Rb is not None:  # into base axes
+                wc = Rb.T.dot(wc)
             if self._needs_wc_jacobian:
-                Jwc = Rb.T @ kin.jacobian(_WRIST_CENTRE[arm])[:3, cols]  # (3, 6)
+                Jwc = kin.jacobian(_WRIST_CENTRE[arm])[:3, cols]  # (3, 6)
+                if Rb is not None:
+                    Jwc = Rb.T.dot(Jwc)
             else:
                 Jwc = _ZERO_3x6  # the only objectives that need it are off
-            qd_null[cols] = obj.weighted_gradient(
-                q[cols].tolist(), wc, Jwc, self.q_posture[cols], self.gains
-            )
-        qd_null *= -1.0
-        n = float(np.abs(qd_null).max())
-        return qd_null * (MAX_NULLSPACE_RATE / n) if n > MAX_NULLSPACE_RATE else qd_null
+            g = obj.weighted_gradient(ql[cols], wc, Jwc, self._q_posture_l[cols], self.gains)
+            z += [-gi for gi in g]
+        n = max(map(abs, z))
+        if n > MAX_NULLSPACE_RATE:
+            s = MAX_NULLSPACE_RATE / n
+            z = [zi * s for zi in z]
+        return np.array(z)
 
     def part_motion(self, R_world_wp: np.ndarray) -> np.ndarray:
         """(6,) feedforward mode: part-arm joint velocities that turn the part about its axis."""
@@ -147,10 +169,9 @@ class RedundancyResolver:
 
 def motion_share(J_rel: np.ndarray, qd: np.ndarray) -> tuple[float, float]:
     """(tool arm, part arm): each arm's twist J_arm q̇_arm · the relative twist (lever-weighted)."""
-    # (6, 2, 1, 6) @ (2, 6, 1) → (6, 2, 1, 1): [i, a] is row i of arm a's J_a q̇_a
-    per_arm = (J_rel.reshape(6, 2, 1, 6) @ qd.reshape(2, 6, 1)).reshape(6, 2).tolist()
+    tw_a, tw_b = J_rel[:, :6].dot(qd[:6]).tolist(), J_rel[:, 6:].dot(qd[6:]).tolist()
     sa = sb = 0.0
-    for (a, b), s in zip(per_arm, _LEVER2, strict=True):
+    for a, b, s in zip(tw_a, tw_b, _LEVER2, strict=True):
         c = (a + b) * s
         sa += a * c
         sb += b * c

@@ -24,7 +24,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
-from server.control.spatial import shift_jacobian, skew, wrench_to_frame
+from server.control.spatial import rotate_back, shift_jacobian, skew, wrench_to_frame_floats
 
 
 class TaskPose(NamedTuple):
@@ -56,7 +56,7 @@ class FrameOnAttachment:
         if not self.spin_rad or self.attached_to != "tool":
             return self.R0
         c, s = math.cos(self.spin_rad), math.sin(self.spin_rad)
-        return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))) @ self.R0
+        return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))).dot(self.R0)
 
     def spin(self, rate_rad_s: float, dt: float) -> None:
         self.spin_rad += rate_rad_s * dt
@@ -89,10 +89,10 @@ def task_pose(
 ) -> TaskPose:
     """Pose of the task frame in world from the attachment frame's pose."""
     if frame.attached_to == "tool":
-        R = R_world_tp @ R_att_task
-        p = p_world_tp + R_world_tp @ frame.p_m if frame.has_offset else p_world_tp
+        R = R_world_tp.dot(R_att_task)
+        p = p_world_tp + R_world_tp.dot(frame.p_m) if frame.has_offset else p_world_tp
         return TaskPose(R, p)
-    return TaskPose(R_world_wp @ R_att_task, p_world_wp + R_world_wp @ frame.p_m)
+    return TaskPose(R_world_wp.dot(R_att_task), p_world_wp + R_world_wp.dot(frame.p_m))
 
 
 def relative_jacobian(
@@ -114,13 +114,21 @@ def relative_jacobian(
     # J − shift(J_wp, r) without the copy shift_jacobian makes (this runs every tick):
     # v_wp at the task origin = v_wp + ω_wp × r = v_wp − [r]× ω_wp
     J = J - J_workpiece  # (6, 12)
-    J[:3] += skew(p_task - p_workpiece) @ J_workpiece[3:]
+    J[:3] += skew(p_task - p_workpiece).dot(J_workpiece[3:])
     return J
 
 
 def twist_in_task(J_rel: np.ndarray, qd: np.ndarray, R_world_task: np.ndarray) -> np.ndarray:
     """(2, 3) rows Rᵀv, Rᵀω: the measured relative twist at the task origin, task axes."""
-    return (J_rel @ qd).reshape(2, 3) @ R_world_task
+    return np.array(twist_in_task_floats(J_rel, qd, R_world_task.tolist())).reshape(2, 3)
+
+
+def twist_in_task_floats(
+    J_rel: np.ndarray, qd: np.ndarray, R_world_task: list[list[float]]
+) -> list[float]:
+    """`twist_in_task` as 6 floats Rᵀv, Rᵀω (R as 3 rows of 3 floats: the tick's form)."""
+    t = J_rel.dot(qd).tolist()
+    return rotate_back(R_world_task, t[:3]) + rotate_back(R_world_task, t[3:])
 
 
 def wrench_in_task(
@@ -135,8 +143,27 @@ def wrench_in_task(
     p_sensor_in_tool_point: sensor origin in the tool-point frame [m];
     p_task_minus_tool_point_world: task origin minus tool point, world axes [m] (None: the task
     origin is the tool point)."""
-    # sensor origin in task coordinates
-    p_task_sensor = R_task_sensor @ p_sensor_in_tool_point
+    return np.array(
+        wrench_in_task_floats(
+            wrench_sensor.tolist(), R_task_sensor.tolist(), p_sensor_in_tool_point.tolist(),
+            R_world_task, p_task_minus_tool_point_world,
+        )
+    )  # fmt: skip
+
+
+def wrench_in_task_floats(
+    wrench_sensor: list[float],
+    R_task_sensor: list[list[float]],
+    p_sensor_in_tool_point: list[float],
+    R_world_task: np.ndarray,
+    p_task_minus_tool_point_world: np.ndarray | None,
+) -> list[float]:
+    """`wrench_in_task` with the wrench, R_task_sensor and the sensor offset as plain floats
+    (the tick's form)."""
+    # sensor origin in task coordinates: R_task_sensor p
+    x, y, z = p_sensor_in_tool_point
+    p_task_sensor = [r[0] * x + r[1] * y + r[2] * z for r in R_task_sensor]
     if p_task_minus_tool_point_world is not None:
-        p_task_sensor = p_task_sensor - R_world_task.T @ p_task_minus_tool_point_world
-    return wrench_to_frame(wrench_sensor, R_task_sensor, p_task_sensor)
+        d = R_world_task.T.dot(p_task_minus_tool_point_world).tolist()
+        p_task_sensor = [p_task_sensor[i] - d[i] for i in range(3)]
+    return wrench_to_frame_floats(wrench_sensor, R_task_sensor, p_task_sensor)
