@@ -318,9 +318,6 @@ def test_contact_point_filter_and_speed_override():
     assert ov.update(0.0, 1.0) > ov.value - 1e-15  # no demand: back towards 1
     low = SpeedOverride(DT, tau_s=0.2, rate_fraction=0.8, minimum=0.1)
     assert low.update(100.0, 1.0) == 1.0 + alpha * (0.1 - 1.0)  # never below the minimum
-    start = SpeedOverride(DT, tau_s=0.2, rate_fraction=0.8, minimum=0.1)
-    assert start.start(2.0, 1.0) == 0.4  # starts where the demand settles, not at 1
-    assert start.start(100.0, 1.0) == 0.1 and start.start(0.0, 1.0) == 1.0
 
 
 def test_the_curvature_model_starts_slow_until_its_first_chord():

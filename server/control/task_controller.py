@@ -220,9 +220,6 @@ class TaskController:
                 max_rate_rad_s=move.max_rate_rad_s,
                 lead_s=self._delay_samples * dt,
             )
-            if self.tracker.curvature is not None:  # start at the speed its prior allows
-                v0 = float(move.setpoint[move.tangent_axis])
-                self.override.start(self.tracker.start_rate_rad_s(v0), move.max_rate_rad_s)
         self.progress = MoveProgress()
         self.contact_watch = ContactWatch(dt) if move.require_contact else None
         self._limits = SafetyLimits(

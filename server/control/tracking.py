@@ -287,14 +287,6 @@ class SpeedOverride:
         self.minimum = minimum
         self.value = 1.0
 
-    def start(self, rate_demand_rad_s: float, max_rate_rad_s: float) -> float:
-        """Begin at the override the demand allows instead of at 1: a move that starts on a
-        contour it knows nothing about starts slow rather than slowing down over τ after the
-        first chord (at 50 mm/s the 0.2 s to slow down are 10 mm, a 18° turn at r = 32 mm)."""
-        self.value = 1.0
-        self.value = self._target(rate_demand_rad_s, max_rate_rad_s)
-        return self.value
-
     def _target(self, rate_demand_rad_s: float, max_rate_rad_s: float) -> float:
         limit = self.rate_fraction * max_rate_rad_s
         if rate_demand_rad_s <= 0.0:
