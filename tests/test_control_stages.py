@@ -308,10 +308,6 @@ def test_contact_point_filter_and_speed_override():
     f.reset()
     f.update([0.0, 0.0, 0.0], 0.001)
     assert f.deflection_wp_m == [0.0, 0.0, 0.0]
-    # the payload hangs on the compliance: its weight sags the ball by m g / K_c
-    sag = ContactPointFilter(DT, 0.03, moving_mass_kg=0.6)
-    sag.update([0.0, 0.0, 0.0], 1 / 5000.0, [0.0, 0.0, -9.81])
-    assert sag.contact_point_wp([0.0, 0.0, 0.0]) == pytest.approx([0, 0, -0.6 * 9.81 / 5000])
     ov = SpeedOverride(DT, tau_s=0.2, rate_fraction=0.8, minimum=0.1)
     alpha = DT / 0.204
     assert ov.update(2.0, 1.0) == 1.0 + alpha * (0.4 - 1.0)  # demand 2 vs limit 0.8 → target 0.4

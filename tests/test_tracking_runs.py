@@ -218,12 +218,11 @@ def test_an_unreachable_start_is_a_named_outcome_not_a_crash(tmp_path):
     assert "start pose" in m["reason"]
 
 
-def test_the_contact_point_estimate_is_the_plants_ball_centre():
-    """The tracker's contact point (tool point − (F − m g) / K_c, the deflection low-passed)
-    against the plant's ball centre, on the ideal cell in steady tracking of
-    `ring_3d_dual` (the part arm turns the ring: a world-fixed error turns in its frame and reads
-    as a heading error). Without the payload's weight on the compliance the estimate sat
-    (−0.38, −0.49, −0.86) mm off in task axes, a −0.78° heading bias."""
+def test_the_contact_point_estimate_is_the_plants_ball_centre_but_for_the_weights_sag():
+    """The tracker's contact point (tool point − F / K_c, the deflection low-passed) against the
+    plant's ball centre, on the ideal cell in steady tracking of `ring_3d_dual`: they differ by
+    the payload's sag on the compliance, m·g/K_c, which the estimate leaves out
+    (`tracking.ContactPointFilter` says why), and by nothing else."""
     from server.session.loop import Session
     from server.session.setup import prepare
     from task_library.overrides import apply_overrides
@@ -231,6 +230,7 @@ def test_the_contact_point_estimate_is_the_plants_ball_centre():
 
     s = Session(prepare(apply_overrides(load("ring_3d_dual"), ["cell.ideal=true"])))
     ctl, cell = s.run.controller, s.run.cell
+    mass = ctl.estimator.mass_kg
     s.begin()
     true_f, errs = None, []
     while not s.state.done:
@@ -249,7 +249,9 @@ def test_the_contact_point_estimate_is_the_plants_ball_centre():
         T_wp = ctl.kin.pose("workpiece")
         tp_wp = ((tp - T_wp[:3, 3]) @ T_wp[:3, :3]).tolist()
         est = np.array(ctl.contact_point.contact_point_wp(tp_wp))
-        est_minus, true_f = est - true_f, true_wp
+        # the left-out sag: the ball hangs m g c below where F / K_c puts it (workpiece axes)
+        sag_wp = mass * ctl.move.compliance_m_n * (T_wp[:3, :3].T @ np.array([0.0, 0.0, -9.81]))
+        est_minus, true_f = est - true_f + sag_wp, true_wp
         if ctl.progress.time_s > 1.0:
             R_task_wp = r.R_world_task.T @ tr[1][:3, :3]  # workpiece → task axes
             errs.append(R_task_wp @ est_minus)

@@ -58,13 +58,12 @@ from server.control.task_frame import (
     wrench_in_task_floats,
 )
 from server.control.tracking import ContactPointFilter, FrameTracker, SpeedOverride
-from server.control.wrench import GRAVITY_WORLD, ContactWrenchEstimator
+from server.control.wrench import ContactWrenchEstimator
 from task_library.schema import RedundancySpec
 
 __all__ = ["ARMS", "OUTCOMES", "CompiledMove", "Outcome", "TaskController", "TickReport"]
 
 _TOOL_POINT = "tool_arm/tool_point"
-_G_Z = float(GRAVITY_WORLD[2])  # gravity along world z [m/s²]
 _FORCE_FILTER_S = 0.03  # low-pass of the compliance-deflection estimate [s]
 # Speed override on tight contours: the tracker's demanded turn rate is held at this fraction of
 # the move's limit, the override never below the minimum, and it changes with this time constant.
@@ -151,9 +150,7 @@ class TaskController:
         )
         self.limiter = VelocityLimiter(kin, control_period_s, delay_samples=delay_samples)
         self._delay_samples = delay_samples
-        # the whole payload hangs on the compliance (the carrier moves with the tool): its weight
-        # sags the ball by m·g/K_c (`tracking.ContactPointFilter`)
-        self.contact_point = ContactPointFilter(control_period_s, _FORCE_FILTER_S, mass)
+        self.contact_point = ContactPointFilter(control_period_s, _FORCE_FILTER_S)
         # sensor origin in the tool-point frame (same axes: it sits back along the tool's z)
         self._p_tp_sensor = (-tool.tool_point_in_sensor.translation).tolist()
         self._holder_on_arm = kin.holder == "part_arm"
@@ -339,11 +336,8 @@ class TaskController:
         f_task = m.wrench_l[:3]
         f0, f1, f2 = f_task
         R_wp_task = relative_rotation(m.R_w_wp_l, m.R_l)  # task axes in the workpiece frame
-        # the compliance's deflection (F − m g) / K_c in the workpiece frame (F there: R_wp_task f;
-        # g there: Rᵀ g, g along world z)
-        f_wp = [r[0] * f0 + r[1] * f1 + r[2] * f2 for r in R_wp_task]
-        g_wp = [r * _G_Z for r in m.R_w_wp_l[2]]
-        self.contact_point.update(f_wp, c, g_wp)
+        # the compliance's deflection F / K_c in the workpiece frame (F there: R_wp_task f)
+        self.contact_point.update([r[0] * f0 + r[1] * f1 + r[2] * f2 for r in R_wp_task], c)
         self._stall_state = None
         if not m.contact:
             self.tracker.reset_trail()

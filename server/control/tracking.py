@@ -223,29 +223,24 @@ def _cross(a, b) -> tuple[float, float, float]:
 
 class ContactPointFilter:
     """The contact point on the workpiece, for the tracker's chord: the rigid tool point minus
-    the compliance deflection. The compliance is three translational springs K_c between the F/T
-    sensor and the tool; what hangs on them (mass m: the compliance carrier and the tool — the
-    whole payload the sensor weighs, its mass from the payload model) is held by the springs
-    against the contact force −F (F: tool on workpiece) *and* its own weight m·g, so at rest
+    the compliance deflection F / K_c (F: measured contact force, tool on workpiece).
 
-        p_ball = p_rigid − (F − m·g) / K_c.
-
-    The sensor's gravity compensation removes m·g from the reading, so F alone would leave the
-    weight's sag out: m·g/K_c = 0.6 kg · 9.81 / 5000 N/m = 1.18 mm, straight down. On a part on
-    the table that is a constant offset of the whole path (no effect on its direction); on a part
-    the part arm turns it is an offset fixed in the world, turning in the workpiece frame, and an
-    offset a along the tangent of a contour of radius R reads as a heading error a/R (measured on
-    `ring_3d_dual`: −0.78° mean, ≈ −0.4 mm / 55 mm, before this term was in).
+    Left out: the payload hangs on the compliance, so the plant's ball also sags by its weight,
+    m·g/K_c (1.18 mm for the stylus). On a part the part arm turns that world-fixed offset turns
+    in the workpiece frame and reads as a heading error a/R (−0.78° mean on `ring_3d_dual`, ideal
+    cell). Taking it in (p_ball = p_rigid − (F − m·g)/K_c) was measured: it halves that bias, but
+    on `deburr_dual` with friction 0.2 (a feed of a few mm/s, where a 3 mm chord spans seconds of
+    the part arm's turning) it raised the orientation error from 2.7° to 3.3° RMS, and with the
+    compliance model at half the plant's the cutting-force error from 0.30 to 1.49 N: not taken.
 
     The deflection is low-passed (no sensor noise in the chord) in the workpiece frame: filtered
     in task axes it would go stale, and jump, whenever the frame turns. It runs on every tick of a
     tracking move, in contact or not, and starts each move at its first value (from zero it would
     move the contact point by the whole deflection over the first ticks: a false chord)."""
 
-    def __init__(self, dt_s: float, tau_s: float, moving_mass_kg: float = 0.0) -> None:
+    def __init__(self, dt_s: float, tau_s: float) -> None:
         self.alpha = dt_s / (tau_s + dt_s)
         self.tau_s = tau_s
-        self.moving_mass_kg = float(moving_mass_kg)
         self.deflection_wp_m = [0.0, 0.0, 0.0]
         self._primed = False
 
@@ -253,17 +248,9 @@ class ContactPointFilter:
         """A new move: the next update sets the deflection instead of filtering towards it."""
         self._primed = False
 
-    def update(
-        self,
-        force_wp_n: list[float],
-        compliance_m_n: float,
-        gravity_wp_m_s2: list[float] | None = None,
-    ) -> None:
-        """force_wp_n: measured contact force (tool on workpiece), workpiece axes [N];
-        gravity_wp_m_s2: gravity in workpiece axes (None: the weight's sag is left out)."""
-        m = self.moving_mass_kg if gravity_wp_m_s2 is not None else 0.0
-        g = gravity_wp_m_s2 or (0.0, 0.0, 0.0)
-        x = [(force_wp_n[i] - m * g[i]) * compliance_m_n for i in range(3)]
+    def update(self, force_wp_n: list[float], compliance_m_n: float) -> None:
+        """force_wp_n: measured contact force (tool on workpiece), workpiece axes [N]."""
+        x = [f * compliance_m_n for f in force_wp_n]
         d = self.deflection_wp_m
         a = self.alpha if self._primed else 1.0
         self._primed = True
