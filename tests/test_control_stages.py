@@ -316,19 +316,6 @@ def test_contact_point_filter_and_speed_override():
     assert low.update(100.0, 1.0) == 1.0 + alpha * (0.1 - 1.0)  # never below the minimum
 
 
-def test_the_curvature_model_starts_slow_until_its_first_chord():
-    kw = dict(mode="velocity", gain_per_s=4.0, feedforward=True, tangent_axis=0, normal_axis=1,
-              normal_sign=1.0, rotation_mask=np.array([0.0, 0.0, 1.0]), chord_m=0.003,
-              min_force_n=1.0, max_rate_rad_s=0.5)  # fmt: skip
-    tr = FrameTracker(**kw, curvature_model=True)
-    # the prior (σ_κ = 100 /m, σ_κ' = 1e4 /m²): 2σ of κ over the 0.2 s look-ahead (4 mm)
-    prior = 0.02 * 2.0 * math.sqrt(1e4 + 0.004**2 * 1e8)
-    assert tr.start_rate_rad_s(0.02) == pytest.approx(prior, rel=1e-9)
-    tr.update([0.0, 0.0, 0.0], np.eye(3).tolist(), [0.0, 20.0, 0.0], DT, 0.02)
-    assert tr.rate_ahead == pytest.approx(prior, rel=1e-9)  # no chord yet
-    assert FrameTracker(**kw).start_rate_rad_s(0.02) == 0.0  # without the model: nothing assumed
-
-
 # --- redundancy resolution ------------------------------------------------------------------
 
 

@@ -52,7 +52,6 @@ class FrameTracker:
         max_rate_rad_s: float,
         lead_s: float = 0.0,
         curvature_model: bool = False,
-        point_lag_s: float = 0.0,
     ) -> None:
         self.on_velocity = mode in ("velocity", "both")
         self.on_force = mode in ("force", "both") and normal_axis is not None
@@ -79,7 +78,6 @@ class FrameTracker:
         self.curv_axis = axes[0] if use else None
         self.curvature = CurvatureEstimator(chord_m) if self.curv_axis is not None else None
         self.lead_s = lead_s
-        self.point_lag_s = point_lag_s  # the contact-point estimate's own delay (its filter)
         self._basis: tuple[tuple[float, ...], tuple[float, ...]] | None = None
         self._heading = 0.0
         self._p_last: tuple[float, float, float] | None = None
@@ -88,15 +86,6 @@ class FrameTracker:
     def curvature_per_m(self) -> float:
         """The estimated curvature of the ball centre's path (signed about the turning axis)."""
         return self.curvature.curvature_per_m if self.curvature is not None else 0.0
-
-    def start_rate_rad_s(self, speed_m_s: float) -> float:
-        """The turn rate the contour may demand at the start, before anything is measured: the
-        commanded speed times the largest curvature the curvature model's prior cannot exclude
-        over the override's look-ahead (0 without the model: nothing is assumed)."""
-        if self.curvature is None:
-            return 0.0
-        v = abs(speed_m_s)
-        return v * self.curvature.max_curvature_over(v * OVERRIDE_LOOKAHEAD_S)
 
     def reset_trail(self) -> None:
         self._trail.clear()
@@ -162,8 +151,7 @@ class FrameTracker:
                 )
                 c = _cross(self.e_t, u)
                 span_s = self._t - t_then
-                # the chord lags the tangent by ω_ff·Δt/2, and the estimate by its filter's τ
-                lag = span_s / 2.0 + self.point_lag_s
+                lag = span_s / 2.0  # the chord lags the tangent by ω_ff·Δt/2
                 for i in range(3):
                     e[i] += c[i] + ff[i] * mask[i] * lag
                 active = True
@@ -172,10 +160,8 @@ class FrameTracker:
                     pl = self._p_last
                     ds = 0.0 if pl is None else math.dist(pl, (px, py, pz))
                     theta = self._frame_heading(R_wp_task) + math.asin(max(-1.0, min(1.0, c[a])))
-                    # the chord's direction is the tangent c/2 back, plus the filter's delay
-                    chord = math.sqrt(n2)
-                    back = chord * (0.5 + (self.point_lag_s / span_s if span_s > 0 else 0.0))
-                    self.curvature.update(theta, ds, back)
+                    # the chord's direction is the tangent half its length back
+                    self.curvature.update(theta, ds, 0.5 * math.sqrt(n2))
                     if speed_m_s is not None:
                         v_t = abs(speed_m_s)
                     else:
@@ -186,8 +172,6 @@ class FrameTracker:
                     ahead = v_t * self.curvature.max_curvature_over(reach)
             if self.curvature is not None:
                 self._p_last = (px, py, pz)
-                if not active and speed_m_s is not None:  # no chord yet: the prior's rate
-                    ahead = self.start_rate_rad_s(speed_m_s)
         if self.on_force and self.e_n is not None:
             ft = sum(f_task[i] * self.e_t[i] for i in range(3))
             fp = [f_task[i] - ft * self.e_t[i] for i in range(3)]
