@@ -5,7 +5,7 @@ For a 6R arm with a spherical wrist (both arms here) the Jacobian determinant fa
     |det J| = a2·L · |sin q5| · |sin(q3 + β)| · r,     β = atan2(d4, a3), L = hypot(d4, a3)
 
 — wrist (A4 ∥ A6), elbow (arm stretched) and shoulder (wrist centre on axis A1, r its distance
-from that axis). `tests/test_objectives.py` checks the identity. So the manipulability
+from that axis). `tests/test_control_math.py` checks the identity. So the manipulability
 sqrt(det(J Jᵀ)) = |det J| needs no SVD, and the gradient of −log(manipulability) is the sum of the
 three singularity gradients, all closed form: no finite differences in the control tick.
 
