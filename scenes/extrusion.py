@@ -72,18 +72,23 @@ def triangulate(xy: np.ndarray) -> list[tuple[int, int, int]]:
         return not bool(inside.any())
 
     tris: list[tuple[int, int, int]] = []
+
+    def clip(j: int) -> int:
+        """Cut the triangle at j off the polygon; returns j's previous neighbour."""
+        i, k = prev[j], nxt[j]
+        tris.append((i, j, k))
+        alive[j] = False
+        nxt[i], prev[k] = k, i
+        return i
+
     remaining = n
     j = 0
     misses = 0
     while remaining > 3:
         if is_ear(j):
-            i, k = prev[j], nxt[j]
-            tris.append((i, j, k))
-            alive[j] = False
-            nxt[i], prev[k] = k, i
+            j = clip(j)  # the neighbours' ear status changed: look there next
             remaining -= 1
             misses = 0
-            j = i  # the neighbours' ear status changed: look there next
         else:
             misses += 1
             if misses > remaining:
@@ -93,10 +98,7 @@ def triangulate(xy: np.ndarray) -> list[tuple[int, int, int]]:
                 if not flat:
                     raise OutlineError("the outline is not a simple polygon (no ear left to clip)")
                 j = int(flat[0])
-                i, k = prev[j], nxt[j]
-                tris.append((i, j, k))
-                alive[j] = False
-                nxt[i], prev[k] = k, i
+                clip(j)
                 remaining -= 1
                 misses = 0
                 continue
