@@ -64,8 +64,8 @@ class CurvatureEstimator:
 
     def update(self, theta_meas_rad: float, ds_m: float, back_m: float | None = None) -> None:
         """Advance by the travel ds since the last update and fuse one heading measurement,
-        the tangent's heading `back_m` behind the present point (default c/2: a chord's middle;
-        more when the contact point is a delayed estimate)."""
+        the tangent's heading `back_m` behind the present point: the middle of the measured
+        chord (default c/2, the nominal chord's)."""
         if not self.started:
             self.x = np.array([theta_meas_rad, 0.0, 0.0])
             self.started = True

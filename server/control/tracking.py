@@ -258,15 +258,12 @@ class SpeedOverride:
         self.minimum = minimum
         self.value = 1.0
 
-    def _target(self, rate_demand_rad_s: float, max_rate_rad_s: float) -> float:
+    def update(self, rate_demand_rad_s: float, max_rate_rad_s: float) -> float:
         limit = self.rate_fraction * max_rate_rad_s
         if rate_demand_rad_s <= 0.0:
             target = 1.0
         else:
             target = min(1.0, self.value * limit / rate_demand_rad_s)
-        return max(self.minimum, target)
-
-    def update(self, rate_demand_rad_s: float, max_rate_rad_s: float) -> float:
-        target = self._target(rate_demand_rad_s, max_rate_rad_s)
+        target = max(self.minimum, target)
         self.value += self.alpha * (target - self.value)
         return self.value
