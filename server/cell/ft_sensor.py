@@ -28,6 +28,9 @@ import numpy as np
 # ATI Gamma SI-130-10: ranges [N, N, N, N·m, N·m, N·m] and Net F/T resolution (one count)
 GAMMA_RANGE = (130.0, 130.0, 400.0, 10.0, 10.0, 10.0)
 GAMMA_RESOLUTION = (1 / 40, 1 / 40, 1 / 20, 1 / 800, 1 / 800, 1 / 800)
+# standard normals drawn per call of the generator (rows of 6): one draw of 6 costs ~3 µs, about
+# what a row of a block costs in total; a block gives the same values in the same order
+NORMAL_BLOCK_ROWS = 256
 
 
 @dataclass(frozen=True)
@@ -72,6 +75,18 @@ class FTSensor:
         self._ideal = s == 0.0
         self._weights_for: tuple[int, float] | None = None
         self._drift_for: float | None = None
+        self._normals = np.empty((0, 6))  # drawn lazily: the bias above comes first
+        self._normal_next = 0
+
+    def _standard_normal6(self) -> np.ndarray:
+        """(6,) the generator's next six standard normals, served from a block: the stream and
+        its order are those of one `normal(size=6)` per call."""
+        i = self._normal_next
+        if i == len(self._normals):
+            self._normals = self._rng.standard_normal((NORMAL_BLOCK_ROWS, 6))
+            i = 0
+        self._normal_next = i + 1
+        return self._normals[i]
 
     def sample(self, w_true: np.ndarray, dt_s: float) -> None:
         """One physics step of the low-pass on the true wrench."""
@@ -108,11 +123,11 @@ class FTSensor:
             if self._drift_for != dt_s:  # the step's RMS drift, computed once per period length
                 self._drift_step = self._drift_per_sqrt_s * np.sqrt(dt_s)
                 self._drift_for = dt_s
-            self.bias = self.bias + self._drift_step * self._rng.normal(size=6)
+            self.bias = self.bias + self._drift_step * self._standard_normal6()
 
     def reading(self, w_true_now: np.ndarray) -> np.ndarray:
         """(6,) what the sensor reports: filtered wrench + offset + noise."""
         w = w_true_now if self._filtered is None else self._filtered
         if self._ideal:
             return w.copy()
-        return w + self.bias + self._noise * self._rng.normal(size=6)
+        return w + self.bias + self._noise * self._standard_normal6()

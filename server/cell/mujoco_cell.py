@@ -121,9 +121,12 @@ class MujocoCell(RobotCell):
         self.clearance = ClearanceMonitor(m, margin_m=config.cell.clearance_margin_m)
         self._truth_force = np.zeros(3)
         self._truth_contact = False
-        alpha = m.opt.timestep / (servo.lag_s + m.opt.timestep)
-        self._decay = (1.0 - alpha) ** np.arange(1, self._substeps + 1)  # (N,) lag per step
-        self._decay_col = self._decay[:, None]  # (N, 1)
+        # The servo's state at the start of a period, one row each: the clipped velocity target
+        # of the period, the lagged velocity q̇₀, the position reference q_ref,₀ [rad/s, rad]
+        self._servo_state = np.zeros((3, 12))
+        self._target, self._qd_servo, self._q_ref = self._servo_state  # views of its rows
+        self._servo_map = self._servo_map_rows(servo.lag_s, m.opt.timestep, self._substeps)
+        self._ctrl_rows = np.zeros((self._substeps, 12))  # position actuator controls per step
         if not np.array_equal(self._act, np.arange(12)):
             raise RuntimeError("actuators must be declared in joint order")
         self._cmd_fifo: deque[np.ndarray] = deque()
@@ -141,12 +144,20 @@ class MujocoCell(RobotCell):
         # (N, 10 | 14) sensors after each step: F/T (6), tip on the part: found, net force (4)
         # [, tip on the burr: found, net force (4)]
         self._sensor_rows = np.zeros((self._substeps, self._sensor_width))
+        self._ft_rows = self._sensor_rows[:, :6]
+        # found flags (the tip's [, the burr's]) and the period mean of every column, one product
+        self._found_cols = self._sensor_rows[:, 6::4]
+        self._mean_weights = np.full(self._substeps, 1.0 / self._substeps)
+        sensors = self.data.sensordata
+        self._sensor_view = sensors[self._force_adr : self._force_adr + self._sensor_width]
+        self._ft_view = sensors[self._force_adr : self._force_adr + 6]  # force then torque
         self._burr_force_world = np.zeros(3)
         # The arm geoms' gap only lists near pairs as inactive contacts (no force) for the
         # clearance scan, which reads the contact list once per period, after the last step. It
         # is on for that step only: the other steps' forces are the same without it and their
         # contact lists are never read, and the near pairs (the tool's stem a few mm from the
         # part, an arm near the table) cost more collision tests than the contact itself.
+        self._geom_gap = m.geom_gap  # a view into the model (its buffers never move either)
         self._gap_on = m.geom_gap.copy()
         self._gap_off = np.zeros_like(self._gap_on)
         self._gap_toggles = bool(self._gap_on.any()) and self._substeps > 1
@@ -176,8 +187,8 @@ class MujocoCell(RobotCell):
         q = np.clip(np.asarray(q_rad, dtype=float) - self._q_offset, self._lower, self._upper)
         d.qpos[self._qadr] = q
         d.ctrl[self._act] = q
-        self._q_ref = q.copy()
-        self._qd_servo = np.zeros(12)
+        self._q_ref[:] = q
+        self._qd_servo[:] = 0.0
         self._qd_cmd = np.zeros(12)
         self._cmd_fifo = deque(np.zeros(12) for _ in range(self.config.servo.delay_samples))
         mujoco.mj_forward(m, d)
@@ -191,7 +202,7 @@ class MujocoCell(RobotCell):
             mujoco.mj_step(m, d, settle)
         d.time = 0.0
         self.ft.reset()
-        self.ft.sample(self._ideal_wrench(), m.opt.timestep)
+        self.ft.sample(self._ft_view, m.opt.timestep)  # it copies
         self._sample_sensor()
         self.clearance.reset()
         self.clearance.scan(d)
@@ -212,17 +223,12 @@ class MujocoCell(RobotCell):
 
     def _sample_sensor(self) -> None:
         """The F/T reading of this period: the sensor model plus any extra white noise."""
-        w = self.ft.reading(self._ideal_wrench())
+        w = self.ft.reading(self._ft_view)  # reading copies: the view is safe to pass
         noise = self.config.servo.sensor_noise_n
         if noise > 0:
             w[:3] += self._rng.normal(0.0, noise, 3)
             w[3:] += self._rng.normal(0.0, noise * 0.02, 3)
         self._w = w
-
-    def _ideal_wrench(self) -> np.ndarray:
-        """MuJoCo's exact wrench across the sensor's measuring plane (sensor site frame)."""
-        a = self._force_adr
-        return self.data.sensordata[a : a + 6].copy()  # force then torque, declared together
 
     def collision(self) -> Collision | None:
         return self.clearance.collision
@@ -230,8 +236,8 @@ class MujocoCell(RobotCell):
     def brake(self) -> None:
         """A collision stop: the servo holds where the joints are now, every queued command and
         the velocity loop's state dropped (what a robot's own collision reaction does)."""
-        self._q_ref = self.data.qpos[self._qadr].copy()
-        self._qd_servo = np.zeros(12)
+        self._q_ref[:] = self.data.qpos[self._qadr]
+        self._qd_servo[:] = 0.0
         self._qd_cmd = np.zeros(12)
         self._cmd_fifo = deque(np.zeros(12) for _ in range(len(self._cmd_fifo)))
 
@@ -243,55 +249,61 @@ class MujocoCell(RobotCell):
         self._cmd_fifo.append(qd)
         self._qd_cmd = self._cmd_fifo.popleft()
 
-    def step(self) -> None:
-        """One control period: N physics steps with the servo reference advanced in closed form.
+    @staticmethod
+    def _servo_map_rows(lag_s: float, dt_s: float, n: int) -> np.ndarray:
+        """(2N, 3): the servo over one period as one linear map of its state rows (target, q̇₀,
+        q_ref,₀). Per physics step k = 1…N the lagged velocity is q̇ₖ = target + cᵏ (q̇₀ − target),
+        c = 1 − α (the exact discrete first-order lag), and the reference
+        q_ref,ₖ = q_ref,₀ + dt Σⱼ≤ₖ q̇ⱼ: rows 0…N−1 give q̇ₖ, rows N…2N−1 give q_ref,ₖ."""
+        alpha = dt_s / (lag_s + dt_s)
+        decay = (1.0 - alpha) ** np.arange(1, n + 1)  # (N,) cᵏ
+        qd = np.column_stack([1.0 - decay, decay, np.zeros(n)])
+        q = np.column_stack([dt_s * np.cumsum(1.0 - decay), dt_s * np.cumsum(decay), np.ones(n)])
+        return np.vstack([qd, q])
 
-        Per physics step k the lagged velocity is q̇ₖ = target + (1−α)ᵏ (q̇₀ − target) and the
-        reference q_ref,ₖ = q_ref,₀ + dt Σⱼ≤ₖ q̇ⱼ — the exact discrete first-order lag, computed for
-        all N steps in a few array operations instead of a Python loop of them.
+    def step(self) -> None:
+        """One control period: N physics steps, the servo reference of each from one product.
+
+        The servo's N steps are the linear map `_servo_map` of its state (a handful of array
+        operations per period, where a Python loop over the steps costs several per step), then
+        the reference clipped to the joint range.
         """
-        m, d = self.model, self.data
+        m, d, n = self.model, self.data, self._substeps
         # np.minimum/np.maximum: np.clip's Python wrapper costs more than both together
-        target = np.minimum(np.maximum(self._qd_cmd, self._neg_vmax), self._vmax)
-        qd_rows = target + self._decay_col * (self._qd_servo - target)  # (N, 12)
-        q_rows = np.minimum(
-            np.maximum(self._q_ref + np.cumsum(qd_rows, axis=0) * m.opt.timestep, self._lower),
-            self._upper,
-        )
-        ctrl_rows = q_rows + self._kv_over_kp * qd_rows  # (N, 12)
+        target = np.maximum(self._qd_cmd, self._neg_vmax, out=self._target)
+        np.minimum(target, self._vmax, out=target)
+        servo = self._servo_map.dot(self._servo_state)  # (2N, 12): q̇ₖ, then q_ref,ₖ
+        qd_rows, q_rows = servo[:n], servo[n:]
+        np.maximum(q_rows, self._lower, out=q_rows)
+        np.minimum(q_rows, self._upper, out=q_rows)
+        ctrl_rows = np.multiply(self._kv_over_kp, qd_rows, out=self._ctrl_rows)
+        ctrl_rows += q_rows  # velocity feed-forward: ctrl = q_ref + kv/kp·q̇_ref
         cut = self._cutting_wrenches() if self.process is not None else None
-        ctrl, sensors, rows, n = d.ctrl, d.sensordata, self._sensor_rows, self._substeps
-        lo = self._force_adr
-        hi = lo + self._sensor_width
+        ctrl, sensors, rows, gap = d.ctrl, self._sensor_view, self._sensor_rows, self._geom_gap
         if self._gap_toggles:
-            m.geom_gap[:] = self._gap_off
+            gap[:] = self._gap_off
         for k in range(n):
             ctrl[:] = ctrl_rows[k]  # actuators are declared in joint order
             if cut is not None:
                 d.xfrc_applied[self._tool_body] = cut[0] * cut[2][k]
                 d.xfrc_applied[self._wp_body] = cut[1] * cut[2][k]
             if k == n - 1 and self._gap_toggles:
-                m.geom_gap[:] = self._gap_on  # the clearance scan reads this step's contacts
+                gap[:] = self._gap_on  # the clearance scan reads this step's contacts
             mujoco.mj_step(m, d)
             # F/T wrench, and the tip's contact with the workpiece (and the burr) from MuJoCo's
             # contact sensors (found, net force in world axes): the contact list costs more
-            rows[k] = sensors[lo:hi]
-        self.ft.sample_rows(rows[:, :6], m.opt.timestep)  # the F/T filter at the physics rate
+            rows[k] = sensors
+        self.ft.sample_rows(self._ft_rows, m.opt.timestep)  # the F/T filter at the physics rate
         # truth is the period's mean: one physics step alone aliases contact micro-motion
-        # (over N ≤ a few rows: floats, summed in row order as numpy's axis-0 sum does)
-        contact_rows = rows[:, 6:].tolist()  # found, net force (3) [, on the burr: the same]
-        force = [sum(r[i] for r in contact_rows) / n for i in (1, 2, 3)]
+        mean = self._mean_weights.dot(rows)  # found, net force (3) [, on the burr: the same]
         if self._sensor_width == 14:  # the burr is part of the workpiece: one contact force
-            burr = [sum(r[i] for r in contact_rows) / n for i in (5, 6, 7)]
-            self._burr_force_world = np.array(burr)
-            force = [f + b for f, b in zip(force, burr, strict=True)]
-            found = sum(1 for r in contact_rows if r[0] > 0.0 or r[4] > 0.0)
+            self._burr_force_world = mean[11:14]
+            self._truth_force = mean[7:10] + self._burr_force_world
         else:
-            found = sum(1 for r in contact_rows if r[0] > 0.0)
-        self._truth_force = np.array(force)
+            self._truth_force = mean[7:10]
+        found = sum(1 for r in self._found_cols.tolist() if max(r) > 0.0)
         self._truth_contact = 2 * found >= n
-        self._q_ref = q_rows[-1]
-        self._qd_servo = qd_rows[-1]
+        self._servo_state[1:] = servo[n - 1 :: n]  # q̇_N and q_ref,N: the next period's start
         self.ft.advance(self.control_period_s)
         self._sample_sensor()
         if self.clearance.scan(d):
@@ -304,9 +316,9 @@ class MujocoCell(RobotCell):
         sensors or scan (for benchmarks)."""
         m, n = self.model, self._substeps
         if self._gap_toggles:
-            m.geom_gap[:] = self._gap_off
+            self._geom_gap[:] = self._gap_off
             mujoco.mj_step(m, d, n - 1)
-            m.geom_gap[:] = self._gap_on
+            self._geom_gap[:] = self._gap_on
             mujoco.mj_step(m, d)
         else:
             mujoco.mj_step(m, d, n)
