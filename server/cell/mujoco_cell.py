@@ -243,8 +243,9 @@ class MujocoCell(RobotCell):
 
     def command(self, qd_rad_s: np.ndarray) -> None:
         qd = np.array(qd_rad_s, dtype=float)  # a copy: the caller may reuse its array
-        # a finite sum means every value is finite (one reduction instead of two)
-        if qd.shape != (12,) or not (math.isfinite(qd.sum()) or np.isfinite(qd).all()):
+        # a finite sum of squares means every value is finite (one product: `sum`'s Python
+        # wrapper costs more); on an overflow the element-wise test decides
+        if qd.shape != (12,) or not (math.isfinite(qd.dot(qd)) or np.isfinite(qd).all()):
             raise ValueError(f"joint velocity command must be 12 finite values, got {qd!r}")
         self._cmd_fifo.append(qd)
         self._qd_cmd = self._cmd_fifo.popleft()
