@@ -109,6 +109,11 @@ class DualArmModel:
         # (~1 µs, as much as a frame Jacobian); the vector itself is updated in place
         self._oMf = self.data.oMf
         self.frame_ids = {f.name: i for i, f in enumerate(model.frames)}
+        # a frame's translation and rotation are numpy views of its placement in that vector
+        # (eigenpy returns references): made once per frame they follow every `update`, where
+        # making them per call costs ~1.5 µs each, ~5–9 µs in the tick between MuJoCo's steps
+        self._translations: dict[str, np.ndarray] = {}
+        self._rotations: dict[str, np.ndarray] = {}
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
         self.velocity_limit = model.velocityLimit.copy()
@@ -138,10 +143,18 @@ class DualArmModel:
         return self._oMf[self.frame_ids[frame]].homogeneous
 
     def position(self, frame: str) -> np.ndarray:
-        return self._oMf[self.frame_ids[frame]].translation
+        """(3,) frame origin, world [m]: a view that follows `update` (copy to keep a value)."""
+        v = self._translations.get(frame)
+        if v is None:
+            v = self._translations[frame] = self._oMf[self.frame_ids[frame]].translation
+        return v
 
     def rotation(self, frame: str) -> np.ndarray:
-        return self._oMf[self.frame_ids[frame]].rotation
+        """(3, 3) R_world_frame: a view that follows `update` (copy to keep a value)."""
+        v = self._rotations.get(frame)
+        if v is None:
+            v = self._rotations[frame] = self._oMf[self.frame_ids[frame]].rotation
+        return v
 
     def jacobian(self, frame: str) -> np.ndarray:
         """(6, 12) Jacobian of `frame`: twist [v; ω] at the frame origin, world axes."""

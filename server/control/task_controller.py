@@ -314,18 +314,20 @@ class TaskController:
         )  # fmt: skip
 
     def _attachment_frames(self):
-        """Tool point and workpiece: poses (world) and Jacobians (None: the workpiece is fixed)."""
+        """Tool point and workpiece: poses (world) and Jacobians (None: the workpiece is fixed).
+        The rotations and positions are the kinematics' views (valid until its next `update`:
+        this tick's own)."""
         kin = self.kin
-        T_w_tp = kin.pose(_TOOL_POINT)
         if self._holder_on_arm:
-            T_w_wp = kin.pose("workpiece")
+            R_w_wp, p_w_wp = kin.rotation("workpiece"), kin.position("workpiece")
             J_wp = kin.jacobian("workpiece")
         else:
             if self._T_w_wp_fixed is None:  # clamped on the table: it never moves
                 self._T_w_wp_fixed = kin.pose("workpiece").copy()
             T_w_wp, J_wp = self._T_w_wp_fixed, None
+            R_w_wp, p_w_wp = T_w_wp[:3, :3], T_w_wp[:3, 3]
         return (
-            T_w_tp[:3, :3], T_w_tp[:3, 3], T_w_wp[:3, :3], T_w_wp[:3, 3],
+            kin.rotation(_TOOL_POINT), kin.position(_TOOL_POINT), R_w_wp, p_w_wp,
             kin.jacobian(_TOOL_POINT), J_wp,
         )  # fmt: skip
 

@@ -90,7 +90,8 @@ def task_pose(
     """Pose of the task frame in world from the attachment frame's pose."""
     if frame.attached_to == "tool":
         R = R_world_tp.dot(R_att_task)
-        p = p_world_tp + R_world_tp.dot(frame.p_m) if frame.has_offset else p_world_tp
+        # (a copy at the tool point: p_world_tp may be the kinematics' view, and the pose is kept)
+        p = p_world_tp + R_world_tp.dot(frame.p_m) if frame.has_offset else p_world_tp.copy()
         return TaskPose(R, p)
     return TaskPose(R_world_wp.dot(R_att_task), p_world_wp + R_world_wp.dot(frame.p_m))
 
