@@ -28,8 +28,8 @@ import numpy as np
 # ATI Gamma SI-130-10: ranges [N, N, N, N·m, N·m, N·m] and Net F/T resolution (one count)
 GAMMA_RANGE = (130.0, 130.0, 400.0, 10.0, 10.0, 10.0)
 GAMMA_RESOLUTION = (1 / 40, 1 / 40, 1 / 20, 1 / 800, 1 / 800, 1 / 800)
-# standard normals drawn per call of the generator (rows of 6): one draw of 6 costs ~3 µs, about
-# what a row of a block costs in total; a block gives the same values in the same order
+# standard normals drawn per call of the generator (rows of 6): a `normal(size=6)` call costs
+# ~2.5 µs, a row served from a block ~0.5 µs; a block gives the same values in the same order
 NORMAL_BLOCK_ROWS = 256
 
 
