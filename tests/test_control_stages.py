@@ -301,19 +301,30 @@ def test_tracking_on_force_turns_the_normal_onto_the_measured_force():
 def test_contact_point_filter_and_speed_override():
     f = ContactPointFilter(DT, 0.03)
     assert f.alpha == DT / 0.034
-    f.update([1.0, 0.0, 0.0], 0.001)  # the first update of a move sets the deflection
-    assert f.contact_point_wp([0.5, 0.0, 0.0]) == [0.5 - 0.001, 0.0, 0.0]
-    f.update([2.0, 0.0, 0.0], 0.001)  # then it is low-passed
-    assert f.contact_point_wp([0.5, 0.0, 0.0]) == pytest.approx([0.5 - 0.001 * (1 + f.alpha), 0, 0])
+    # the integral feed-forward's point: tool point − low-passed F c, no delay
+    assert f.lag_s == 0.0
+    assert f.update([0.5, 0.0, 0.0], [1.0, 0.0, 0.0], 0.001) == [0.5 - 0.001, 0.0, 0.0]  # sets
+    p = f.update([0.6, 0.0, 0.0], [2.0, 0.0, 0.0], 0.001)  # then the deflection is low-passed
+    assert p == pytest.approx([0.6 - 0.001 * (1 + f.alpha), 0.0, 0.0], abs=1e-15)
+    # the curvature filter's: tool point and deflection through one low-pass, delayed by τ
+    f.reset(filter_tool_point=True)
+    assert f.lag_s == 0.03
+    assert f.update([0.5, 0.0, 0.0], [1.0, 0.0, 0.0], 0.001) == [0.5 - 0.001, 0.0, 0.0]
+    p = f.update([0.6, 0.0, 0.0], [2.0, 0.0, 0.0], 0.001)
+    assert p == pytest.approx([0.499 + f.alpha * (0.598 - 0.499), 0.0, 0.0], abs=1e-15)
     f.reset()
-    f.update([0.0, 0.0, 0.0], 0.001)
-    assert f.deflection_wp_m == [0.0, 0.0, 0.0]
+    assert f.update([0.0, 0.2, 0.0], [0.0, 0.0, 0.0], 0.001) == [0.0, 0.2, 0.0]
     ov = SpeedOverride(DT, tau_s=0.2, rate_fraction=0.8, minimum=0.1)
     alpha = DT / 0.204
     assert ov.update(2.0, 1.0) == 1.0 + alpha * (0.4 - 1.0)  # demand 2 vs limit 0.8 → target 0.4
     assert ov.update(0.0, 1.0) > ov.value - 1e-15  # no demand: back towards 1
     low = SpeedOverride(DT, tau_s=0.2, rate_fraction=0.8, minimum=0.1)
     assert low.update(100.0, 1.0) == 1.0 + alpha * (0.1 - 1.0)  # never below the minimum
+    # it may fall faster than it rises
+    fast = SpeedOverride(DT, tau_s=0.2, tau_down_s=0.05, rate_fraction=0.8, minimum=0.1)
+    v = fast.update(2.0, 1.0)
+    assert v == 1.0 + DT / 0.054 * (0.4 - 1.0)
+    assert fast.update(0.0, 1.0) == v + alpha * (1.0 - v)
 
 
 # --- redundancy resolution ------------------------------------------------------------------

@@ -245,10 +245,9 @@ def test_the_contact_point_estimate_is_the_plants_ball_centre_but_for_the_weight
         true_wp = (tr[0] - tr[1][:3, 3]) @ tr[1][:3, :3]
         if true_f is None:
             true_f = true_wp
-        tp = ctl.kin.pose("tool_arm/tool_point")[:3, 3]
         T_wp = ctl.kin.pose("workpiece")
-        tp_wp = ((tp - T_wp[:3, 3]) @ T_wp[:3, :3]).tolist()
-        est = np.array(ctl.contact_point.contact_point_wp(tp_wp))
+        assert not ctl.contact_point.filter_tool_point  # the integral feed-forward's point
+        est = np.array(ctl.contact_point.point_wp_m)
         # the left-out sag: the ball hangs m g c below where F / K_c puts it (workpiece axes)
         sag_wp = mass * ctl.move.compliance_m_n * (T_wp[:3, :3].T @ np.array([0.0, 0.0, -9.81]))
         est_minus, true_f = est - true_f + sag_wp, true_wp

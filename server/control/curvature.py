@@ -62,10 +62,17 @@ class CurvatureEstimator:
         self.P = np.diag([1.0, 1e4, 1e8])
         self.x = np.zeros(3)
 
-    def update(self, theta_meas_rad: float, ds_m: float, back_m: float | None = None) -> None:
+    def update(
+        self,
+        theta_meas_rad: float,
+        ds_m: float,
+        back_m: float | None = None,
+        chord_m: float | None = None,
+    ) -> None:
         """Advance by the travel ds since the last update and fuse one heading measurement,
         the tangent's heading `back_m` behind the present point: the middle of the measured
-        chord (default c/2, the nominal chord's)."""
+        chord (default c/2, the nominal chord's). chord_m: the measured chord's length, when
+        shorter than the nominal one (its direction is noisier by c / chord_m)."""
         if not self.started:
             self.x = np.array([theta_meas_rad, 0.0, 0.0])
             self.started = True
@@ -86,6 +93,8 @@ class CurvatureEstimator:
         P = F @ self.P @ F.T + Q
         H = self.H if back_m is None else np.array([1.0, -back_m, 0.5 * back_m * back_m])
         r = self.r_density / ds  # variance of one sample taken over ds of travel
+        if chord_m is not None and chord_m < self.c:
+            r *= (self.c / chord_m) ** 2
         innov = theta_meas_rad - H @ x
         innov = math.atan2(math.sin(innov), math.cos(innov))
         PH = P @ H

@@ -64,12 +64,19 @@ from task_library.schema import RedundancySpec
 __all__ = ["ARMS", "OUTCOMES", "CompiledMove", "Outcome", "TaskController", "TickReport"]
 
 _TOOL_POINT = "tool_arm/tool_point"
-_FORCE_FILTER_S = 0.03  # low-pass of the compliance-deflection estimate [s]
+_FORCE_FILTER_S = 0.03  # low-pass of the contact-point estimate (tool point − deflection) [s]
 # Speed override on tight contours: the tracker's demanded turn rate is held at this fraction of
-# the move's limit, the override never below the minimum, and it changes with this time constant.
+# the move's limit, the override never below the minimum, and it rises with this time constant.
 _OVERRIDE_RATE_FRACTION = 0.8
 _MIN_SPEED_OVERRIDE = 0.1
 _OVERRIDE_TAU_S = 0.2
+# It falls with this one: at 50 mm/s on r = 35 mm (ω = 82°/s against the ring's 30°/s limit)
+# the 0.2 s low-pass let the frame fall 10° behind at the start. The demand it answers is
+# measured over the chord — half a 3 mm chord is 30 ms at 50 mm/s, plus the contact point's
+# 30 ms filter — so it falls at about that rate, not faster than its own effect can show.
+# Measured on the generality suite (rings at 50 mm/s, max; a wall at 20 mm/s, max): 0.02 s
+# 5.1–5.3° / 4.6°, 0.05 s 5.2–5.3° / 3.5°, 0.1 s 5.6–6.0° / 3.4°.
+_OVERRIDE_TAU_DOWN_S = 0.05
 _ZERO6 = np.zeros(6)
 _ZERO12 = np.zeros(12)
 for _a in (_ZERO6, _ZERO12):
@@ -182,11 +189,11 @@ class TaskController:
         self.frame = start_frame(move.attached_to, move.R_offset, move.p_offset, self.frame)
         self.move = move
         self.redundancy.restart()
-        self.contact_point.reset()
         dt = self.dt
         self.override = SpeedOverride(
             dt,
             tau_s=_OVERRIDE_TAU_S,
+            tau_down_s=_OVERRIDE_TAU_DOWN_S,
             rate_fraction=_OVERRIDE_RATE_FRACTION,
             minimum=_MIN_SPEED_OVERRIDE,
         )
@@ -217,6 +224,12 @@ class TaskController:
                 max_rate_rad_s=move.max_rate_rad_s,
                 lead_s=self._delay_samples * dt,
             )
+        # the curvature filter takes tool point and deflection through one low-pass, the integral
+        # feed-forward the tool point as it is (`ContactPointFilter` says why)
+        curvature = self.tracker is not None and self.tracker.curvature is not None
+        self.contact_point.reset(filter_tool_point=curvature)
+        if self.tracker is not None:
+            self.tracker.point_lag_s = self.contact_point.lag_s
         self.progress = MoveProgress()
         self.contact_watch = ContactWatch(dt) if move.require_contact else None
         self._limits = SafetyLimits(
@@ -337,14 +350,14 @@ class TaskController:
         f0, f1, f2 = f_task
         R_wp_task = relative_rotation(m.R_w_wp_l, m.R_l)  # task axes in the workpiece frame
         # the compliance's deflection F / K_c in the workpiece frame (F there: R_wp_task f)
-        self.contact_point.update([r[0] * f0 + r[1] * f1 + r[2] * f2 for r in R_wp_task], c)
+        f_wp = [r[0] * f0 + r[1] * f1 + r[2] * f2 for r in R_wp_task]
+        p_contact_wp = self.contact_point.update(m.p_tp_wp, f_wp, c)
         self._stall_state = None
         if not m.contact:
             self.tracker.reset_trail()
             if self.stall is not None:
                 self.stall.reset()
             return w
-        p_contact_wp = self.contact_point.contact_point_wp(m.p_tp_wp)
         if self.stall is not None:
             self._stall_state = st = self.stall.update(p_contact_wp, v_tan, m.force_n)
             if st.stalled:  # the measured tangent is noise now: hold the frame

@@ -8,8 +8,8 @@ modelled stiffness): while the force builds up the arm advances but the ball doe
 the arm's velocity alone would read that as a turn of the contour (measured here: ~40° false
 error at the start of a 5 → 20 N transient). The direction is taken as the chord over the last
 `chord_m` of travel (workpiece frame), which filters sensor noise without differentiating force;
-the chord lags the tangent by κ·chord/2, i.e. by ω_ff·Δt/2 with Δt the time over the chord, and
-that lead is added back (on a constant curvature the estimate is then unbiased). On force: the
+the chord lags the tangent by κ·chord/2, i.e. by ω_ff·Δt/2 with Δt the time over the chord, plus
+the contact point's own filter delay τ (ω_ff·τ), and that lead is added back (on a constant curvature the estimate is then unbiased). On force: the
 normal n̂ is the direction of the measured contact force with its tangential (friction) part
 removed. The rotation error is e = x_t × t̂ (and y_n × n̂), in task axes, and
 
@@ -34,6 +34,10 @@ _EYE = np.eye(3)
 # The speed override looks this far ahead (time at the present speed) for the curvature to come:
 # about its own time constant, the time it needs to slow the move down.
 OVERRIDE_LOOKAHEAD_S = 0.2
+# The first chord after a (re)start is this fraction of the move's: a chord's direction noise
+# √2·σ_p/c (σ_p: the contact point's jitter, 0.02 mm) equals the turn κ·c it misses at
+# c = √(√2·σ_p·r) — 1 mm for r = 35 mm, a third of the 3 mm chord.
+FIRST_CHORD_FRACTION = 1.0 / 3.0
 
 
 class FrameTracker:
@@ -77,7 +81,16 @@ class FrameTracker:
         use = curvature_model and feedforward and self.on_velocity and len(axes) == 1
         self.curv_axis = axes[0] if use else None
         self.curvature = CurvatureEstimator(chord_m) if self.curv_axis is not None else None
+        # Until the first full chord the curvature filter takes a shorter one
+        # (`FIRST_CHORD_FRACTION`), weighted by its noise: blind, the frame would miss the
+        # contour's whole turn κ·c over the first chord. The integral feed-forward has no such
+        # weighting and waits for the full chord (a short one, measured: `deburr_constant_feed`
+        # orientation error max 1.1 → 6.3° at its feed of a few mm/s).
+        short = self.curvature is not None
+        self.first_chord2 = (FIRST_CHORD_FRACTION * chord_m) ** 2 if short else self.chord2
+        self._had_full_chord = False
         self.lead_s = lead_s
+        self.point_lag_s = 0.0  # the contact point's delay (`ContactPointFilter.lag_s`)
         self._basis: tuple[tuple[float, ...], tuple[float, ...]] | None = None
         self._heading = 0.0
         self._p_last: tuple[float, float, float] | None = None
@@ -89,6 +102,7 @@ class FrameTracker:
 
     def reset_trail(self) -> None:
         self._trail.clear()
+        self._had_full_chord = False
         self._p_last = None
         if self.curvature is not None:
             self.curvature.reset()
@@ -142,6 +156,8 @@ class FrameTracker:
             cx, cy, cz = px - qx, py - qy, pz - qz
             n2 = cx * cx + cy * cy + cz * cz
             if n2 >= self.chord2:
+                self._had_full_chord = True
+            if n2 >= self.chord2 or (not self._had_full_chord and n2 >= self.first_chord2):
                 inv = 1.0 / math.sqrt(n2)
                 (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_wp_task
                 u = (
@@ -151,7 +167,8 @@ class FrameTracker:
                 )
                 c = _cross(self.e_t, u)
                 span_s = self._t - t_then
-                lag = span_s / 2.0  # the chord lags the tangent by ω_ff·Δt/2
+                # the chord lags the tangent by ω_ff·Δt/2, and the filtered point its own delay
+                lag = span_s / 2.0 + self.point_lag_s
                 for i in range(3):
                     e[i] += c[i] + ff[i] * mask[i] * lag
                 active = True
@@ -161,14 +178,15 @@ class FrameTracker:
                     ds = 0.0 if pl is None else math.dist(pl, (px, py, pz))
                     theta = self._frame_heading(R_wp_task) + math.asin(max(-1.0, min(1.0, c[a])))
                     # the chord's direction is the tangent half its length back
-                    self.curvature.update(theta, ds, 0.5 * math.sqrt(n2))
+                    self.curvature.update(theta, ds, 0.5 * math.sqrt(n2), math.sqrt(n2))
                     if speed_m_s is not None:
                         v_t = abs(speed_m_s)
                     else:
                         v_t = math.sqrt(n2) / span_s if span_s > 0 else 0.0
-                    kappa = self.curvature.curvature_ahead(v_t * self.lead_s)
+                    # the filter's present point is the ball's position point_lag_s ago
+                    kappa = self.curvature.curvature_ahead(v_t * (self.lead_s + self.point_lag_s))
                     ff[a] = min(self.max_rate, max(-self.max_rate, v_t * kappa))
-                    reach = v_t * OVERRIDE_LOOKAHEAD_S
+                    reach = v_t * (OVERRIDE_LOOKAHEAD_S + self.point_lag_s)
                     ahead = v_t * self.curvature.max_curvature_over(reach)
             if self.curvature is not None:
                 self._p_last = (px, py, pz)
@@ -207,7 +225,19 @@ def _cross(a, b) -> tuple[float, float, float]:
 
 class ContactPointFilter:
     """The contact point on the workpiece, for the tracker's chord: the rigid tool point minus
-    the compliance deflection F / K_c (F: measured contact force, tool on workpiece).
+    the compliance deflection F / K_c (F: measured contact force, tool on workpiece). The
+    deflection is low-passed (τ = `tau_s`: no sensor noise in the chord) in the workpiece frame
+    (in task axes it would go stale, and jump, whenever the frame turns); with
+    `filter_tool_point` the tool point goes through the same low-pass.
+
+    Why both, for the curvature filter: while the force builds up (5 → 20 N after an approach)
+    the deflection changes at dF/dt / K_c, and a filter on it alone lags the tool point's
+    matching motion by τ·(dF/dt)/K_c — 0.36 mm at 60 N/s, changing within one 3 mm chord: a
+    false turn of several degrees, which the curvature filter then learns as the contour's.
+    Filtered together, the point is the ball's path delayed by τ (`lag_s`), which the tracker
+    allows for. Why not for the integral feed-forward: that delay comes at every corner, and on
+    `polygon_single` it took the orientation error from 1.19° / 5.04° to 1.42° / 5.78° (RMS /
+    max, ideal cell), while its error from the false turn passes with the transient.
 
     Left out: the payload hangs on the compliance, so the plant's ball also sags by its weight,
     m·g/K_c (1.18 mm for the stylus). On a part the part arm turns that world-fixed offset turns
@@ -217,43 +247,66 @@ class ContactPointFilter:
     the part arm's turning) it raised the orientation error from 2.7° to 3.3° RMS, and with the
     compliance model at half the plant's the cutting-force error from 0.30 to 1.49 N: not taken.
 
-    The deflection is low-passed (no sensor noise in the chord) in the workpiece frame: filtered
-    in task axes it would go stale, and jump, whenever the frame turns. It runs on every tick of a
-    tracking move, in contact or not, and starts each move at its first value (from zero it would
-    move the contact point by the whole deflection over the first ticks: a false chord)."""
+    It runs on every tick of a tracking move, in contact or not, and starts each move at its
+    first value (from zero it would move the contact point over the first ticks: a false
+    chord)."""
 
     def __init__(self, dt_s: float, tau_s: float) -> None:
         self.alpha = dt_s / (tau_s + dt_s)
         self.tau_s = tau_s
+        self.filter_tool_point = False
         self.deflection_wp_m = [0.0, 0.0, 0.0]
+        self.point_wp_m = [0.0, 0.0, 0.0]
         self._primed = False
 
-    def reset(self) -> None:
-        """A new move: the next update sets the deflection instead of filtering towards it."""
+    @property
+    def lag_s(self) -> float:
+        """How far the point lags the ball in time (a first-order low-pass delays a ramp by τ)."""
+        return self.tau_s if self.filter_tool_point else 0.0
+
+    def reset(self, *, filter_tool_point: bool = False) -> None:
+        """A new move: the next update sets the filter instead of filtering towards it."""
+        self.filter_tool_point = filter_tool_point
         self._primed = False
 
-    def update(self, force_wp_n: list[float], compliance_m_n: float) -> None:
-        """force_wp_n: measured contact force (tool on workpiece), workpiece axes [N]."""
-        x = [f * compliance_m_n for f in force_wp_n]
-        d = self.deflection_wp_m
+    def update(
+        self, tool_point_wp_m: list[float], force_wp_n: list[float], compliance_m_n: float
+    ) -> list[float]:
+        """The contact point [m, workpiece frame]. force_wp_n: measured contact force (tool on
+        workpiece), workpiece axes [N]."""
         a = self.alpha if self._primed else 1.0
         self._primed = True
-        for i in range(3):
-            d[i] += a * (x[i] - d[i])
-
-    def contact_point_wp(self, tool_point_wp_m: list[float]) -> list[float]:
-        d = self.deflection_wp_m
-        return [tool_point_wp_m[i] - d[i] for i in range(3)]
+        d, p = self.deflection_wp_m, self.point_wp_m
+        if self.filter_tool_point:
+            for i in range(3):
+                p[i] += a * (tool_point_wp_m[i] - force_wp_n[i] * compliance_m_n - p[i])
+        else:
+            for i in range(3):
+                d[i] += a * (force_wp_n[i] * compliance_m_n - d[i])
+                p[i] = tool_point_wp_m[i] - d[i]
+        return p
 
 
 class SpeedOverride:
     """Slow the move down where the contour turns faster than the frame may (v·κ above the rate
     limit): the tracking error would otherwise grow without bound. The override is set so that
     the tracker's demanded rate settles at `rate_fraction` of the limit, never below `minimum`,
-    and goes back to 1 where the contour straightens (like a robot's speed override)."""
+    and goes back to 1 where the contour straightens (like a robot's speed override). It falls
+    with `tau_down_s` and rises with `tau_s`: while the move is too fast the frame falls
+    behind at v·κ − ω_max, so slowing down cannot wait; speeding up can, and must not chase
+    the curvature estimate while it settles."""
 
-    def __init__(self, dt_s: float, *, tau_s: float, rate_fraction: float, minimum: float) -> None:
+    def __init__(
+        self,
+        dt_s: float,
+        *,
+        tau_s: float,
+        rate_fraction: float,
+        minimum: float,
+        tau_down_s: float | None = None,
+    ) -> None:
         self.alpha = dt_s / (tau_s + dt_s)
+        self.alpha_down = dt_s / ((tau_s if tau_down_s is None else tau_down_s) + dt_s)
         self.rate_fraction = rate_fraction
         self.minimum = minimum
         self.value = 1.0
@@ -265,5 +318,6 @@ class SpeedOverride:
         else:
             target = min(1.0, self.value * limit / rate_demand_rad_s)
         target = max(self.minimum, target)
-        self.value += self.alpha * (target - self.value)
+        a = self.alpha_down if target < self.value else self.alpha  # slow down faster
+        self.value += a * (target - self.value)
         return self.value
