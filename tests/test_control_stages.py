@@ -298,6 +298,34 @@ def test_tracking_on_force_turns_the_normal_onto_the_measured_force():
     assert tr.angle_error_rad == pytest.approx(math.asin(0.6), abs=1e-12)
 
 
+@pytest.mark.parametrize("curvature_model", [False, True])
+def test_the_first_chord_is_shorter_with_the_curvature_filter_only(curvature_model):
+    """On a straight path 10° off the frame's tangent the tracker sees the error after a third
+    of the 3 mm chord with the curvature filter (which weighs the short chord's noise), after
+    the whole chord with the integral feed-forward; after a lost contact the same again."""
+    tr = FrameTracker(
+        mode="velocity", gain_per_s=4.0, feedforward=True, tangent_axis=0, normal_axis=1,
+        normal_sign=1.0, rotation_mask=np.array([0.0, 0.0, 1.0]), chord_m=0.003,
+        min_force_n=2.0, max_rate_rad_s=1.0, curvature_model=curvature_model,
+    )  # fmt: skip
+    a = math.radians(10.0)
+    step = 0.0001  # 0.1 mm per tick
+
+    def seen_after_mm() -> float:
+        for k in range(1, 60):
+            p = [k * step * math.cos(a), k * step * math.sin(a), 0.0]
+            tr.update(p, np.eye(3).tolist(), [0.0, 20.0, 0.0], DT, 0.025)
+            if tr.angle_error_rad > 0.0:  # travelled since the first point: the chord [mm]
+                return (k - 1) * step * 1e3
+        return math.inf
+
+    first = 1.0 if curvature_model else 3.0  # the first chord: a third of 3 mm, or 3 mm
+    assert first <= seen_after_mm() < first + 0.15
+    assert tr.angle_error_rad == pytest.approx(a, abs=1e-9)
+    tr.reset_trail()
+    assert first <= seen_after_mm() < first + 0.15
+
+
 def test_contact_point_filter_and_speed_override():
     f = ContactPointFilter(DT, 0.03)
     assert f.alpha == DT / 0.034
@@ -312,6 +340,10 @@ def test_contact_point_filter_and_speed_override():
     assert f.update([0.5, 0.0, 0.0], [1.0, 0.0, 0.0], 0.001) == [0.5 - 0.001, 0.0, 0.0]
     p = f.update([0.6, 0.0, 0.0], [2.0, 0.0, 0.0], 0.001)
     assert p == pytest.approx([0.499 + f.alpha * (0.598 - 0.499), 0.0, 0.0], abs=1e-15)
+    # and the weight on the compliance (m g, here 0.6 kg, workpiece axes) sags the ball further
+    f.reset(filter_tool_point=True)
+    p = f.update([0.0, 0.0, 0.0], [0.0, 0.0, 20.0], 0.0002, [0.0, 0.0, -5.886])
+    assert p == pytest.approx([0.0, 0.0, -(20.0 + 5.886) * 0.0002], abs=1e-15)
     f.reset()
     assert f.update([0.0, 0.2, 0.0], [0.0, 0.0, 0.0], 0.001) == [0.0, 0.2, 0.0]
     ov = SpeedOverride(DT, tau_s=0.2, rate_fraction=0.8, minimum=0.1)

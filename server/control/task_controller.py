@@ -351,7 +351,11 @@ class TaskController:
         R_wp_task = relative_rotation(m.R_w_wp_l, m.R_l)  # task axes in the workpiece frame
         # the compliance's deflection F / K_c in the workpiece frame (F there: R_wp_task f)
         f_wp = [r[0] * f0 + r[1] * f1 + r[2] * f2 for r in R_wp_task]
-        p_contact_wp = self.contact_point.update(m.p_tp_wp, f_wp, c)
+        weight_wp = None
+        if self.contact_point.filter_tool_point:  # m·g in workpiece axes: −9.81 m × R_w_wpᵀ e_z
+            mg = -9.81 * self.estimator.mass_kg
+            weight_wp = [mg * x for x in m.R_w_wp_l[2]]
+        p_contact_wp = self.contact_point.update(m.p_tp_wp, f_wp, c, weight_wp)
         self._stall_state = None
         if not m.contact:
             self.tracker.reset_trail()

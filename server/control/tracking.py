@@ -239,13 +239,15 @@ class ContactPointFilter:
     `polygon_single` it took the orientation error from 1.19° / 5.04° to 1.42° / 5.78° (RMS /
     max, ideal cell), while its error from the false turn passes with the transient.
 
-    Left out: the payload hangs on the compliance, so the plant's ball also sags by its weight,
-    m·g/K_c (1.18 mm for the stylus). On a part the part arm turns that world-fixed offset turns
-    in the workpiece frame and reads as a heading error a/R (−0.78° mean on `ring_3d_dual`, ideal
-    cell). Taking it in (p_ball = p_rigid − (F − m·g)/K_c) was measured: it halves that bias, but
-    on `deburr_dual` with friction 0.2 (a feed of a few mm/s, where a 3 mm chord spans seconds of
-    the part arm's turning) it raised the orientation error from 2.7° to 3.3° RMS, and with the
-    compliance model at half the plant's the cutting-force error from 0.30 to 1.49 N: not taken.
+    The payload (carrier and tool, mass m) hangs on the compliance, so the ball also sags by its
+    weight, m·g/K_c (1.18 mm for the stylus): on a part the part arm turns, that world-fixed
+    offset turns in the workpiece frame and reads as a heading error a/R (−0.78° mean on
+    `ring_3d_dual`, ideal cell). With `filter_tool_point` it is taken in (the weight passed to
+    `update`, p_ball = p_rigid − (F − m·g)/K_c): measured on the generality suite's rings, the
+    orientation error RMS at 50 mm/s 1.55° → 1.18°. For the integral feed-forward it is left out:
+    there it was measured to raise `deburr_dual`'s orientation error with friction 0.2 (a feed of
+    a few mm/s) from 2.7° to 3.3° RMS, and with the compliance model at half the plant's its
+    cutting-force error from 0.30 to 1.49 N.
 
     It runs on every tick of a tracking move, in contact or not, and starts each move at its
     first value (from zero it would move the contact point over the first ticks: a false
@@ -270,16 +272,23 @@ class ContactPointFilter:
         self._primed = False
 
     def update(
-        self, tool_point_wp_m: list[float], force_wp_n: list[float], compliance_m_n: float
+        self,
+        tool_point_wp_m: list[float],
+        force_wp_n: list[float],
+        compliance_m_n: float,
+        weight_wp_n: list[float] | None = None,
     ) -> list[float]:
         """The contact point [m, workpiece frame]. force_wp_n: measured contact force (tool on
-        workpiece), workpiece axes [N]."""
+        workpiece), workpiece axes [N]; weight_wp_n: the weight hanging on the compliance m·g,
+        workpiece axes [N] (taken in with `filter_tool_point` only)."""
         a = self.alpha if self._primed else 1.0
         self._primed = True
         d, p = self.deflection_wp_m, self.point_wp_m
         if self.filter_tool_point:
+            w = weight_wp_n or (0.0, 0.0, 0.0)
             for i in range(3):
-                p[i] += a * (tool_point_wp_m[i] - force_wp_n[i] * compliance_m_n - p[i])
+                x = tool_point_wp_m[i] - (force_wp_n[i] - w[i]) * compliance_m_n
+                p[i] += a * (x - p[i])
         else:
             for i in range(3):
                 d[i] += a * (force_wp_n[i] * compliance_m_n - d[i])
