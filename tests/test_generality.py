@@ -193,16 +193,22 @@ def test_blocked_tool_ends_blocked_with_the_frame_held():
     assert turn.max() < 0.1
 
 
-def test_open_wall_ends_completed_when_contact_is_lost_at_its_end():
+def test_open_wall_ends_completed_when_contact_is_lost():
+    """`stop = {contact_lost = true}` ends the move `completed` where contact is lost. The wall
+    is a block: the tracker follows its face, round the 90° corner at its far end (y = +65 mm,
+    a ball radius beyond the face's end) and along the back, and loses contact off the block's
+    last corner — an open contour that continues round a corner is followed round it (a taught
+    `distance_mm` ends it at the face's end, as the generality suite does)."""
     d = _short_wall(50.0, length_m=0.12)
     d["moves"][1]["stop"] = {"contact_lost": True}
     metrics, session = run_preset(Preset.model_validate(d))
     assert metrics["outcome"] == "completed", metrics["moves"]
     assert metrics["moves"][1]["reason"] == "contact lost"
     assert metrics["tracking"]["coverage"] >= 0.99
-    tel = session.telemetry  # where contact went: at the wall's far end (y = +60 mm)
-    last = tool_points_in_workpiece(tel, tel["move_index"].astype(int) == 1)[-1]
-    assert last[1] > 0.06 - 0.005
+    tel = session.telemetry
+    pts = tool_points_in_workpiece(tel, tel["move_index"].astype(int) == 1)
+    assert pts[:, 1].max() > 0.06 + 0.004  # on the end face
+    assert pts[-1, 0] > 0.02  # lost off the back, at x = 30 mm (the face: x ≤ 11 mm)
 
 
 # --- item 2: the curvature estimate ------------------------------------------------------
