@@ -75,7 +75,11 @@ _OVERRIDE_TAU_S = 0.2
 # measured over the chord — half a 3 mm chord is 30 ms at 50 mm/s, plus the contact point's
 # 30 ms filter — so it falls at about that rate, not faster than its own effect can show.
 # Measured on the generality suite (rings at 50 mm/s, max; a wall at 20 mm/s, max): 0.02 s
-# 5.1–5.3° / 4.6°, 0.05 s 5.2–5.3° / 3.5°, 0.1 s 5.6–6.0° / 3.4°.
+# 5.1–5.3° / 4.6°, 0.05 s 5.2–5.3° / 3.5°, 0.1 s 5.6–6.0° / 3.4°. With the curvature filter
+# only: the integral feed-forward's demand is the angle error itself (no curvature ahead), and
+# falling that fast it lost the contact deburring at 5 N and 10 mm/s (the cutter riding a 2 mm
+# burr: force below 2 N) and stopped `ring_3d_feedforward` on an offset part-arm base at a
+# singularity 0.5 s into the track.
 _OVERRIDE_TAU_DOWN_S = 0.05
 _ZERO6 = np.zeros(6)
 _ZERO12 = np.zeros(12)
@@ -190,13 +194,6 @@ class TaskController:
         self.move = move
         self.redundancy.restart()
         dt = self.dt
-        self.override = SpeedOverride(
-            dt,
-            tau_s=_OVERRIDE_TAU_S,
-            tau_down_s=_OVERRIDE_TAU_DOWN_S,
-            rate_fraction=_OVERRIDE_RATE_FRACTION,
-            minimum=_MIN_SPEED_OVERRIDE,
-        )
         self.feed = None
         if move.feed is not None:
             self.feed = FeedAdapter(move.feed, float(move.setpoint[move.feed.axis]), dt)
@@ -230,6 +227,15 @@ class TaskController:
         self.contact_point.reset(filter_tool_point=curvature)
         if self.tracker is not None:
             self.tracker.point_lag_s = self.contact_point.lag_s
+        # with the curvature filter the override falls faster than it rises; the integral
+        # feed-forward's demand is its own error (`_OVERRIDE_TAU_DOWN_S` says why not there)
+        self.override = SpeedOverride(
+            dt,
+            tau_s=_OVERRIDE_TAU_S,
+            tau_down_s=_OVERRIDE_TAU_DOWN_S if curvature else _OVERRIDE_TAU_S,
+            rate_fraction=_OVERRIDE_RATE_FRACTION,
+            minimum=_MIN_SPEED_OVERRIDE,
+        )
         self.progress = MoveProgress()
         self.contact_watch = ContactWatch(dt) if move.require_contact else None
         self._limits = SafetyLimits(
