@@ -48,8 +48,8 @@ browser:
 # The simulation-bound tests on every core (pytest-xdist), then, alone, the tests that start
 # servers and browsers or measure pacing (marked `serial` by tests/conftest.py).
 test: lint browser
-	$(BIN)/pytest -q -n auto -m "not serial"
-	$(BIN)/pytest -q -m serial
+	$(BIN)/pytest -q -n auto -m "not serial" --durations=15
+	$(BIN)/pytest -q -m serial --durations=15
 
 format: venv
 	$(BIN)/ruff check --fix .

@@ -418,6 +418,9 @@ def _slide_share_during_run(bench: Bench, page) -> None:
     assert np.max(np.abs(plots[2].data[1])) > 1.0, "the z plot shows no measured force"
     click_button(page, "Stop")
     wait_until(page, lambda: live.snapshot().state == "done", 20, "the controlled stop")
+    # the notification comes with the results (metrics, report and its plots), written after
+    # the stop: on a loaded machine that alone has taken more than 10 s
+    wait_until(page, lambda: live.snapshot().metrics is not None, 60, "the run's results")
     wait_until(page, lambda: "Run aborted" in body_text(page), 10, "the stop notification")
 
 
