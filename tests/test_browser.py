@@ -418,10 +418,17 @@ def _slide_share_during_run(bench: Bench, page) -> None:
     assert np.max(np.abs(plots[2].data[1])) > 1.0, "the z plot shows no measured force"
     click_button(page, "Stop")
     wait_until(page, lambda: live.snapshot().state == "done", 20, "the controlled stop")
-    # the notification comes with the results (metrics, report and its plots), written after
-    # the stop: on a loaded machine that alone has taken more than 10 s
+    # the outcome the operator sees, in the Run panel's status line or the toast that comes with
+    # the results (written after the stop). Here, after a run whose motion-share change took 5 s
+    # of wall time to reach the loop, the toast missed 10 s in 2 CI runs, the panel in 3 of 4 local
+    # ones (the panel's GUI messages lag under this load; noted, not traced): 30 s
     wait_until(page, lambda: live.snapshot().metrics is not None, 60, "the run's results")
-    wait_until(page, lambda: "Run aborted" in body_text(page), 10, "the stop notification")
+    wait_until(
+        page,
+        lambda: any(t in body_text(page) for t in ("Run aborted", "outcome aborted")),
+        30,
+        "the run's outcome on the page",
+    )
 
 
 def test_uploaded_mesh_becomes_the_workpiece(bench: Bench, page) -> None:
