@@ -9,9 +9,10 @@ the arm's velocity alone would read that as a turn of the contour (measured here
 error at the start of a 5 → 20 N transient). The direction is taken as the chord over the last
 `chord_m` of travel (workpiece frame), which filters sensor noise without differentiating force;
 the chord lags the tangent by κ·chord/2, i.e. by ω_ff·Δt/2 with Δt the time over the chord, plus
-the contact point's own filter delay τ (ω_ff·τ), and that lead is added back (on a constant curvature the estimate is then unbiased). On force: the
-normal n̂ is the direction of the measured contact force with its tangential (friction) part
-removed. The rotation error is e = x_t × t̂ (and y_n × n̂), in task axes, and
+the contact point's own filter delay τ (ω_ff·τ), and that lead is added back (on a constant
+curvature the estimate is then unbiased). On force: the normal n̂ is the direction of the
+measured contact force with its tangential (friction) part removed. The rotation error is
+e = x_t × t̂ (and y_n × n̂), in task axes, and
 
     ω = K_tr e + ω_ff,      ω̇_ff = (K_tr² / 4) e
 
