@@ -12,6 +12,7 @@ import json
 import logging
 import os
 import tomllib
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -368,14 +369,17 @@ def test_motion_share_slider_during_ring_3d_dual(bench: Bench, page) -> None:
 
 def _slide_share_during_run(bench: Bench, page) -> None:
     live = bench.live
+    track_el = page.locator(".mantine-Slider-track").first
     click_button(page, "Run")
     wait_until(page, lambda: live.snapshot().move_name == "track", 20, "the track move")
     t0 = live.snapshot().sim_time_s
     wait_until(page, lambda: live.snapshot().sim_time_s > t0 + 1.5, 10, "1.5 s of tracking")
     before = live.snapshot().motion_share_recent[0]
     # click the slider's track where 0.75 is (one gesture: key presses are ~0.3 s each here)
-    track_el = page.locator(".mantine-Slider-track").first
-    track_el.scroll_into_view_if_needed()
+    t_click = time.perf_counter()
+    # scrolled by the DOM: Playwright's scroll_into_view_if_needed waits for the element to stand
+    # still over animation frames, 3-4 s in a page drawing a live run on software WebGL
+    track_el.evaluate("e => e.scrollIntoView({block: 'center'})")
     track = track_el.bounding_box()
     frac = (0.75 - SHARE_MIN) / (SHARE_MAX - SHARE_MIN)
     page.mouse.click(track["x"] + frac * track["width"], track["y"] + track["height"] / 2)
@@ -396,6 +400,7 @@ def _slide_share_during_run(bench: Bench, page) -> None:
         f"{live.snapshot().outcome} {live.snapshot().reason} at {live.snapshot().sim_time_s:.2f} s)",
     )
     t1 = live.snapshot().sim_time_s
+    print(f"slider located, clicked and in the loop in {time.perf_counter() - t_click:.2f} s")
     wait_until(
         page,
         lambda: live.snapshot().sim_time_s > t1 + 1.5 or live.snapshot().state != "running",
@@ -408,27 +413,35 @@ def _slide_share_during_run(bench: Bench, page) -> None:
     after = snap.motion_share_recent[0]
     assert snap.state == "running" and snap.outcome is None, (snap.state, snap.outcome, snap.reason)
     assert after > before + 0.15, f"tool-arm share {before:.2f} → {after:.2f}"
+    # Stop now: with the tool arm doing 3/4 of the turn the run ends by itself a few seconds on
+    # (tool_arm/A5 at its limit, or tool_arm/link3 against part_arm/link4, by when the share
+    # changed) — which is the one-arm limit the second arm is there to lift
+    click_button(page, "Stop")
+    wait_until(page, lambda: live.snapshot().state == "done", 20, "the controlled stop")
+    wait_until(page, lambda: live.snapshot().metrics is not None, 60, "the run's results")
+    m = live.snapshot().metrics
+    moves = {mv["name"]: mv["outcome"] for mv in m["moves"]}
+    # the operator's stop, unless the run had already ended with a named outcome of its own
+    assert moves["track"] == m["outcome"] and m["outcome"] in ("aborted", "joint_limit", "collision")
+    if m["outcome"] != "aborted":
+        print(f"the run ended itself before the Stop: {m['outcome']} ({m['reason']})")
+    # what the operator sees: the outcome in the Run panel's status line and in its toast
+    wait_until(
+        page,
+        lambda: f"outcome {m['outcome']}" in body_text(page)
+        and f"Run {m['outcome']}" in body_text(page),
+        10,
+        f"the run's outcome ({m['outcome']}) in the Run panel and its toast",
+    )
+    # the arm bars and a plot per force-controlled direction (y at 20 N and z at 5 N, each
+    # against its setpoint) show the run just ended
     wait_until(page, lambda: "tool_arm · min margin" in body_text(page), 5, "the arm bars")
-    # a plot per force-controlled direction: y at 20 N and z at 5 N, each against its setpoint
     text = body_text(page)
     assert "force y (task frame)" in text and "force z (task frame)" in text
     plots = bench.wb.plots.forces
     assert [p.visible for p in plots] == [False, True, True, False, False, False]
     assert np.all(plots[1].data[2][-3:] == 20.0) and np.all(plots[2].data[2][-3:] == 5.0)
     assert np.max(np.abs(plots[2].data[1])) > 1.0, "the z plot shows no measured force"
-    click_button(page, "Stop")
-    wait_until(page, lambda: live.snapshot().state == "done", 20, "the controlled stop")
-    # the outcome the operator sees, in the Run panel's status line or the toast that comes with
-    # the results (written after the stop). Here, after a run whose motion-share change took 5 s
-    # of wall time to reach the loop, the toast missed 10 s in 2 CI runs, the panel in 3 of 4 local
-    # ones (the panel's GUI messages lag under this load; noted, not traced): 30 s
-    wait_until(page, lambda: live.snapshot().metrics is not None, 60, "the run's results")
-    wait_until(
-        page,
-        lambda: any(t in body_text(page) for t in ("Run aborted", "outcome aborted")),
-        30,
-        "the run's outcome on the page",
-    )
 
 
 def test_uploaded_mesh_becomes_the_workpiece(bench: Bench, page) -> None:
