@@ -11,8 +11,8 @@ from __future__ import annotations
 import json
 import logging
 import os
-import tomllib
 import time
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -422,14 +422,20 @@ def _slide_share_during_run(bench: Bench, page) -> None:
     m = live.snapshot().metrics
     moves = {mv["name"]: mv["outcome"] for mv in m["moves"]}
     # the operator's stop, unless the run had already ended with a named outcome of its own
-    assert moves["track"] == m["outcome"] and m["outcome"] in ("aborted", "joint_limit", "collision")
+    assert moves["track"] == m["outcome"] and m["outcome"] in (
+        "aborted",
+        "joint_limit",
+        "collision",
+    )
     if m["outcome"] != "aborted":
         print(f"the run ended itself before the Stop: {m['outcome']} ({m['reason']})")
     # what the operator sees: the outcome in the Run panel's status line and in its toast
     wait_until(
         page,
-        lambda: f"outcome {m['outcome']}" in body_text(page)
-        and f"Run {m['outcome']}" in body_text(page),
+        lambda: (
+            f"outcome {m['outcome']}" in body_text(page)
+            and f"Run {m['outcome']}" in body_text(page)
+        ),
         10,
         f"the run's outcome ({m['outcome']}) in the Run panel and its toast",
     )
