@@ -14,8 +14,8 @@ Tuning from the physics, not per shape: the measurement noise is that of a chord
 σ_θ = √2 σ_p / c with σ_p = `POSITION_NOISE_M` (the filtered contact-point jitter); chords
 taken every tick overlap, so there is one independent heading per chord of travel and the
 density over arc length is R = σ_θ² c. For this model the filter's bandwidth in arc length is
-(q / R)^(1/6) [1/m]; it is set to 1/L with L = `SMOOTHING_LENGTH_M` (6 mm, at least two
-chords) — curvature changes over less than that are not resolved (nor can a 5 mm ball follow
+(q / R)^(1/6) [1/m]; it is set to 1/L with L = `SMOOTHING_LENGTH_M` (5 mm, at least one
+chord) — curvature changes over less than that are not resolved (nor can a 5 mm ball follow
 them), slower ones are:
 
     q = R / L⁶
@@ -33,11 +33,15 @@ import math
 import numpy as np
 
 POSITION_NOISE_M = 2e-5  # contact-point jitter after the 30 ms deflection filter [m]
-# The filter's smoothing length: about the 5 mm ball's radius plus a millimetre — the ball
-# centre's path is the contour offset by that radius, which already rounds off curvature
-# changes shorter than it — and never under two chords (each measurement averages one).
-SMOOTHING_LENGTH_M = 6e-3
-SMOOTHING_MIN_CHORDS = 2.0
+# The filter's smoothing length: the 5 mm ball's radius — the ball centre's path is the contour
+# offset by that radius, which already rounds off curvature changes shorter than it — and never
+# under one chord (each measurement averages one). Shorter smooths less and lags less, at more
+# noise in κ (which the override's 2σ answers by going slower). Measured on the generality
+# suite, seeds 0-5 (44 judged shapes), worst orientation error max / mean speed at 50 mm/s:
+# L = 6 mm (two 3 mm chords on the rings) 6.58° / 25.0 mm/s, 3 of 88 runs over 6°; 5 mm 5.29° /
+# 22.6 mm/s; 4 mm 4.13° / 19.3 mm/s.
+SMOOTHING_LENGTH_M = 5e-3
+SMOOTHING_MIN_CHORDS = 1.0
 CONFIDENCE_SIGMAS = 2.0  # the speed override plans for the curvature within 2σ of the estimate
 MIN_STEP_M = 1e-5  # no update over less travel than this (standing still: nothing to learn)
 
