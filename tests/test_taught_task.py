@@ -1,7 +1,8 @@
-"""The proposed contour task (issue 12, item 2) without a browser: geometry and refusals.
+"""The proposed contour task (issue 12, item 2) without a browser: geometry, refusals, and one
+taught task on a part nobody tuned for, run headless.
 
-The proposal's closed-loop runs are in tests/test_browser.py (taught by clicks, run, re-run
-headless); here the pieces that need no simulation.
+The proposal's closed-loop runs by clicks are in tests/test_browser.py (taught, run, re-run
+headless).
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ import pytest
 import trimesh
 
 from scenes.mesh_seam import section_seam
+from scenes.workpieces import build_workpiece
+from server.session.runner import run_preset
 from task_library.proposal import ProposalError, propose_contour_task, taught_frame
 from task_library.storage import PresetError, load, validate
 
@@ -44,6 +47,27 @@ def test_proposal_starts_off_the_surface_along_the_normal(holder):
     assert track.tracking.axes == ["ry"]
     assert retract.directions.z.velocity_mm_s > 0
     assert p.preset.redundancy.mode == ("relative" if holder == "part_arm" else "single")
+
+
+def test_a_task_taught_on_an_unseen_star_meets_the_tracking_figures_at_50_mm_s():
+    """A click on the rim of a seeded star with concave stretches (seed 5: not one the curvature
+    filter was tuned on), the proposal as it comes, at 50 mm/s: issue 14's figures (the
+    integral feed-forward, measured: force error RMS 8.7 %)."""
+    wp = build_workpiece("star", seed=5)
+    seam = wp.seam
+    k = int(np.argmin(seam.points_m[:, 0]))  # the rim point facing the tool arm (−x)
+    C = taught_frame(seam.points_m[k], seam.normals[k])
+    p = propose_contour_task(
+        name="taught_star", workpiece="star", workpiece_params={"seed": 5}, holder="table",
+        tip_radius_m=0.005, T_wp_taught=C, speed_mm_s=50.0,
+    )  # fmt: skip
+    assert p.preset.moves[1].tracking.curvature_model  # an unseen contour: the curvature filter
+    m, _ = run_preset(p.preset)
+    tr = m["tracking"]
+    assert m["outcome"] == "completed", (m["outcome"], m["reason"])
+    assert tr["coverage"] >= 0.99
+    assert tr["force_error_rms_n"] <= 0.05 * 20.0
+    assert tr["orientation_error_rms_deg"] <= 2.0 and tr["orientation_error_max_deg"] <= 6.0
 
 
 def test_proposal_refuses_out_of_range_numbers():
