@@ -23,10 +23,12 @@ it; there the stylus points along −n̂ and both arms share the turn in relativ
 (ring_3d_dual), with that preset's gains: K_tr = k_f/2 since the turn closes through both servos.
 
 The contour of a clicked part is one nobody tuned for: its feed-forward and speed look-ahead come
-from the curvature filter (`tracking.curvature_model`), not the shipped presets' integral. On
-seeded parts taught this way (disc, star, ellipse at 50 mm/s) it took the force error RMS from
-2.7–8.5 % to 1.2–1.8 % and the orientation error max from 2.8–6.4° to 0.9–2.4°, at a mean speed
-about a third lower (the override's look-ahead); at 20 mm/s the figures were close either way.
+from the curvature filter (`tracking.curvature_model`), not the shipped presets' integral.
+Measured by `benchmarks/bench_taught_tasks.py` (a disc, a star, an ellipse on the table; the
+thesis ring and a profiled ring on the part arm; 20 and 50 mm/s): force error RMS 0.5–1.8 %
+against 0.6–8.5 %, orientation error max 0.9–4.1° against 2.6–18.9° (the part arm's rings at
+50 mm/s: 2.6° / 4.1° against 13.8° / 18.9°), at a lower mean speed (the override's look-ahead:
+the runs took 2–55 % longer).
 """
 
 from __future__ import annotations
