@@ -2,10 +2,12 @@
 
 Input: the clicked point P with its outward normal n̂, in the workpiece frame, and the part's axis
 â (the workpiece z unless told otherwise: built-in parts and imported meshes stand on their base).
-The contour through P runs round â, so it turns about the binormal b̂ = â with its component along
-n̂ removed, and its tangent is t̂ = b̂ × n̂. The taught frame C at P has x = t̂ (travel), y = b̂ (the
-axis the contour turns about), z = n̂ (out of the surface) — z along the normal, as every clicked
-frame in the workbench. The proposal, each piece editable afterwards:
+The contour through P runs round â, so it turns about b̂ = â, and its tangent is t̂ = b̂ × n̂ with
+n̂ the clicked normal square to â (the normal itself on a straight wall; on a drafted wall the
+normal without its lean along â, `taught_frame` says why). The taught frame C at P has x = t̂
+(travel), y = b̂ (the axis the contour turns about), z = n̂ (out of the surface) — z along the
+wall's normal, as every clicked frame in the workbench. The proposal, each piece editable
+afterwards:
 
 1. start: the tool point (ball centre) standing off along n̂ by tip radius + clearance;
 2. `approach`: guarded, along −n̂ in the taught frame C (attached to the workpiece: at its start
@@ -65,21 +67,29 @@ class Proposal(NamedTuple):
 def taught_frame(
     point_wp_m: np.ndarray, normal_wp: np.ndarray, part_axis_wp: np.ndarray = (0.0, 0.0, 1.0)
 ) -> np.ndarray:
-    """C at the click: x = t̂ (tangent), y = b̂ (the contour's turn axis), z = n̂ (outward)."""
+    """C at the click: x = t̂ (tangent), y = â (the part's axis: the contour's turn axis), z = n̂
+    (outward) square to â.
+
+    On a straight wall n̂ is the clicked normal. On a drafted (tapered) wall the clicked normal
+    leans along â by the draft angle φ; the contour still runs round â, so the frame must turn
+    about â itself (turning about the normal's own binormal it rolls off the contour, measured:
+    the stem hit an 18°-draft frustum a third of the way round). z is then the normal with its
+    â-part removed: the tool presses square to the axis, and the draft's share of the contact
+    force (F·tan φ along â) is carried by the velocity-controlled y."""
     n = np.asarray(normal_wp, float)
     n = n / np.linalg.norm(n)
     a = np.asarray(part_axis_wp, float)
     a = a / np.linalg.norm(a)
-    b = a - n * float(a @ n)
-    if np.linalg.norm(b) < _MIN_SIDE:
+    n_side = n - a * float(a @ n)
+    if np.linalg.norm(n_side) < _MIN_SIDE:
         raise ProposalError(
             "the clicked face is square to the part's axis (a top or bottom face): click the "
             "side wall where the contour runs round the part"
         )
-    b /= np.linalg.norm(b)
-    t = np.cross(b, n)
+    n_side /= np.linalg.norm(n_side)
+    t = np.cross(a, n_side)
     T = np.eye(4)
-    T[:3, :3] = np.column_stack([t, b, n])
+    T[:3, :3] = np.column_stack([t, a, n_side])
     T[:3, 3] = np.asarray(point_wp_m, float)
     return T
 

@@ -70,6 +70,37 @@ def test_a_task_taught_on_an_unseen_star_meets_the_tracking_figures_at_50_mm_s()
     assert tr["orientation_error_rms_deg"] <= 2.0 and tr["orientation_error_max_deg"] <= 6.0
 
 
+def test_on_a_drafted_wall_the_frame_turns_about_the_part_axis():
+    phi = np.deg2rad(18.0)  # the wall leans in towards the top
+    n = np.array([-np.cos(phi), 0.0, np.sin(phi)])
+    C = taught_frame(np.array([-0.05, 0.0, 0.03]), n)
+    np.testing.assert_allclose(C[:3, 1], [0, 0, 1], atol=1e-12)  # y: the part's axis
+    np.testing.assert_allclose(C[:3, 2], [-1, 0, 0], atol=1e-12)  # z: the normal square to it
+    np.testing.assert_allclose(np.linalg.det(C[:3, :3]), 1.0)
+
+
+def test_a_task_taught_on_a_drafted_frustum_goes_all_the_way_round(tmp_path, monkeypatch):
+    """A user's mesh with an 18° draft (a frustum, r 60 → 40 mm over 60 mm, in millimetres),
+    clicked half-way up: turning about the normal's own binormal the frame rolled off the
+    contour and the stem hit the part a third of the way round; turning about the part's axis
+    it goes all the way."""
+    monkeypatch.setenv("HOME", str(tmp_path))  # the decomposition cache: a fresh folder
+    mesh = trimesh.creation.revolve(np.array([[0, 0], [60, 0], [40, 60], [0, 60.0]]), sections=128)
+    path = tmp_path / "frustum_mm.stl"
+    mesh.export(path)
+    phi = np.arctan2(20.0, 60.0)
+    n = np.array([-np.cos(phi), 0.0, np.sin(phi)])  # at θ = 180°, facing the tool arm
+    p = propose_contour_task(
+        name="taught_frustum", workpiece=str(path), mesh_unit="mm", holder="table",
+        tip_radius_m=0.005, T_wp_taught=taught_frame(np.array([-0.05, 0.0, 0.03]), n),
+    )  # fmt: skip
+    m, _ = run_preset(p.preset)
+    tr = m["tracking"]
+    assert m["outcome"] == "completed", (m["outcome"], m["reason"])
+    assert tr["coverage"] >= 0.99 and tr["force_error_rms_n"] <= 0.05 * 20.0, tr
+    assert tr["orientation_error_rms_deg"] <= 2.0, tr
+
+
 def test_proposal_refuses_out_of_range_numbers():
     C = taught_frame(np.array([-0.1, 0.0, 0.015]), np.array([-1.0, 0.0, 0.0]))
     with pytest.raises(ProposalError, match="clearance"):
