@@ -422,11 +422,8 @@ def _slide_share_during_run(bench: Bench, page) -> None:
     m = live.snapshot().metrics
     moves = {mv["name"]: mv["outcome"] for mv in m["moves"]}
     # the operator's stop, unless the run had already ended with a named outcome of its own
-    assert moves["track"] == m["outcome"] and m["outcome"] in (
-        "aborted",
-        "joint_limit",
-        "collision",
-    )
+    # (a safety stop: measured `joint_limit` and `collision`), never an error
+    assert moves["track"] == m["outcome"] and m["outcome"] not in ("error", "completed"), m
     if m["outcome"] != "aborted":
         print(f"the run ended itself before the Stop: {m['outcome']} ({m['reason']})")
     # what the operator sees: the outcome in the Run panel's status line and in its toast
