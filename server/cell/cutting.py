@@ -50,11 +50,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
 from scenes.workpiece import Seam
 
 _MAP_SPACING_M = 0.2e-3  # burr map resolution along the edge
+_SEARCH_CELLS = 10  # half-width of the nearest-cell search around the last one (2 mm)
 
 
 @dataclass(frozen=True)
@@ -108,8 +110,10 @@ class BurrMap:
         self.height_m[:] = self.initial_m
 
     def nearest(self, p_m: np.ndarray, hint: int) -> int:
-        """Index of the map cell nearest to p, searched around `hint` (the cutter moves slowly)."""
-        lo, hi = max(0, hint - 200), min(len(self.s_m), hint + 201)
+        """Index of the map cell nearest to p, searched around `hint`: the cutter moves at most
+        0.4 mm per 4 ms period at 100 mm/s, two cells, so ±`_SEARCH_CELLS` find it (the whole
+        map is searched when the nearest lies at the window's edge: a first call, or a jump)."""
+        lo, hi = max(0, hint - _SEARCH_CELLS), min(len(self.s_m), hint + _SEARCH_CELLS + 1)
         d2 = np.sum((self.points_m[lo:hi] - p_m) ** 2, axis=1)
         i = lo + int(np.argmin(d2))
         if i in (lo, hi - 1) and (lo > 0 or hi < len(self.s_m)):  # at the window's edge: search all
@@ -239,7 +243,10 @@ class CuttingProcess:
             return None
         t, n = b.tangents[i], b.normals[i]
         origin = b.points_m[i] + along * t + top * n
-        return origin, np.column_stack([t, n, np.cross(t, n)])
+        axes = np.empty((3, 3))  # rows t, n, t × n (mju_cross: np.cross costs ~30× more here)
+        axes[0], axes[1] = t, n
+        mujoco.mju_cross(axes[2], t, n)
+        return origin, axes.T
 
     def ripple(self, t_s: np.ndarray) -> np.ndarray:
         """Tooth-passing factor 1 + a·sin(2π f_z t) at the physics steps' times."""

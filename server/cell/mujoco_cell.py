@@ -346,8 +346,11 @@ class MujocoCell(RobotCell):
         self._place_burr(self.process.support_pose)
         ripple = self.process.ripple(d.time + self._step_times)
         self._cut_world = f_w * float(ripple.mean())
-        tool = np.concatenate([f_w, np.cross(p_tip - d.xipos[self._tool_body], f_w)])
-        wp = np.concatenate([-f_w, np.cross(p_tip - d.xipos[self._wp_body], -f_w)])
+        # body wrenches [f; (p − c) × f] (mju_cross: np.cross costs ~30× more on 3-vectors)
+        tool, wp = np.empty(6), np.empty(6)
+        tool[:3], wp[:3] = f_w, -f_w
+        mujoco.mju_cross(tool[3:], p_tip - d.xipos[self._tool_body], tool[:3])
+        mujoco.mju_cross(wp[3:], p_tip - d.xipos[self._wp_body], wp[:3])
         return tool, wp, ripple
 
     def _place_burr(self, pose: tuple[np.ndarray, np.ndarray] | None) -> None:
