@@ -50,6 +50,10 @@ APPROACH_SPEED_MM_S = 10.0
 CONTACT_FORCE_N = 5.0  # the guarded approach stops here (well above sensor noise, below F)
 RETRACT_MM = 20.0
 PART_ARM_START_DEG = (0.0, 0.0, 10.0, 0.0, 75.0, 180.0)  # the part hangs, axis vertical
+# In that pose the workpiece's +y (θ = 90° about its axis) faces the tool arm, and A6 turns the
+# hanging part about its own axis: A6 = 180° + (90° − θ) brings a click at θ there
+FACING_TOOL_ARM_DEG = 90.0
+_A6_MAX_DEG = 350.0
 # below this the clicked normal is along the part's axis (a top or bottom face): no contour
 # round the axis passes there
 _MIN_SIDE = math.sin(math.radians(20.0))
@@ -92,6 +96,19 @@ def taught_frame(
     T[:3, :3] = np.column_stack([t, a, n_side])
     T[:3, 3] = np.asarray(point_wp_m, float)
     return T
+
+
+def part_arm_start_deg(normal_wp: np.ndarray) -> list[float]:
+    """The part arm's start: the hanging pose, its A6 turned so that the clicked side (normal n̂
+    square to the part's axis, workpiece frame) faces the tool arm, as θ = 90° does in
+    ring_3d_dual: every click then starts the arms in the posture that preset goes round from
+    (clicked elsewhere, the tool arm could not reach the start: an `unreachable` run)."""
+    theta = math.degrees(math.atan2(float(normal_wp[1]), float(normal_wp[0])))
+    turn = (FACING_TOOL_ARM_DEG - theta + 180.0) % 360.0 - 180.0  # (−180°, 180°]
+    a6 = PART_ARM_START_DEG[5] + turn
+    if a6 > _A6_MAX_DEG:
+        a6 -= 360.0
+    return [*PART_ARM_START_DEG[:5], round(a6, 4)]
 
 
 def _pose(T: np.ndarray) -> dict[str, list[float]]:
@@ -194,7 +211,7 @@ def propose_contour_task(
         ],
     }
     if two_arms:
-        data["start"]["part_arm_deg"] = list(PART_ARM_START_DEG)
+        data["start"]["part_arm_deg"] = part_arm_start_deg(n)
         data["redundancy"] = {
             "mode": "relative",
             "min_manipulability": 0.02,

@@ -14,7 +14,12 @@ import trimesh
 from scenes.mesh_seam import section_seam
 from scenes.workpieces import build_workpiece
 from server.session.runner import run_preset
-from task_library.proposal import ProposalError, propose_contour_task, taught_frame
+from task_library.proposal import (
+    ProposalError,
+    part_arm_start_deg,
+    propose_contour_task,
+    taught_frame,
+)
 from task_library.storage import PresetError, load, validate
 
 
@@ -99,6 +104,36 @@ def test_a_task_taught_on_a_drafted_frustum_goes_all_the_way_round(tmp_path, mon
     assert m["outcome"] == "completed", (m["outcome"], m["reason"])
     assert tr["coverage"] >= 0.99 and tr["force_error_rms_n"] <= 0.05 * 20.0, tr
     assert tr["orientation_error_rms_deg"] <= 2.0, tr
+
+
+def _a6_for_click_at(deg: float) -> float:
+    a = np.deg2rad(deg)
+    return part_arm_start_deg(np.array([np.cos(a), np.sin(a), 0.0]))[5]
+
+
+def test_the_part_arm_turns_the_clicked_side_towards_the_tool_arm():
+    a6 = _a6_for_click_at
+    assert a6(90.0) == pytest.approx(180.0)  # ring_3d_dual's own start
+    assert a6(180.0) == pytest.approx(90.0) and a6(0.0) == pytest.approx(270.0)
+    assert a6(-90.0) == pytest.approx(0.0)  # 360° is past A6's 350° limit: the same pose
+    assert all(-350.0 <= a6(d) <= 350.0 for d in range(-180, 181, 5))
+
+
+def test_a_click_on_the_far_side_of_a_held_part_is_run_all_the_way_round():
+    """The thesis ring held by the part arm, clicked on the side facing away from the tool arm
+    (θ = 180°): with the part arm's A6 at its fixed 180° the tool arm could not reach the start
+    (`unreachable`); turned, the task runs as ring_3d_dual does."""
+    seam = build_workpiece("ring_3d").seam
+    k = int(np.argmin(seam.points_m[:, 0]))  # θ = 180°
+    C = taught_frame(seam.points_m[k], seam.normals[k])
+    p = propose_contour_task(
+        name="far_side", workpiece="ring_3d", holder="part_arm", tip_radius_m=0.005, T_wp_taught=C
+    )
+    assert p.preset.start.part_arm_deg[5] == pytest.approx(90.0, abs=0.5)
+    m, _ = run_preset(p.preset)
+    tr = m["tracking"]
+    assert m["outcome"] == "completed", (m["outcome"], m["reason"])
+    assert tr["coverage"] >= 0.99 and tr["force_error_rms_n"] <= 0.05 * 20.0, tr
 
 
 def test_proposal_refuses_out_of_range_numbers():
