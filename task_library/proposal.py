@@ -28,8 +28,8 @@ The contour of a clicked part is one nobody tuned for: its feed-forward and spee
 from the curvature filter (`tracking.curvature_model`), not the shipped presets' integral.
 Measured by `benchmarks/bench_taught_tasks.py` (a disc, a star, an ellipse on the table; the
 thesis ring and a profiled ring on the part arm; 20 and 50 mm/s): force error RMS 0.5–1.8 %
-against 0.6–8.5 %, orientation error max 0.9–4.1° against 2.6–18.9° (the part arm's rings at
-50 mm/s: 2.6° / 4.1° against 13.8° / 18.9°), at a lower mean speed (the override's look-ahead:
+against 0.6–8.5 %, orientation error max 0.9–4.0° against 2.6–18.9° (the part arm's rings at
+50 mm/s: 2.1° / 4.0° against 14.0° / 18.9°), at a lower mean speed (the override's look-ahead:
 the runs took 2–55 % longer).
 """
 
