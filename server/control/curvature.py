@@ -37,9 +37,9 @@ POSITION_NOISE_M = 2e-5  # contact-point jitter after the 30 ms deflection filte
 # offset by that radius, which already rounds off curvature changes shorter than it — and never
 # under one chord (each measurement averages one). Shorter smooths less and lags less, at more
 # noise in κ (which the override's 2σ answers by going slower). Measured on the generality
-# suite, seeds 0-5 (44 judged shapes), worst orientation error max / mean speed at 50 mm/s:
-# L = 6 mm (two 3 mm chords on the rings) 6.58° / 25.0 mm/s, 3 of 44 judged runs over 6°; 5 mm 5.29° /
-# 22.6 mm/s; 4 mm 4.13° / 19.3 mm/s.
+# suite, seeds 0-5 (44 judged runs), worst orientation error max / mean speed at 50 mm/s:
+# L = 6 mm (two 3 mm chords on the rings) 6.58° / 25.0 mm/s, 3 of the 44 runs over 6°;
+# 5 mm 5.29° / 22.6 mm/s; 4 mm 4.13° / 19.3 mm/s.
 SMOOTHING_LENGTH_M = 5e-3
 SMOOTHING_MIN_CHORDS = 1.0
 CONFIDENCE_SIGMAS = 2.0  # the speed override plans for the curvature within 2σ of the estimate
