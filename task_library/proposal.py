@@ -40,6 +40,7 @@ from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
+from scenes.arms import PART_ARM
 from scenes.rotations import matrix_to_rpy_deg
 from task_library.schema import MESH_SUFFIXES, SCHEMA_VERSION, Preset
 from task_library.storage import validate
@@ -53,7 +54,6 @@ PART_ARM_START_DEG = (0.0, 0.0, 10.0, 0.0, 75.0, 180.0)  # the part hangs, axis 
 # In that pose the workpiece's +y (θ = 90° about its axis) faces the tool arm, and A6 turns the
 # hanging part about its own axis: A6 = 180° + (90° − θ) brings a click at θ there
 FACING_TOOL_ARM_DEG = 90.0
-_A6_MAX_DEG = 350.0
 # below this the clicked normal is along the part's axis (a top or bottom face): no contour
 # round the axis passes there
 _MIN_SIDE = math.sin(math.radians(20.0))
@@ -104,9 +104,9 @@ def part_arm_start_deg(normal_wp: np.ndarray) -> list[float]:
     ring_3d_dual: every click then starts the arms in the posture that preset goes round from
     (clicked elsewhere, the tool arm could not reach the start: an `unreachable` run)."""
     theta = math.degrees(math.atan2(float(normal_wp[1]), float(normal_wp[0])))
-    turn = (FACING_TOOL_ARM_DEG - theta + 180.0) % 360.0 - 180.0  # (−180°, 180°]
+    turn = (FACING_TOOL_ARM_DEG - theta + 180.0) % 360.0 - 180.0  # [−180°, 180°)
     a6 = PART_ARM_START_DEG[5] + turn
-    if a6 > _A6_MAX_DEG:
+    if a6 > PART_ARM.upper_deg[5]:  # the same pose a turn lower
         a6 -= 360.0
     return [*PART_ARM_START_DEG[:5], round(a6, 4)]
 
