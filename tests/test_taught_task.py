@@ -1,5 +1,5 @@
-"""The proposed contour task (issue 12, item 2) without a browser: geometry, refusals, and one
-taught task on a part nobody tuned for, run headless.
+"""The proposed contour task (issue 12, item 2) without a browser: geometry, refusals, and tasks
+taught on parts nobody tuned for, run headless.
 
 The proposal's closed-loop runs by clicks are in tests/test_browser.py (taught, run, re-run
 headless).
@@ -54,14 +54,17 @@ def test_proposal_starts_off_the_surface_along_the_normal(holder):
     assert p.preset.redundancy.mode == ("relative" if holder == "part_arm" else "single")
 
 
+def _taught_at_min_x(seam) -> np.ndarray:
+    """The taught frame at the seam point of smallest x (θ = 180°, facing the tool arm)."""
+    k = int(np.argmin(seam.points_m[:, 0]))
+    return taught_frame(seam.points_m[k], seam.normals[k])
+
+
 def test_a_task_taught_on_an_unseen_star_meets_the_tracking_figures_at_50_mm_s():
     """A click on the rim of a seeded star with concave stretches (seed 5: not one the curvature
     filter was tuned on), the proposal as it comes, at 50 mm/s: issue 14's figures (the
     integral feed-forward, measured: force error RMS 8.7 %)."""
-    wp = build_workpiece("star", seed=5)
-    seam = wp.seam
-    k = int(np.argmin(seam.points_m[:, 0]))  # the rim point facing the tool arm (−x)
-    C = taught_frame(seam.points_m[k], seam.normals[k])
+    C = _taught_at_min_x(build_workpiece("star", seed=5).seam)
     p = propose_contour_task(
         name="taught_star", workpiece="star", workpiece_params={"seed": 5}, holder="table",
         tip_radius_m=0.005, T_wp_taught=C, speed_mm_s=50.0,
@@ -123,9 +126,7 @@ def test_a_click_on_the_far_side_of_a_held_part_is_run_all_the_way_round():
     """The thesis ring held by the part arm, clicked on the side facing away from the tool arm
     (θ = 180°): with the part arm's A6 at its fixed 180° the tool arm could not reach the start
     (`unreachable`); turned, the task runs as ring_3d_dual does."""
-    seam = build_workpiece("ring_3d").seam
-    k = int(np.argmin(seam.points_m[:, 0]))  # θ = 180°
-    C = taught_frame(seam.points_m[k], seam.normals[k])
+    C = _taught_at_min_x(build_workpiece("ring_3d").seam)  # θ = 180°
     p = propose_contour_task(
         name="far_side", workpiece="ring_3d", holder="part_arm", tip_radius_m=0.005, T_wp_taught=C
     )
