@@ -17,9 +17,9 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 LAYERS: dict[str, tuple[str, ...]] = {
-    "task_library": ("mujoco", "viser", "fastapi", "uvicorn", "pinocchio"),
+    "task_library": ("mujoco", "viser", "fastapi", "uvicorn", "pinocchio", "numba"),
     "server.control": ("mujoco", "viser", "fastapi", "uvicorn"),
-    "web_panels": ("mujoco", "fastapi"),
+    "web_panels": ("mujoco", "fastapi", "numba"),
     # sweeps serve the CLI, the API and the workbench; the simulation is imported by the worker
     # task only, so planning, tables and reports never load MuJoCo in the client
     "server.sweep": ("mujoco", "viser", "fastapi", "uvicorn"),

@@ -10,6 +10,7 @@ workpiece) is a collision, named by its two bodies.
 from __future__ import annotations
 
 import mujoco
+import numba
 import numpy as np
 
 from scenes.cell_mjcf import PART_ARM_BIT, TABLE_BIT, TIP_BIT, TOOL_ARM_BIT, WORKPIECE_BIT
@@ -41,6 +42,23 @@ def arm_clearances(per_kind: np.ndarray) -> tuple[float, float]:
     return tuple(float(min(per_kind[idx[k]] for k in ARM_KINDS[a])) for a in ARM_KINDS)
 
 
+@numba.njit(cache=True)
+def _scan_contacts(geom, dist, cls, kind, now):
+    """Per kind of pair the smallest `dist` of the contact list into `now` (which starts at the
+    margin); returns the index of the deepest contact with dist < 0 between classified geoms (a
+    collision), or −1. geom (ncon, 2), dist (ncon,): MuJoCo's contact list."""
+    hit, hit_dist = -1, 0.0
+    for i in range(dist.shape[0]):
+        k = kind[cls[geom[i, 0]], cls[geom[i, 1]]]
+        if k < 0:
+            continue
+        if dist[i] < now[k]:
+            now[k] = dist[i]
+        if dist[i] < hit_dist:
+            hit, hit_dist = i, dist[i]
+    return hit
+
+
 def _geom_classes(m: mujoco.MjModel) -> np.ndarray:
     cls = np.full(m.ngeom, _NONE, dtype=np.int64)
     for g in range(m.ngeom):
@@ -70,7 +88,6 @@ class ClearanceMonitor:
         for k, pairs in enumerate(CLEARANCE_KINDS.values()):
             for a, b in pairs:
                 self._kind[a, b] = self._kind[b, a] = k
-        self._kind_lists, self._cls_list = self._kind.tolist(), self._cls.tolist()
         self.reset()
 
     def reset(self) -> None:
@@ -81,26 +98,14 @@ class ClearanceMonitor:
     def scan(self, d: mujoco.MjData) -> bool:
         """Update from the contact list; True when this scan found the first collision.
 
-        A plain loop over the list: it holds a handful of contacts (each arm geom near another),
-        where numpy's fancy indexing and `minimum.at` cost ~10× more per period."""
-        margin = self.margin_m
-        now = [margin] * len(KIND_NAMES)
+        One compiled pass over the list (`_scan_contacts`)."""
+        now = np.full(len(KIND_NAMES), self.margin_m)
         hit = -1
         if d.ncon:
             con = d.contact
-            kinds, cls = self._kind_lists, self._cls_list
-            hit_dist = 0.0
-            pairs = zip(con.geom.tolist(), con.dist.tolist(), strict=True)
-            for i, ((ga, gb), dist) in enumerate(pairs):
-                k = kinds[cls[ga]][cls[gb]]
-                if k < 0:
-                    continue
-                if dist < now[k]:
-                    now[k] = dist
-                if dist < hit_dist:  # the deepest unplanned contact of this scan
-                    hit, hit_dist = i, dist
-        self.now_m = np.array(now)
-        np.minimum(self.min_m, self.now_m, out=self.min_m)
+            hit = _scan_contacts(con.geom, con.dist, self._cls, self._kind, now)
+        self.now_m = now
+        np.minimum(self.min_m, now, out=self.min_m)
         if hit < 0 or self.collision is not None:
             return False
         m = self.model

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 # ATI Gamma SI-130-10: ranges [N, N, N, N·m, N·m, N·m] and Net F/T resolution (one count)
@@ -31,6 +32,25 @@ GAMMA_RESOLUTION = (1 / 40, 1 / 40, 1 / 20, 1 / 800, 1 / 800, 1 / 800)
 # standard normals drawn per call of the generator (rows of 6): a `normal(size=6)` call costs
 # ~2.5 µs, a row served from a block ~0.5 µs; a block gives the same values in the same order
 NORMAL_BLOCK_ROWS = 256
+
+
+@numba.njit(cache=True)
+def _lowpass_rows(filtered, decay_n, weights, rows):
+    """filtered ← cᴺ filtered + Σₖ weightsₖ rowsₖ, in place (`FTSensor.sample_rows`)."""
+    for j in range(filtered.shape[0]):
+        acc = 0.0
+        for k in range(rows.shape[0]):
+            acc += weights[k] * rows[k, j]
+        filtered[j] = decay_n * filtered[j] + acc
+
+
+@numba.njit(cache=True)
+def _drift_then_read(bias, drift_step, drift_normals, filtered, noise, noise_normals, out):
+    """bias += drift_step · n₁ (in place), then out = filtered + bias + noise · n₂
+    (`FTSensor.advance` then `reading`, in one compiled pass)."""
+    for j in range(bias.shape[0]):
+        bias[j] = bias[j] + drift_step[j] * drift_normals[j]
+        out[j] = filtered[j] + bias[j] + noise[j] * noise_normals[j]
 
 
 @dataclass(frozen=True)
@@ -115,7 +135,7 @@ class FTSensor:
             self._weights = (1.0 - c) * c ** np.arange(n - 1, -1, -1)  # (N,)
             self._decay_n = c**n
             self._weights_for = (n, dt_s)
-        self._filtered = self._decay_n * self._filtered + self._weights.dot(rows)
+        _lowpass_rows(self._filtered, self._decay_n, self._weights, rows)
 
     def advance(self, dt_s: float) -> None:
         """Let the offset drift over dt (once per control period)."""
@@ -124,6 +144,23 @@ class FTSensor:
                 self._drift_step = self._drift_per_sqrt_s * np.sqrt(dt_s)
                 self._drift_for = dt_s
             self.bias = self.bias + self._drift_step * self._standard_normal6()
+
+    def advance_and_read(self, dt_s: float, w_true_now: np.ndarray) -> np.ndarray:
+        """`advance(dt_s)` then `reading(w_true_now)`, the same values in one compiled pass (the
+        cell's once-per-period call)."""
+        if self._ideal or self._filtered is None:
+            self.advance(dt_s)
+            return self.reading(w_true_now)
+        if self._drift_for != dt_s:
+            self._drift_step = self._drift_per_sqrt_s * np.sqrt(dt_s)
+            self._drift_for = dt_s
+        out = np.empty(6)
+        drift = self._standard_normal6()
+        _drift_then_read(
+            self.bias, self._drift_step, drift, self._filtered, self._noise,
+            self._standard_normal6(), out,
+        )  # fmt: skip
+        return out
 
     def reading(self, w_true_now: np.ndarray) -> np.ndarray:
         """(6,) what the sensor reports: filtered wrench + offset + noise."""

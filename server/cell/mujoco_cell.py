@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import mujoco
+import numba
 import numpy as np
 
 from scenes.arms import ARM_NAMES, JOINT_NAMES
@@ -29,6 +30,46 @@ from server.cell.geometry import GeomInfo
 from server.cell.robot_cell import CellReading, Collision, RobotCell
 
 _EYE4 = np.eye(4)
+
+
+@numba.njit(cache=True)
+def servo_controls(qd_cmd, vmax, servo_map, state, lower, upper, kv_over_kp, ctrl_rows):
+    """One period of the servo (`MujocoCell._servo_map_rows`) in one compiled pass: the velocity
+    target clipped to ±vmax into state[0], each step's position control (the reference clipped
+    to [lower, upper] plus the velocity feed-forward kv/kp·q̇) into ctrl_rows (N, 12), and the
+    next period's start (q̇_N, q_ref,N) into state[1:]. state (3, 12): target, q̇₀, q_ref,₀."""
+    n = ctrl_rows.shape[0]
+    for j in range(state.shape[1]):
+        target = min(max(qd_cmd[j], -vmax[j]), vmax[j])
+        qd0, q0 = state[1, j], state[2, j]
+        qd_k = qd0
+        q_k = q0
+        for k in range(n):
+            a, b = servo_map[k], servo_map[n + k]
+            qd_k = a[0] * target + a[1] * qd0 + a[2] * q0
+            q_k = min(max(b[0] * target + b[1] * qd0 + b[2] * q0, lower[j]), upper[j])
+            ctrl_rows[k, j] = kv_over_kp[j] * qd_k + q_k
+        state[0, j], state[1, j], state[2, j] = target, qd_k, q_k
+
+
+@numba.njit(cache=True)
+def period_mean(rows, mean):
+    """The period's mean of each sensor column (rows (N, W) → mean (W,)); returns how many steps
+    found a contact (any `found` column, 6, 10, …, above zero)."""
+    n, width = rows.shape
+    inv_n = 1.0 / n
+    found = 0
+    for k in range(n):
+        hit = False
+        for c in range(6, width, 4):
+            hit = hit or rows[k, c] > 0.0
+        found += hit
+    for j in range(width):
+        acc = 0.0
+        for k in range(n):
+            acc += rows[k, j] * inv_n
+        mean[j] = acc
+    return found
 
 
 @dataclass(frozen=True)
@@ -145,9 +186,6 @@ class MujocoCell(RobotCell):
         # [, tip on the burr: found, net force (4)]
         self._sensor_rows = np.zeros((self._substeps, self._sensor_width))
         self._ft_rows = self._sensor_rows[:, :6]
-        # found flags (the tip's [, the burr's]) and the period mean of every column, one product
-        self._found_cols = self._sensor_rows[:, 6::4]
-        self._mean_weights = np.full(self._substeps, 1.0 / self._substeps)
         sensors = self.data.sensordata
         self._sensor_view = sensors[self._force_adr : self._force_adr + self._sensor_width]
         self._ft_view = sensors[self._force_adr : self._force_adr + 6]  # force then torque
@@ -203,7 +241,7 @@ class MujocoCell(RobotCell):
         d.time = 0.0
         self.ft.reset()
         self.ft.sample(self._ft_view, m.opt.timestep)  # it copies
-        self._sample_sensor()
+        self._sample_sensor(self.ft.reading(self._ft_view))  # reading copies: the view is safe
         self.clearance.reset()
         self.clearance.scan(d)
         if self.process is not None:
@@ -221,9 +259,8 @@ class MujocoCell(RobotCell):
             q += self._q_offset
         return CellReading(float(self.data.time), q, self._qvel[self._dadr], self._w.copy())
 
-    def _sample_sensor(self) -> None:
-        """The F/T reading of this period: the sensor model plus any extra white noise."""
-        w = self.ft.reading(self._ft_view)  # reading copies: the view is safe to pass
+    def _sample_sensor(self, w: np.ndarray) -> None:
+        """The F/T reading of this period: the sensor model's `w` plus any extra white noise."""
         noise = self.config.servo.sensor_noise_n
         if noise > 0:
             w[:3] += self._rng.normal(0.0, noise, 3)
@@ -270,15 +307,11 @@ class MujocoCell(RobotCell):
         the reference clipped to the joint range.
         """
         m, d, n = self.model, self.data, self._substeps
-        # np.minimum/np.maximum: np.clip's Python wrapper costs more than both together
-        target = np.maximum(self._qd_cmd, self._neg_vmax, out=self._target)
-        np.minimum(target, self._vmax, out=target)
-        servo = self._servo_map.dot(self._servo_state)  # (2N, 12): q̇ₖ, then q_ref,ₖ
-        qd_rows, q_rows = servo[:n], servo[n:]
-        np.maximum(q_rows, self._lower, out=q_rows)
-        np.minimum(q_rows, self._upper, out=q_rows)
-        ctrl_rows = np.multiply(self._kv_over_kp, qd_rows, out=self._ctrl_rows)
-        ctrl_rows += q_rows  # velocity feed-forward: ctrl = q_ref + kv/kp·q̇_ref
+        ctrl_rows = self._ctrl_rows
+        servo_controls(
+            self._qd_cmd, self._vmax, self._servo_map, self._servo_state, self._lower,
+            self._upper, self._kv_over_kp, ctrl_rows,
+        )  # fmt: skip
         cut = self._cutting_wrenches() if self.process is not None else None
         ctrl, sensors, rows, gap = d.ctrl, self._sensor_view, self._sensor_rows, self._geom_gap
         if self._gap_toggles:
@@ -296,17 +329,15 @@ class MujocoCell(RobotCell):
             rows[k] = sensors
         self.ft.sample_rows(self._ft_rows, m.opt.timestep)  # the F/T filter at the physics rate
         # truth is the period's mean: one physics step alone aliases contact micro-motion
-        mean = self._mean_weights.dot(rows)  # found, net force (3) [, on the burr: the same]
+        mean = np.empty(self._sensor_width)  # F/T, found, net force (3) [, on the burr: same]
+        found = period_mean(rows, mean)
         if self._sensor_width == 14:  # the burr is part of the workpiece: one contact force
             self._burr_force_world = mean[11:14]
             self._truth_force = mean[7:10] + self._burr_force_world
         else:
             self._truth_force = mean[7:10]
-        found = sum(1 for r in self._found_cols.tolist() if max(r) > 0.0)
         self._truth_contact = 2 * found >= n
-        self._servo_state[1:] = servo[n - 1 :: n]  # q̇_N and q_ref,N: the next period's start
-        self.ft.advance(self.control_period_s)
-        self._sample_sensor()
+        self._sample_sensor(self.ft.advance_and_read(self.control_period_s, self._ft_view))
         if self.clearance.scan(d):
             self.brake()
 
