@@ -17,16 +17,17 @@ potential would pull A5 towards 0, which is the wrist singularity.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import ClassVar, NamedTuple
+from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from scenes.arms import ArmSpec
 
 _EPS2 = 1e-4  # keeps the log barriers finite exactly at a singularity
 _BARRIER_START = 0.7  # fraction of the half-range where the joint-limit barrier starts
-_POSTURE_MASK = (1.0, 1.0, 1.0, 0.0, 1.0, 0.0)
+# the objectives, in the order of their gains (`task_library.schema.ObjectivesSpec`)
+OBJECTIVES = ("joint_limits", "posture", "shoulder", "elbow", "wrist", "manipulability")
 
 
 class ArmCondition(NamedTuple):
@@ -49,7 +50,6 @@ class ArmObjectives:
         self.upper = arm.upper_rad
         self.mid = (self.lower + self.upper) / 2
         self.half = (self.upper - self.lower) / 2
-        self._mid, self._half = self.mid.tolist(), self.half.tolist()
 
     def condition(
         self, q3: float, q5: float, wc_xy: tuple[float, float], margin: float
@@ -61,64 +61,6 @@ class ArmObjectives:
         r = math.hypot(wc_xy[0], wc_xy[1])
         return ArmCondition(s5, e, r, self.det_scale * s5 * e * r, margin)
 
-    # Each ∇H as 6 plain floats: on 6-vectors a Python float op costs ~0.05 µs, a numpy call
-    # ~1 µs, and the null space is recomputed in the control tick.
-    def _g_wrist(self, q: list[float], _ctx) -> list[float]:
-        s5, c5 = math.sin(q[4]), math.cos(q[4])
-        return [0.0, 0.0, 0.0, 0.0, -s5 * c5 / (s5 * s5 + _EPS2), 0.0]  # H = −½ log(sin² q5 + ε)
-
-    def _g_elbow(self, q: list[float], _ctx) -> list[float]:
-        se, ce = math.sin(q[2] + self.beta), math.cos(q[2] + self.beta)
-        return [0.0, 0.0, -se * ce / (se * se + _EPS2), 0.0, 0.0, 0.0]
-
-    def _g_shoulder(self, _q, ctx) -> list[float]:
-        # H = −½ log(r² + ε): ∇H = −(x ∇x + y ∇y) / (r² + ε)
-        (x, y), (jx, jy), _ = ctx
-        c = -1.0 / (x * x + y * y + _EPS2)
-        return [c * (x * a + y * b) for a, b in zip(jx, jy, strict=True)]
-
-    def _g_joint_limits(self, q: list[float], _ctx) -> list[float]:
-        # H = Σ a³/3, a = (|u| − 0.7)/0.3 beyond 70 % of the half-range: zero in the middle, C²
-        # where it starts, steepening towards the limit
-        out = []
-        for qi, mid, half in zip(q, self._mid, self._half, strict=True):
-            u = (qi - mid) / half
-            a = (abs(u) - _BARRIER_START) / (1.0 - _BARRIER_START)
-            out.append(math.copysign(a * a / ((1.0 - _BARRIER_START) * half), u) if a > 0 else 0.0)
-        return out
-
-    def _g_posture(self, q: list[float], ctx) -> list[float]:
-        # H = ½ Σ (q − q_ref)² over A1, A2, A3, A5; A4 and A6 (±350°) may wind freely
-        q_ref = ctx[2]
-        if q_ref is None:
-            return [0.0] * 6
-        return [(a - b) * m for a, b, m in zip(q, q_ref, _POSTURE_MASK, strict=True)]
-
-    def _g_manipulability(self, q: list[float], ctx) -> list[float]:
-        # −log |det J| = the three singularity potentials together
-        w, e, sh = self._g_wrist(q, ctx), self._g_elbow(q, ctx), self._g_shoulder(q, ctx)
-        return [a + b + c for a, b, c in zip(w, e, sh, strict=True)]
-
-    _GRADIENTS: ClassVar[dict[str, Callable]] = {
-        "joint_limits": _g_joint_limits,
-        "posture": _g_posture,
-        "wrist": _g_wrist,
-        "elbow": _g_elbow,
-        "shoulder": _g_shoulder,
-        "manipulability": _g_manipulability,
-    }
-
-    @staticmethod
-    def _context(wc_in_base_m, J_wc_base, q_posture):
-        x, y = np.asarray(wc_in_base_m, dtype=float)[:2].tolist()
-        return (
-            (x, y),
-            tuple(np.asarray(J_wc_base)[:2].tolist()),
-            q_posture
-            if q_posture is None or isinstance(q_posture, list)
-            else np.asarray(q_posture, dtype=float).tolist(),
-        )
-
     def gradients(
         self,
         q: np.ndarray,
@@ -127,23 +69,72 @@ class ArmObjectives:
         q_posture: np.ndarray | None = None,
     ) -> dict[str, np.ndarray]:
         """∇H (6,) for each objective. J_wc_base: (3, 6) wrist-centre position Jacobian, base axes."""
-        ctx = self._context(wc_in_base_m, J_wc_base, q_posture)
-        ql = list(map(float, q))
-        return {name: np.array(g(self, ql, ctx)) for name, g in self._GRADIENTS.items()}
+        out = {}
+        for i, name in enumerate(OBJECTIVES):
+            gains = np.zeros(len(OBJECTIVES))
+            gains[i] = 1.0
+            out[name] = self.weighted_gradient(q, wc_in_base_m, J_wc_base, q_posture, gains)
+        return out
 
     def weighted_gradient(
         self,
-        q: list[float],
+        q: np.ndarray,
         wc_in_base_m: np.ndarray,
         J_wc_base: np.ndarray,
         q_posture: np.ndarray | None,
-        gains: dict[str, float],
-    ) -> list[float]:
-        """Σ kᵢ ∇Hᵢ over the objectives in `gains` (name → k, the ones switched on)."""
-        ctx = self._context(wc_in_base_m, J_wc_base, q_posture)
-        total = [0.0] * 6
-        for name, k in gains.items():
-            for i, gi in enumerate(self._GRADIENTS[name](self, q, ctx)):
-                if gi:  # most gradients are sparse (wrist: A5 only; limits: mostly 0)
-                    total[i] += k * gi
-        return total
+        gains: np.ndarray,
+    ) -> np.ndarray:
+        """(6,) Σ kᵢ ∇Hᵢ; gains (6,): kᵢ in `OBJECTIVES` order (0: off). q_posture None: the
+        posture objective pulls nowhere."""
+        out = np.empty(6)
+        weighted_gradient_into(
+            np.asarray(q, dtype=float), np.asarray(wc_in_base_m, dtype=float),
+            np.asarray(J_wc_base, dtype=float), _NO_POSTURE if q_posture is None else q_posture,
+            self.mid, self.half, self.beta, gains, out,
+        )  # fmt: skip
+        return out
+
+
+_NO_POSTURE = np.full(6, np.nan)  # (NaN: no posture reference)
+
+
+@numba.njit(cache=True)
+def weighted_gradient_into(q, wc, J_wc, q_ref, mid, half, beta, gains, out):
+    """out (6,) = Σ kᵢ ∇Hᵢ over the objectives with kᵢ ≠ 0, in `OBJECTIVES` order. wc (3,) the
+    wrist centre and J_wc (3, 6) its position Jacobian, both in the arm's base axes; q_ref (6,)
+    the posture reference (NaN: none)."""
+    k_limits, k_posture, k_shoulder, k_elbow, k_wrist, k_manip = gains
+    for i in range(6):
+        out[i] = 0.0
+    if k_limits != 0.0:
+        # H = Σ a³/3, a = (|u| − 0.7)/0.3 beyond 70 % of the half-range: zero in the middle, C²
+        # where it starts, steepening towards the limit
+        for i in range(6):
+            u = (q[i] - mid[i]) / half[i]
+            a = (abs(u) - _BARRIER_START) / (1.0 - _BARRIER_START)
+            if a > 0.0:
+                out[i] += k_limits * math.copysign(a * a / ((1.0 - _BARRIER_START) * half[i]), u)
+    if k_posture != 0.0 and not math.isnan(q_ref[0]):
+        # H = ½ Σ (q − q_ref)² over A1, A2, A3, A5; A4 and A6 (±350°) may wind freely
+        for i in (0, 1, 2, 4):
+            out[i] += k_posture * (q[i] - q_ref[i])
+    # the three singularity potentials (manipulability: −log |det J| is their sum)
+    # shoulder: H = −½ log(r² + ε): ∇H = −(x ∇x + y ∇y) / (r² + ε)
+    x, y = wc[0], wc[1]
+    c = -1.0 / (x * x + y * y + _EPS2)
+    se, ce = math.sin(q[2] + beta), math.cos(q[2] + beta)
+    g_elbow = -se * ce / (se * se + _EPS2)  # H = −½ log(sin²(q3 + β) + ε), on A3
+    s5, c5 = math.sin(q[4]), math.cos(q[4])
+    g_wrist = -s5 * c5 / (s5 * s5 + _EPS2)  # H = −½ log(sin² q5 + ε), on A5
+    for i in range(6):
+        g_shoulder = c * (x * J_wc[0, i] + y * J_wc[1, i])
+        if k_shoulder != 0.0:
+            out[i] += k_shoulder * g_shoulder
+        g_e = g_elbow if i == 2 else 0.0
+        g_w = g_wrist if i == 4 else 0.0
+        if k_elbow != 0.0:
+            out[i] += k_elbow * g_e
+        if k_wrist != 0.0:
+            out[i] += k_wrist * g_w
+        if k_manip != 0.0:
+            out[i] += k_manip * (g_w + g_e + g_shoulder)

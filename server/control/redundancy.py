@@ -18,22 +18,23 @@ does not count as producing the task.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from server.control.kinematics import DualArmModel
-from server.control.objectives import ArmObjectives
-from server.control.resolution import resolve
+from server.control.objectives import OBJECTIVES, ArmObjectives, weighted_gradient_into
+from server.control.resolution import resolve, resolve_into
 from server.control.spatial import cross3
 from task_library.schema import RedundancySpec
 
 ARMS = ("tool_arm", "part_arm")
 MAX_NULLSPACE_RATE = 0.3  # [rad/s]: a barrier close to a limit must not swing the arms
 NULLSPACE_EVERY = 4  # ticks (16 ms at 4 ms)
-_LEVER2 = (1.0, 1.0, 1.0, 0.01, 0.01, 0.01)  # motion share weights: angular × (0.1 m)²
+_LEVER2 = np.array([1.0, 1.0, 1.0, 0.01, 0.01, 0.01])  # motion share weights: angular × (0.1 m)²
 _WRIST_CENTRE = {a: f"{a}/wrist_centre" for a in ARMS}
-_ZERO_3x6 = np.zeros((3, 6))
 _SINGLE_SHARE = (1.0, 0.0)
 
 
@@ -55,15 +56,14 @@ class RedundancyResolver:
         self.mode = redundancy.mode
         self.objectives = {a: ArmObjectives(kin.arms[a].spec) for a in ARMS}
         self.cols = {a: kin.arms[a].cols for a in ARMS}
-        self.base_R = {  # None where it is exactly the identity (no product needed)
-            a: None if np.array_equal(R, np.eye(3)) else R
-            for a, R in ((a, kin.layout.base(a).rotation) for a in ARMS)
-        }
-        self.base_p = {a: kin.layout.base(a).translation for a in ARMS}
-        self.gains = {  # the objectives switched on, with their gains
-            name: float(k) for name, k in redundancy.objectives.model_dump().items() if k
-        }
-        self._needs_wc_jacobian = "shoulder" in self.gains or "manipulability" in self.gains
+        # both arms' constants stacked (tool arm, part arm) for the compiled null-space pass
+        self._base_R = np.array([kin.layout.base(a).rotation for a in ARMS])  # (2, 3, 3)
+        self._base_p = np.array([kin.layout.base(a).translation for a in ARMS])  # (2, 3)
+        self._mid = np.concatenate([self.objectives[a].mid for a in ARMS])  # (12,)
+        self._half = np.concatenate([self.objectives[a].half for a in ARMS])
+        self._beta = np.array([self.objectives[a].beta for a in ARMS])
+        gains = redundancy.objectives.model_dump()
+        self.gains = np.array([float(gains[name]) for name in OBJECTIVES])  # (6,) 0: off
         self.q_posture = kin.home()
         self.set_weights(redundancy.tool_arm_weight, redundancy.part_arm_weight)
         self._qd_null: np.ndarray | None = None
@@ -77,15 +77,12 @@ class RedundancyResolver:
     @q_posture.setter
     def q_posture(self, q: np.ndarray) -> None:
         self._q_posture = np.array(q, dtype=float)
-        self._q_posture.setflags(write=False)  # replaced, never edited: the floats below hold
-        self._q_posture_l = self._q_posture.tolist()
+        self._q_posture.setflags(write=False)  # replaced, never edited
 
     def set_weights(self, tool_arm_weight: float, part_arm_weight: float) -> None:
         self.w_inv = np.concatenate(
             [np.full(6, 1.0 / tool_arm_weight), np.full(6, 1.0 / part_arm_weight)]
         )  # (12,) W⁻¹ diagonal
-        # W = I (the default weights) needs no scaling of J: J · 1 is J, and skips a 6×12 product
-        self._w_inv_or_none = None if bool((self.w_inv == 1.0).all()) else self.w_inv
 
     @property
     def weights(self) -> tuple[float, float]:
@@ -102,24 +99,31 @@ class RedundancyResolver:
         red = self.spec
         A, B = self.cols["tool_arm"], self.cols["part_arm"]
         if self.mode == "relative":
-            res = resolve(
-                J_rel, t_world, self._w_inv_or_none, z=self._nullspace_preference(q),
-                damping_max=red.damping_max, sigma_threshold=red.singular_value_threshold,
-            )  # fmt: skip
-            qd = res.qd
-        else:
-            qd = np.zeros(12)
-            t_arm = t_world
-            if self.mode == "feedforward":
-                qd[B] = self.part_motion(R_world_wp)
-                if red.part_motion.feedforward_to_tool:
-                    # the part's own motion moved to the task frame: J_rel,B q̇_B (sign included)
-                    t_arm = t_world - J_rel[:, B].dot(qd[B])
-            res = resolve(
-                J_rel[:, A], t_arm, None,
-                damping_max=red.damping_max, sigma_threshold=red.singular_value_threshold,
-            )  # fmt: skip
-            qd[A] = res.qd
+            qd = np.empty(12)
+            z = self._nullspace_preference(q)
+            lam2, sigma_min, residual, solved = resolve_into(
+                J_rel, t_world, self.w_inv, z, red.damping_max, red.singular_value_threshold, qd
+            )
+            if not solved:  # exactly singular and undamped: the least-squares fallback
+                res = resolve(
+                    J_rel, t_world, self.w_inv, z=z, damping_max=red.damping_max,
+                    sigma_threshold=red.singular_value_threshold,
+                )  # fmt: skip
+                qd, lam2, residual = res.qd, res.damping**2, res.task_residual
+            share = motion_share(J_rel, qd)
+            return RedundancyResult(qd, math.sqrt(lam2), sigma_min, residual, share)
+        qd = np.zeros(12)
+        t_arm = t_world
+        if self.mode == "feedforward":
+            qd[B] = self.part_motion(R_world_wp)
+            if red.part_motion.feedforward_to_tool:
+                # the part's own motion moved to the task frame: J_rel,B q̇_B (sign included)
+                t_arm = t_world - J_rel[:, B].dot(qd[B])
+        res = resolve(
+            J_rel[:, A], t_arm, None,
+            damping_max=red.damping_max, sigma_threshold=red.singular_value_threshold,
+        )  # fmt: skip
+        qd[A] = res.qd
         share = _SINGLE_SHARE if self.mode == "single" else motion_share(J_rel, qd)
         return RedundancyResult(qd, res.damping, res.sigma_min, res.task_residual, share)
 
@@ -132,28 +136,15 @@ class RedundancyResolver:
 
     def nullspace_velocity(self, q: np.ndarray) -> np.ndarray:
         """(12,) z = −Σ kᵢ ∇Hᵢ over both arms, scaled down to `MAX_NULLSPACE_RATE`."""
-        z: list[float] = []  # arms in column order; floats: cheaper than numpy on 6-vectors
         kin = self.kin
-        ql = q.tolist()
-        for arm, obj in self.objectives.items():
-            cols = self.cols[arm]
-            Rb = self.base_R[arm]  # None: the arm's base has the world's axes
-            wc = kin.position(_WRIST_CENTRE[arm]) - self.base_p[arm]
-            if Rb is not None:  # into base axes
-                wc = Rb.T.dot(wc)
-            if self._needs_wc_jacobian:
-                Jwc = kin.jacobian(_WRIST_CENTRE[arm])[:3, cols]  # (3, 6)
-                if Rb is not None:
-                    Jwc = Rb.T.dot(Jwc)
-            else:
-                Jwc = _ZERO_3x6  # the only objectives that need it are off
-            g = obj.weighted_gradient(ql[cols], wc, Jwc, self._q_posture_l[cols], self.gains)
-            z += [-gi for gi in g]
-        n = max(map(abs, z))
-        if n > MAX_NULLSPACE_RATE:
-            s = MAX_NULLSPACE_RATE / n
-            z = [zi * s for zi in z]
-        return np.array(z)
+        z = np.empty(12)
+        tool, part = (_WRIST_CENTRE[a] for a in ARMS)
+        _nullspace_velocity(
+            q, kin.position(tool), kin.position(part), kin.jacobian(tool), kin.jacobian(part),
+            self._base_p, self._base_R, self._q_posture, self._mid, self._half, self._beta,
+            self.gains, MAX_NULLSPACE_RATE, z,
+        )  # fmt: skip
+        return z
 
     def part_motion(self, R_world_wp: np.ndarray) -> np.ndarray:
         """(6,) feedforward mode: part-arm joint velocities that turn the part about its axis."""
@@ -167,12 +158,61 @@ class RedundancyResolver:
         return resolve(J, twist, np.ones(6)).qd
 
 
+@numba.njit(cache=True)
+def _nullspace_velocity(
+    q, p_wc_tool, p_wc_part, J_wc_tool, J_wc_part, base_p, base_R, q_posture, mid, half, beta,
+    gains, max_rate, z,
+):  # fmt: skip
+    """z (12,) = −Σ kᵢ ∇Hᵢ of each arm (`objectives.weighted_gradient_into`), the largest
+    |zᵢ| scaled down to max_rate. p_wc_*: wrist centres (3,), J_wc_*: their Jacobians (6, 12),
+    world; base_p (2, 3), base_R (2, 3, 3): the arms' bases in the world."""
+    wc = np.empty(3)
+    J = np.empty((3, 6))
+    g = np.empty(6)
+    for arm in range(2):
+        p_wc = p_wc_tool if arm == 0 else p_wc_part
+        J_wc = J_wc_tool if arm == 0 else J_wc_part
+        c0 = 6 * arm
+        R, b = base_R[arm], base_p[arm]
+        for i in range(3):  # into the arm's base axes: Rᵀ (p − b), Rᵀ J
+            wc[i] = (
+                R[0, i] * (p_wc[0] - b[0]) + R[1, i] * (p_wc[1] - b[1]) + R[2, i] * (p_wc[2] - b[2])
+            )
+            for j in range(6):
+                J[i, j] = (
+                    R[0, i] * J_wc[0, c0 + j]
+                    + R[1, i] * J_wc[1, c0 + j]
+                    + R[2, i] * J_wc[2, c0 + j]
+                )
+        weighted_gradient_into(
+            q[c0 : c0 + 6], wc, J, q_posture[c0 : c0 + 6], mid[c0 : c0 + 6], half[c0 : c0 + 6],
+            beta[arm], gains, g,
+        )  # fmt: skip
+        for j in range(6):
+            z[c0 + j] = -g[j]
+    n = 0.0
+    for j in range(12):
+        n = max(n, abs(z[j]))
+    if n > max_rate:
+        s = max_rate / n
+        for j in range(12):
+            z[j] *= s
+
+
 def motion_share(J_rel: np.ndarray, qd: np.ndarray) -> tuple[float, float]:
     """(tool arm, part arm): each arm's twist J_arm q̇_arm · the relative twist (lever-weighted)."""
-    tw_a, tw_b = J_rel[:, :6].dot(qd[:6]).tolist(), J_rel[:, 6:].dot(qd[6:]).tolist()
+    return _motion_share(J_rel, qd, _LEVER2)
+
+
+@numba.njit(cache=True)
+def _motion_share(J_rel, qd, lever2):
     sa = sb = 0.0
-    for a, b, s in zip(tw_a, tw_b, _LEVER2, strict=True):
-        c = (a + b) * s
+    for i in range(6):
+        a = b = 0.0
+        for j in range(6):
+            a += J_rel[i, j] * qd[j]
+            b += J_rel[i, 6 + j] * qd[6 + j]
+        c = (a + b) * lever2[i]
         sa += a * c
         sb += b * c
     return sa, sb

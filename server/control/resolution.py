@@ -7,9 +7,9 @@ moves less). λ is zero away from singularities and rises smoothly as the smalle
 of J W^-½ falls below a threshold (Nakamura & Hanafusa / Chiaverini): damping costs task
 accuracy, so it is only paid where it buys robustness.
 
-σ_min² is the smallest eigenvalue of the 6×6 A = J W⁻¹ Jᵀ (LAPACK dsyevd), and the solution a
-Cholesky solve with A (dposv). LAPACK is called through scipy directly: numpy.linalg's wrappers
-cost 5–11 µs per 6×6 call on the CI machine against 1–2.5 µs here, in a 50 µs tick budget.
+σ_min² is the smallest eigenvalue of the 6×6 A = J W⁻¹ Jᵀ (cyclic Jacobi), the solution a
+Cholesky solve with A. Both are written out and compiled (`resolve_into`): on 6×6 a LAPACK call
+through any Python wrapper costs more than the whole compiled solve.
 """
 
 from __future__ import annotations
@@ -17,9 +17,10 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numba
 import numpy as np
-from scipy.linalg.lapack import dposv as _dposv
-from scipy.linalg.lapack import dsyevd as _dsyevd
+
+_JACOBI_SWEEPS = 30  # cyclic sweeps at most; a 6×6 converges in 5–8
 
 
 class Resolution(NamedTuple):
@@ -27,6 +28,125 @@ class Resolution(NamedTuple):
     damping: float  # λ used
     sigma_min: float  # smallest singular value of J W^-½
     task_residual: float  # ‖J q̇ − t‖, nonzero only when damped (or saturated later)
+
+
+@numba.njit(cache=True)
+def smallest_eigenvalue(A):
+    """Smallest eigenvalue of the symmetric matrix A (m, m) by cyclic Jacobi rotations (A is not
+    changed)."""
+    m = A.shape[0]
+    a = A.copy()
+    for _ in range(_JACOBI_SWEEPS):
+        off = 0.0
+        for i in range(m):
+            for j in range(i + 1, m):
+                off += a[i, j] * a[i, j]
+        if off == 0.0:
+            break
+        for p in range(m):
+            for r in range(p + 1, m):
+                apr = a[p, r]
+                if apr == 0.0:
+                    continue
+                theta = (a[r, r] - a[p, p]) / (2.0 * apr)
+                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(m):  # columns p, r
+                    akp, akr = a[k, p], a[k, r]
+                    a[k, p] = c * akp - s * akr
+                    a[k, r] = s * akp + c * akr
+                for k in range(m):  # rows p, r
+                    apk, ark = a[p, k], a[r, k]
+                    a[p, k] = c * apk - s * ark
+                    a[r, k] = s * apk + c * ark
+                a[p, r] = a[r, p] = 0.0
+    low = a[0, 0]
+    for i in range(1, m):
+        low = min(low, a[i, i])
+    return low
+
+
+@numba.njit(cache=True)
+def cholesky_solve(A, b, x):
+    """x = A⁻¹ b for a symmetric positive definite A (m, m); False (x untouched) when A is not
+    positive definite."""
+    m = A.shape[0]
+    L = np.zeros((m, m))
+    for j in range(m):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False
+        L[j, j] = math.sqrt(s)
+        for i in range(j + 1, m):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / L[j, j]
+    y = np.empty(m)
+    for i in range(m):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * y[k]
+        y[i] = s / L[i, i]
+    for i in range(m - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, m):
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+    return True
+
+
+@numba.njit(cache=True)
+def resolve_into(J, t, w_inv, z, damping_max, sigma_threshold, qd):
+    """The law above into qd (n,); returns (λ², σ_min, ‖J q̇ − t‖ (0 undamped), solved). w_inv
+    (n,), z (n,) (zeros: no null-space term). Not solved (A exactly singular and undamped): qd
+    is untouched and the caller falls back to least squares."""
+    m, n = J.shape
+    JWi = np.empty((m, n))
+    for i in range(m):
+        for j in range(n):
+            JWi[i, j] = J[i, j] * w_inv[j]
+    A = np.empty((m, m))
+    for i in range(m):
+        for k in range(i, m):
+            s = 0.0
+            for j in range(n):
+                s += JWi[i, j] * J[k, j]
+            A[i, k] = A[k, i] = s
+    sigma_min = math.sqrt(max(smallest_eigenvalue(A), 0.0))
+    lam2 = 0.0
+    if sigma_min < sigma_threshold:
+        lam2 = damping_max**2 * (1.0 - (sigma_min / sigma_threshold) ** 2)
+        for i in range(m):
+            A[i, i] += lam2
+    # J_W⁺ x = W⁻¹ Jᵀ A⁻¹ x; one solve serves the task and the null-space term
+    rhs = np.empty(m)
+    for i in range(m):
+        s = t[i]
+        for j in range(n):
+            s -= J[i, j] * z[j]
+        rhs[i] = s
+    y = np.empty(m)
+    if not cholesky_solve(A, rhs, y):
+        return lam2, sigma_min, 0.0, False
+    for j in range(n):
+        s = z[j]
+        for i in range(m):
+            s += JWi[i, j] * y[i]
+        qd[j] = s
+    residual = 0.0
+    if lam2 > 0.0:
+        for i in range(m):
+            s = -t[i]
+            for j in range(n):
+                s += J[i, j] * qd[j]
+            residual += s * s
+    return lam2, sigma_min, math.sqrt(residual), True
 
 
 def resolve(
@@ -40,19 +160,15 @@ def resolve(
 ) -> Resolution:
     """J (6, n), t (6,), w_inv (n,) inverse joint weights (None: all 1), z (n,) null-space
     velocity."""
-    JWi = J if w_inv is None else J * w_inv  # (6, n): J W⁻¹
-    A = JWi.dot(J.T)  # (6, 6): J W⁻¹ Jᵀ
-    eig, _, _ = _dsyevd(A, compute_v=0)
-    sigma_min = math.sqrt(max(float(eig[0]), 0.0))
-    lam2 = 0.0
-    if sigma_min < sigma_threshold:
-        lam2 = damping_max**2 * (1.0 - (sigma_min / sigma_threshold) ** 2)
-        A = A + lam2 * np.eye(6)
-    # J_W⁺ x = W⁻¹ Jᵀ A⁻¹ x; one solve serves the task and the null-space term
-    rhs = t if z is None else t - J.dot(z)
-    _, y, info = _dposv(A, rhs)
-    if info != 0:  # exactly singular and undamped: least-squares fallback
-        y = np.linalg.lstsq(A, rhs, rcond=None)[0]
-    qd = JWi.T.dot(y) if z is None else JWi.T.dot(y) + z  # J_W⁺ t + (I − J_W⁺ J) z
-    residual = float(np.linalg.norm(J.dot(qd) - t)) if lam2 > 0 else 0.0
+    J, t = np.ascontiguousarray(J, dtype=float), np.ascontiguousarray(t, dtype=float)
+    n = J.shape[1]  # (contiguous: one compiled specialisation serves every caller)
+    w = np.ones(n) if w_inv is None else w_inv
+    zz = np.zeros(n) if z is None else z
+    qd = np.empty(n)
+    lam2, sigma_min, residual, solved = resolve_into(J, t, w, zz, damping_max, sigma_threshold, qd)
+    if not solved:  # exactly singular and undamped: least squares
+        JWi = J * w
+        A = JWi.dot(J.T)
+        y = np.linalg.lstsq(A, t - J.dot(zz), rcond=None)[0]
+        qd = JWi.T.dot(y) + zz
     return Resolution(qd, math.sqrt(lam2), sigma_min, residual)
