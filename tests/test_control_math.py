@@ -26,6 +26,7 @@ def test_cross3_matches_numpy(a, b):
     assert np.allclose(skew(a) @ b, np.cross(a, b))
 
 
+@settings(deadline=None)  # the first example may compile the numba kernel
 @given(arrays(np.float64, 6, elements=finite), angles, vec3, vec3)
 def test_wrench_transform_preserves_power(w, rpy, p, v_point):
     """A wrench and a twist moved to another frame must give the same power (frame invariance)."""

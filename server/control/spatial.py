@@ -1,13 +1,14 @@
 """Small spatial-algebra helpers: skew matrices, twist/wrench reference-point changes.
 
 Twists are [v; ω], wrenches [f; m]. A Jacobian row block [Jv; Jω] gives the twist at its reference
-point; `shift_jacobian` moves that point. Kept allocation-light: these run every control tick.
+point; `shift_jacobian` moves that point. The `*_into` forms are compiled: the control tick's stages run them.
 """
 
 from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 
@@ -58,8 +59,8 @@ def relative_rotation(R_a: list[list[float]], R_b: list[list[float]]) -> list[li
 
 def shift_jacobian(J: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Jacobian (6, n) at point a → at point b = a + r (same axes): v_b = v_a + ω × r."""
-    out = J.copy()
-    out[:3] -= skew(r).dot(J[3:])  # ω × r = −r × ω
+    out = np.empty_like(J, dtype=float)
+    shift_jacobian_into(np.asarray(J, float), np.asarray(r, float), out)
     return out
 
 
@@ -69,25 +70,32 @@ def wrench_to_frame(wrench_s: np.ndarray, R_t_s: np.ndarray, p_t_s: np.ndarray) 
     R_t_s rotates s axes into t axes; p_t_s is the origin of s in t. f_t = R f_s,
     m_t = R m_s + p × (R f_s).
     """
-    return np.array(wrench_to_frame_floats(wrench_s.tolist(), R_t_s.tolist(), p_t_s.tolist()))
+    out = np.empty(6)
+    wrench_to_frame_into(
+        np.asarray(wrench_s, float), np.asarray(R_t_s, float), np.asarray(p_t_s, float), out
+    )
+    return out
 
 
-def wrench_to_frame_floats(
-    wrench_s: list[float], R_t_s: list[list[float]], p_t_s: list[float]
-) -> list[float]:
-    """`wrench_to_frame` on plain floats (6, 3 rows of 3, 3): it runs every control tick, where
-    ~40 float operations cost less than the six numpy calls of the matrix form."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_t_s
-    a0, a1, a2, b0, b1, b2 = wrench_s
-    x, y, z = p_t_s
-    f0 = r00 * a0 + r01 * a1 + r02 * a2
-    f1 = r10 * a0 + r11 * a1 + r12 * a2
-    f2 = r20 * a0 + r21 * a1 + r22 * a2
-    return [
-        f0,
-        f1,
-        f2,
-        r00 * b0 + r01 * b1 + r02 * b2 + (y * f2 - z * f1),
-        r10 * b0 + r11 * b1 + r12 * b2 + (z * f0 - x * f2),
-        r20 * b0 + r21 * b1 + r22 * b2 + (x * f1 - y * f0),
-    ]
+# the compiled forms (numba; arrays in, `out` written): the control tick's stages call these
+@numba.njit(cache=True)
+def shift_jacobian_into(J, r, out):
+    """out = `shift_jacobian`(J, r)."""
+    for j in range(J.shape[1]):
+        w0, w1, w2 = J[3, j], J[4, j], J[5, j]
+        out[0, j] = J[0, j] + (w1 * r[2] - w2 * r[1])
+        out[1, j] = J[1, j] + (w2 * r[0] - w0 * r[2])
+        out[2, j] = J[2, j] + (w0 * r[1] - w1 * r[0])
+        out[3, j], out[4, j], out[5, j] = w0, w1, w2
+
+
+@numba.njit(cache=True)
+def wrench_to_frame_into(w_s, R_t_s, p_t_s, out):
+    """out = `wrench_to_frame`(w_s, R_t_s, p_t_s)."""
+    R, p = R_t_s, p_t_s
+    for i in range(3):
+        out[i] = R[i, 0] * w_s[0] + R[i, 1] * w_s[1] + R[i, 2] * w_s[2]
+    f0, f1, f2 = out[0], out[1], out[2]
+    out[3] = R[0, 0] * w_s[3] + R[0, 1] * w_s[4] + R[0, 2] * w_s[5] + (p[1] * f2 - p[2] * f1)
+    out[4] = R[1, 0] * w_s[3] + R[1, 1] * w_s[4] + R[1, 2] * w_s[5] + (p[2] * f0 - p[0] * f2)
+    out[5] = R[2, 0] * w_s[3] + R[2, 1] * w_s[4] + R[2, 2] * w_s[5] + (p[0] * f1 - p[1] * f0)

@@ -48,15 +48,8 @@ from server.control.safety import (
 )
 from server.control.spatial import relative_rotation, rotate, rotate_back
 from server.control.stall import StallDetector
-from server.control.stop_conditions import ClosedLoop, MoveProgress, advance, check_stop
-from server.control.task_frame import (
-    FrameOnAttachment,
-    relative_jacobian,
-    start_frame,
-    task_pose,
-    twist_in_task_floats,
-    wrench_in_task_floats,
-)
+from server.control.stop_conditions import MoveProgress, advance, check_stop
+from server.control.task_frame import FrameOnAttachment, measure, start_frame
 from server.control.tracking import ContactPointFilter, FrameTracker, SpeedOverride
 from server.control.wrench import ContactWrenchEstimator
 from task_library.schema import RedundancySpec
@@ -102,7 +95,7 @@ class Measurement(NamedTuple):
     wrench_l: list[float]  # the same as floats
     force_n: float  # |contact force| [N]
     contact: bool  # force above the move's contact threshold
-    p_tp_wp: list[float] | None  # tool point in the workpiece frame (when a stage needs it)
+    p_tp_wp: list[float]  # tool point in the workpiece frame
     on_tool: bool  # the frame is attached to the tool
     at_tool_point: bool  # … with its origin at the tool point
 
@@ -163,7 +156,7 @@ class TaskController:
         self._delay_samples = delay_samples
         self.contact_point = ContactPointFilter(control_period_s, _FORCE_FILTER_S)
         # sensor origin in the tool-point frame (same axes: it sits back along the tool's z)
-        self._p_tp_sensor = (-tool.tool_point_in_sensor.translation).tolist()
+        self._p_tp_sensor = -tool.tool_point_in_sensor.translation
         self._holder_on_arm = kin.holder == "part_arm"
         self._T_w_wp_fixed: np.ndarray | None = None
         self.move: CompiledMove | None = None
@@ -241,8 +234,6 @@ class TaskController:
         self._limits = SafetyLimits(
             move.max_force_n, move.joint_margin_stop, move.require_contact, move.contact_threshold_n
         )
-        closed_loop = any(isinstance(c, ClosedLoop) for c in move.stop.conditions)
-        self._needs_tp_wp = move.tracking is not None or closed_loop
         self._lists = (  # the law's per-direction constants as floats (hot path)
             move.velocity_part.tolist(), move.force_gain.tolist(), move.setpoint.tolist()
         )  # fmt: skip
@@ -272,11 +263,11 @@ class TaskController:
     def tick(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> TickReport:
         move, frame = self.move, self.frame
         assert move is not None and frame is not None, "start_move first"
-        ql, w_raw = q.tolist(), wrench_raw.tolist()  # (float sums: cheaper than numpy's)
-        if not math.isfinite(sum(ql) + sum(qd.tolist()) + sum(w_raw)):
+        ql = q.tolist()  # (float sums: cheaper than numpy's)
+        if not math.isfinite(sum(ql) + sum(qd.tolist()) + sum(wrench_raw.tolist())):
             return self._halt(Stop("aborted", "non-finite measurement"))
         # 1. task frame: pose, relative Jacobian, measured twist and contact wrench in it
-        m = self._measure(q, qd, w_raw)
+        m = self._measure(q, qd, wrench_raw)
         # 2. hybrid law per direction, the feed law, the speed limit
         ov = self.override.value
         t_cmd = hybrid_twist(*self._lists, m.wrench_l, ov)
@@ -308,28 +299,22 @@ class TaskController:
         return self._report(qd_cmd, stop, m, v + w, res)
 
     # --- pieces of the tick --------------------------------------------------------------
-    def _measure(self, q: np.ndarray, qd: np.ndarray, wrench_raw: list[float]) -> Measurement:
-        """Stage 1 (`task_frame`) at q: the frame's pose, J_rel, the measured twist and wrench
-        (the raw F/T reading as floats)."""
+    def _measure(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> Measurement:
+        """Stage 1 (`task_frame.measure`) at q: the frame's pose, J_rel, the measured twist and
+        wrench, plus the float forms the later stages read."""
         frame = self.frame
         self.kin.update(q)
         R_w_tp, p_w_tp, R_w_wp, p_w_wp, J_tp, J_wp = self._attachment_frames()
-        R_att = frame.R_att_task
-        R, p = task_pose(frame, R_att, R_w_tp, p_w_tp, R_w_wp, p_w_wp)
-        on_tool, at_tp = frame.attached_to == "tool", frame.at_tool_point
-        J_rel = relative_jacobian(J_tp, J_wp, p, p_w_tp, p_w_wp, at_tool_point=at_tp)  # (6, 12)
-        R_t_s = R_att.T if on_tool else R.T.dot(R_w_tp)
-        contact_s = self.estimator.contact_wrench_floats(wrench_raw, R_w_tp.tolist())
-        wl = wrench_in_task_floats(
-            contact_s, R_t_s.tolist(), self._p_tp_sensor, R, None if at_tp else p - p_w_tp
-        )
-        wrench = np.array(wl)
-        force_n = math.sqrt(wl[0] ** 2 + wl[1] ** 2 + wl[2] ** 2)
-        R_l, R_w_wp_l = R.tolist(), R_w_wp.tolist()
-        p_tp_wp = rotate_back(R_w_wp_l, (p_w_tp - p_w_wp).tolist()) if self._needs_tp_wp else None
+        est = self.estimator
+        fm = measure(
+            frame, frame.R_att_task, R_w_tp, p_w_tp, J_tp, R_w_wp, p_w_wp, J_wp, qd, wrench_raw,
+            est.tick_bias(), (est.mass_kg, est.com_m), self._p_tp_sensor,
+        )  # fmt: skip
         return Measurement(
-            R, R_l, p, R_w_wp, R_w_wp_l, p_w_wp, J_rel, twist_in_task_floats(J_rel, qd, R_l),
-            wrench, wl, force_n, force_n > self.move.contact_threshold_n, p_tp_wp, on_tool, at_tp,
+            fm.R, fm.R.tolist(), fm.p, R_w_wp, R_w_wp.tolist(), p_w_wp, fm.J_rel,
+            fm.twist.tolist(), fm.wrench, fm.wrench.tolist(), fm.force_n,
+            fm.force_n > self.move.contact_threshold_n, fm.p_tp_wp.tolist(),
+            frame.attached_to == "tool", frame.at_tool_point,
         )  # fmt: skip
 
     def _attachment_frames(self):

@@ -22,9 +22,11 @@ from __future__ import annotations
 import math
 from typing import Literal, NamedTuple
 
+import numba
 import numpy as np
 
-from server.control.spatial import rotate_back, shift_jacobian, skew, wrench_to_frame_floats
+from server.control.spatial import shift_jacobian_into, wrench_to_frame_into
+from server.control.wrench import contact_wrench_into
 
 
 class TaskPose(NamedTuple):
@@ -88,12 +90,12 @@ def task_pose(
     p_world_wp: np.ndarray,
 ) -> TaskPose:
     """Pose of the task frame in world from the attachment frame's pose."""
-    if frame.attached_to == "tool":
-        R = R_world_tp.dot(R_att_task)
-        # (a copy at the tool point: p_world_tp may be the kinematics' view, and the pose is kept)
-        p = p_world_tp + R_world_tp.dot(frame.p_m) if frame.has_offset else p_world_tp.copy()
-        return TaskPose(R, p)
-    return TaskPose(R_world_wp.dot(R_att_task), p_world_wp + R_world_wp.dot(frame.p_m))
+    R, p = np.empty((3, 3)), np.empty(3)
+    _task_pose_into(
+        frame.attached_to == "tool", R_att_task, frame.p_m, R_world_tp, p_world_tp, R_world_wp,
+        p_world_wp, R, p,
+    )  # fmt: skip
+    return TaskPose(R, p)
 
 
 def relative_jacobian(
@@ -109,27 +111,20 @@ def relative_jacobian(
 
     J_tool_point, J_workpiece: (6, 12) frame Jacobians at their origins, world axes (None: the
     workpiece does not move). at_tool_point: the task origin is the tool point (no shift)."""
-    J = J_tool_point if at_tool_point else shift_jacobian(J_tool_point, p_task - p_tool_point)
-    if J_workpiece is None:
-        return J
-    # J − shift(J_wp, r) without the copy shift_jacobian makes (this runs every tick):
-    # v_wp at the task origin = v_wp + ω_wp × r = v_wp − [r]× ω_wp
-    J = J - J_workpiece  # (6, 12)
-    J[:3] += skew(p_task - p_workpiece).dot(J_workpiece[3:])
+    J = np.empty_like(J_tool_point, dtype=float)
+    has_wp = J_workpiece is not None
+    _relative_jacobian_into(
+        J_tool_point, J_workpiece if has_wp else J_tool_point, has_wp, p_task, p_tool_point,
+        p_workpiece, J,
+    )  # fmt: skip
     return J
 
 
 def twist_in_task(J_rel: np.ndarray, qd: np.ndarray, R_world_task: np.ndarray) -> np.ndarray:
     """(2, 3) rows Rᵀv, Rᵀω: the measured relative twist at the task origin, task axes."""
-    return np.array(twist_in_task_floats(J_rel, qd, R_world_task.tolist())).reshape(2, 3)
-
-
-def twist_in_task_floats(
-    J_rel: np.ndarray, qd: np.ndarray, R_world_task: list[list[float]]
-) -> list[float]:
-    """`twist_in_task` as 6 floats Rᵀv, Rᵀω (R as 3 rows of 3 floats: the tick's form)."""
-    t = J_rel.dot(qd).tolist()
-    return rotate_back(R_world_task, t[:3]) + rotate_back(R_world_task, t[3:])
+    out = np.empty(6)
+    _twist_in_task_into(J_rel, qd, R_world_task, out)
+    return out.reshape(2, 3)
 
 
 def wrench_in_task(
@@ -144,27 +139,120 @@ def wrench_in_task(
     p_sensor_in_tool_point: sensor origin in the tool-point frame [m];
     p_task_minus_tool_point_world: task origin minus tool point, world axes [m] (None: the task
     origin is the tool point)."""
-    return np.array(
-        wrench_in_task_floats(
-            wrench_sensor.tolist(), R_task_sensor.tolist(), p_sensor_in_tool_point.tolist(),
-            R_world_task, p_task_minus_tool_point_world,
-        )
+    out = np.empty(6)
+    d = np.zeros(3) if p_task_minus_tool_point_world is None else p_task_minus_tool_point_world
+    _wrench_in_task_into(
+        np.asarray(wrench_sensor, float), np.asarray(R_task_sensor, float),
+        np.asarray(p_sensor_in_tool_point, float), R_world_task, np.asarray(d, float), out,
     )  # fmt: skip
+    return out
 
 
-def wrench_in_task_floats(
-    wrench_sensor: list[float],
-    R_task_sensor: list[list[float]],
-    p_sensor_in_tool_point: list[float],
-    R_world_task: np.ndarray,
-    p_task_minus_tool_point_world: np.ndarray | None,
-) -> list[float]:
-    """`wrench_in_task` with the wrench, R_task_sensor and the sensor offset as plain floats
-    (the tick's form)."""
-    # sensor origin in task coordinates: R_task_sensor p
-    x, y, z = p_sensor_in_tool_point
-    p_task_sensor = [r[0] * x + r[1] * y + r[2] * z for r in R_task_sensor]
-    if p_task_minus_tool_point_world is not None:
-        d = R_world_task.T.dot(p_task_minus_tool_point_world).tolist()
-        p_task_sensor = [p_task_sensor[i] - d[i] for i in range(3)]
-    return wrench_to_frame_floats(wrench_sensor, R_task_sensor, p_task_sensor)
+class FrameMeasurement(NamedTuple):
+    """The task frame at this tick's q and what is measured in it (`measure`)."""
+
+    R: np.ndarray  # (3, 3) task axes in world
+    p: np.ndarray  # (3,) task origin, world [m]
+    J_rel: np.ndarray  # (6, 12) relative twist at the task origin, world axes
+    twist: np.ndarray  # (6,) v, ω: measured relative twist, task axes
+    wrench: np.ndarray  # (6,) contact wrench, tool on workpiece, task axes
+    force_n: float  # |contact force| [N]
+    p_tp_wp: np.ndarray  # (3,) tool point in the workpiece frame [m]
+
+
+def measure(
+    frame: FrameOnAttachment,
+    R_att_task: np.ndarray,
+    R_world_tp: np.ndarray,
+    p_world_tp: np.ndarray,
+    J_tool_point: np.ndarray,
+    R_world_wp: np.ndarray,
+    p_world_wp: np.ndarray,
+    J_workpiece: np.ndarray | None,
+    qd: np.ndarray,
+    wrench_raw: np.ndarray,
+    bias: np.ndarray,
+    payload: tuple[float, np.ndarray],
+    p_sensor_in_tool_point: np.ndarray,
+) -> FrameMeasurement:
+    """The whole stage in one compiled pass: `task_pose`, `relative_jacobian`, `twist_in_task`,
+    the contact wrench (`wrench.contact_wrench_into`: raw − bias − the payload (mass, centre of
+    mass in the sensor frame)) moved by `wrench_in_task`, and the tool point in the workpiece
+    frame. The tool point's frame has the sensor's axes."""
+    R, p, J, tw, w, p_tp_wp = (
+        np.empty((3, 3)), np.empty(3), np.empty((6, 12)), np.empty(6), np.empty(6), np.empty(3)
+    )  # fmt: skip
+    has_wp = J_workpiece is not None
+    force_n = _measure_into(
+        frame.attached_to == "tool", R_att_task, frame.p_m, R_world_tp, p_world_tp, J_tool_point,
+        R_world_wp, p_world_wp, J_workpiece if has_wp else J_tool_point, has_wp, qd, wrench_raw,
+        bias, payload[0], payload[1], p_sensor_in_tool_point, R, p, J, tw, w, p_tp_wp,
+    )  # fmt: skip
+    return FrameMeasurement(R, p, J, tw, w, force_n, p_tp_wp)
+
+
+# --- the compiled stage (arrays in, arrays out; numba) ----------------------------------------
+@numba.njit(cache=True)
+def _task_pose_into(on_tool, R_att, p_att, R_w_tp, p_w_tp, R_w_wp, p_w_wp, R, p):
+    R_a, p_a = (R_w_tp, p_w_tp) if on_tool else (R_w_wp, p_w_wp)
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = R_a[i, 0] * R_att[0, j] + R_a[i, 1] * R_att[1, j] + R_a[i, 2] * R_att[2, j]
+        p[i] = p_a[i] + (R_a[i, 0] * p_att[0] + R_a[i, 1] * p_att[1] + R_a[i, 2] * p_att[2])
+
+
+@numba.njit(cache=True)
+def _relative_jacobian_into(J_tp, J_wp, has_wp, p_task, p_tp, p_wp, J):
+    """J = shift(J_tp, p_task − p_tp) − shift(J_wp, p_task − p_wp) (`spatial.shift_jacobian`)."""
+    shift_jacobian_into(J_tp, p_task - p_tp, J)
+    if has_wp:
+        J_wp_task = np.empty_like(J)
+        shift_jacobian_into(J_wp, p_task - p_wp, J_wp_task)
+        J -= J_wp_task
+
+
+@numba.njit(cache=True)
+def _twist_in_task_into(J_rel, qd, R, out):
+    """out (6,) = Rᵀ (J_rel q̇)[:3], Rᵀ (J_rel q̇)[3:]."""
+    t = np.zeros(6)
+    for i in range(6):
+        for j in range(J_rel.shape[1]):
+            t[i] += J_rel[i, j] * qd[j]
+    for k in range(2):
+        for i in range(3):
+            out[3 * k + i] = R[0, i] * t[3 * k] + R[1, i] * t[3 * k + 1] + R[2, i] * t[3 * k + 2]
+
+
+@numba.njit(cache=True)
+def _wrench_in_task_into(w_s, R_t_s, p_sensor_tp, R_w_t, d_world, out):
+    """out (6,): the wrench w_s at the sensor origin, sensor axes → at the task origin, task axes
+    (`spatial.wrench_to_frame`). The sensor origin in task coordinates is R_t_s p_sensor_tp −
+    R_w_tᵀ d_world (d: task origin − tool point, world)."""
+    p = R_t_s.dot(p_sensor_tp) - R_w_t.T.dot(d_world)
+    wrench_to_frame_into(w_s, R_t_s, p, out)
+
+
+@numba.njit(cache=True)
+def _measure_into(
+    on_tool, R_att, p_att, R_w_tp, p_w_tp, J_tp, R_w_wp, p_w_wp, J_wp, has_wp, qd, w_raw, bias,
+    mass_kg, com, p_sensor_tp, R, p, J, tw, w, p_tp_wp,
+):  # fmt: skip
+    _task_pose_into(on_tool, R_att, p_att, R_w_tp, p_w_tp, R_w_wp, p_w_wp, R, p)
+    _relative_jacobian_into(J_tp, J_wp, has_wp, p, p_w_tp, p_w_wp, J)
+    _twist_in_task_into(J, qd, R, tw)
+    w_s = np.empty(6)
+    contact_wrench_into(w_raw, bias, mass_kg, com, R_w_tp, w_s)  # sensor axes = tool point's
+    R_t_s = np.empty((3, 3))  # sensor (tool point) axes → task axes: R_attᵀ on the tool
+    for i in range(3):
+        for j in range(3):
+            if on_tool:
+                R_t_s[i, j] = R_att[j, i]
+            else:  # Rᵀ R_w_tp
+                R_t_s[i, j] = (
+                    R[0, i] * R_w_tp[0, j] + R[1, i] * R_w_tp[1, j] + R[2, i] * R_w_tp[2, j]
+                )
+    _wrench_in_task_into(w_s, R_t_s, p_sensor_tp, R, p - p_w_tp, w)
+    for i in range(3):  # Rᵀ_w_wp (p_tp − p_wp)
+        p_tp_wp[i] = (R_w_wp[0, i] * (p_w_tp[0] - p_w_wp[0]) + R_w_wp[1, i] * (p_w_tp[1] - p_w_wp[1])
+                      + R_w_wp[2, i] * (p_w_tp[2] - p_w_wp[2]))  # fmt: skip
+    return math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])

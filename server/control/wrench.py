@@ -16,40 +16,51 @@ command. It moves the bias to the new value over `ramp_ticks` calls of `contact_
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])
-_G = tuple(GRAVITY_WORLD.tolist())
+
+
+@numba.njit(cache=True)
+def gravity_reading_into(mass_kg, com, R_world_sensor, out):
+    """out (6,): what the sensor reads for the payload alone — it holds the weight −m g at the
+    centre of mass com (3,): f = −m Rᵀ g, m = com × f."""
+    g = -9.81  # GRAVITY_WORLD's z (the other two are 0)
+    for i in range(3):
+        out[i] = -mass_kg * (g * R_world_sensor[2, i])
+    out[3] = com[1] * out[2] - com[2] * out[1]
+    out[4] = com[2] * out[0] - com[0] * out[2]
+    out[5] = com[0] * out[1] - com[1] * out[0]
+
+
+@numba.njit(cache=True)
+def contact_wrench_into(wrench_raw, bias, mass_kg, com, R_world_sensor, out):
+    """out (6,) = raw − bias − the payload's reading: the tool's wrench on the environment at the
+    sensor origin, sensor axes."""
+    gravity_reading_into(mass_kg, com, R_world_sensor, out)
+    for i in range(6):
+        out[i] = wrench_raw[i] - bias[i] - out[i]
 
 
 class ContactWrenchEstimator:
     def __init__(self, payload_mass_kg: float, payload_com_in_sensor_m: np.ndarray) -> None:
         self.mass_kg = float(payload_mass_kg)
         self.com_m = np.asarray(payload_com_in_sensor_m, dtype=float)
-        self._com = tuple(self.com_m.tolist())
         self.bias = np.zeros(6)
-        self._bias = [0.0] * 6
         self.has_bias = False
         self._bias_step = np.zeros(6)
         self._ramp_left = 0
 
     def gravity_reading(self, R_world_sensor: np.ndarray) -> np.ndarray:
         """What the sensor reads for the payload alone: it holds the weight, −m g, at the COM."""
-        return np.array(self._gravity_reading(R_world_sensor.tolist()))
-
-    def _gravity_reading(self, R: list[list[float]]) -> list[float]:
-        # f = −m Rᵀ g, m = c × f in plain floats (a dozen float operations cost less than one
-        # numpy call; this runs every control tick)
-        g0, g1, g2 = _G
-        mk = -self.mass_kg
-        f = [mk * (g0 * R[0][i] + g1 * R[1][i] + g2 * R[2][i]) for i in range(3)]
-        c0, c1, c2 = self._com
-        return [*f, c1 * f[2] - c2 * f[1], c2 * f[0] - c0 * f[2], c0 * f[1] - c1 * f[0]]
+        out = np.empty(6)
+        gravity_reading_into(self.mass_kg, self.com_m, np.asarray(R_world_sensor, float), out)
+        return out
 
     def tare(self, wrench_raw: np.ndarray, R_world_sensor: np.ndarray) -> None:
         """Take the bias in free air (no contact): raw minus the payload's weight."""
         self.bias = wrench_raw - self.gravity_reading(R_world_sensor)
-        self._bias = self.bias.tolist()
         self.has_bias = True
         self._ramp_left = 0
 
@@ -60,18 +71,18 @@ class ContactWrenchEstimator:
         self._bias_step = (target - self.bias) / n
         self._ramp_left = n
 
-    def contact_wrench(self, wrench_raw: np.ndarray, R_world_sensor: np.ndarray) -> np.ndarray:
-        """(6,) wrench the tool exerts on the environment, at the sensor origin, sensor axes."""
-        return np.array(self.contact_wrench_floats(wrench_raw.tolist(), R_world_sensor.tolist()))
-
-    def contact_wrench_floats(
-        self, wrench_raw: list[float], R_world_sensor: list[list[float]]
-    ) -> list[float]:
-        """`contact_wrench` on plain floats (the tick's form)."""
+    def tick_bias(self) -> np.ndarray:
+        """(6,) the bias of this tick: one step further along a retare's ramp, if one runs."""
         if self._ramp_left > 0:
             self.bias = self.bias + self._bias_step
-            self._bias = self.bias.tolist()
             self._ramp_left -= 1
-        g = self._gravity_reading(R_world_sensor)
-        b = self._bias
-        return [r - b[i] - g[i] for i, r in enumerate(wrench_raw)]
+        return self.bias
+
+    def contact_wrench(self, wrench_raw: np.ndarray, R_world_sensor: np.ndarray) -> np.ndarray:
+        """(6,) wrench the tool exerts on the environment, at the sensor origin, sensor axes."""
+        out = np.empty(6)
+        contact_wrench_into(
+            np.asarray(wrench_raw, float), self.tick_bias(), self.mass_kg, self.com_m,
+            np.asarray(R_world_sensor, float), out,
+        )  # fmt: skip
+        return out
