@@ -11,10 +11,11 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
 .DEFAULT_GOAL := help
-.PHONY: help venv browser run test lint format bench clean distclean
+.PHONY: help venv warmup browser run test lint format bench clean distclean
 
 help:
 	@echo "make venv       create/update $(VENV) (pip install -e '.[test]')"
+	@echo "make warmup     compile the hot path once (numba, cached; run and test do it first)"
 	@echo "make run        start the workbench (duet serve) on http://127.0.0.1:8080"
 	@echo "make test       ruff check, ruff format --check, chromium if missing, pytest (parallel, then serial)"
 	@echo "make lint       ruff check + ruff format --check"
@@ -33,7 +34,12 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install -e '.[test]'
 	touch $(STAMP)
 
-run: venv
+# the compiled hot path (numba) is built once and cached: before the workbench starts, and
+# before the test workers start (they would each compile the same kernels)
+warmup: venv
+	$(BIN)/python -m server.session.warmup
+
+run: warmup
 	$(BIN)/duet serve
 
 lint: venv
@@ -47,7 +53,7 @@ browser:
 
 # The simulation-bound tests on every core (pytest-xdist), then, alone, the tests that start
 # servers and browsers or measure pacing (marked `serial` by tests/conftest.py).
-test: lint browser
+test: lint browser warmup
 	$(BIN)/pytest -q -n auto -m "not serial" --durations=15
 	$(BIN)/pytest -q -m serial --durations=15
 
@@ -63,7 +69,7 @@ bench: venv
 
 clean:
 	rm -rf .pytest_cache .ruff_cache build dist test-artifacts *.egg-info
-	find . -path ./$(VENV) -prune -o -type d -name __pycache__ -exec rm -rf {} +
+	find . -path ./$(VENV) -prune -o -type d -name __pycache__ -exec rm -rf {} +  # numba's cache too
 
 distclean: clean
 	rm -rf $(VENV)

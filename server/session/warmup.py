@@ -1,0 +1,45 @@
+"""Compile the hot path once, before anything is timed or paced.
+
+The cell's period and the control tick's stages are numba kernels cached on disk
+(`cache=True`, next to their modules). On a fresh install the first run compiles them (~15–20 s
+on a 2-core machine); after that they load from the cache in well under a second. A live
+session that compiled on the operator's first Run would freeze for those seconds, and two test
+workers would compile the same kernels side by side, so the workbench and the test command
+call `compile_hot_path` first: two short headless runs, one per kind of kernel signature
+(a part held by the part arm in relative mode; a part on the table, one arm).
+"""
+
+from __future__ import annotations
+
+import time
+
+from server.session.loop import Session
+from server.session.setup import prepare
+from task_library.storage import load
+
+# presets whose first periods touch every compiled stage (relative mode with the part held, the
+# null-space objectives and tracking; single mode with the part on the table)
+_WARMUP_PRESETS = ("ring_3d_dual", "disc_single")
+_PERIODS = 20
+
+
+def compile_hot_path(presets: tuple[str, ...] = _WARMUP_PRESETS) -> float:
+    """Run `_PERIODS` control periods of each preset headless (ideal cell); returns the wall time
+    [s] (large only when the kernels were compiled)."""
+    t0 = time.perf_counter()
+    for name in presets:
+        session = Session(prepare(load(name)))
+        session.begin()
+        for _ in range(_PERIODS):
+            session.step()
+    return time.perf_counter() - t0
+
+
+def main() -> int:
+    print("compiling the control kernels (once per install, ~20 s; cached after) …", flush=True)
+    print(f"ready in {compile_hot_path():.1f} s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
