@@ -56,10 +56,8 @@ class ArmObjectives:
     ) -> ArmCondition:
         """From A3, A5 [rad], the wrist centre's (x, y) in the arm base [m] and the arm's smallest
         joint margin (computed by the caller for all joints at once)."""
-        s5 = abs(math.sin(q5))
-        e = abs(math.sin(q3 + self.beta))
-        r = math.hypot(wc_xy[0], wc_xy[1])
-        return ArmCondition(s5, e, r, self.det_scale * s5 * e * r, margin)
+        s5, e, r, det = condition_figures(q3, q5, wc_xy[0], wc_xy[1], self.beta, self.det_scale)
+        return ArmCondition(s5, e, r, det, margin)
 
     def gradients(
         self,
@@ -95,7 +93,17 @@ class ArmObjectives:
         return out
 
 
-_NO_POSTURE = np.full(6, np.nan)  # (NaN: no posture reference)
+_NO_POSTURE = np.full(6, np.nan)
+
+
+@numba.njit(cache=True)
+def condition_figures(q3, q5, x, y, beta, det_scale):
+    """(|sin q5|, |sin(q3 + β)|, r = hypot(x, y), |det J| = det_scale · the three): the wrist,
+    elbow and shoulder figures from A3, A5 and the wrist centre's (x, y) in the arm's base."""
+    s5 = abs(math.sin(q5))
+    e = abs(math.sin(q3 + beta))
+    r = math.hypot(x, y)
+    return s5, e, r, det_scale * s5 * e * r  # (NaN: no posture reference)
 
 
 @numba.njit(cache=True)

@@ -16,11 +16,11 @@ from __future__ import annotations
 import math
 from typing import Literal, NamedTuple
 
+import numba
 import numpy as np
 
 from server.control.kinematics import DualArmModel
-from server.control.objectives import ArmCondition, ArmObjectives
-from server.control.spatial import rotate_back
+from server.control.objectives import ArmCondition, ArmObjectives, condition_figures
 
 Outcome = Literal[
     "completed",
@@ -58,51 +58,61 @@ class ArmConditions(NamedTuple):
 
 
 class ArmMonitor:
-    """Condition figures of both arms (closed form, `objectives.ArmObjectives.condition`).
-    `kin` must be updated at q (the wrist centres are read from it)."""
+    """Condition figures of both arms (closed form, `objectives.condition_figures`). `kin` must
+    be updated at q (the wrist centres are read from it)."""
 
     def __init__(self, kin: DualArmModel, objectives: dict[str, ArmObjectives]) -> None:
         self.kin = kin
-        self.objectives = objectives
         self.lower, self.upper = kin.lower, kin.upper
         self.inv_span = 1.0 / (kin.upper - kin.lower)  # (12,)
-        self._limits = tuple(
-            zip(self.lower.tolist(), self.upper.tolist(), self.inv_span.tolist(), strict=True)
-        )
-        self._wc = {a: f"{a}/wrist_centre" for a in objectives}
-        self._base_p = {a: kin.layout.base(a).translation for a in objectives}
-        self._base_R = {a: kin.layout.base(a).rotation for a in objectives}
-        self._base_R_is_eye = {a: bool(np.allclose(R, np.eye(3))) for a, R in self._base_R.items()}
-        self._base_p_l = {a: p.tolist() for a, p in self._base_p.items()}
-        self._base_R_l = {a: R.tolist() for a, R in self._base_R.items()}
+        arms = tuple(objectives)  # tool arm, part arm
+        self._wc = tuple(f"{a}/wrist_centre" for a in arms)
+        self._base_p = np.array([kin.layout.base(a).translation for a in arms])  # (2, 3)
+        self._base_R = np.array([kin.layout.base(a).rotation for a in arms])  # (2, 3, 3)
+        self._beta = np.array([objectives[a].beta for a in arms])
+        self._det_scale = np.array([objectives[a].det_scale for a in arms])
 
     def margins(self, q: np.ndarray) -> np.ndarray:
         """(12,) each joint's distance to its nearer limit, as a fraction of its range."""
         return np.minimum(q - self.lower, self.upper - q) * self.inv_span
 
-    def margins_list(self, q_list: list[float]) -> list[float]:
-        """`margins` as 12 floats, from q as floats (the tick's form: no numpy calls)."""
-        return [
-            min(x - lo, hi - x) * s for x, (lo, hi, s) in zip(q_list, self._limits, strict=True)
-        ]
-
-    def condition(self, arm: str, q_list: list[float], margin: float) -> ArmCondition:
-        # the wrist centre in the arm's base, in plain floats (one numpy call)
-        x, y, z = self.kin.position(self._wc[arm]).tolist()
-        bx, by, bz = self._base_p_l[arm]
-        wc = (x - bx, y - by, z - bz)
-        xy = wc[:2] if self._base_R_is_eye[arm] else rotate_back(self._base_R_l[arm], wc)[:2]
-        k = 0 if arm == "tool_arm" else 6
-        return self.objectives[arm].condition(q_list[k + 2], q_list[k + 4], xy, margin)
-
     def conditions(
-        self, q_list: list[float], margins: list[float], previous: ArmConditions | None = None
-    ) -> ArmConditions:
-        """Both arms; with `previous`, the part arm's is kept (it stands still: single mode)."""
-        tool = self.condition("tool_arm", q_list, min(margins[:6]))
-        if previous is not None:
-            return ArmConditions(tool, previous.part_arm)
-        return ArmConditions(tool, self.condition("part_arm", q_list, min(margins[6:])))
+        self, q: np.ndarray, previous: ArmConditions | None = None
+    ) -> tuple[ArmConditions, float]:
+        """Both arms' conditions at q and the smallest joint margin of all 12 (fraction of range);
+        with `previous`, the part arm's condition is kept (it stands still: single mode)."""
+        out = np.empty((2, 5))
+        kin = self.kin
+        m_min = _arm_figures_into(
+            q, kin.position(self._wc[0]), kin.position(self._wc[1]), self._base_p, self._base_R,
+            self.lower, self.upper, self.inv_span, self._beta, self._det_scale, out,
+        )  # fmt: skip
+        tool, part = out.tolist()
+        part_c = previous.part_arm if previous is not None else ArmCondition(*part)
+        return ArmConditions(ArmCondition(*tool), part_c), m_min
+
+
+@numba.njit(cache=True)
+def _arm_figures_into(
+    q, p_wc_tool, p_wc_part, base_p, base_R, lower, upper, inv_span, beta, det_scale, out
+):  # fmt: skip
+    """out (2, 5): per arm the `ArmCondition` fields (wrist, elbow, shoulder, manipulability,
+    smallest joint margin); returns the smallest margin of all joints."""
+    m_all = np.inf
+    for arm in range(2):
+        p = p_wc_tool if arm == 0 else p_wc_part
+        b, R = base_p[arm], base_R[arm]
+        d0, d1, d2 = p[0] - b[0], p[1] - b[1], p[2] - b[2]
+        x = R[0, 0] * d0 + R[1, 0] * d1 + R[2, 0] * d2  # Rᵀ (p − b): the base's x and y
+        y = R[0, 1] * d0 + R[1, 1] * d1 + R[2, 1] * d2
+        c0 = 6 * arm
+        margin = np.inf
+        for j in range(c0, c0 + 6):
+            margin = min(margin, min(q[j] - lower[j], upper[j] - q[j]) * inv_span[j])
+        m_all = min(m_all, margin)
+        s5, e, r, det = condition_figures(q[c0 + 2], q[c0 + 4], x, y, beta[arm], det_scale[arm])
+        out[arm, 0], out[arm, 1], out[arm, 2], out[arm, 3], out[arm, 4] = s5, e, r, det, margin
+    return m_all
 
 
 class ContactWatch:
@@ -211,33 +221,49 @@ class VelocityLimiter:
         self.lower, self.upper = kin.lower, kin.upper
         self.dqd_max = MAX_JOINT_ACCEL * dt_s  # [rad/s] per tick
         self.inv_vmax = 1.0 / (VELOCITY_FRACTION * kin.velocity_limit)  # (12,)
-        self._inv_vmax = self.inv_vmax.tolist()
         self.lookahead_s = (delay_samples + STOP_LOOKAHEAD) * dt_s
         self.qd_prev = np.zeros(12)
 
     def limit(self, q: np.ndarray, qd_cmd: np.ndarray, *, near_limits: bool) -> np.ndarray:
-        # the two scalings in plain floats: a max over 12 floats costs less than numpy's
-        # reduction of a 12-array, and this runs every tick (same operations, same result)
-        cmd, prev = qd_cmd.tolist(), self.qd_prev.tolist()
-        dq = [c - p for c, p in zip(cmd, prev, strict=True)]
-        step = max(map(abs, dq))
-        scaled = step > self.dqd_max
-        if scaled:
-            s = self.dqd_max / step
-            cmd = [p + d * s for p, d in zip(prev, dq, strict=True)]
-        scale = max(abs(c) * k for c, k in zip(cmd, self._inv_vmax, strict=True))
-        if scale > 1.0:
-            cmd = [c / scale for c in cmd]
-            scaled = True
-        if scaled:
-            qd_cmd = np.array(cmd)
-        if near_limits:
-            room = np.where(qd_cmd > 0, self.upper - q, q - self.lower)
-            over = np.abs(qd_cmd) * self.lookahead_s / np.maximum(room, 1e-9)
-            qd_cmd = qd_cmd / max(1.0, float(over.max()))
-        self.qd_prev = qd_cmd
-        return qd_cmd
+        out = np.empty(12)
+        _limit_into(
+            q, qd_cmd, self.qd_prev, self.dqd_max, self.inv_vmax, near_limits, self.lower,
+            self.upper, self.lookahead_s, out,
+        )  # fmt: skip
+        self.qd_prev = out
+        return out
 
     def stopped(self) -> None:
         """The run stopped: the next command starts from rest."""
         self.qd_prev = np.zeros(12)
+
+
+@numba.njit(cache=True)
+def _limit_into(q, qd_cmd, qd_prev, dqd_max, inv_vmax, near_limits, lower, upper, lookahead_s, out):
+    """out: qd_cmd scaled as a whole (direction kept) into the per-tick step dqd_max from
+    qd_prev, then into the velocity limits (1 / inv_vmax), then — near_limits — so that no joint
+    reaches its limit within lookahead_s."""
+    n = qd_cmd.shape[0]
+    step = 0.0
+    for j in range(n):
+        step = max(step, abs(qd_cmd[j] - qd_prev[j]))
+    for j in range(n):
+        out[j] = qd_cmd[j]
+    if step > dqd_max:
+        s = dqd_max / step
+        for j in range(n):
+            out[j] = qd_prev[j] + (qd_cmd[j] - qd_prev[j]) * s
+    scale = 0.0
+    for j in range(n):
+        scale = max(scale, abs(out[j]) * inv_vmax[j])
+    if scale > 1.0:
+        for j in range(n):
+            out[j] = out[j] / scale
+    if near_limits:
+        over = 0.0
+        for j in range(n):
+            room = upper[j] - q[j] if out[j] > 0 else q[j] - lower[j]
+            over = max(over, abs(out[j]) * lookahead_s / max(room, 1e-9))
+        over = max(1.0, over)
+        for j in range(n):
+            out[j] = out[j] / over

@@ -177,7 +177,7 @@ class TaskController:
     def arm_conditions(self, q: np.ndarray) -> ArmConditions:
         """Condition of both arms at q (updates the kinematics at q)."""
         self.kin.update(q)
-        return self.monitor.conditions(q.tolist(), self.monitor.margins(q).tolist())
+        return self.monitor.conditions(q)[0]
 
     def start_move(self, move: CompiledMove, q: np.ndarray) -> None:
         """Begin `move` from configuration q. Its task frame is its pose, absolute in the frame it
@@ -237,7 +237,7 @@ class TaskController:
         self._lists = (  # the law's per-direction constants as floats (hot path)
             move.velocity_part.tolist(), move.force_gain.tolist(), move.setpoint.tolist()
         )  # fmt: skip
-        self.conditions = self.monitor.conditions(q.tolist(), self.monitor.margins(q).tolist())
+        self.conditions = self.monitor.conditions(q)[0]
 
     def tare(self, wrench_raw: np.ndarray, q: np.ndarray) -> None:
         """Sensor bias in free air (call before the first contact). q becomes the posture
@@ -263,8 +263,8 @@ class TaskController:
     def tick(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> TickReport:
         move, frame = self.move, self.frame
         assert move is not None and frame is not None, "start_move first"
-        ql = q.tolist()  # (float sums: cheaper than numpy's)
-        if not math.isfinite(sum(ql) + sum(qd.tolist()) + sum(wrench_raw.tolist())):
+        # (float sums: cheaper than numpy's)
+        if not math.isfinite(sum(q.tolist()) + sum(qd.tolist()) + sum(wrench_raw.tolist())):
             return self._halt(Stop("aborted", "non-finite measurement"))
         # 1. task frame: pose, relative Jacobian, measured twist and contact wrench in it
         m = self._measure(q, qd, wrench_raw)
@@ -286,7 +286,7 @@ class TaskController:
         t_world = np.array(rotate(m.R_l, v) + rotate(m.R_l, w_arm))
         res = self.redundancy.resolve(m.J_rel, t_world, q, m.R_w_wp)
         # 5. safety, a blocked tool; else the velocity limits and the move's own stop
-        m_min, stop = self._safety(q, ql, res, m)
+        m_min, stop = self._safety(q, res, m)
         stop = stop or self._blocked(t_cmd[move.tangent_axis], m.force_n)
         qd_cmd = res.qd
         if stop is None:
@@ -365,13 +365,11 @@ class TaskController:
         self.override.update(self.tracker.rate_ahead, self.move.max_rate_rad_s)
         return [w[0] + wt[0], w[1] + wt[1], w[2] + wt[2]]
 
-    def _safety(self, q: np.ndarray, ql: list[float], res, m: Measurement):
-        """The arms' condition at q (ql: as floats), then the run-ending checks; (smallest joint
+    def _safety(self, q: np.ndarray, res, m: Measurement):
+        """The arms' condition at q, then the run-ending checks; (smallest joint
         margin, stop or None)."""
-        ml = self.monitor.margins_list(ql)  # (12,) fraction of range to the nearer limit
-        m_min = min(ml)
         keep = self.conditions if self.mode == "single" else None  # the part arm stands still
-        self.conditions = self.monitor.conditions(ql, ml, keep)
+        self.conditions, m_min = self.monitor.conditions(q, keep)
         stop = self.safety.check(
             self._limits, qd_cmd=res.qd, force_n=m.force_n, q=q, margin_min=m_min,
             conditions=self.conditions, sigma_min=res.sigma_min, contact=self.contact_watch,
