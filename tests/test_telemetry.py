@@ -7,7 +7,7 @@ import pytest
 
 from server.session.loop import Session
 from server.session.setup import prepare
-from server.session.telemetry import COLUMNS, WIDTH, Telemetry
+from server.session.telemetry import COLUMNS, WIDTH, Telemetry, write_tick_row
 from task_library.storage import load
 
 
@@ -51,6 +51,27 @@ def test_a_row_lands_in_its_named_columns():
     assert tel["T_world_workpiece_true"][-1].tolist() == pytest.approx(
         T[:3, :3].ravel().tolist() + T[:3, 3].tolist(), abs=1e-12
     )
+
+
+def test_the_row_writer_fills_exactly_one_row_in_column_order():
+    """Every value of a row has its own position: written as 0, 1, 2, … each column reads back
+    its own span of that count."""
+    z = np.zeros
+    args = [z(12), z(12), z(6), z(6), np.zeros(6, dtype=bool), z(6), z(6), z(3), z((3, 3)), z(3),
+            z((4, 4)), 0.0, 0.0, z(3), *[0.0] * 15, z(3), z(6), 0.0, 0.0, 0.0]  # fmt: skip
+    counter = iter(range(1000))  # number the array entries and scalars in the order written
+    numbered = []
+    for a in args:
+        if isinstance(a, np.ndarray) and a.dtype != bool:
+            b = np.array([float(next(counter)) for _ in range(a.size)]).reshape(a.shape)
+            numbered.append(b)
+        else:
+            numbered.append(a)
+    row = np.full(WIDTH + 1, -1.0)
+    assert write_tick_row(row, -2.0, -3.0, *numbered) == WIDTH
+    assert row[WIDTH] == -1.0  # nothing past the row
+    assert row[:2].tolist() == [-2.0, -3.0]
+    assert row[2:14].tolist() == list(range(12))  # q_rad first, then the command
 
 
 def test_rows_grow_past_the_capacity_and_keep_their_values():

@@ -29,8 +29,6 @@ from server.cell.ft_sensor import FTSensor, FTSensorOptions
 from server.cell.geometry import GeomInfo
 from server.cell.robot_cell import CellReading, Collision, RobotCell
 
-_EYE4 = np.eye(4)
-
 
 @numba.njit(cache=True)
 def servo_controls(qd_cmd, vmax, servo_map, state, lower, upper, kv_over_kp, ctrl_rows):
@@ -105,6 +103,23 @@ class Truth(NamedTuple):
     compliance_deflection_m: np.ndarray  # (3,) slide joint positions in the sensor frame
     cutting_force_world_n: np.ndarray  # (3,) cutting force on the tool, world axes (period mean)
     clearance_m: np.ndarray  # (K,) clearance per kind of pair (clearance.KIND_NAMES), ≤ margin
+
+
+@numba.njit(cache=True)
+def _truth_into(buf, tip, wp_R, wp_p, qpos, compliance_qadr, cut, clearance, force):
+    """buf: tool point (3), the workpiece's 4 × 4 pose (16, row-major), compliance deflection
+    (3), cutting force (3), clearance (K); returns |force|."""
+    buf[0:3] = tip
+    for r in range(3):
+        for c in range(3):
+            buf[3 + 4 * r + c] = wp_R[r, c]
+        buf[3 + 4 * r + 3] = wp_p[r]
+    buf[15:19] = (0.0, 0.0, 0.0, 1.0)
+    for i in range(3):
+        buf[19 + i] = qpos[compliance_qadr[i]]
+    buf[22:25] = cut
+    buf[25:] = clearance
+    return math.sqrt(force[0] * force[0] + force[1] * force[1] + force[2] * force[2])
 
 
 class MujocoCell(RobotCell):
@@ -400,20 +415,16 @@ class MujocoCell(RobotCell):
     def truth(self) -> Truth:
         """Ground truth over the last control period (contact force averaged over its steps)."""
         d = self.data
-        force, contact = self._truth_force, self._truth_contact
-        T = _EYE4.copy()  # (np.eye itself costs ~10 µs per call)
-        T[:3, :3] = self._wp_xmat
-        T[:3, 3] = self._wp_xpos
+        force = self._truth_force
+        buf = np.empty(25 + len(self.clearance.now_m))  # one copy, the fields views of it
+        force_n = _truth_into(
+            buf, self._tip_xpos, self._wp_xmat, self._wp_xpos, d.qpos, self._compliance_qadr,
+            self._cut_world, self.clearance.now_m, force,
+        )  # fmt: skip
         return Truth(
-            self._tip_xpos.copy(),
-            T,
-            contact,
-            math.sqrt(float(force.dot(force))),
-            force,
-            d.qpos[self._compliance_qadr].copy(),
-            self._cut_world.copy(),
-            self.clearance.now_m.copy(),
-        )
+            buf[:3], buf[3:19].reshape(4, 4), self._truth_contact, force_n, force.copy(),
+            buf[19:22], buf[22:25], buf[25:],
+        )  # fmt: skip
 
     def geometry(self) -> list[GeomInfo]:
         """Every visible geom as plain data (for a viewer that must not import mujoco)."""

@@ -89,8 +89,6 @@ class CompiledMove:
     feed: FeedSettings | None  # deburring's feed law (run by `feed.FeedAdapter`), or None
     stop: StopRule
     spec: MoveSpec  # the source, for the session's reports; the controller never reads it
-    setpoint_list: tuple[float, ...]  # setpoint and force_mask as floats, for telemetry rows
-    force_mask_list: tuple[float, ...]
 
     @property
     def max_duration_s(self) -> float:
@@ -155,8 +153,6 @@ def compile_move(move: MoveSpec) -> CompiledMove:
         feed=FeedSettings.from_spec(move.feed) if move.feed.enabled else None,
         stop=compile_stop(move.stop, move.max_duration_s),
         spec=move,
-        setpoint_list=tuple(sp.tolist()),
-        force_mask_list=tuple(float(x) for x in mask),
     )
 
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from server.session.setup import PreparedRun
-from server.session.telemetry import Telemetry
+from server.session.telemetry import Telemetry, write_tick_row
 
 STOP_SETTLE_S = 0.1
 # a move that begins with less than this estimated contact force begins with a tare (the
@@ -177,31 +177,20 @@ class Session:
             report = self.run.controller.last_report or self.run.controller.idle_report()
         truth = self.run.cell.truth()
         move = self.run.moves[self.state.move_index]
-        T = truth.T_world_workpiece
         c0, c1 = report.conditions
-        # flat, in telemetry.COLUMNS order (tests/test_telemetry.py checks the two agree); one
-        # list display of the scalars and of one array: every array of the row joined in one
-        # call (axis=None flattens the matrices row-major), then one `tolist`
-        a = np.concatenate(
-            (reading.q_rad, qd_cmd, report.wrench_task, report.twist_cmd_task,
-             report.twist_meas_task, report.p_world_task, report.R_world_task,
-             truth.tool_point_world_m, T[:3, :3], T[:3, 3], truth.contact_force_world_n,
-             truth.cutting_force_world_n, truth.clearance_m),
-            axis=None,
-        ).tolist()  # fmt: skip
-        # a[0:30]: q, q̇ command, wrench; a[30:69]: the two twists, the task pose, the tool point
-        # and the workpiece pose; a[69:72]: the contact force; a[72:]: cutting force, clearance
-        v = [
-            reading.time_s, float(self.state.move_index), *a[:30],
-            *move.setpoint_list, *move.force_mask_list, *a[30:69],
-            float(truth.contact), truth.contact_force_n, *a[69:72],
+        (s0, s1) = report.motion_share
+        write_tick_row(
+            self.telemetry.next_row(), reading.time_s, float(self.state.move_index),
+            reading.q_rad, qd_cmd, report.wrench_task, move.setpoint, move.force_mask,
+            report.twist_cmd_task, report.twist_meas_task, report.p_world_task,
+            report.R_world_task, truth.tool_point_world_m, truth.T_world_workpiece,
+            float(truth.contact), truth.contact_force_n, truth.contact_force_world_n,
             c0.manipulability, c1.manipulability, c0.min_joint_margin, c1.min_joint_margin,
             c0.wrist, c1.wrist, c0.elbow, c1.elbow, c0.shoulder_m, c1.shoulder_m,
-            report.damping, report.task_residual, *report.motion_share,
-            report.tracking_angle_error_rad, *a[72:],
-            report.speed_override, report.feed_force_n, tick_us,
-        ]  # fmt: skip
-        self.telemetry.append_values(v)
+            report.damping, report.task_residual, s0, s1, report.tracking_angle_error_rad,
+            truth.cutting_force_world_n, truth.clearance_m, report.speed_override,
+            report.feed_force_n, tick_us,
+        )  # fmt: skip
 
     # --- headless --------------------------------------------------------------------------
     def run_headless(self, progress: Callable[[float], None] | None = None) -> RunState:

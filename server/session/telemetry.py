@@ -10,6 +10,7 @@ import csv
 import tempfile
 from pathlib import Path
 
+import numba
 import numpy as np
 
 COLUMNS: dict[str, int] = {
@@ -63,6 +64,56 @@ for _k, _w in COLUMNS.items():
     _start += _w
 
 
+@numba.njit(cache=True)
+def _put(row, i, a):
+    for x in a.flat:
+        row[i] = x
+        i += 1
+    return i
+
+
+@numba.njit(cache=True)
+def write_tick_row(
+    row, time_s, move_index, q, qd_cmd, wrench, setpoint, force_mask, twist_cmd, twist_meas,
+    p_task, R_task, tool_point, T_wp, contact, force_n, force_world, manip0, manip1, margin0,
+    margin1, wrist0, wrist1, elbow0, elbow1, shoulder0, shoulder1, damping, residual, share0,
+    share1, angle_error, cutting, clearance, override, feed_force, tick_us,
+):  # fmt: skip
+    """One control period's row, in `COLUMNS` order, in one compiled pass (a list of the same
+    130 floats costs ~10× more in the loop); returns the number of values written (`WIDTH`).
+    T_wp (4, 4): the workpiece's pose, its rotation row-major then its position."""
+    row[0], row[1] = time_s, move_index
+    i = _put(row, 2, q)
+    i = _put(row, i, qd_cmd)
+    i = _put(row, i, wrench)
+    i = _put(row, i, setpoint)
+    for b in force_mask:
+        row[i] = 1.0 if b else 0.0
+        i += 1
+    i = _put(row, i, twist_cmd)
+    i = _put(row, i, twist_meas)
+    i = _put(row, i, p_task)
+    i = _put(row, i, R_task)
+    i = _put(row, i, tool_point)
+    for r in range(3):
+        for c in range(3):
+            row[i] = T_wp[r, c]
+            i += 1
+    for r in range(3):
+        row[i] = T_wp[r, 3]
+        i += 1
+    row[i], row[i + 1] = contact, force_n
+    i = _put(row, i + 2, force_world)
+    for x in (manip0, manip1, margin0, margin1, wrist0, wrist1, elbow0, elbow1, shoulder0,
+              shoulder1, damping, residual, share0, share1, angle_error):  # fmt: skip
+        row[i] = x
+        i += 1
+    i = _put(row, i, cutting)
+    i = _put(row, i, clearance)
+    row[i], row[i + 1], row[i + 2] = override, feed_force, tick_us
+    return i + 3
+
+
 def _rows(rows: int, on_disk: bool) -> np.ndarray:
     if not on_disk:
         return np.zeros((rows, WIDTH))
@@ -99,6 +150,13 @@ class Telemetry:
             self._grow()
         self._data[self.n] = values
         self.n += 1
+
+    def next_row(self) -> np.ndarray:
+        """(WIDTH,) the next row, to be written in place (it counts as appended)."""
+        if self.n == self._cap:
+            self._grow()
+        self.n += 1
+        return self._data[self.n - 1]
 
     def append(self, row: dict[str, object]) -> None:
         """One row by column name (columns left out are 0)."""
