@@ -3,6 +3,7 @@
 For `ring_3d_dual` (two arms, relative mode, every null-space objective on, 3-D tracking) and
 `disc_single`, in one process:
 
+- first, the one-time load (or, once per install, the compilation) of the numba kernels;
 - the run itself, headless: wall time per control period (read, tick, command, telemetry,
   physics — everything) and the real-time factor;
 - the controller tick (read → command, the hot path) from the run's own telemetry: median,
@@ -34,6 +35,7 @@ import numpy as np
 from server.cell.mujoco_cell import MujocoCell
 from server.session.loop import Session
 from server.session.setup import prepare
+from server.session.warmup import compile_hot_path
 from task_library.storage import load
 
 PRESETS = ("ring_3d_dual", "disc_single")
@@ -94,6 +96,9 @@ def bench(name: str) -> dict[str, float]:
 def main(argv: list[str]) -> None:
     names = argv or list(PRESETS)
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (`uptime`)")
+    # the numba kernels load from their cache (or compile, once per install) on first use: a
+    # one-time cost per process, timed here and kept out of the per-period figures
+    print(f"compiled hot path ready in {compile_hot_path():.1f} s (once per process)")
     print(
         f"{'preset':<14}{'tick med':>9}{'mean':>7}{'p99':>7}{'physics':>9}{'period':>8}"
         f"{'mean/ph':>9}{'p99/ph':>8}{'run/ph':>8}{'RTF':>6}{'phys RTF':>9}{'cpu/ph':>8}"
