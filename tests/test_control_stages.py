@@ -293,7 +293,7 @@ def test_tracking_on_force_turns_the_normal_onto_the_measured_force():
     )  # fmt: skip
     out = tr.update([0.0, 0.0, 0.0], np.eye(3).tolist(), [0.0, 3.0, 4.0], DT)
     # n̂ = (0, 0.6, 0.8); e = ẑ × n̂ = (−0.6, 0, 0); ω = 8 e, clamped to the 1 rad/s limit
-    assert out == [-1.0, 0.0, 0.0]
+    assert out.tolist() == [-1.0, 0.0, 0.0]
     assert tr.rate_demand == pytest.approx(4.8, abs=1e-12)
     assert tr.angle_error_rad == pytest.approx(math.asin(0.6), abs=1e-12)
 
@@ -331,13 +331,13 @@ def test_contact_point_filter_and_speed_override():
     assert f.alpha == DT / 0.034
     # the integral feed-forward's point: tool point − low-passed F c, no delay
     assert f.lag_s == 0.0
-    assert f.update([0.5, 0.0, 0.0], [1.0, 0.0, 0.0], 0.001) == [0.5 - 0.001, 0.0, 0.0]  # sets
+    assert f.update([0.5, 0.0, 0.0], [1.0, 0.0, 0.0], 0.001).tolist() == [0.5 - 0.001, 0, 0]  # sets
     p = f.update([0.6, 0.0, 0.0], [2.0, 0.0, 0.0], 0.001)  # then the deflection is low-passed
     assert p == pytest.approx([0.6 - 0.001 * (1 + f.alpha), 0.0, 0.0], abs=1e-15)
     # the curvature filter's: tool point and deflection through one low-pass, delayed by τ
     f.reset(filter_tool_point=True)
     assert f.lag_s == 0.03
-    assert f.update([0.5, 0.0, 0.0], [1.0, 0.0, 0.0], 0.001) == [0.5 - 0.001, 0.0, 0.0]
+    assert f.update([0.5, 0.0, 0.0], [1.0, 0.0, 0.0], 0.001).tolist() == [0.5 - 0.001, 0, 0]
     p = f.update([0.6, 0.0, 0.0], [2.0, 0.0, 0.0], 0.001)
     assert p == pytest.approx([0.499 + f.alpha * (0.598 - 0.499), 0.0, 0.0], abs=1e-15)
     # and the weight on the compliance (m g, here 0.6 kg, workpiece axes) sags the ball further
@@ -345,7 +345,7 @@ def test_contact_point_filter_and_speed_override():
     p = f.update([0.0, 0.0, 0.0], [0.0, 0.0, 20.0], 0.0002, [0.0, 0.0, -5.886])
     assert p == pytest.approx([0.0, 0.0, -(20.0 + 5.886) * 0.0002], abs=1e-15)
     f.reset()
-    assert f.update([0.0, 0.2, 0.0], [0.0, 0.0, 0.0], 0.001) == [0.0, 0.2, 0.0]
+    assert f.update([0.0, 0.2, 0.0], [0.0, 0.0, 0.0], 0.001).tolist() == [0.0, 0.2, 0.0]
     ov = SpeedOverride(DT, tau_s=0.2, rate_fraction=0.8, minimum=0.1)
     alpha = DT / 0.204
     assert ov.update(2.0, 1.0) == 1.0 + alpha * (0.4 - 1.0)  # demand 2 vs limit 0.8 → target 0.4

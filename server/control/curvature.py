@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 POSITION_NOISE_M = 2e-5  # contact-point jitter after the 30 ms deflection filter [m]
@@ -47,6 +48,9 @@ MIN_STEP_M = 1e-5  # no update over less travel than this (standing still: nothi
 
 
 class CurvatureEstimator:
+    """The filter's state in arrays (x, P, and `_flags`: started, travel since the last update)
+    that the compiled tracker (`tracking._tracker_update`) updates in place."""
+
     def __init__(self, chord_m: float) -> None:
         self.c = chord_m
         self.H = np.array([1.0, -0.5 * chord_m, chord_m * chord_m / 8.0])
@@ -57,14 +61,20 @@ class CurvatureEstimator:
         L = max(SMOOTHING_LENGTH_M, SMOOTHING_MIN_CHORDS * chord_m)
         self.q = self.r_density / L**6
         self.x = np.zeros(3)
-        self.P = np.diag([1.0, 1e4, 1e8])  # unknown heading, |κ| ≲ 100 /m, |κ'| ≲ 1e4 /m²
-        self.started = False
-        self._s_since = 0.0
+        self.P = np.zeros((3, 3))
+        # constants and flags for the compiled update: c, R density, q; started, travel since
+        self.consts = np.array([chord_m, self.r_density, self.q])
+        self._flags = np.zeros(2)
+        self.reset()
+
+    @property
+    def started(self) -> bool:
+        return bool(self._flags[0])
 
     def reset(self) -> None:
-        self.started = False
-        self.P = np.diag([1.0, 1e4, 1e8])
-        self.x = np.zeros(3)
+        self._flags[0] = 0.0
+        self.P[:] = np.diag([1.0, 1e4, 1e8])  # unknown heading, |κ| ≲ 100 /m, |κ'| ≲ 1e4 /m²
+        self.x[:] = 0.0
 
     def update(
         self,
@@ -77,34 +87,10 @@ class CurvatureEstimator:
         the tangent's heading `back_m` behind the present point: the middle of the measured
         chord (default c/2, the nominal chord's). chord_m: the measured chord's length, when
         shorter than the nominal one (its direction is noisier by c / chord_m)."""
-        if not self.started:
-            self.x = np.array([theta_meas_rad, 0.0, 0.0])
-            self.started = True
-            return
-        self._s_since += ds_m
-        if self._s_since < MIN_STEP_M:
-            return
-        ds, self._s_since = self._s_since, 0.0
-        F = np.array([[1.0, ds, 0.5 * ds * ds], [0.0, 1.0, ds], [0.0, 0.0, 1.0]])
-        # white κ'' over ds: the discrete process noise of a triple integrator
-        q = self.q
-        Q = q * np.array([
-            [ds**5 / 20, ds**4 / 8, ds**3 / 6],
-            [ds**4 / 8, ds**3 / 3, ds**2 / 2],
-            [ds**3 / 6, ds**2 / 2, ds],
-        ])  # fmt: skip
-        x = F @ self.x
-        P = F @ self.P @ F.T + Q
-        H = self.H if back_m is None else np.array([1.0, -back_m, 0.5 * back_m * back_m])
-        r = self.r_density / ds  # variance of one sample taken over ds of travel
-        if chord_m is not None and chord_m < self.c:
-            r *= (self.c / chord_m) ** 2
-        innov = theta_meas_rad - H @ x
-        innov = math.atan2(math.sin(innov), math.cos(innov))
-        PH = P @ H
-        k = PH / (H @ PH + r)
-        self.x = x + k * innov
-        self.P = P - np.outer(k, PH)
+        curvature_update(
+            self.x, self.P, self._flags, self.consts, theta_meas_rad, ds_m,
+            0.5 * self.c if back_m is None else back_m, self.c if chord_m is None else chord_m,
+        )  # fmt: skip
 
     @property
     def curvature_per_m(self) -> float:
@@ -115,11 +101,53 @@ class CurvatureEstimator:
         return float(self.x[1] + self.x[2] * d_m)
 
     def max_curvature_over(self, d_m: float) -> float:
-        """Largest |κ| that cannot be excluded over the next d [1/m]: the prediction (linear in
-        d: its ends) plus `CONFIDENCE_SIGMAS` of its uncertainty. Before the filter has seen
-        a smoothing length of contour that is large, and the speed override starts slow."""
-        k0, k1 = self.x[1], self.x[1] + self.x[2] * d_m
-        P = self.P
-        var1 = P[1, 1] + 2.0 * d_m * P[1, 2] + d_m * d_m * P[2, 2]
-        sigma = math.sqrt(max(P[1, 1], var1, 0.0))
-        return max(abs(k0), abs(k1)) + CONFIDENCE_SIGMAS * sigma
+        """Largest |κ| that cannot be excluded over the next d [1/m] (`max_curvature_over`)."""
+        return max_curvature_over(self.x, self.P, d_m)
+
+
+@numba.njit(cache=True)
+def curvature_update(x, P, flags, consts, theta, ds_m, back_m, chord_m):
+    """`CurvatureEstimator.update` on its arrays, in place. consts: c, R density, q; flags:
+    started, travel since the last update."""
+    if flags[0] == 0.0:
+        x[0], x[1], x[2] = theta, 0.0, 0.0
+        flags[0] = 1.0
+        return
+    flags[1] += ds_m
+    if flags[1] < MIN_STEP_M:
+        return
+    ds = flags[1]
+    flags[1] = 0.0
+    c, r_density, q = consts[0], consts[1], consts[2]
+    F = np.array([[1.0, ds, 0.5 * ds * ds], [0.0, 1.0, ds], [0.0, 0.0, 1.0]])
+    # white κ'' over ds: the discrete process noise of a triple integrator
+    Q = q * np.array([
+        [ds**5 / 20, ds**4 / 8, ds**3 / 6],
+        [ds**4 / 8, ds**3 / 3, ds**2 / 2],
+        [ds**3 / 6, ds**2 / 2, ds],
+    ])  # fmt: skip
+    xp = F.dot(x)
+    Pp = F.dot(P).dot(F.T) + Q
+    H = np.array([1.0, -back_m, 0.5 * back_m * back_m])
+    r = r_density / ds  # variance of one sample taken over ds of travel
+    if chord_m < c:
+        r *= (c / chord_m) ** 2
+    innov = theta - (H[0] * xp[0] + H[1] * xp[1] + H[2] * xp[2])
+    innov = math.atan2(math.sin(innov), math.cos(innov))
+    PH = Pp.dot(H)
+    k = PH / (H[0] * PH[0] + H[1] * PH[1] + H[2] * PH[2] + r)
+    for i in range(3):
+        x[i] = xp[i] + k[i] * innov
+        for j in range(3):
+            P[i, j] = Pp[i, j] - k[i] * PH[j]
+
+
+@numba.njit(cache=True)
+def max_curvature_over(x, P, d_m):
+    """Largest |κ| that cannot be excluded over the next d [1/m]: the prediction (linear in
+    d: its ends) plus `CONFIDENCE_SIGMAS` of its uncertainty. Before the filter has seen
+    a smoothing length of contour that is large, and the speed override starts slow."""
+    k0, k1 = x[1], x[1] + x[2] * d_m
+    var1 = P[1, 1] + 2.0 * d_m * P[1, 2] + d_m * d_m * P[2, 2]
+    sigma = math.sqrt(max(P[1, 1], var1, 0.0))
+    return max(abs(k0), abs(k1)) + CONFIDENCE_SIGMAS * sigma

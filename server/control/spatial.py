@@ -43,20 +43,6 @@ def rotate_back(R: list[list[float]], v) -> list[float]:
     return [r00 * a + r10 * b + r20 * c, r01 * a + r11 * b + r21 * c, r02 * a + r12 * b + r22 * c]
 
 
-def relative_rotation(R_a: list[list[float]], R_b: list[list[float]]) -> list[list[float]]:
-    """R_aᵀ R_b (both 3 rows of 3 floats): frame b's axes in frame a."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = R_a
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = R_b
-    return [
-        [a00 * b00 + a10 * b10 + a20 * b20, a00 * b01 + a10 * b11 + a20 * b21,
-         a00 * b02 + a10 * b12 + a20 * b22],
-        [a01 * b00 + a11 * b10 + a21 * b20, a01 * b01 + a11 * b11 + a21 * b21,
-         a01 * b02 + a11 * b12 + a21 * b22],
-        [a02 * b00 + a12 * b10 + a22 * b20, a02 * b01 + a12 * b11 + a22 * b21,
-         a02 * b02 + a12 * b12 + a22 * b22],
-    ]  # fmt: skip
-
-
 def shift_jacobian(J: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Jacobian (6, n) at point a → at point b = a + r (same axes): v_b = v_a + ω × r."""
     out = np.empty_like(J, dtype=float)

@@ -46,7 +46,7 @@ from server.control.safety import (
     Stop,
     VelocityLimiter,
 )
-from server.control.spatial import relative_rotation, rotate, rotate_back
+from server.control.spatial import rotate, rotate_back
 from server.control.stall import StallDetector
 from server.control.stop_conditions import MoveProgress, advance, check_stop
 from server.control.task_frame import FrameOnAttachment, measure, start_frame
@@ -95,7 +95,7 @@ class Measurement(NamedTuple):
     wrench_l: list[float]  # the same as floats
     force_n: float  # |contact force| [N]
     contact: bool  # force above the move's contact threshold
-    p_tp_wp: list[float]  # tool point in the workpiece frame
+    p_tp_wp: np.ndarray  # (3,) tool point in the workpiece frame [m]
     on_tool: bool  # the frame is attached to the tool
     at_tool_point: bool  # … with its origin at the tool point
 
@@ -313,7 +313,7 @@ class TaskController:
         return Measurement(
             fm.R, fm.R.tolist(), fm.p, R_w_wp, R_w_wp.tolist(), p_w_wp, fm.J_rel,
             fm.twist.tolist(), fm.wrench, fm.wrench.tolist(), fm.force_n,
-            fm.force_n > self.move.contact_threshold_n, fm.p_tp_wp.tolist(),
+            fm.force_n > self.move.contact_threshold_n, fm.p_tp_wp,
             frame.attached_to == "tool", frame.at_tool_point,
         )  # fmt: skip
 
@@ -338,17 +338,15 @@ class TaskController:
     def _track(self, w: list[float], m: Measurement, v_tan: float) -> list[float]:
         """ω + the tracker's turn (in contact, while the tool moves); keeps the contact-point
         filter and the stall watch running. v_tan: commanded tangential speed [m/s]."""
-        c = self.move.compliance_m_n
-        f_task = m.wrench_l[:3]
-        f0, f1, f2 = f_task
-        R_wp_task = relative_rotation(m.R_w_wp_l, m.R_l)  # task axes in the workpiece frame
+        R_wp_task = m.R_w_wp.T.dot(m.R)  # task axes in the workpiece frame
+        f_task = m.wrench[:3]
         # the compliance's deflection F / K_c in the workpiece frame (F there: R_wp_task f)
-        f_wp = [r[0] * f0 + r[1] * f1 + r[2] * f2 for r in R_wp_task]
         weight_wp = None
         if self.contact_point.filter_tool_point:  # m·g in workpiece axes: −9.81 m × R_w_wpᵀ e_z
-            mg = -9.81 * self.estimator.mass_kg
-            weight_wp = [mg * x for x in m.R_w_wp_l[2]]
-        p_contact_wp = self.contact_point.update(m.p_tp_wp, f_wp, c, weight_wp)
+            weight_wp = (-9.81 * self.estimator.mass_kg) * m.R_w_wp[2]
+        p_contact_wp = self.contact_point.update(
+            m.p_tp_wp, R_wp_task.dot(f_task), self.move.compliance_m_n, weight_wp
+        )
         self._stall_state = None
         if not m.contact:
             self.tracker.reset_trail()
@@ -356,12 +354,12 @@ class TaskController:
                 self.stall.reset()
             return w
         if self.stall is not None:
-            self._stall_state = st = self.stall.update(p_contact_wp, v_tan, m.force_n)
+            self._stall_state = st = self.stall.update(p_contact_wp.tolist(), v_tan, m.force_n)
             if st.stalled:  # the measured tangent is noise now: hold the frame
                 self.tracker.reset_trail()
                 self.tracker.angle_error_rad = 0.0
                 return w
-        wt = self.tracker.update(p_contact_wp, R_wp_task, f_task, self.dt, v_tan)
+        wt = self.tracker.update(p_contact_wp, R_wp_task, f_task, self.dt, v_tan).tolist()
         self.override.update(self.tracker.rate_ahead, self.move.max_rate_rad_s)
         return [w[0] + wt[0], w[1] + wt[1], w[2] + wt[2]]
 
@@ -400,7 +398,11 @@ class TaskController:
         travel = math.sqrt(sum(tw[i] * tw[i] for i in self.move.travel_axes))
         advance(pr, travel, math.sqrt(wf[0] ** 2 + wf[1] ** 2 + wf[2] ** 2), dt)
         # the task origin in the workpiece frame
-        p_wp = m.p_tp_wp if m.at_tool_point else rotate_back(m.R_w_wp_l, (m.p - m.p_w_wp).tolist())
+        p_wp = (
+            m.p_tp_wp.tolist()
+            if m.at_tool_point
+            else rotate_back(m.R_w_wp_l, (m.p - m.p_w_wp).tolist())
+        )
         chk = check_stop(
             self.move.stop, force_n=m.force_n, contact=m.contact, progress=pr,
             p_task_wp=p_wp, dt=dt,

@@ -25,11 +25,11 @@ moves (‖v‖ above a fraction of the tangential setpoint), otherwise the estim
 from __future__ import annotations
 
 import math
-from collections import deque
 
+import numba
 import numpy as np
 
-from server.control.curvature import CurvatureEstimator
+from server.control.curvature import CurvatureEstimator, curvature_update, max_curvature_over
 
 _EYE = np.eye(3)
 # The speed override looks this far ahead (time at the present speed) for the curvature to come:
@@ -41,7 +41,18 @@ OVERRIDE_LOOKAHEAD_S = 0.2
 FIRST_CHORD_FRACTION = 1.0 / 3.0
 
 
+# FrameTracker's constants (`_cfg`) and scalar state (`_st`), by index, for the compiled update
+_K, _KI, _CHORD2, _FIRST_CHORD2, _MIN_FORCE, _MAX_RATE, _LEAD, _POINT_LAG = range(8)
+_ON_VELOCITY, _ON_FORCE, _CURV_AXIS, _TANGENT = range(8, 12)
+_TIME, _HAD_FULL_CHORD, _HAS_P_LAST, _HEADING, _HAS_BASIS = range(5)
+_ANGLE_ERROR, _RATE_DEMAND, _RATE_AHEAD, _TRAIL_HEAD, _TRAIL_COUNT = range(5, 10)
+_TRAIL_ROWS = 256  # (t, x, y, z) rows of the chord's trail; doubled when full (standing still)
+
+
 class FrameTracker:
+    """The tracker's state lives in arrays that one compiled pass (`_tracker_update`) updates
+    in place each tick; the attributes below read them."""
+
     def __init__(
         self,
         *,
@@ -58,28 +69,13 @@ class FrameTracker:
         lead_s: float = 0.0,
         curvature_model: bool = False,
     ) -> None:
-        self.on_velocity = mode in ("velocity", "both")
-        self.on_force = mode in ("force", "both") and normal_axis is not None
-        self.k = gain_per_s
-        self.ki = gain_per_s * gain_per_s / 4.0 if feedforward else 0.0
-        self.e_t = tuple(_EYE[tangent_axis].tolist())
-        self.e_n = (
-            tuple((_EYE[normal_axis] * normal_sign).tolist()) if normal_axis is not None else None
-        )
-        self.mask = tuple(float(m) for m in rotation_mask)  # 1 where tracking may turn the frame
-        self.chord2 = chord_m * chord_m
-        self._trail: deque[tuple[float, float, float, float]] = deque()  # (t, x, y, z)
-        self._t = 0.0
-        self.min_force = min_force_n
-        self.max_rate = max_rate_rad_s
-        self.omega_ff = [0.0, 0.0, 0.0]
-        self.angle_error_rad = 0.0
-        self.rate_demand = 0.0
-        self.rate_ahead = 0.0  # the rate the contour will need over the override's look-ahead
+        on_velocity = mode in ("velocity", "both")
+        on_force = mode in ("force", "both") and normal_axis is not None
+        self.mask = np.array([float(m) for m in rotation_mask])  # 1 where it may turn the frame
         # One turning axis on velocity: the feed-forward comes from the curvature estimate
         # (`curvature.CurvatureEstimator`); otherwise from the integral of the error (below).
         axes = [i for i in range(3) if self.mask[i]]
-        use = curvature_model and feedforward and self.on_velocity and len(axes) == 1
+        use = curvature_model and feedforward and on_velocity and len(axes) == 1
         self.curv_axis = axes[0] if use else None
         self.curvature = CurvatureEstimator(chord_m) if self.curv_axis is not None else None
         # Until the first full chord the curvature filter takes a shorter one
@@ -87,14 +83,38 @@ class FrameTracker:
         # contour's whole turn κ·c over the first chord. The integral feed-forward has no such
         # weighting and waits for the full chord (a short one, measured: `deburr_constant_feed`
         # orientation error max 1.1 → 6.3° at its feed of a few mm/s).
-        short = self.curvature is not None
-        self.first_chord2 = (FIRST_CHORD_FRACTION * chord_m) ** 2 if short else self.chord2
-        self._had_full_chord = False
-        self.lead_s = lead_s
-        self.point_lag_s = 0.0  # the contact point's delay (`ContactPointFilter.lag_s`)
-        self._basis: tuple[tuple[float, ...], tuple[float, ...]] | None = None
-        self._heading = 0.0
-        self._p_last: tuple[float, float, float] | None = None
+        first = FIRST_CHORD_FRACTION * chord_m if self.curvature is not None else chord_m
+        self._cfg = np.array([
+            gain_per_s, gain_per_s * gain_per_s / 4.0 if feedforward else 0.0, chord_m * chord_m,
+            first * first, min_force_n, max_rate_rad_s, lead_s, 0.0, float(on_velocity),
+            float(on_force), -1.0 if self.curv_axis is None else float(self.curv_axis),
+            float(tangent_axis),
+        ])  # fmt: skip
+        self.e_t = _EYE[tangent_axis].copy()
+        self.e_n = _EYE[normal_axis] * normal_sign if normal_axis is not None else np.zeros(3)
+        self._st = np.zeros(10)
+        self.omega_ff = np.zeros(3)
+        self._p_last = np.zeros(3)
+        self._basis = np.zeros((2, 3))
+        self._trail = np.zeros((_TRAIL_ROWS, 4))
+        # the curvature filter's arrays (placeholders without it: the compiled pass skips them)
+        cv = self.curvature or CurvatureEstimator(chord_m)
+        self._curv = (cv.x, cv.P, cv._flags, cv.consts)
+
+    on_velocity = property(lambda self: bool(self._cfg[_ON_VELOCITY]))
+    on_force = property(lambda self: bool(self._cfg[_ON_FORCE]))
+    angle_error_rad = property(
+        lambda self: float(self._st[_ANGLE_ERROR]),
+        lambda self, v: self._st.__setitem__(_ANGLE_ERROR, v),
+    )
+    rate_demand = property(lambda self: float(self._st[_RATE_DEMAND]))  # unlimited turn rate
+    # the rate the contour will need over the override's look-ahead
+    rate_ahead = property(lambda self: float(self._st[_RATE_AHEAD]))
+    # the contact point's delay (`ContactPointFilter.lag_s`)
+    point_lag_s = property(
+        lambda self: float(self._cfg[_POINT_LAG]),
+        lambda self, v: self._cfg.__setitem__(_POINT_LAG, v),
+    )
 
     @property
     def curvature_per_m(self) -> float:
@@ -102,126 +122,163 @@ class FrameTracker:
         return self.curvature.curvature_per_m if self.curvature is not None else 0.0
 
     def reset_trail(self) -> None:
-        self._trail.clear()
-        self._had_full_chord = False
-        self._p_last = None
+        st = self._st
+        st[_TRAIL_HEAD] = st[_TRAIL_COUNT] = st[_HAD_FULL_CHORD] = st[_HAS_P_LAST] = 0.0
         if self.curvature is not None:
             self.curvature.reset()
 
-    def _frame_heading(self, R_wp_task: list[list[float]]) -> float:
-        """The task tangent's heading about the turning axis, in a basis fixed at the first
-        call (workpiece frame), unwrapped [rad]."""
-        a, t = self.curv_axis, self.e_t.index(1.0)
-        x_t = (R_wp_task[0][t], R_wp_task[1][t], R_wp_task[2][t])
-        if self._basis is None:
-            axis = (R_wp_task[0][a], R_wp_task[1][a], R_wp_task[2][a])
-            self._basis = (x_t, _cross(axis, x_t))
-        e1, e2 = self._basis
-        h = math.atan2(sum(x_t[i] * e2[i] for i in range(3)), sum(x_t[i] * e1[i] for i in range(3)))
-        h += 2.0 * math.pi * round((self._heading - h) / (2.0 * math.pi))
-        self._heading = h
-        return h
-
     def update(
         self,
-        p_contact_wp: list[float],
-        R_wp_task: list[list[float]],
-        f_task: list[float],
+        p_contact_wp: np.ndarray,
+        R_wp_task: np.ndarray,
+        f_task: np.ndarray,
         dt: float,
         speed_m_s: float | None = None,
-    ) -> list[float]:
-        """ω_track [3 floats] in task axes.
+    ) -> np.ndarray:
+        """ω_track (3,) in task axes.
 
         p_contact_wp: contact-point estimate in the workpiece frame [m]; R_wp_task: task axes in
-        the workpiece frame (3 rows of 3 floats); f_task: measured contact force (tool on part),
-        task axes [N]; speed_m_s: the commanded tangential speed (override included) the
-        curvature feed-forward multiplies, else the speed over the chord (which lags it).
-        Plain floats on purpose: a dozen 3-vector operations cost less than one numpy call each.
-        """
-        e = [0.0, 0.0, 0.0]
-        active = False
-        ahead = 0.0  # the curvature filter's look-ahead rate (0 without it)
-        ff = self.omega_ff
-        mask = self.mask
-        if self.on_velocity:
-            self._t += dt
-            px, py, pz = p_contact_wp
-            trail = self._trail
-            trail.append((self._t, px, py, pz))
-            while len(trail) > 2:
-                _, qx, qy, qz = trail[1]
-                if (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2 < self.chord2:
-                    break
-                trail.popleft()
-            t_then, qx, qy, qz = trail[0]
-            cx, cy, cz = px - qx, py - qy, pz - qz
-            n2 = cx * cx + cy * cy + cz * cz
-            if n2 >= self.chord2:
-                self._had_full_chord = True
-            if n2 >= self.chord2 or (not self._had_full_chord and n2 >= self.first_chord2):
-                inv = 1.0 / math.sqrt(n2)
-                (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_wp_task
-                u = (
-                    (r00 * cx + r10 * cy + r20 * cz) * inv,  # chord in task axes: Rᵀ c
-                    (r01 * cx + r11 * cy + r21 * cz) * inv,
-                    (r02 * cx + r12 * cy + r22 * cz) * inv,
-                )
-                c = _cross(self.e_t, u)
-                span_s = self._t - t_then
-                # the chord lags the tangent by ω_ff·Δt/2, and the filtered point its own delay
-                lag = span_s / 2.0 + self.point_lag_s
-                for i in range(3):
-                    e[i] += c[i] + ff[i] * mask[i] * lag
-                active = True
-                if self.curvature is not None:
-                    a = self.curv_axis
-                    pl = self._p_last
-                    ds = 0.0 if pl is None else math.dist(pl, (px, py, pz))
-                    theta = self._frame_heading(R_wp_task) + math.asin(max(-1.0, min(1.0, c[a])))
-                    # the chord's direction is the tangent half its length back
-                    self.curvature.update(theta, ds, 0.5 * math.sqrt(n2), math.sqrt(n2))
-                    if speed_m_s is not None:
-                        v_t = abs(speed_m_s)
-                    else:
-                        v_t = math.sqrt(n2) / span_s if span_s > 0 else 0.0
-                    # the filter's present point is the ball's position point_lag_s ago
-                    kappa = self.curvature.curvature_ahead(v_t * (self.lead_s + self.point_lag_s))
-                    ff[a] = min(self.max_rate, max(-self.max_rate, v_t * kappa))
-                    reach = v_t * (OVERRIDE_LOOKAHEAD_S + self.point_lag_s)
-                    ahead = v_t * self.curvature.max_curvature_over(reach)
-            if self.curvature is not None:
-                self._p_last = (px, py, pz)
-        if self.on_force and self.e_n is not None:
-            ft = sum(f_task[i] * self.e_t[i] for i in range(3))
-            fp = [f_task[i] - ft * self.e_t[i] for i in range(3)]
-            fn = math.sqrt(fp[0] ** 2 + fp[1] ** 2 + fp[2] ** 2)
-            if fn > self.min_force:
-                c = _cross(self.e_n, (fp[0] / fn, fp[1] / fn, fp[2] / fn))
-                for i in range(3):
-                    e[i] += c[i]
-                active = True
-        if not active:
-            self.angle_error_rad = 0.0
-            self.rate_ahead = ahead
-            return [ff[i] * mask[i] for i in range(3)]
-        e = [e[i] * mask[i] for i in range(3)]
-        self.angle_error_rad = math.asin(min(1.0, math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)))
-        lim = self.max_rate
-        out = [0.0, 0.0, 0.0]
-        demand2 = 0.0
-        for i in range(3):
-            if i != self.curv_axis:
-                ff[i] = min(lim, max(-lim, ff[i] + self.ki * e[i] * dt))
-            u = self.k * e[i] + ff[i]
-            demand2 += u * u
-            out[i] = min(lim, max(-lim, u))
-        self.rate_demand = math.sqrt(demand2)  # what it would turn at without the rate limit
-        self.rate_ahead = max(ahead, self.rate_demand)
+        the workpiece frame (3, 3); f_task: measured contact force (tool on part), task axes [N];
+        speed_m_s: the commanded tangential speed (override included) the curvature
+        feed-forward multiplies, else the speed over the chord (which lags it)."""
+        if self._st[_TRAIL_COUNT] == len(self._trail):  # standing still: the trail grows
+            head = int(self._st[_TRAIL_HEAD])
+            self._trail = np.vstack([np.roll(self._trail, -head, axis=0), self._trail])
+            self._st[_TRAIL_HEAD] = 0.0
+        out = np.empty(3)
+        _tracker_update(
+            self._cfg, self.e_t, self.e_n, self.mask, self._st, self.omega_ff, self._p_last,
+            self._basis, self._trail, *self._curv, np.asarray(p_contact_wp, dtype=float),
+            np.asarray(R_wp_task, dtype=float), np.asarray(f_task, dtype=float), dt,
+            math.nan if speed_m_s is None else speed_m_s, out,
+        )  # fmt: skip
         return out
 
 
-def _cross(a, b) -> tuple[float, float, float]:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+@numba.njit(cache=True)
+def _cross_into(a, b, out):
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@numba.njit(cache=True)
+def _frame_heading(R, cfg, st, basis):
+    """The task tangent's heading about the turning axis, in a basis fixed at the first call
+    (workpiece frame), unwrapped [rad]."""
+    a, t = int(cfg[_CURV_AXIS]), int(cfg[_TANGENT])
+    x_t = np.array([R[0, t], R[1, t], R[2, t]])
+    if st[_HAS_BASIS] == 0.0:
+        basis[0] = x_t
+        _cross_into(np.array([R[0, a], R[1, a], R[2, a]]), x_t, basis[1])
+        st[_HAS_BASIS] = 1.0
+    e1, e2 = basis[0], basis[1]
+    h = math.atan2(
+        x_t[0] * e2[0] + x_t[1] * e2[1] + x_t[2] * e2[2],
+        x_t[0] * e1[0] + x_t[1] * e1[1] + x_t[2] * e1[2],
+    )
+    h += 2.0 * math.pi * round((st[_HEADING] - h) / (2.0 * math.pi))
+    st[_HEADING] = h
+    return h
+
+
+@numba.njit(cache=True)
+def _tracker_update(
+    cfg, e_t, e_n, mask, st, ff, p_last, basis, trail, cx, cP, cflags, cconsts, p, R, f, dt,
+    speed, out,
+):  # fmt: skip
+    """`FrameTracker.update`: the chord over the trail, the errors on velocity and on force,
+    the curvature feed-forward or the integral one, the rate limit; the state in place."""
+    e = np.zeros(3)
+    c = np.empty(3)
+    active = False
+    ahead = 0.0  # the curvature filter's look-ahead rate (0 without it)
+    curv_axis = int(cfg[_CURV_AXIS])
+    max_rate = cfg[_MAX_RATE]
+    point_lag = cfg[_POINT_LAG]
+    if cfg[_ON_VELOCITY] != 0.0:
+        st[_TIME] += dt
+        px, py, pz = p[0], p[1], p[2]
+        cap = trail.shape[0]
+        head, count = int(st[_TRAIL_HEAD]), int(st[_TRAIL_COUNT])
+        j = (head + count) % cap
+        trail[j, 0], trail[j, 1], trail[j, 2], trail[j, 3] = st[_TIME], px, py, pz
+        count += 1
+        chord2 = cfg[_CHORD2]
+        while count > 2:  # keep the oldest point within a chord of the present one
+            k = (head + 1) % cap
+            dx, dy, dz = px - trail[k, 1], py - trail[k, 2], pz - trail[k, 3]
+            if dx * dx + dy * dy + dz * dz < chord2:
+                break
+            head = k
+            count -= 1
+        st[_TRAIL_HEAD], st[_TRAIL_COUNT] = head, count
+        t_then = trail[head, 0]
+        cx_, cy_, cz_ = px - trail[head, 1], py - trail[head, 2], pz - trail[head, 3]
+        n2 = cx_ * cx_ + cy_ * cy_ + cz_ * cz_
+        if n2 >= chord2:
+            st[_HAD_FULL_CHORD] = 1.0
+        if n2 >= chord2 or (st[_HAD_FULL_CHORD] == 0.0 and n2 >= cfg[_FIRST_CHORD2]):
+            inv = 1.0 / math.sqrt(n2)
+            u = np.empty(3)
+            for i in range(3):  # the chord in task axes: Rᵀ c
+                u[i] = (R[0, i] * cx_ + R[1, i] * cy_ + R[2, i] * cz_) * inv
+            _cross_into(e_t, u, c)
+            span_s = st[_TIME] - t_then
+            # the chord lags the tangent by ω_ff·Δt/2, and the filtered point its own delay
+            lag = span_s / 2.0 + point_lag
+            for i in range(3):
+                e[i] += c[i] + ff[i] * mask[i] * lag
+            active = True
+            if curv_axis >= 0:
+                a = curv_axis
+                ds = 0.0
+                if st[_HAS_P_LAST] != 0.0:
+                    dx, dy, dz = px - p_last[0], py - p_last[1], pz - p_last[2]
+                    ds = math.sqrt(dx * dx + dy * dy + dz * dz)
+                theta = _frame_heading(R, cfg, st, basis) + math.asin(max(-1.0, min(1.0, c[a])))
+                # the chord's direction is the tangent half its length back
+                chord = math.sqrt(n2)
+                curvature_update(cx, cP, cflags, cconsts, theta, ds, 0.5 * chord, chord)
+                if not math.isnan(speed):
+                    v_t = abs(speed)
+                else:
+                    v_t = chord / span_s if span_s > 0 else 0.0
+                # the filter's present point is the ball's position point_lag_s ago
+                kappa = cx[1] + cx[2] * (v_t * (cfg[_LEAD] + point_lag))
+                ff[a] = min(max_rate, max(-max_rate, v_t * kappa))
+                reach = v_t * (OVERRIDE_LOOKAHEAD_S + point_lag)
+                ahead = v_t * max_curvature_over(cx, cP, reach)
+        if curv_axis >= 0:
+            p_last[0], p_last[1], p_last[2] = px, py, pz
+            st[_HAS_P_LAST] = 1.0
+    if cfg[_ON_FORCE] != 0.0:
+        ft = f[0] * e_t[0] + f[1] * e_t[1] + f[2] * e_t[2]
+        fp = np.array([f[0] - ft * e_t[0], f[1] - ft * e_t[1], f[2] - ft * e_t[2]])
+        fn = math.sqrt(fp[0] ** 2 + fp[1] ** 2 + fp[2] ** 2)
+        if fn > cfg[_MIN_FORCE]:
+            _cross_into(e_n, fp / fn, c)
+            for i in range(3):
+                e[i] += c[i]
+            active = True
+    if not active:
+        st[_ANGLE_ERROR] = 0.0
+        st[_RATE_AHEAD] = ahead
+        for i in range(3):
+            out[i] = ff[i] * mask[i]
+        return
+    for i in range(3):
+        e[i] *= mask[i]
+    st[_ANGLE_ERROR] = math.asin(min(1.0, math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)))
+    demand2 = 0.0
+    for i in range(3):
+        if i != curv_axis:
+            ff[i] = min(max_rate, max(-max_rate, ff[i] + cfg[_KI] * e[i] * dt))
+        u_i = cfg[_K] * e[i] + ff[i]
+        demand2 += u_i * u_i
+        out[i] = min(max_rate, max(-max_rate, u_i))
+    st[_RATE_DEMAND] = math.sqrt(demand2)  # what it would turn at without the rate limit
+    st[_RATE_AHEAD] = max(ahead, st[_RATE_DEMAND])
 
 
 class ContactPointFilter:
@@ -258,8 +315,8 @@ class ContactPointFilter:
         self.alpha = dt_s / (tau_s + dt_s)
         self.tau_s = tau_s
         self.filter_tool_point = False
-        self.deflection_wp_m = [0.0, 0.0, 0.0]
-        self.point_wp_m = [0.0, 0.0, 0.0]
+        self.deflection_wp_m = np.zeros(3)
+        self.point_wp_m = np.zeros(3)
         self._primed = False
 
     @property
@@ -274,27 +331,39 @@ class ContactPointFilter:
 
     def update(
         self,
-        tool_point_wp_m: list[float],
-        force_wp_n: list[float],
+        tool_point_wp_m: np.ndarray,
+        force_wp_n: np.ndarray,
         compliance_m_n: float,
-        weight_wp_n: list[float] | None = None,
-    ) -> list[float]:
-        """The contact point [m, workpiece frame]. force_wp_n: measured contact force (tool on
-        workpiece), workpiece axes [N]; weight_wp_n: the weight hanging on the compliance m·g,
-        workpiece axes [N] (taken in with `filter_tool_point` only)."""
+        weight_wp_n: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The contact point (3,) [m, workpiece frame]. force_wp_n: measured contact force (tool
+        on workpiece), workpiece axes [N]; weight_wp_n: the weight hanging on the compliance
+        m·g, workpiece axes [N] (taken in with `filter_tool_point` only)."""
         a = self.alpha if self._primed else 1.0
         self._primed = True
-        d, p = self.deflection_wp_m, self.point_wp_m
-        if self.filter_tool_point:
-            w = weight_wp_n or (0.0, 0.0, 0.0)
-            for i in range(3):
-                x = tool_point_wp_m[i] - (force_wp_n[i] - w[i]) * compliance_m_n
-                p[i] += a * (x - p[i])
+        out = np.empty(3)
+        _contact_point_into(
+            a, self.filter_tool_point, np.asarray(tool_point_wp_m, dtype=float),
+            np.asarray(force_wp_n, dtype=float), compliance_m_n,
+            _NO_WEIGHT if weight_wp_n is None else np.asarray(weight_wp_n, dtype=float),
+            self.deflection_wp_m, self.point_wp_m, out,
+        )  # fmt: skip
+        return out
+
+
+_NO_WEIGHT = np.zeros(3)
+
+
+@numba.njit(cache=True)
+def _contact_point_into(a, filter_tool_point, tool_point, force, c, weight, d, p, out):
+    """`ContactPointFilter.update` with the low-pass gain a: its state d, p in place."""
+    for i in range(3):
+        if filter_tool_point:
+            p[i] += a * (tool_point[i] - (force[i] - weight[i]) * c - p[i])
         else:
-            for i in range(3):
-                d[i] += a * (force_wp_n[i] * compliance_m_n - d[i])
-                p[i] = tool_point_wp_m[i] - d[i]
-        return p
+            d[i] += a * (force[i] * c - d[i])
+            p[i] = tool_point[i] - d[i]
+        out[i] = p[i]
 
 
 class SpeedOverride:
