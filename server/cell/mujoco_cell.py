@@ -106,6 +106,16 @@ class Truth(NamedTuple):
 
 
 @numba.njit(cache=True)
+def _reading_into(buf, qpos, qadr, q_offset, qvel, dadr, wrench):
+    """buf (30,): the encoder angles (joint positions + their zero errors), the joint
+    velocities, the F/T wrench."""
+    for j in range(12):
+        buf[j] = qpos[qadr[j]] + q_offset[j]
+        buf[12 + j] = qvel[dadr[j]]
+    buf[24:30] = wrench
+
+
+@numba.njit(cache=True)
 def _truth_into(buf, tip, wp_R, wp_p, qpos, compliance_qadr, cut, clearance, force):
     """buf: tool point (3), the workpiece's 4 × 4 pose (16, row-major), compliance deflection
     (3), cutting force (3), clearance (K); returns |force|."""
@@ -173,7 +183,6 @@ class MujocoCell(RobotCell):
             if len(servo.joint_offset_rad)
             else np.zeros(12)
         )
-        self._has_q_offset = bool(self._q_offset.any())
         self.clearance = ClearanceMonitor(m, margin_m=config.cell.clearance_margin_m)
         self._truth_force = np.zeros(3)
         self._truth_contact = False
@@ -268,11 +277,9 @@ class MujocoCell(RobotCell):
     def read(self) -> CellReading:
         """The latest sample. Pure: reading twice gives the same values (the sensor's noise is
         drawn once per period, in `step`), so a progress display cannot change a run."""
-        # fancy indexing copies: the reading owns its arrays
-        q = self._qpos[self._qadr]
-        if self._has_q_offset:
-            q += self._q_offset
-        return CellReading(float(self.data.time), q, self._qvel[self._dadr], self._w.copy())
+        buf = np.empty(30)  # one copy, owned by the reading: q, q̇, wrench are views of it
+        _reading_into(buf, self._qpos, self._qadr, self._q_offset, self._qvel, self._dadr, self._w)
+        return CellReading(float(self.data.time), buf[:12], buf[12:24], buf[24:])
 
     def _sample_sensor(self, w: np.ndarray) -> None:
         """The F/T reading of this period: the sensor model's `w` plus any extra white noise."""
