@@ -72,9 +72,7 @@ class CurvatureEstimator:
         return bool(self._flags[0])
 
     def reset(self) -> None:
-        self._flags[0] = 0.0
-        self.P[:] = np.diag([1.0, 1e4, 1e8])  # unknown heading, |κ| ≲ 100 /m, |κ'| ≲ 1e4 /m²
-        self.x[:] = 0.0
+        curvature_reset(self.x, self.P, self._flags)
 
     def update(
         self,
@@ -103,6 +101,15 @@ class CurvatureEstimator:
     def max_curvature_over(self, d_m: float) -> float:
         """Largest |κ| that cannot be excluded over the next d [1/m] (`max_curvature_over`)."""
         return max_curvature_over(self.x, self.P, d_m)
+
+
+@numba.njit(cache=True)
+def curvature_reset(x, P, flags):
+    """Back to unknown: the next update starts the filter at its heading."""
+    flags[0] = 0.0
+    x[:] = 0.0
+    P[:] = 0.0
+    P[0, 0], P[1, 1], P[2, 2] = 1.0, 1e4, 1e8  # unknown heading, |κ| ≲ 100 /m, |κ'| ≲ 1e4 /m²
 
 
 @numba.njit(cache=True)

@@ -47,10 +47,16 @@ from server.control.safety import (
     VelocityLimiter,
 )
 from server.control.spatial import rotate, rotate_back
-from server.control.stall import StallDetector
+from server.control.stall import StallDetector, StallState
 from server.control.stop_conditions import MoveProgress, advance, check_stop
 from server.control.task_frame import FrameOnAttachment, measure, start_frame
-from server.control.tracking import ContactPointFilter, FrameTracker, SpeedOverride
+from server.control.tracking import (
+    TRACK_NO_CONTACT,
+    ContactPointFilter,
+    FrameTracker,
+    SpeedOverride,
+    track_stage,
+)
 from server.control.wrench import ContactWrenchEstimator
 from task_library.schema import RedundancySpec
 
@@ -199,6 +205,8 @@ class TaskController:
                 max_force_n=move.max_force_n,
             )
         self._stall_state = None
+        st = self.stall or StallDetector(dt, force_setpoint_n=0.0, max_force_n=0.0)  # (unused)
+        self._stall_arrays = (self.stall is not None, st.trail, st.state, st.consts)
         if (tr := move.tracking) is not None:
             self.tracker = FrameTracker(
                 mode=tr.mode,
@@ -337,31 +345,21 @@ class TaskController:
 
     def _track(self, w: list[float], m: Measurement, v_tan: float) -> list[float]:
         """ω + the tracker's turn (in contact, while the tool moves); keeps the contact-point
-        filter and the stall watch running. v_tan: commanded tangential speed [m/s]."""
-        R_wp_task = m.R_w_wp.T.dot(m.R)  # task axes in the workpiece frame
-        f_task = m.wrench[:3]
-        # the compliance's deflection F / K_c in the workpiece frame (F there: R_wp_task f)
-        weight_wp = None
-        if self.contact_point.filter_tool_point:  # m·g in workpiece axes: −9.81 m × R_w_wpᵀ e_z
-            weight_wp = (-9.81 * self.estimator.mass_kg) * m.R_w_wp[2]
-        p_contact_wp = self.contact_point.update(
-            m.p_tp_wp, R_wp_task.dot(f_task), self.move.compliance_m_n, weight_wp
-        )
+        filter and the stall watch running (`tracking.track_stage`). v_tan: commanded
+        tangential speed [m/s]."""
+        tracker, stall, cp = self.tracker, self.stall, self.contact_point
+        tracker.make_room()
+        w_out, stall_out = np.array(w), np.zeros(3)
+        code = track_stage(
+            cp.flags, cp.deflection_wp_m, cp.point_wp_m, *self._stall_arrays, *tracker.arrays,
+            self.override.state, m.R_w_wp, m.R, m.wrench, m.p_tp_wp, m.contact, m.force_n, v_tan,
+            self.move.compliance_m_n, -9.81 * self.estimator.mass_kg, self.move.max_rate_rad_s,
+            self.dt, w_out, stall_out,
+        )  # fmt: skip
         self._stall_state = None
-        if not m.contact:
-            self.tracker.reset_trail()
-            if self.stall is not None:
-                self.stall.reset()
-            return w
-        if self.stall is not None:
-            self._stall_state = st = self.stall.update(p_contact_wp.tolist(), v_tan, m.force_n)
-            if st.stalled:  # the measured tangent is noise now: hold the frame
-                self.tracker.reset_trail()
-                self.tracker.angle_error_rad = 0.0
-                return w
-        wt = self.tracker.update(p_contact_wp, R_wp_task, f_task, self.dt, v_tan).tolist()
-        self.override.update(self.tracker.rate_ahead, self.move.max_rate_rad_s)
-        return [w[0] + wt[0], w[1] + wt[1], w[2] + wt[2]]
+        if code != TRACK_NO_CONTACT and stall is not None:
+            self._stall_state = StallState(bool(stall_out[0]), bool(stall_out[1]), stall_out[2])
+        return w_out.tolist()
 
     def _safety(self, q: np.ndarray, res, m: Measurement):
         """The arms' condition at q, then the run-ending checks; (smallest joint

@@ -29,7 +29,13 @@ import math
 import numba
 import numpy as np
 
-from server.control.curvature import CurvatureEstimator, curvature_update, max_curvature_over
+from server.control.curvature import (
+    CurvatureEstimator,
+    curvature_reset,
+    curvature_update,
+    max_curvature_over,
+)
+from server.control.stall import stall_update
 
 _EYE = np.eye(3)
 # The speed override looks this far ahead (time at the present speed) for the curvature to come:
@@ -100,6 +106,22 @@ class FrameTracker:
         # the curvature filter's arrays (placeholders without it: the compiled pass skips them)
         cv = self.curvature or CurvatureEstimator(chord_m)
         self._curv = (cv.x, cv.P, cv._flags, cv.consts)
+        self._arrays()
+
+    def _arrays(self) -> None:
+        """`arrays`: the state the compiled passes take, in their argument order."""
+        self.arrays = (
+            self._cfg, self.e_t, self.e_n, self.mask, self._st, self.omega_ff, self._p_last,
+            self._basis, self._trail, *self._curv,
+        )  # fmt: skip
+
+    def make_room(self) -> None:
+        """Before an update: a full trail (the tool standing still) doubles."""
+        if self._st[_TRAIL_COUNT] == len(self._trail):
+            head = int(self._st[_TRAIL_HEAD])
+            self._trail = np.vstack([np.roll(self._trail, -head, axis=0), self._trail])
+            self._st[_TRAIL_HEAD] = 0.0
+            self._arrays()
 
     on_velocity = property(lambda self: bool(self._cfg[_ON_VELOCITY]))
     on_force = property(lambda self: bool(self._cfg[_ON_FORCE]))
@@ -122,10 +144,7 @@ class FrameTracker:
         return self.curvature.curvature_per_m if self.curvature is not None else 0.0
 
     def reset_trail(self) -> None:
-        st = self._st
-        st[_TRAIL_HEAD] = st[_TRAIL_COUNT] = st[_HAD_FULL_CHORD] = st[_HAS_P_LAST] = 0.0
-        if self.curvature is not None:
-            self.curvature.reset()
+        _reset_trail(self._cfg, self._st, *self._curv[:3])
 
     def update(
         self,
@@ -141,18 +160,21 @@ class FrameTracker:
         the workpiece frame (3, 3); f_task: measured contact force (tool on part), task axes [N];
         speed_m_s: the commanded tangential speed (override included) the curvature
         feed-forward multiplies, else the speed over the chord (which lags it)."""
-        if self._st[_TRAIL_COUNT] == len(self._trail):  # standing still: the trail grows
-            head = int(self._st[_TRAIL_HEAD])
-            self._trail = np.vstack([np.roll(self._trail, -head, axis=0), self._trail])
-            self._st[_TRAIL_HEAD] = 0.0
+        self.make_room()
         out = np.empty(3)
         _tracker_update(
-            self._cfg, self.e_t, self.e_n, self.mask, self._st, self.omega_ff, self._p_last,
-            self._basis, self._trail, *self._curv, np.asarray(p_contact_wp, dtype=float),
+            *self.arrays, np.asarray(p_contact_wp, dtype=float),
             np.asarray(R_wp_task, dtype=float), np.asarray(f_task, dtype=float), dt,
             math.nan if speed_m_s is None else speed_m_s, out,
         )  # fmt: skip
         return out
+
+
+@numba.njit(cache=True)
+def _reset_trail(cfg, st, cx, cP, cflags):
+    st[_TRAIL_HEAD] = st[_TRAIL_COUNT] = st[_HAD_FULL_CHORD] = st[_HAS_P_LAST] = 0.0
+    if cfg[_CURV_AXIS] >= 0:
+        curvature_reset(cx, cP, cflags)
 
 
 @numba.njit(cache=True)
@@ -312,12 +334,14 @@ class ContactPointFilter:
     chord)."""
 
     def __init__(self, dt_s: float, tau_s: float) -> None:
-        self.alpha = dt_s / (tau_s + dt_s)
         self.tau_s = tau_s
-        self.filter_tool_point = False
         self.deflection_wp_m = np.zeros(3)
         self.point_wp_m = np.zeros(3)
-        self._primed = False
+        # the low-pass gain, primed (the next update filters), the tool point filtered too
+        self.flags = np.array([dt_s / (tau_s + dt_s), 0.0, 0.0])
+
+    alpha = property(lambda self: float(self.flags[0]))
+    filter_tool_point = property(lambda self: bool(self.flags[2]))
 
     @property
     def lag_s(self) -> float:
@@ -326,8 +350,7 @@ class ContactPointFilter:
 
     def reset(self, *, filter_tool_point: bool = False) -> None:
         """A new move: the next update sets the filter instead of filtering towards it."""
-        self.filter_tool_point = filter_tool_point
-        self._primed = False
+        self.flags[1], self.flags[2] = 0.0, float(filter_tool_point)
 
     def update(
         self,
@@ -339,11 +362,9 @@ class ContactPointFilter:
         """The contact point (3,) [m, workpiece frame]. force_wp_n: measured contact force (tool
         on workpiece), workpiece axes [N]; weight_wp_n: the weight hanging on the compliance
         m·g, workpiece axes [N] (taken in with `filter_tool_point` only)."""
-        a = self.alpha if self._primed else 1.0
-        self._primed = True
         out = np.empty(3)
         _contact_point_into(
-            a, self.filter_tool_point, np.asarray(tool_point_wp_m, dtype=float),
+            self.flags, np.asarray(tool_point_wp_m, dtype=float),
             np.asarray(force_wp_n, dtype=float), compliance_m_n,
             _NO_WEIGHT if weight_wp_n is None else np.asarray(weight_wp_n, dtype=float),
             self.deflection_wp_m, self.point_wp_m, out,
@@ -355,8 +376,11 @@ _NO_WEIGHT = np.zeros(3)
 
 
 @numba.njit(cache=True)
-def _contact_point_into(a, filter_tool_point, tool_point, force, c, weight, d, p, out):
-    """`ContactPointFilter.update` with the low-pass gain a: its state d, p in place."""
+def _contact_point_into(flags, tool_point, force, c, weight, d, p, out):
+    """`ContactPointFilter.update`: its state d, p (and `flags`' primed) in place."""
+    a = flags[0] if flags[1] != 0.0 else 1.0
+    flags[1] = 1.0
+    filter_tool_point = flags[2] != 0.0
     for i in range(3):
         if filter_tool_point:
             p[i] += a * (tool_point[i] - (force[i] - weight[i]) * c - p[i])
@@ -384,19 +408,83 @@ class SpeedOverride:
         minimum: float,
         tau_down_s: float | None = None,
     ) -> None:
-        self.alpha = dt_s / (tau_s + dt_s)
-        self.alpha_down = dt_s / ((tau_s if tau_down_s is None else tau_down_s) + dt_s)
-        self.rate_fraction = rate_fraction
-        self.minimum = minimum
-        self.value = 1.0
+        alpha = dt_s / (tau_s + dt_s)
+        alpha_down = dt_s / ((tau_s if tau_down_s is None else tau_down_s) + dt_s)
+        # the value, then its constants (the compiled update reads them)
+        self.state = np.array([1.0, alpha, alpha_down, rate_fraction, minimum])
+
+    value = property(lambda self: float(self.state[0]))
+    alpha = property(lambda self: float(self.state[1]))
 
     def update(self, rate_demand_rad_s: float, max_rate_rad_s: float) -> float:
-        limit = self.rate_fraction * max_rate_rad_s
-        if rate_demand_rad_s <= 0.0:
-            target = 1.0
-        else:
-            target = min(1.0, self.value * limit / rate_demand_rad_s)
-        target = max(self.minimum, target)
-        a = self.alpha_down if target < self.value else self.alpha  # slow down faster
-        self.value += a * (target - self.value)
-        return self.value
+        return override_update(self.state, rate_demand_rad_s, max_rate_rad_s)
+
+
+@numba.njit(cache=True)
+def override_update(state, rate_demand_rad_s, max_rate_rad_s):
+    """`SpeedOverride.update` on its state (value, α up, α down, rate fraction, minimum)."""
+    value, alpha, alpha_down, rate_fraction, minimum = state
+    limit = rate_fraction * max_rate_rad_s
+    if rate_demand_rad_s <= 0.0:
+        target = 1.0
+    else:
+        target = min(1.0, value * limit / rate_demand_rad_s)
+    target = max(minimum, target)
+    a = alpha_down if target < value else alpha  # slow down faster
+    state[0] = value + a * (target - value)
+    return state[0]
+
+
+# --- the stage in one compiled pass (the controller's tick) -----------------------------------
+TRACK_NO_CONTACT, TRACK_STALLED, TRACK_TURNED = 0, 1, 2
+
+
+@numba.njit(cache=True)
+def track_stage(
+    cp_flags, cp_d, cp_p, has_stall, stall_trail, stall_state, stall_consts, cfg, e_t, e_n, mask,
+    st, ff, p_last, basis, trail, cx, cP, cflags, cconsts, override, R_w_wp, R, wrench, p_tp_wp,
+    contact, force_n, v_tan, compliance, weight_n, max_rate, dt, w, stall_out,
+):  # fmt: skip
+    """The tracking stage of one tick: the contact point (`ContactPointFilter`) from the tool
+    point in the workpiece frame and the force, the stall watch (`stall.stall_update`, out:
+    stalled, blocked, speed), the tracker's turn added to w (3,) in place and the speed
+    override (`override_update`). weight_n: the weight hanging on the compliance (−m g) [N].
+    Returns TRACK_NO_CONTACT (the trails reset), TRACK_STALLED (the frame held) or
+    TRACK_TURNED. The states are the objects' arrays (`FrameTracker.arrays`, …), in place."""
+    R_wp_task = np.empty((3, 3))  # task axes in the workpiece frame: R_w_wpᵀ R
+    for i in range(3):
+        for j in range(3):
+            R_wp_task[i, j] = (
+                R_w_wp[0, i] * R[0, j] + R_w_wp[1, i] * R[1, j] + R_w_wp[2, i] * R[2, j]
+            )
+    f_task = wrench[:3]
+    f_wp = np.empty(3)  # the force in workpiece axes (the deflection F / K_c there)
+    for i in range(3):
+        f_wp[i] = (
+            R_wp_task[i, 0] * f_task[0] + R_wp_task[i, 1] * f_task[1] + R_wp_task[i, 2] * f_task[2]
+        )
+    weight = np.zeros(3)
+    if cp_flags[2] != 0.0:  # m·g in workpiece axes: −9.81 m × R_w_wpᵀ e_z
+        for i in range(3):
+            weight[i] = weight_n * R_w_wp[2, i]
+    p_contact = np.empty(3)
+    _contact_point_into(cp_flags, p_tp_wp, f_wp, compliance, weight, cp_d, cp_p, p_contact)
+    if not contact:
+        _reset_trail(cfg, st, cx, cP, cflags)
+        stall_state[:] = 0.0
+        return TRACK_NO_CONTACT
+    if has_stall:
+        stall_update(stall_trail, stall_state, stall_consts, p_contact, v_tan, force_n, stall_out)
+        if stall_out[0] != 0.0:  # the measured tangent is noise now: hold the frame
+            _reset_trail(cfg, st, cx, cP, cflags)
+            st[_ANGLE_ERROR] = 0.0
+            return TRACK_STALLED
+    turn = np.empty(3)
+    _tracker_update(
+        cfg, e_t, e_n, mask, st, ff, p_last, basis, trail, cx, cP, cflags, cconsts, p_contact,
+        R_wp_task, f_task, dt, v_tan, turn,
+    )  # fmt: skip
+    override_update(override, st[_RATE_AHEAD], max_rate)
+    for i in range(3):
+        w[i] += turn[i]
+    return TRACK_TURNED
