@@ -30,7 +30,7 @@ import numpy as np
 
 from scenes.arms import ToolSpec
 from server.control.feed import FeedAdapter
-from server.control.hybrid_law import clamp_norm3, hybrid_twist, split_spin
+from server.control.hybrid_law import hybrid_twist_into, world_twist_into
 from server.control.kinematics import DualArmModel
 from server.control.move import CompiledMove, normal_sign
 from server.control.redundancy import ARMS, RedundancyResolver
@@ -46,7 +46,7 @@ from server.control.safety import (
     Stop,
     VelocityLimiter,
 )
-from server.control.spatial import rotate, rotate_back
+from server.control.spatial import rotate_back
 from server.control.stall import StallDetector, StallState
 from server.control.stop_conditions import MoveProgress, advance, check_stop
 from server.control.task_frame import FrameOnAttachment, measure, start_frame
@@ -90,15 +90,12 @@ class Measurement(NamedTuple):
     """Stage 1's output: the task frame and what is measured in it at this tick's q."""
 
     R: np.ndarray  # (3, 3) task axes in world
-    R_l: list[list[float]]  # the same as floats (rows)
     p: np.ndarray  # (3,) task origin, world [m]
     R_w_wp: np.ndarray  # (3, 3) workpiece axes in world
-    R_w_wp_l: list[list[float]]  # the same as floats (rows)
     p_w_wp: np.ndarray  # (3,) workpiece origin, world [m]
     J_rel: np.ndarray  # (6, 12) relative twist at the task origin, world axes
-    twist_meas: list[float]  # (6) v, ω: measured relative twist, task axes
+    twist: np.ndarray  # (6,) v, ω: measured relative twist, task axes
     wrench: np.ndarray  # (6,) contact wrench, tool on workpiece, task axes
-    wrench_l: list[float]  # the same as floats
     force_n: float  # |contact force| [N]
     contact: bool  # force above the move's contact threshold
     p_tp_wp: np.ndarray  # (3,) tool point in the workpiece frame [m]
@@ -242,9 +239,7 @@ class TaskController:
         self._limits = SafetyLimits(
             move.max_force_n, move.joint_margin_stop, move.require_contact, move.contact_threshold_n
         )
-        self._lists = (  # the law's per-direction constants as floats (hot path)
-            move.velocity_part.tolist(), move.force_gain.tolist(), move.setpoint.tolist()
-        )  # fmt: skip
+        self._z_tool = np.array(self.frame.z_tool_in_task)  # the spin axis, task axes
         self.conditions = self.monitor.conditions(q)[0]
 
     def tare(self, wrench_raw: np.ndarray, q: np.ndarray) -> None:
@@ -276,26 +271,27 @@ class TaskController:
             return self._halt(Stop("aborted", "non-finite measurement"))
         # 1. task frame: pose, relative Jacobian, measured twist and contact wrench in it
         m = self._measure(q, qd, wrench_raw)
-        # 2. hybrid law per direction, the feed law, the speed limit
+        # 2. hybrid law per direction, the feed law
         ov = self.override.value
-        t_cmd = hybrid_twist(*self._lists, m.wrench_l, ov)
+        t_cmd = np.empty(6)
+        hybrid_twist_into(move.velocity_part, move.force_gain, move.setpoint, m.wrench, ov, t_cmd)
         if self.feed is not None:  # deburring: the feed follows the force resisting it
             a = self.feed.axis
-            t_cmd[a] = self.feed.update(m.wrench_l[a] * self.feed.sign) * ov
-        v = clamp_norm3(t_cmd[:3], move.max_speed_m_s)
-        # 3. tracking turns the frame; the rate limit; the spin about the tool's axis
-        w = t_cmd[3:]
+            t_cmd[a] = self.feed.update(float(m.wrench[a]) * self.feed.sign) * ov
+        v_tan = float(t_cmd[move.tangent_axis])
+        # 3. tracking turns the frame; the speed and rate limits; the spin about the tool's axis
         if self.tracker is not None:
-            w = self._track(w, m, t_cmd[move.tangent_axis])
-        w = clamp_norm3(w, move.max_rate_rad_s)
-        w_arm, spin_rate = split_spin(w, frame.z_tool_in_task) if m.on_tool else (w, 0.0)
+            self._track(t_cmd[3:], m, v_tan)
+        t_world = np.empty(6)  # R v, R ω_arm
+        spin_rate = world_twist_into(
+            t_cmd, move.max_speed_m_s, move.max_rate_rad_s, m.on_tool, self._z_tool, m.R, t_world
+        )
         frame.spin(spin_rate, self.dt)
-        # 4. redundancy resolution of the relative twist, world axes: R v, R ω
-        t_world = np.array(rotate(m.R_l, v) + rotate(m.R_l, w_arm))
+        # 4. redundancy resolution of the relative twist (world axes)
         res = self.redundancy.resolve(m.J_rel, t_world, q, m.R_w_wp)
         # 5. safety, a blocked tool; else the velocity limits and the move's own stop
         m_min, stop = self._safety(q, res, m)
-        stop = stop or self._blocked(t_cmd[move.tangent_axis], m.force_n)
+        stop = stop or self._blocked(v_tan, m.force_n)
         qd_cmd = res.qd
         if stop is None:
             qd_cmd = self.limiter.limit(q, qd_cmd, near_limits=m_min < DAMPER_ZONE)
@@ -304,12 +300,12 @@ class TaskController:
         if stop is not None and stop.outcome != "completed":
             qd_cmd = np.zeros(12)
             self.limiter.stopped()
-        return self._report(qd_cmd, stop, m, v + w, res)
+        return self._report(qd_cmd, stop, m, t_cmd, res)
 
     # --- pieces of the tick --------------------------------------------------------------
     def _measure(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> Measurement:
         """Stage 1 (`task_frame.measure`) at q: the frame's pose, J_rel, the measured twist and
-        wrench, plus the float forms the later stages read."""
+        wrench."""
         frame = self.frame
         self.kin.update(q)
         R_w_tp, p_w_tp, R_w_wp, p_w_wp, J_tp, J_wp = self._attachment_frames()
@@ -319,10 +315,9 @@ class TaskController:
             est.tick_bias(), (est.mass_kg, est.com_m), self._p_tp_sensor,
         )  # fmt: skip
         return Measurement(
-            fm.R, fm.R.tolist(), fm.p, R_w_wp, R_w_wp.tolist(), p_w_wp, fm.J_rel,
-            fm.twist.tolist(), fm.wrench, fm.wrench.tolist(), fm.force_n,
-            fm.force_n > self.move.contact_threshold_n, fm.p_tp_wp,
-            frame.attached_to == "tool", frame.at_tool_point,
+            fm.R, fm.p, R_w_wp, p_w_wp, fm.J_rel, fm.twist, fm.wrench, fm.force_n,
+            fm.force_n > self.move.contact_threshold_n, fm.p_tp_wp, frame.attached_to == "tool",
+            frame.at_tool_point,
         )  # fmt: skip
 
     def _attachment_frames(self):
@@ -343,23 +338,22 @@ class TaskController:
             kin.jacobian(_TOOL_POINT), J_wp,
         )  # fmt: skip
 
-    def _track(self, w: list[float], m: Measurement, v_tan: float) -> list[float]:
-        """ω + the tracker's turn (in contact, while the tool moves); keeps the contact-point
-        filter and the stall watch running (`tracking.track_stage`). v_tan: commanded
-        tangential speed [m/s]."""
+    def _track(self, w: np.ndarray, m: Measurement, v_tan: float) -> None:
+        """Adds the tracker's turn to ω, w (3,), in place (in contact, while the tool moves);
+        keeps the contact-point filter and the stall watch running (`tracking.track_stage`).
+        v_tan: commanded tangential speed [m/s]."""
         tracker, stall, cp = self.tracker, self.stall, self.contact_point
         tracker.make_room()
-        w_out, stall_out = np.array(w), np.zeros(3)
+        stall_out = np.zeros(3)
         code = track_stage(
             cp.flags, cp.deflection_wp_m, cp.point_wp_m, *self._stall_arrays, *tracker.arrays,
             self.override.state, m.R_w_wp, m.R, m.wrench, m.p_tp_wp, m.contact, m.force_n, v_tan,
             self.move.compliance_m_n, -9.81 * self.estimator.mass_kg, self.move.max_rate_rad_s,
-            self.dt, w_out, stall_out,
+            self.dt, w, stall_out,
         )  # fmt: skip
         self._stall_state = None
         if code != TRACK_NO_CONTACT and stall is not None:
             self._stall_state = StallState(bool(stall_out[0]), bool(stall_out[1]), stall_out[2])
-        return w_out.tolist()
 
     def _safety(self, q: np.ndarray, res, m: Measurement):
         """The arms' condition at q, then the run-ending checks; (smallest joint
@@ -389,7 +383,7 @@ class TaskController:
         """Progress over the workpiece (distance along the velocity-controlled directions, angle
         with the frame spin), then the rule."""
         pr, dt = self.progress, self.dt
-        tw = m.twist_meas
+        tw = m.twist.tolist()
         w = tw[3:]
         axis = self.frame.z_tool_in_task
         wf = [w[i] + spin_rate * axis[i] for i in range(3)]  # tool rotation + frame spin
@@ -399,7 +393,7 @@ class TaskController:
         p_wp = (
             m.p_tp_wp.tolist()
             if m.at_tool_point
-            else rotate_back(m.R_w_wp_l, (m.p - m.p_w_wp).tolist())
+            else rotate_back(m.R_w_wp.tolist(), (m.p - m.p_w_wp).tolist())
         )
         chk = check_stop(
             self.move.stop, force_n=m.force_n, contact=m.contact, progress=pr,
@@ -413,8 +407,8 @@ class TaskController:
             outcome=None if stop is None else stop.outcome,
             reason="" if stop is None else stop.reason,
             wrench_task=m.wrench,
-            twist_cmd_task=np.array(t_cmd),
-            twist_meas_task=np.array(m.twist_meas),
+            twist_cmd_task=t_cmd,
+            twist_meas_task=m.twist,
             R_world_task=m.R,
             p_world_task=m.p,
             conditions=self.conditions,
