@@ -311,7 +311,7 @@ class TaskController:
         R_w_tp, p_w_tp, R_w_wp, p_w_wp, J_tp, J_wp = self._attachment_frames()
         est = self.estimator
         fm = measure(
-            frame, frame.R_att_task, R_w_tp, p_w_tp, J_tp, R_w_wp, p_w_wp, J_wp, qd, wrench_raw,
+            frame, R_w_tp, p_w_tp, J_tp, R_w_wp, p_w_wp, J_wp, qd, wrench_raw,
             est.tick_bias(), (est.mass_kg, est.com_m), self._p_tp_sensor,
         )  # fmt: skip
         return Measurement(

@@ -57,8 +57,9 @@ class FrameOnAttachment:
         """(3, 3) Rz(ψ) R0 on the tool; R0 on the workpiece (it does not spin)."""
         if not self.spin_rad or self.attached_to != "tool":
             return self.R0
-        c, s = math.cos(self.spin_rad), math.sin(self.spin_rad)
-        return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))).dot(self.R0)
+        out = np.empty((3, 3))
+        _spun_into(self.R0, self.spin_rad, out)
+        return out
 
     def spin(self, rate_rad_s: float, dt: float) -> None:
         self.spin_rad += rate_rad_s * dt
@@ -162,7 +163,6 @@ class FrameMeasurement(NamedTuple):
 
 def measure(
     frame: FrameOnAttachment,
-    R_att_task: np.ndarray,
     R_world_tp: np.ndarray,
     p_world_tp: np.ndarray,
     J_tool_point: np.ndarray,
@@ -175,7 +175,8 @@ def measure(
     payload: tuple[float, np.ndarray],
     p_sensor_in_tool_point: np.ndarray,
 ) -> FrameMeasurement:
-    """The whole stage in one compiled pass: `task_pose`, `relative_jacobian`, `twist_in_task`,
+    """The whole stage in one compiled pass: the frame's axes (`FrameOnAttachment.R_att_task`),
+    `task_pose`, `relative_jacobian`, `twist_in_task`,
     the contact wrench (`wrench.contact_wrench_into`: raw − bias − the payload (mass, centre of
     mass in the sensor frame)) moved by `wrench_in_task`, and the tool point in the workpiece
     frame. The tool point's frame has the sensor's axes."""
@@ -183,8 +184,9 @@ def measure(
         np.empty((3, 3)), np.empty(3), np.empty((6, 12)), np.empty(6), np.empty(6), np.empty(3)
     )  # fmt: skip
     has_wp = J_workpiece is not None
+    on_tool = frame.attached_to == "tool"
     force_n = _measure_into(
-        frame.attached_to == "tool", R_att_task, frame.p_m, R_world_tp, p_world_tp, J_tool_point,
+        on_tool, frame.R0, frame.spin_rad if on_tool else 0.0, frame.p_m, R_world_tp, p_world_tp, J_tool_point,
         R_world_wp, p_world_wp, J_workpiece if has_wp else J_tool_point, has_wp, qd, wrench_raw,
         bias, payload[0], payload[1], p_sensor_in_tool_point, R, p, J, tw, w, p_tp_wp,
     )  # fmt: skip
@@ -192,6 +194,16 @@ def measure(
 
 
 # --- the compiled stage (arrays in, arrays out; numba) ----------------------------------------
+@numba.njit(cache=True)
+def _spun_into(R0, spin_rad, out):
+    """out = Rz(ψ) R0."""
+    c, s = math.cos(spin_rad), math.sin(spin_rad)
+    for j in range(3):
+        out[0, j] = c * R0[0, j] - s * R0[1, j]
+        out[1, j] = s * R0[0, j] + c * R0[1, j]
+        out[2, j] = R0[2, j]
+
+
 @numba.njit(cache=True)
 def _task_pose_into(on_tool, R_att, p_att, R_w_tp, p_w_tp, R_w_wp, p_w_wp, R, p):
     R_a, p_a = (R_w_tp, p_w_tp) if on_tool else (R_w_wp, p_w_wp)
@@ -234,9 +246,11 @@ def _wrench_in_task_into(w_s, R_t_s, p_sensor_tp, R_w_t, d_world, out):
 
 @numba.njit(cache=True)
 def _measure_into(
-    on_tool, R_att, p_att, R_w_tp, p_w_tp, J_tp, R_w_wp, p_w_wp, J_wp, has_wp, qd, w_raw, bias,
+    on_tool, R0, spin_rad, p_att, R_w_tp, p_w_tp, J_tp, R_w_wp, p_w_wp, J_wp, has_wp, qd, w_raw, bias,
     mass_kg, com, p_sensor_tp, R, p, J, tw, w, p_tp_wp,
 ):  # fmt: skip
+    R_att = np.empty((3, 3))  # Rz(ψ) R0 (ψ = 0: R0 itself, exactly)
+    _spun_into(R0, spin_rad, R_att)
     _task_pose_into(on_tool, R_att, p_att, R_w_tp, p_w_tp, R_w_wp, p_w_wp, R, p)
     _relative_jacobian_into(J_tp, J_wp, has_wp, p, p_w_tp, p_w_wp, J)
     _twist_in_task_into(J, qd, R, tw)
