@@ -120,16 +120,22 @@ class ContactWatch:
 
     def __init__(self, dt_s: float) -> None:
         self.dt = dt_s
-        self.seen = False
-        self.lost_s = 0.0
+        self.state = np.zeros(2)  # contact seen, time without it since [s]
+
+    seen = property(lambda self: bool(self.state[0]))
+    lost_s = property(lambda self: float(self.state[1]))
 
     def lost(self, contact: bool) -> bool:
-        if contact:
-            self.seen = True
-            self.lost_s = 0.0
-        elif self.seen:
-            self.lost_s += self.dt
-        return self.seen and self.lost_s >= CONTACT_LOST_S
+        return _watch_lost(self.state, self.dt, contact)
+
+
+@numba.njit(cache=True)
+def _watch_lost(state, dt, contact):
+    if contact:
+        state[0], state[1] = 1.0, 0.0
+    elif state[0] != 0.0:
+        state[1] += dt
+    return state[0] != 0.0 and state[1] >= CONTACT_LOST_S
 
 
 class SafetyLimits(NamedTuple):
@@ -157,15 +163,14 @@ class SafetyMonitor:
         self.inv_span = 1.0 / (kin.upper - kin.lower)  # (12,)
         self.joint_names = kin.joint_names
         self.moving_arms = moving_arms
+        self._moving = ("tool_arm" in moving_arms, "part_arm" in moving_arms)
         self.min_manipulability = min_manipulability
         self.sigma_threshold = sigma_threshold
 
     def joint_toward_limit(self, q: np.ndarray, qd_cmd: np.ndarray, margin: float) -> int | None:
         """First joint within `margin` (fraction of range) of a limit and commanded towards it."""
-        near_lo = (q - self.lower) * self.inv_span < margin  # (12,)
-        near_hi = (self.upper - q) * self.inv_span < margin
-        toward = (near_lo & (qd_cmd < 0)) | (near_hi & (qd_cmd > 0))
-        return int(np.argmax(toward)) if toward.any() else None
+        j = _joint_toward_limit(q, qd_cmd, margin, self.lower, self.upper, self.inv_span)
+        return None if j < 0 else j
 
     def check(
         self,
@@ -183,35 +188,86 @@ class SafetyMonitor:
         """The first check that fires, or None. margin_min: the smallest joint margin (fraction
         of range); `contact` (None: contact not required) is advanced only when every check
         before it passes."""
-        if not math.isfinite(sum(qd_cmd.tolist())):  # (a float sum: cheaper than numpy's)
+        watch = _NO_WATCH if contact is None else contact.state
+        code, index = _first_stop(
+            qd_cmd, force_n, limits.max_force_n, q, margin_min, limits.joint_margin_stop,
+            self.lower, self.upper, self.inv_span, conditions.tool_arm.manipulability,
+            conditions.part_arm.manipulability, self._moving[0], self._moving[1],
+            self.min_manipulability, sigma_min, SIGMA_STOP_FRACTION * self.sigma_threshold,
+            contact is not None, watch, contact_now, 0.0 if contact is None else contact.dt,
+        )  # fmt: skip
+        if code == _OK:
+            return None
+        if code == _ABORTED:
             return Stop("aborted", "non-finite joint command")
-        if force_n > limits.max_force_n:
+        if code == _FORCE:
             return Stop(
                 "force_limit",
                 f"contact force {force_n:.1f} N above the limit {limits.max_force_n} N",
             )
-        margin = limits.joint_margin_stop
-        if margin_min < margin:
-            j = self.joint_toward_limit(q, qd_cmd, margin)
-            if j is not None:
-                return Stop(
-                    "joint_limit", f"{self.joint_names[j]} within {margin:.0%} of its limit"
-                )
-        m_min = self.min_manipulability
-        if m_min > 0:
-            for arm in self.moving_arms:
-                c = getattr(conditions, arm)
-                if c.manipulability < m_min:
-                    return Stop(
-                        "singularity", f"{arm} manipulability {c.manipulability:.4f} below {m_min}"
-                    )
-        if sigma_min < SIGMA_STOP_FRACTION * self.sigma_threshold:
+        if code == _JOINT:
+            margin = limits.joint_margin_stop
+            return Stop(
+                "joint_limit", f"{self.joint_names[index]} within {margin:.0%} of its limit"
+            )
+        if code == _MANIPULABILITY:
+            arm = ("tool_arm", "part_arm")[index]
+            c = getattr(conditions, arm)
+            return Stop(
+                "singularity",
+                f"{arm} manipulability {c.manipulability:.4f} below {self.min_manipulability}",
+            )
+        if code == _SIGMA:
             return Stop(
                 "singularity", f"smallest singular value {sigma_min:.4f} of the task Jacobian"
             )
-        if contact is not None and contact.lost(contact_now):
-            return Stop("contact_lost", f"contact force below {limits.contact_threshold_n} N")
-        return None
+        return Stop("contact_lost", f"contact force below {limits.contact_threshold_n} N")
+
+
+_NO_WATCH = np.zeros(2)
+# `_first_stop`'s verdicts, in the order the checks run
+_OK, _ABORTED, _FORCE, _JOINT, _MANIPULABILITY, _SIGMA, _CONTACT_LOST = range(7)
+
+
+@numba.njit(cache=True)
+def _joint_toward_limit(q, qd_cmd, margin, lower, upper, inv_span):
+    for j in range(q.shape[0]):
+        near_lo = (q[j] - lower[j]) * inv_span[j] < margin
+        near_hi = (upper[j] - q[j]) * inv_span[j] < margin
+        if (near_lo and qd_cmd[j] < 0) or (near_hi and qd_cmd[j] > 0):
+            return j
+    return -1
+
+
+@numba.njit(cache=True)
+def _first_stop(
+    qd_cmd, force_n, max_force_n, q, margin_min, joint_margin, lower, upper, inv_span,
+    manip_tool, manip_part, tool_moves, part_moves, min_manip, sigma_min, sigma_stop, has_watch,
+    watch, contact_now, dt,
+):  # fmt: skip
+    """(verdict, index): the first of `SafetyMonitor.check`'s checks that fires (index: the
+    joint, or the arm 0/1), else (_OK, -1); the contact watch advanced only if it is reached."""
+    total = 0.0
+    for x in qd_cmd:
+        total += x
+    if not math.isfinite(total):
+        return _ABORTED, -1
+    if force_n > max_force_n:
+        return _FORCE, -1
+    if margin_min < joint_margin:
+        j = _joint_toward_limit(q, qd_cmd, joint_margin, lower, upper, inv_span)
+        if j >= 0:
+            return _JOINT, j
+    if min_manip > 0:
+        if tool_moves and manip_tool < min_manip:
+            return _MANIPULABILITY, 0
+        if part_moves and manip_part < min_manip:
+            return _MANIPULABILITY, 1
+    if sigma_min < sigma_stop:
+        return _SIGMA, -1
+    if has_watch and _watch_lost(watch, dt, contact_now):
+        return _CONTACT_LOST, -1
+    return _OK, -1
 
 
 class VelocityLimiter:
