@@ -210,6 +210,10 @@ class MujocoCell(RobotCell):
         # [, tip on the burr: found, net force (4)]
         self._sensor_rows = np.zeros((self._substeps, self._sensor_width))
         self._ft_rows = self._sensor_rows[:, :6]
+        # per physics step: its row of controls and of sensors (views made once)
+        self._step_rows = list(zip(self._ctrl_rows, self._sensor_rows, strict=True))
+        self._ctrl = self.data.ctrl
+        self._timestep = m.opt.timestep
         sensors = self.data.sensordata
         self._sensor_view = sensors[self._force_adr : self._force_adr + self._sensor_width]
         self._ft_view = sensors[self._force_adr : self._force_adr + 6]  # force then torque
@@ -322,24 +326,20 @@ class MujocoCell(RobotCell):
         return np.vstack([qd, q])
 
     def step(self) -> None:
-        """One control period: N physics steps, the servo reference of each from one product.
-
-        The servo's N steps are the linear map `_servo_map` of its state (a handful of array
-        operations per period, where a Python loop over the steps costs several per step), then
-        the reference clipped to the joint range.
-        """
+        """One control period: N physics steps, the servo's controls for each from one compiled
+        pass over its state (`servo_controls`: the lag, the integrated reference clipped to the
+        joint range, the velocity feed-forward)."""
         m, d, n = self.model, self.data, self._substeps
-        ctrl_rows = self._ctrl_rows
         servo_controls(
             self._qd_cmd, self._vmax, self._servo_map, self._servo_state, self._lower,
-            self._upper, self._kv_over_kp, ctrl_rows,
+            self._upper, self._kv_over_kp, self._ctrl_rows,
         )  # fmt: skip
         cut = self._cutting_wrenches() if self.process is not None else None
-        ctrl, sensors, rows, gap = d.ctrl, self._sensor_view, self._sensor_rows, self._geom_gap
+        ctrl, sensors, rows, gap = self._ctrl, self._sensor_view, self._sensor_rows, self._geom_gap
         if self._gap_toggles:
             gap[:] = self._gap_off
-        for k in range(n):
-            ctrl[:] = ctrl_rows[k]  # actuators are declared in joint order
+        for k, (ctrl_row, sensor_row) in enumerate(self._step_rows):
+            ctrl[:] = ctrl_row  # actuators are declared in joint order
             if cut is not None:
                 d.xfrc_applied[self._tool_body] = cut[0] * cut[2][k]
                 d.xfrc_applied[self._wp_body] = cut[1] * cut[2][k]
@@ -348,8 +348,8 @@ class MujocoCell(RobotCell):
             mujoco.mj_step(m, d)
             # F/T wrench, and the tip's contact with the workpiece (and the burr) from MuJoCo's
             # contact sensors (found, net force in world axes): the contact list costs more
-            rows[k] = sensors
-        self.ft.sample_rows(self._ft_rows, m.opt.timestep)  # the F/T filter at the physics rate
+            sensor_row[:] = sensors
+        self.ft.sample_rows(self._ft_rows, self._timestep)  # the F/T filter at the physics rate
         # truth is the period's mean: one physics step alone aliases contact micro-motion
         mean = np.empty(self._sensor_width)  # F/T, found, net force (3) [, on the burr: same]
         found = period_mean(rows, mean)
