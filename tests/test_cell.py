@@ -111,3 +111,13 @@ def test_workpiece_on_part_arm_moves_with_it(plate):
         cell.command(np.r_[np.zeros(6), 0.2, np.zeros(5)])
         cell.step()
     assert np.linalg.norm(cell.truth().T_world_workpiece[:3, 3] - p0) > 0.05
+
+
+def test_a_reading_owns_its_arrays_and_reading_again_changes_nothing(plate):
+    cell = MujocoCell(CellConfig(plate))
+    cell.step()
+    a, b = cell.read(), cell.read()
+    for x, y in zip(a[1:], b[1:], strict=True):
+        np.testing.assert_array_equal(x, y)
+    a.q_rad[:] = 0.0  # a caller's edit stays in its own reading
+    assert cell.read().q_rad.tolist() == b.q_rad.tolist() != a.q_rad.tolist()

@@ -12,7 +12,7 @@ from scenes.arms import PART_ARM, TOOL_ARM
 from scenes.rotations import rpy_to_matrix
 from server.control.kinematics import DualArmModel
 from server.control.objectives import ArmObjectives
-from server.control.resolution import resolve
+from server.control.resolution import cholesky_solve, resolve, smallest_eigenvalue
 from server.control.spatial import cross3, shift_jacobian, skew, wrench_to_frame
 
 finite = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
@@ -129,3 +129,38 @@ def test_descending_each_objective_gradient_improves_its_figure(name, rng):
             u0 = np.abs((qa - obj.mid) / obj.half)
             u1 = np.abs((q2[:6] - obj.mid) / obj.half)
             assert u1.max() <= u0.max() + 1e-12
+
+
+# --- the compiled linear algebra of the resolution (numba) ----------------------------------
+
+
+@settings(max_examples=80, deadline=None)
+@given(arrays(np.float64, (6, 12), elements=st.floats(-1, 1)), st.floats(1e-12, 1.0))
+def test_smallest_eigenvalue_matches_lapack(J, scale):
+    """Jacobi on A = J Jᵀ (made near singular by shrinking one row) against LAPACK's dsyevd."""
+    J = J.copy()
+    J[5] *= scale
+    A = J @ J.T
+    want = np.linalg.eigvalsh(A)[0]
+    assert smallest_eigenvalue(A) == pytest.approx(want, abs=1e-13 * max(1.0, np.abs(A).max()))
+
+
+def test_cholesky_solve_solves_and_refuses_an_indefinite_matrix(rng):
+    M = rng.normal(size=(6, 6))
+    A = M @ M.T + 0.1 * np.eye(6)
+    b = rng.normal(size=6)
+    x = np.full(6, np.nan)
+    assert cholesky_solve(A, b, x)
+    np.testing.assert_allclose(A @ x, b, atol=1e-12)
+    untouched = x.copy()
+    assert not cholesky_solve(-A, b, x)  # not positive definite: refused, x as it was
+    np.testing.assert_array_equal(x, untouched)
+
+
+def test_an_exactly_singular_undamped_task_falls_back_to_least_squares():
+    J = np.zeros((6, 12))
+    J[:5, :5] = np.eye(5)  # the sixth direction cannot move at all
+    t = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    r = resolve(J, t, None, damping_max=0.0, sigma_threshold=1e-9)
+    np.testing.assert_allclose(r.qd[:5], t[:5], atol=1e-12)  # what can be done is done
+    assert np.isfinite(r.qd).all() and r.damping == 0.0 and r.sigma_min == 0.0

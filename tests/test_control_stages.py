@@ -326,6 +326,25 @@ def test_the_first_chord_is_shorter_with_the_curvature_filter_only(curvature_mod
     assert first <= seen_after_mm() < first + 0.15
 
 
+def test_a_trail_that_outgrows_its_buffer_keeps_the_chord():
+    """Standing still in contact (a slow start, a stop) every tick adds a point within the
+    chord: the trail's ring buffer doubles and the chord taken after it is the same."""
+    tr = FrameTracker(
+        mode="velocity", gain_per_s=4.0, feedforward=False, tangent_axis=0, normal_axis=1,
+        normal_sign=1.0, rotation_mask=np.array([0.0, 0.0, 1.0]), chord_m=0.003,
+        min_force_n=2.0, max_rate_rad_s=1.0,
+    )  # fmt: skip
+    rows = len(tr._trail)
+    for _ in range(rows + 50):  # more points than the buffer holds, all at the start
+        tr.update([0.0, 0.0, 0.0], np.eye(3), [0.0, 20.0, 0.0], DT, 0.02)
+    assert len(tr._trail) == 2 * rows and tr.angle_error_rad == 0.0
+    a = math.radians(10.0)
+    for k in range(1, 40):  # then 3.9 mm along a line 10° off the tangent
+        tr.update([k * 1e-4 * math.cos(a), k * 1e-4 * math.sin(a), 0.0], np.eye(3),
+                  [0.0, 20.0, 0.0], DT, 0.02)  # fmt: skip
+    assert tr.angle_error_rad == pytest.approx(a, abs=1e-9)
+
+
 def test_contact_point_filter_and_speed_override():
     f = ContactPointFilter(DT, 0.03)
     assert f.alpha == DT / 0.034
