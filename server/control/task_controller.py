@@ -49,7 +49,7 @@ from server.control.safety import (
 from server.control.spatial import rotate_back
 from server.control.stall import StallDetector, StallState
 from server.control.stop_conditions import MoveProgress, advance, check_stop
-from server.control.task_frame import FrameOnAttachment, measure, start_frame
+from server.control.task_frame import FrameOnAttachment, Measurement, measure, start_frame
 from server.control.tracking import (
     TRACK_NO_CONTACT,
     ContactPointFilter,
@@ -84,23 +84,6 @@ _ZERO6 = np.zeros(6)
 _ZERO12 = np.zeros(12)
 for _a in (_ZERO6, _ZERO12):
     _a.setflags(write=False)
-
-
-class Measurement(NamedTuple):
-    """Stage 1's output: the task frame and what is measured in it at this tick's q."""
-
-    R: np.ndarray  # (3, 3) task axes in world
-    p: np.ndarray  # (3,) task origin, world [m]
-    R_w_wp: np.ndarray  # (3, 3) workpiece axes in world
-    p_w_wp: np.ndarray  # (3,) workpiece origin, world [m]
-    J_rel: np.ndarray  # (6, 12) relative twist at the task origin, world axes
-    twist: np.ndarray  # (6,) v, ω: measured relative twist, task axes
-    wrench: np.ndarray  # (6,) contact wrench, tool on workpiece, task axes
-    force_n: float  # |contact force| [N]
-    contact: bool  # force above the move's contact threshold
-    p_tp_wp: np.ndarray  # (3,) tool point in the workpiece frame [m]
-    on_tool: bool  # the frame is attached to the tool
-    at_tool_point: bool  # … with its origin at the tool point
 
 
 class TickReport(NamedTuple):
@@ -310,14 +293,9 @@ class TaskController:
         self.kin.update(q)
         R_w_tp, p_w_tp, R_w_wp, p_w_wp, J_tp, J_wp = self._attachment_frames()
         est = self.estimator
-        fm = measure(
-            frame, R_w_tp, p_w_tp, J_tp, R_w_wp, p_w_wp, J_wp, qd, wrench_raw,
-            est.tick_bias(), (est.mass_kg, est.com_m), self._p_tp_sensor,
-        )  # fmt: skip
-        return Measurement(
-            fm.R, fm.p, R_w_wp, p_w_wp, fm.J_rel, fm.twist, fm.wrench, fm.force_n,
-            fm.force_n > self.move.contact_threshold_n, fm.p_tp_wp, frame.attached_to == "tool",
-            frame.at_tool_point,
+        return measure(
+            frame, R_w_tp, p_w_tp, J_tp, R_w_wp, p_w_wp, J_wp, qd, wrench_raw, est.tick_bias(),
+            (est.mass_kg, est.com_m), self._p_tp_sensor, self.move.contact_threshold_n,
         )  # fmt: skip
 
     def _attachment_frames(self):

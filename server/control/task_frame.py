@@ -149,16 +149,21 @@ def wrench_in_task(
     return out
 
 
-class FrameMeasurement(NamedTuple):
+class Measurement(NamedTuple):
     """The task frame at this tick's q and what is measured in it (`measure`)."""
 
     R: np.ndarray  # (3, 3) task axes in world
     p: np.ndarray  # (3,) task origin, world [m]
+    R_w_wp: np.ndarray  # (3, 3) workpiece axes in world
+    p_w_wp: np.ndarray  # (3,) workpiece origin, world [m]
     J_rel: np.ndarray  # (6, 12) relative twist at the task origin, world axes
     twist: np.ndarray  # (6,) v, ω: measured relative twist, task axes
     wrench: np.ndarray  # (6,) contact wrench, tool on workpiece, task axes
     force_n: float  # |contact force| [N]
+    contact: bool  # the force above the move's contact threshold
     p_tp_wp: np.ndarray  # (3,) tool point in the workpiece frame [m]
+    on_tool: bool  # the frame is attached to the tool
+    at_tool_point: bool  # … with its origin at the tool point
 
 
 def measure(
@@ -174,23 +179,27 @@ def measure(
     bias: np.ndarray,
     payload: tuple[float, np.ndarray],
     p_sensor_in_tool_point: np.ndarray,
-) -> FrameMeasurement:
+    contact_threshold_n: float,
+) -> Measurement:
     """The whole stage in one compiled pass: the frame's axes (`FrameOnAttachment.R_att_task`),
-    `task_pose`, `relative_jacobian`, `twist_in_task`,
-    the contact wrench (`wrench.contact_wrench_into`: raw − bias − the payload (mass, centre of
-    mass in the sensor frame)) moved by `wrench_in_task`, and the tool point in the workpiece
-    frame. The tool point's frame has the sensor's axes."""
+    `task_pose`, `relative_jacobian`, `twist_in_task`, the contact wrench
+    (`wrench.contact_wrench_into`: raw − bias − the payload (mass, centre of mass in the sensor
+    frame)) moved by `wrench_in_task`, and the tool point in the workpiece frame. The tool
+    point's frame has the sensor's axes. J_workpiece None: the workpiece does not move."""
     R, p, J, tw, w, p_tp_wp = (
         np.empty((3, 3)), np.empty(3), np.empty((6, 12)), np.empty(6), np.empty(6), np.empty(3)
     )  # fmt: skip
     has_wp = J_workpiece is not None
     on_tool = frame.attached_to == "tool"
     force_n = _measure_into(
-        on_tool, frame.R0, frame.spin_rad if on_tool else 0.0, frame.p_m, R_world_tp, p_world_tp, J_tool_point,
-        R_world_wp, p_world_wp, J_workpiece if has_wp else J_tool_point, has_wp, qd, wrench_raw,
-        bias, payload[0], payload[1], p_sensor_in_tool_point, R, p, J, tw, w, p_tp_wp,
+        on_tool, frame.R0, frame.spin_rad if on_tool else 0.0, frame.p_m, R_world_tp, p_world_tp,
+        J_tool_point, R_world_wp, p_world_wp, J_workpiece if has_wp else J_tool_point, has_wp, qd,
+        wrench_raw, bias, payload[0], payload[1], p_sensor_in_tool_point, R, p, J, tw, w, p_tp_wp,
     )  # fmt: skip
-    return FrameMeasurement(R, p, J, tw, w, force_n, p_tp_wp)
+    return Measurement(
+        R, p, R_world_wp, p_world_wp, J, tw, w, force_n, force_n > contact_threshold_n, p_tp_wp,
+        on_tool, frame.at_tool_point,
+    )  # fmt: skip
 
 
 # --- the compiled stage (arrays in, arrays out; numba) ----------------------------------------
