@@ -94,10 +94,6 @@ class CurvatureEstimator:
     def curvature_per_m(self) -> float:
         return float(self.x[1])
 
-    def curvature_ahead(self, d_m: float) -> float:
-        """κ predicted d ahead [1/m]."""
-        return float(self.x[1] + self.x[2] * d_m)
-
     def max_curvature_over(self, d_m: float) -> float:
         """Largest |κ| that cannot be excluded over the next d [1/m] (`max_curvature_over`)."""
         return max_curvature_over(self.x, self.P, d_m)

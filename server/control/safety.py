@@ -72,10 +72,6 @@ class ArmMonitor:
         self._beta = np.array([objectives[a].beta for a in arms])
         self._det_scale = np.array([objectives[a].det_scale for a in arms])
 
-    def margins(self, q: np.ndarray) -> np.ndarray:
-        """(12,) each joint's distance to its nearer limit, as a fraction of its range."""
-        return np.minimum(q - self.lower, self.upper - q) * self.inv_span
-
     def conditions(
         self, q: np.ndarray, previous: ArmConditions | None = None
     ) -> tuple[ArmConditions, float]:

@@ -6,8 +6,6 @@ point; `shift_jacobian` moves that point. The `*_into` forms are compiled: the c
 
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
 
@@ -19,21 +17,10 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
 
 
-def norm3(v: np.ndarray) -> float:
-    """Euclidean norm of a small vector (np.linalg.norm has a large fixed overhead)."""
-    return math.sqrt(float(v.dot(v)))
-
-
 def skew(p: np.ndarray) -> np.ndarray:
     """[p]× such that skew(p) @ x == cross(p, x)."""
     x, y, z = p.tolist() if isinstance(p, np.ndarray) else p  # floats: no numpy scalars
     return np.array(((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0)))
-
-
-def rotate(R: list[list[float]], v) -> list[float]:
-    """R v for R as 3 rows of 3 floats, v 3 floats (the tick's form: no numpy call)."""
-    a, b, c = v
-    return [r0 * a + r1 * b + r2 * c for r0, r1, r2 in R]
 
 
 def rotate_back(R: list[list[float]], v) -> list[float]:
