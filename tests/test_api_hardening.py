@@ -308,13 +308,14 @@ def test_ipv6_loopback_host_works(tmp_path: Path) -> None:
 def test_an_oversize_run_fails_under_the_memory_limit_and_health_stays_fast(
     tmp_path: Path,
 ) -> None:
-    """A worker capped ~70 MB above what its imports take fails its run with the reason; the API
-    answers /health in well under 100 ms all the while, and the next run gets a fresh worker."""
+    """A worker capped 70 MB above what its imports and compiled kernels take fails its run with
+    the reason; the API answers /health in well under 100 ms all the while, and the next run gets
+    a fresh worker."""
     srv = ApiProcess(
         tmp_path / "data",
         workers=1,
         env={"DUET_USER_PRESETS": str(tmp_path / "u")},
-        extra_args=["--worker-memory-mb", "600"],
+        extra_args=["--worker-memory-mb", "70"],
     ).wait_healthy()
     try:
         with srv.client() as c:
@@ -330,7 +331,7 @@ def test_an_oversize_run_fails_under_the_memory_limit_and_health_stays_fast(
                 latencies.append(time.perf_counter() - t0)
                 time.sleep(0.05)
             assert run["status"] == "failed", run
-            assert "memory" in run["error"] and "600 MB" in run["error"], run["error"]
+            assert "memory" in run["error"] and "70 MB" in run["error"], run["error"]
             assert "\n" not in run["error"] and "/" not in run["error"].replace("N/m", "")
             assert len(latencies) >= 5
             p95 = statistics.quantiles(latencies, n=20)[-1]

@@ -107,8 +107,8 @@ def add_api_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         "--worker-memory-mb",
         type=int,
         default=DEFAULT_WORKER_MEMORY_MB,
-        help=f"address-space limit of a worker process (default {DEFAULT_WORKER_MEMORY_MB} MB; "
-        "0: none)",
+        help=f"address space a worker process may add for its runs, beyond its own code and "
+        f"libraries (default {DEFAULT_WORKER_MEMORY_MB} MB; 0: no limit)",
     )
     p.add_argument(
         "--keep-runs",

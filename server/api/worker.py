@@ -109,11 +109,19 @@ def user_message(e: BaseException, memory_mb: int | None = None) -> str:
     return f"{type(e).__name__}: {first}" if first else type(e).__name__
 
 
+def _address_space_bytes() -> int:
+    """This process's virtual address space now (Linux: /proc/self/statm's first field)."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[0]) * resource.getpagesize()
+
+
 def _limit_memory(memory_mb: int | None) -> None:
-    """Cap the worker's address space: an oversize run fails with MemoryError in this process
-    instead of pushing the host into swap or the OOM killer."""
+    """Cap the worker's address space at what it holds once ready (its imports and the loaded
+    numba kernels: ~1 GB of mostly reserved address space, which varies with the libraries'
+    versions) plus `memory_mb` for its runs: an oversize run fails with MemoryError in this
+    process instead of pushing the host into swap or the OOM killer."""
     if memory_mb:
-        limit = memory_mb * 2**20
+        limit = _address_space_bytes() + memory_mb * 2**20
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
 
 
@@ -161,8 +169,12 @@ def worker_main(conn: Connection, parent_pid: int, memory_mb: int | None = None)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _exit_with_parent(parent_pid)
     import server.session.runner  # noqa: F401  (MuJoCo, pinocchio, matplotlib: once, up front)
+    from server.session.warmup import compile_hot_path
 
-    _limit_memory(memory_mb)  # after the imports: their address space is not the run's
+    # the compiled kernels loaded (or compiled) before the limit: LLVM cannot load code into an
+    # address space that a run has filled, and aborts the process when it tries
+    compile_hot_path()
+    _limit_memory(memory_mb)  # after the imports and kernels: their address space is not the run's
 
     conn.send(("ready",))
     while True:
