@@ -119,9 +119,11 @@ def start_workbench(
 ) -> tuple[Any, LiveSession]:
     """Start a live session and its workbench; returns (workbench, session). Caller closes both
     (`workbench.close()` then `session.close()`)."""
+    from server.session.warmup import compile_hot_path
     from web_panels.workbench import Workbench
 
     preset, base = load_preset(preset_name or default_preset_name())
+    compile_hot_path()  # the kernels loaded now, not in the live loop at the operator's first Run
     out_root = Path(out_root) if out_root is not None else Path("runs") / "live"
     live = LiveSession(preset, base_dir=base, out_root=out_root, speed=speed)
     live.start()

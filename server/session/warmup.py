@@ -21,17 +21,22 @@ from task_library.storage import load
 # null-space objectives and tracking; single mode with the part on the table)
 _WARMUP_PRESETS = ("ring_3d_dual", "disc_single")
 _PERIODS = 20
+_ready = False  # this process has loaded the kernels
 
 
 def compile_hot_path(presets: tuple[str, ...] = _WARMUP_PRESETS) -> float:
-    """Run `_PERIODS` control periods of each preset headless (ideal cell); returns the wall time
-    [s] (large only when the kernels were compiled)."""
+    """Run `_PERIODS` control periods of each preset headless (default cell), once per process;
+    returns the wall time [s] (large only when the kernels were compiled, 0 once loaded)."""
+    global _ready
     t0 = time.perf_counter()
+    if _ready and presets == _WARMUP_PRESETS:
+        return 0.0
     for name in presets:
         session = Session(prepare(load(name)))
         session.begin()
         for _ in range(_PERIODS):
             session.step()
+    _ready = _ready or presets == _WARMUP_PRESETS
     return time.perf_counter() - t0
 
 
