@@ -185,7 +185,9 @@ class TaskController:
                 max_force_n=move.max_force_n,
             )
         self._stall_state = None
-        st = self.stall or StallDetector(dt, force_setpoint_n=0.0, max_force_n=0.0)  # (unused)
+        # the stall watch's arrays for the compiled tracking stage (a move without one passes
+        # a placeholder's, which the stage skips)
+        st = self.stall or StallDetector(dt, force_setpoint_n=0.0, max_force_n=0.0)
         self._stall_arrays = (self.stall is not None, st.trail, st.state, st.consts)
         if (tr := move.tracking) is not None:
             self.tracker = FrameTracker(
