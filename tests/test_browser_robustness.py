@@ -56,7 +56,9 @@ def test_robustness_panel_runs_a_sweep_and_shows_the_outcome_map(tmp_path):
             green = (img[..., 1] > 150) & (img[..., 0] < 100) & (img[..., 2] < 100)
             assert green.sum() > 100
             page.wait_for_function("document.querySelectorAll('img').length > 0", timeout=10000)
-            assert (view().report).is_file() and "sweep.html" in body_text(page)
+            assert (view().report).is_file()
+            # the report's path is the panel's last update after the map: it may render later
+            wait_until(page, lambda: "sweep.html" in body_text(page), 10, "the report's path")
     finally:
         wb.close()
         live.close()
