@@ -15,7 +15,7 @@ STAMP := $(VENV)/.installed
 
 help:
 	@echo "make venv       create/update $(VENV) (pip install -e '.[test]')"
-	@echo "make warmup     compile the hot path once (numba, cached; run and test do it first)"
+	@echo "make warmup     compile the hot path once (numba, cached; test does it first)"
 	@echo "make run        start the workbench (duet serve) on http://127.0.0.1:8080"
 	@echo "make test       ruff check, ruff format --check, chromium if missing, pytest (parallel, then serial)"
 	@echo "make lint       ruff check + ruff format --check"
@@ -34,12 +34,12 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install -e '.[test]'
 	touch $(STAMP)
 
-# the compiled hot path (numba) is built once and cached: before the workbench starts, and
-# before the test workers start (they would each compile the same kernels)
+# the compiled hot path (numba) is built once and cached, before the test workers start (they
+# would each compile the same kernels); the workbench loads it itself as it starts
 warmup: venv
 	$(BIN)/python -m server.session.warmup
 
-run: warmup
+run: venv
 	$(BIN)/duet serve
 
 lint: venv

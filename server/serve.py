@@ -177,6 +177,7 @@ def serve(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_INVALID
+    print("loading the compiled control kernels (compiled once per install, ~20 s) …", flush=True)
     try:
         wb, live = start_workbench(
             args.preset,

@@ -140,10 +140,14 @@ class FTSensor:
     def advance(self, dt_s: float) -> None:
         """Let the offset drift over dt (once per control period)."""
         if not self._ideal:
-            if self._drift_for != dt_s:  # the step's RMS drift, computed once per period length
-                self._drift_step = self._drift_per_sqrt_s * np.sqrt(dt_s)
-                self._drift_for = dt_s
-            self.bias = self.bias + self._drift_step * self._standard_normal6()
+            self.bias = self.bias + self._drift_step_for(dt_s) * self._standard_normal6()
+
+    def _drift_step_for(self, dt_s: float) -> np.ndarray:
+        """(6,) the offset's RMS drift over dt, computed once per period length."""
+        if self._drift_for != dt_s:
+            self._drift_step = self._drift_per_sqrt_s * np.sqrt(dt_s)
+            self._drift_for = dt_s
+        return self._drift_step
 
     def advance_and_read(self, dt_s: float, w_true_now: np.ndarray) -> np.ndarray:
         """`advance(dt_s)` then `reading(w_true_now)`, the same values in one compiled pass (the
@@ -151,13 +155,10 @@ class FTSensor:
         if self._ideal or self._filtered is None:
             self.advance(dt_s)
             return self.reading(w_true_now)
-        if self._drift_for != dt_s:
-            self._drift_step = self._drift_per_sqrt_s * np.sqrt(dt_s)
-            self._drift_for = dt_s
         out = np.empty(6)
         drift = self._standard_normal6()
         _drift_then_read(
-            self.bias, self._drift_step, drift, self._filtered, self._noise,
+            self.bias, self._drift_step_for(dt_s), drift, self._filtered, self._noise,
             self._standard_normal6(), out,
         )  # fmt: skip
         return out

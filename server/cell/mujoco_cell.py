@@ -189,13 +189,12 @@ class MujocoCell(RobotCell):
         # The servo's state at the start of a period, one row each: the clipped velocity target
         # of the period, the lagged velocity q̇₀, the position reference q_ref,₀ [rad/s, rad]
         self._servo_state = np.zeros((3, 12))
-        self._target, self._qd_servo, self._q_ref = self._servo_state  # views of its rows
+        _, self._qd_servo, self._q_ref = self._servo_state  # views of its rows
         self._servo_map = self._servo_map_rows(servo.lag_s, m.opt.timestep, self._substeps)
         self._ctrl_rows = np.zeros((self._substeps, 12))  # position actuator controls per step
         if not np.array_equal(self._act, np.arange(12)):
             raise RuntimeError("actuators must be declared in joint order")
         self._cmd_fifo: deque[np.ndarray] = deque()
-        self._neg_vmax = -self._vmax
         # F/T force, torque, the truth contact sensor and, with a burr, the burr's contact
         # sensor follow one another in sensordata: one slice read per step
         if self._truth_adr != self._force_adr + 6:

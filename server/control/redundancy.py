@@ -18,7 +18,6 @@ does not count as producing the task.
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numba
@@ -26,7 +25,7 @@ import numpy as np
 
 from server.control.kinematics import DualArmModel
 from server.control.objectives import OBJECTIVES, ArmObjectives, weighted_gradient_into
-from server.control.resolution import resolve, resolve_into
+from server.control.resolution import resolve
 from server.control.spatial import cross3
 from task_library.schema import RedundancySpec
 
@@ -99,19 +98,12 @@ class RedundancyResolver:
         red = self.spec
         A, B = self.cols["tool_arm"], self.cols["part_arm"]
         if self.mode == "relative":
-            qd = np.empty(12)
-            z = self._nullspace_preference(q)
-            lam2, sigma_min, residual, solved = resolve_into(
-                J_rel, t_world, self.w_inv, z, red.damping_max, red.singular_value_threshold, qd
-            )
-            if not solved:  # exactly singular and undamped: the least-squares fallback
-                res = resolve(
-                    J_rel, t_world, self.w_inv, z=z, damping_max=red.damping_max,
-                    sigma_threshold=red.singular_value_threshold,
-                )  # fmt: skip
-                qd, lam2, residual = res.qd, res.damping**2, res.task_residual
-            share = motion_share(J_rel, qd)
-            return RedundancyResult(qd, math.sqrt(lam2), sigma_min, residual, share)
+            res = resolve(
+                J_rel, t_world, self.w_inv, z=self._nullspace_preference(q),
+                damping_max=red.damping_max, sigma_threshold=red.singular_value_threshold,
+            )  # fmt: skip
+            share = motion_share(J_rel, res.qd)
+            return RedundancyResult(res.qd, res.damping, res.sigma_min, res.task_residual, share)
         qd = np.zeros(12)
         t_arm = t_world
         if self.mode == "feedforward":

@@ -122,8 +122,8 @@ def _rows(rows: int, on_disk: bool) -> np.ndarray:
 
 class Telemetry:
     """Rows in one preallocated (capacity, WIDTH) array; `cols[name]` is a (capacity, width)
-    view of it. A row is written with one assignment from a flat list (`append_values`): per
-    control tick that costs a few µs, where one assignment per column costs ~30."""
+    view of it. The loop writes each tick's row in place (`next_row` and `write_tick_row`); a
+    flat list of WIDTH values goes in with one assignment (`append_values`)."""
 
     def __init__(self, capacity: int = 4096, *, memory_budget_bytes: int = MEMORY_BUDGET_BYTES):
         self.n = 0

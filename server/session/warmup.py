@@ -24,19 +24,20 @@ _PERIODS = 20
 _ready = False  # this process has loaded the kernels
 
 
-def compile_hot_path(presets: tuple[str, ...] = _WARMUP_PRESETS) -> float:
-    """Run `_PERIODS` control periods of each preset headless (default cell), once per process;
-    returns the wall time [s] (large only when the kernels were compiled, 0 once loaded)."""
+def compile_hot_path() -> float:
+    """Run `_PERIODS` control periods of each warm-up preset headless (default cell), once per
+    process; returns the wall time [s] (large only when the kernels were compiled, 0 once
+    loaded)."""
     global _ready
-    t0 = time.perf_counter()
-    if _ready and presets == _WARMUP_PRESETS:
+    if _ready:
         return 0.0
-    for name in presets:
+    t0 = time.perf_counter()
+    for name in _WARMUP_PRESETS:
         session = Session(prepare(load(name)))
         session.begin()
         for _ in range(_PERIODS):
             session.step()
-    _ready = _ready or presets == _WARMUP_PRESETS
+    _ready = True
     return time.perf_counter() - t0
 
 
