@@ -13,6 +13,9 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numba
+import numpy as np
+
 from task_library.schema import FeedAdaptationSpec
 
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
@@ -43,6 +46,9 @@ class FeedSettings(NamedTuple):
 
 
 class FeedAdapter:
+    """The feed law's state lives in one array (`state`) that the compiled `feed_update` advances
+    (the tick runs it inside its compiled pass); the attributes below read it."""
+
     def __init__(
         self, settings: FeedSettings | FeedAdaptationSpec, initial_feed_m_s: float, dt_s: float
     ) -> None:
@@ -52,21 +58,33 @@ class FeedAdapter:
         self.v_min = s.min_feed_m_s
         self.v_max = s.max_feed_m_s
         self.f_set = s.cutting_force_n
-        self._k = s.gain_per_s * dt_s / s.cutting_force_n
-        self._dv_max = s.max_feed_accel_m_s2 * dt_s
-        self._alpha = dt_s / (s.filter_s + dt_s)
-        self.feed_m_s = min(max(abs(initial_feed_m_s), self.v_min), self.v_max)
-        self.force_n = 0.0  # filtered force resisting the feed
+        feed = min(max(abs(initial_feed_m_s), self.v_min), self.v_max)
+        # the feed [m/s] and the filtered force resisting it [N], then the law's constants
+        self.state = np.array([
+            feed, 0.0, s.axis, self.sign, self.v_min, self.v_max, self.f_set,
+            s.gain_per_s * dt_s / s.cutting_force_n, s.max_feed_accel_m_s2 * dt_s,
+            dt_s / (s.filter_s + dt_s),
+        ])  # fmt: skip
+
+    feed_m_s = property(lambda self: float(self.state[0]))
+    force_n = property(lambda self: float(self.state[1]))  # filtered force resisting the feed
 
     def update(self, force_along_feed_n: float) -> float:
         """Force the tool exerts along its feed direction [N] → signed feed velocity [m/s]."""
-        self.force_n += self._alpha * (force_along_feed_n - self.force_n)
-        v = self.feed_m_s
-        dv = v * self._k * (self.f_set - self.force_n)
-        dv = min(max(dv, -self._dv_max), self._dv_max)
-        self.feed_m_s = min(max(v + dv, self.v_min), self.v_max)
-        return self.sign * self.feed_m_s
+        return feed_update(self.state, force_along_feed_n)
 
     @property
     def saturated_high(self) -> bool:
         return math.isclose(self.feed_m_s, self.v_max)
+
+
+@numba.njit(cache=True)
+def feed_update(state, force_along_feed_n):
+    """`FeedAdapter.update` on its state (feed, force, axis, sign, v_min, v_max, F_d, γ·dt/F_d,
+    a_max·dt, the filter's α)."""
+    v, force, _, sign, v_min, v_max, f_set, k, dv_max, alpha = state
+    force += alpha * (force_along_feed_n - force)
+    dv = min(max(v * k * (f_set - force), -dv_max), dv_max)
+    state[0] = min(max(v + dv, v_min), v_max)
+    state[1] = force
+    return sign * state[0]

@@ -114,6 +114,10 @@ class DualArmModel:
         # making them per call costs ~1.5 µs each, ~5–9 µs in the tick between MuJoCo's steps
         self._translations: dict[str, np.ndarray] = {}
         self._rotations: dict[str, np.ndarray] = {}
+        # (6, 12) every joint's motion axis as a twist at the world origin, world axes (filled
+        # by `update`; a view, like the placements): a frame's Jacobian is its arm's columns
+        # shifted to the frame's origin (`spatial.frame_jacobian_into`), no pinocchio call
+        self.joint_jacobians_world = self.data.J
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
         self.velocity_limit = model.velocityLimit.copy()
@@ -155,6 +159,16 @@ class DualArmModel:
         if v is None:
             v = self._rotations[frame] = self._oMf[self.frame_ids[frame]].rotation
         return v
+
+    def columns(self, frame: str) -> tuple[int, int]:
+        """(first, end): the velocity columns of the joints that move `frame` (its arm's; (0, 0)
+        for a frame fixed in the world)."""
+        joint = self.model.frames[self.frame_ids[frame]].parentJoint
+        cols = [self.model.joints[j].idx_v for j in self.model.supports[joint] if j > 0]
+        if not cols:
+            return (0, 0)
+        assert cols == list(range(cols[0], cols[-1] + 1)), "a serial chain's columns"
+        return (cols[0], cols[-1] + 1)
 
     def jacobian(self, frame: str) -> np.ndarray:
         """(6, 12) Jacobian of `frame`: twist [v; ω] at the frame origin, world axes."""

@@ -35,6 +35,9 @@ NULLSPACE_EVERY = 4  # ticks (16 ms at 4 ms)
 _LEVER2 = np.array([1.0, 1.0, 1.0, 0.01, 0.01, 0.01])  # motion share weights: angular × (0.1 m)²
 _WRIST_CENTRE = {a: f"{a}/wrist_centre" for a in ARMS}
 _SINGLE_SHARE = (1.0, 0.0)
+# the modes as the compiled pass takes them (`control_pass`)
+MODE_RELATIVE, MODE_SINGLE, MODE_FEEDFORWARD = 0, 1, 2
+_MODE_CODES = {"relative": MODE_RELATIVE, "single": MODE_SINGLE, "feedforward": MODE_FEEDFORWARD}
 
 
 class RedundancyResult(NamedTuple):
@@ -63,10 +66,12 @@ class RedundancyResolver:
         self._beta = np.array([self.objectives[a].beta for a in ARMS])
         gains = redundancy.objectives.model_dump()
         self.gains = np.array([float(gains[name]) for name in OBJECTIVES])  # (6,) 0: off
+        self._mode_code = _MODE_CODES[self.mode]
+        self._ff_to_tool = self.mode == "feedforward" and redundancy.part_motion.feedforward_to_tool
         self.q_posture = kin.home()
         self.set_weights(redundancy.tool_arm_weight, redundancy.part_arm_weight)
-        self._qd_null: np.ndarray | None = None
-        self._qd_null_age = 0
+        self.z_held = np.zeros(12)  # the held null-space preference (edited in place)
+        self._qd_null_age = NULLSPACE_EVERY  # due at the first tick
 
     @property
     def q_posture(self) -> np.ndarray:
@@ -77,6 +82,11 @@ class RedundancyResolver:
     def q_posture(self, q: np.ndarray) -> None:
         self._q_posture = np.array(q, dtype=float)
         self._q_posture.setflags(write=False)  # replaced, never edited
+        # the objectives' constants in `nullspace_velocity_into`'s order
+        self.objective_constants = (
+            self._base_p, self._base_R, self._q_posture, self._mid, self._half, self._beta,
+            self.gains, MAX_NULLSPACE_RATE,
+        )  # fmt: skip
 
     def set_weights(self, tool_arm_weight: float, part_arm_weight: float) -> None:
         self.w_inv = np.concatenate(
@@ -87,9 +97,20 @@ class RedundancyResolver:
     def weights(self) -> tuple[float, float]:
         return 1.0 / float(self.w_inv[0]), 1.0 / float(self.w_inv[6])
 
+    def pass_inputs(self, qd_part: np.ndarray) -> tuple:
+        """The redundancy group of `control_pass`: mode, W⁻¹, the held preference, the damping
+        law, the part arm's own motion (feedforward), the motion share's weights, the
+        objectives' constants."""
+        red = self.spec
+        return (
+            self._mode_code, self.w_inv, self.z_held, red.damping_max,
+            red.singular_value_threshold, qd_part, self._ff_to_tool, _LEVER2,
+            self.objective_constants,
+        )  # fmt: skip
+
     def restart(self) -> None:
         """A new move: the null-space preference is recomputed at its first tick."""
-        self._qd_null = None
+        self._qd_null_age = NULLSPACE_EVERY
 
     def resolve(
         self, J_rel: np.ndarray, t_world: np.ndarray, q: np.ndarray, R_world_wp: np.ndarray
@@ -97,7 +118,7 @@ class RedundancyResolver:
         """J_rel (6, 12) at the task origin, world axes; t_world (6,) commanded relative twist."""
         red = self.spec
         A, B = self.cols["tool_arm"], self.cols["part_arm"]
-        if self.mode == "relative":
+        if self.mode == "relative":  # (the tick runs the same law compiled: `control_pass`)
             res = resolve(
                 J_rel, t_world, self.w_inv, z=self._nullspace_preference(q),
                 damping_max=red.damping_max, sigma_threshold=red.singular_value_threshold,
@@ -119,22 +140,26 @@ class RedundancyResolver:
         share = _SINGLE_SHARE if self.mode == "single" else motion_share(J_rel, qd)
         return RedundancyResult(qd, res.damping, res.sigma_min, res.task_residual, share)
 
+    def nullspace_due(self) -> bool:
+        """One tick on: is the held preference to be recomputed now (every `NULLSPACE_EVERY`
+        ticks, and at a move's first)?"""
+        due = self._qd_null_age >= NULLSPACE_EVERY
+        self._qd_null_age = 1 if due else self._qd_null_age + 1
+        return due
+
     def _nullspace_preference(self, q: np.ndarray) -> np.ndarray:
-        self._qd_null_age += 1
-        if self._qd_null_age >= NULLSPACE_EVERY or self._qd_null is None:
-            self._qd_null = self.nullspace_velocity(q)
-            self._qd_null_age = 0
-        return self._qd_null
+        if self.nullspace_due():
+            self.z_held[:] = self.nullspace_velocity(q)
+        return self.z_held.copy()
 
     def nullspace_velocity(self, q: np.ndarray) -> np.ndarray:
         """(12,) z = −Σ kᵢ ∇Hᵢ over both arms, scaled down to `MAX_NULLSPACE_RATE`."""
         kin = self.kin
         z = np.empty(12)
         tool, part = (_WRIST_CENTRE[a] for a in ARMS)
-        _nullspace_velocity(
+        nullspace_velocity_into(
             q, kin.position(tool), kin.position(part), kin.jacobian(tool), kin.jacobian(part),
-            self._base_p, self._base_R, self._q_posture, self._mid, self._half, self._beta,
-            self.gains, MAX_NULLSPACE_RATE, z,
+            *self.objective_constants, z,
         )  # fmt: skip
         return z
 
@@ -151,7 +176,7 @@ class RedundancyResolver:
 
 
 @numba.njit(cache=True)
-def _nullspace_velocity(
+def nullspace_velocity_into(
     q, p_wc_tool, p_wc_part, J_wc_tool, J_wc_part, base_p, base_R, q_posture, mid, half, beta,
     gains, max_rate, z,
 ):  # fmt: skip
@@ -193,11 +218,11 @@ def _nullspace_velocity(
 
 def motion_share(J_rel: np.ndarray, qd: np.ndarray) -> tuple[float, float]:
     """(tool arm, part arm): each arm's twist J_arm q̇_arm · the relative twist (lever-weighted)."""
-    return _motion_share(J_rel, qd, _LEVER2)
+    return motion_share_into(J_rel, qd, _LEVER2)
 
 
 @numba.njit(cache=True)
-def _motion_share(J_rel, qd, lever2):
+def motion_share_into(J_rel, qd, lever2):
     sa = sb = 0.0
     for i in range(6):
         a = b = 0.0

@@ -21,6 +21,7 @@ import numba
 import numpy as np
 
 _JACOBI_SWEEPS = 30  # cyclic sweeps at most; a 6×6 converges in 5–8
+_EPS = float(np.finfo(np.float64).eps)
 
 
 class Resolution(NamedTuple):
@@ -103,9 +104,9 @@ def cholesky_solve(A, b, x):
 
 @numba.njit(cache=True)
 def resolve_into(J, t, w_inv, z, damping_max, sigma_threshold, qd):
-    """The law above into qd (n,); returns (λ², σ_min, ‖J q̇ − t‖ (0 undamped), solved). w_inv
-    (n,), z (n,) (zeros: no null-space term). Not solved (A exactly singular and undamped): qd
-    is untouched and the caller falls back to least squares."""
+    """The law above into qd (n,); returns (λ², σ_min, ‖J q̇ − t‖ (0 undamped)). w_inv (n,),
+    z (n,) (zeros: no null-space term). A exactly singular and undamped (no damping allowed):
+    y by least squares (the minimum-norm solution, numpy's default cut-off)."""
     m, n = J.shape
     JWi = np.empty((m, n))
     for i in range(m):
@@ -133,7 +134,7 @@ def resolve_into(J, t, w_inv, z, damping_max, sigma_threshold, qd):
         rhs[i] = s
     y = np.empty(m)
     if not cholesky_solve(A, rhs, y):
-        return lam2, sigma_min, 0.0, False
+        y = np.linalg.lstsq(A, rhs, rcond=_EPS * m)[0]
     for j in range(n):
         s = z[j]
         for i in range(m):
@@ -146,7 +147,7 @@ def resolve_into(J, t, w_inv, z, damping_max, sigma_threshold, qd):
             for j in range(n):
                 s += J[i, j] * qd[j]
             residual += s * s
-    return lam2, sigma_min, math.sqrt(residual), True
+    return lam2, sigma_min, math.sqrt(residual)
 
 
 def resolve(
@@ -165,10 +166,5 @@ def resolve(
     w = np.ones(n) if w_inv is None else w_inv
     zz = np.zeros(n) if z is None else z
     qd = np.empty(n)
-    lam2, sigma_min, residual, solved = resolve_into(J, t, w, zz, damping_max, sigma_threshold, qd)
-    if not solved:  # exactly singular and undamped: least squares
-        JWi = J * w
-        A = JWi.dot(J.T)
-        y = np.linalg.lstsq(A, t - J.dot(zz), rcond=None)[0]
-        qd = JWi.T.dot(y) + zz
+    lam2, sigma_min, residual = resolve_into(J, t, w, zz, damping_max, sigma_threshold, qd)
     return Resolution(qd, math.sqrt(lam2), sigma_min, residual)

@@ -71,6 +71,11 @@ class ArmMonitor:
         self._base_R = np.array([kin.layout.base(a).rotation for a in arms])  # (2, 3, 3)
         self._beta = np.array([objectives[a].beta for a in arms])
         self._det_scale = np.array([objectives[a].det_scale for a in arms])
+        # `arm_figures_into`'s constants, in order (the compiled pass takes them as a group)
+        self.constants = (
+            self.lower, self.upper, self.inv_span, self._beta, self._det_scale, self._base_p,
+            self._base_R,
+        )  # fmt: skip
 
     def conditions(
         self, q: np.ndarray, previous: ArmConditions | None = None
@@ -79,9 +84,10 @@ class ArmMonitor:
         with `previous`, the part arm's condition is kept (it stands still: single mode)."""
         out = np.empty((2, 5))
         kin = self.kin
-        m_min = _arm_figures_into(
-            q, kin.position(self._wc[0]), kin.position(self._wc[1]), self._base_p, self._base_R,
-            self.lower, self.upper, self.inv_span, self._beta, self._det_scale, out,
+        lower, upper, inv_span, beta, det_scale, base_p, base_R = self.constants
+        m_min = arm_figures_into(
+            q, kin.position(self._wc[0]), kin.position(self._wc[1]), base_p, base_R, lower, upper,
+            inv_span, beta, det_scale, out,
         )  # fmt: skip
         tool, part = out.tolist()
         part_c = previous.part_arm if previous is not None else ArmCondition(*part)
@@ -89,7 +95,7 @@ class ArmMonitor:
 
 
 @numba.njit(cache=True)
-def _arm_figures_into(
+def arm_figures_into(
     q, p_wc_tool, p_wc_part, base_p, base_R, lower, upper, inv_span, beta, det_scale, out
 ):  # fmt: skip
     """out (2, 5): per arm the `ArmCondition` fields (wrist, elbow, shoulder, manipulability,
@@ -163,6 +169,15 @@ class SafetyMonitor:
         self.min_manipulability = min_manipulability
         self.sigma_threshold = sigma_threshold
 
+    def check_constants(self, limits: SafetyLimits, contact: ContactWatch | None) -> tuple:
+        """The checks' group of `control_pass`, in `first_stop`'s order: the move's limits, the
+        arms that move, the manipulability and σ floors, the contact watch."""
+        return (
+            limits.max_force_n, limits.joint_margin_stop, self._moving[0], self._moving[1],
+            self.min_manipulability, SIGMA_STOP_FRACTION * self.sigma_threshold,
+            contact is not None, NO_WATCH if contact is None else contact.state,
+        )  # fmt: skip
+
     def joint_toward_limit(self, q: np.ndarray, qd_cmd: np.ndarray, margin: float) -> int | None:
         """First joint within `margin` (fraction of range) of a limit and commanded towards it."""
         j = _joint_toward_limit(q, qd_cmd, margin, self.lower, self.upper, self.inv_span)
@@ -184,15 +199,28 @@ class SafetyMonitor:
         """The first check that fires, or None. margin_min: the smallest joint margin (fraction
         of range); `contact` (None: contact not required) is advanced only when every check
         before it passes."""
-        watch = _NO_WATCH if contact is None else contact.state
-        code, index = _first_stop(
+        watch = NO_WATCH if contact is None else contact.state
+        code, index = first_stop(
             qd_cmd, force_n, limits.max_force_n, q, margin_min, limits.joint_margin_stop,
             self.lower, self.upper, self.inv_span, conditions.tool_arm.manipulability,
             conditions.part_arm.manipulability, self._moving[0], self._moving[1],
             self.min_manipulability, sigma_min, SIGMA_STOP_FRACTION * self.sigma_threshold,
             contact is not None, watch, contact_now, 0.0 if contact is None else contact.dt,
         )  # fmt: skip
-        if code == _OK:
+        return self.stop_for(code, index, limits, force_n, conditions, sigma_min)
+
+    def stop_for(
+        self,
+        code: int,
+        index: int,
+        limits: SafetyLimits,
+        force_n: float,
+        conditions: ArmConditions,
+        sigma_min: float,
+    ) -> Stop | None:
+        """The `Stop` of `first_stop`'s verdict (code, index), None for `VERDICT_OK`; the reason is
+        built only here, when a check has fired."""
+        if code == VERDICT_OK:
             return None
         if code == _ABORTED:
             return Stop("aborted", "non-finite joint command")
@@ -220,9 +248,9 @@ class SafetyMonitor:
         return Stop("contact_lost", f"contact force below {limits.contact_threshold_n} N")
 
 
-_NO_WATCH = np.zeros(2)
-# `_first_stop`'s verdicts, in the order the checks run
-_OK, _ABORTED, _FORCE, _JOINT, _MANIPULABILITY, _SIGMA, _CONTACT_LOST = range(7)
+NO_WATCH = np.zeros(2)  # the contact watch's state where contact is not required
+# `first_stop`'s verdicts, in the order the checks run
+VERDICT_OK, _ABORTED, _FORCE, _JOINT, _MANIPULABILITY, _SIGMA, _CONTACT_LOST = range(7)
 
 
 @numba.njit(cache=True)
@@ -236,13 +264,13 @@ def _joint_toward_limit(q, qd_cmd, margin, lower, upper, inv_span):
 
 
 @numba.njit(cache=True)
-def _first_stop(
+def first_stop(
     qd_cmd, force_n, max_force_n, q, margin_min, joint_margin, lower, upper, inv_span,
     manip_tool, manip_part, tool_moves, part_moves, min_manip, sigma_min, sigma_stop, has_watch,
     watch, contact_now, dt,
 ):  # fmt: skip
     """(verdict, index): the first of `SafetyMonitor.check`'s checks that fires (index: the
-    joint, or the arm 0/1), else (_OK, -1); the contact watch advanced only if it is reached."""
+    joint, or the arm 0/1), else (VERDICT_OK, -1); the contact watch advanced only if it is reached."""
     total = 0.0
     for x in qd_cmd:
         total += x
@@ -263,7 +291,7 @@ def _first_stop(
         return _SIGMA, -1
     if has_watch and _watch_lost(watch, dt, contact_now):
         return _CONTACT_LOST, -1
-    return _OK, -1
+    return VERDICT_OK, -1
 
 
 class VelocityLimiter:
@@ -274,24 +302,24 @@ class VelocityLimiter:
         self.dqd_max = MAX_JOINT_ACCEL * dt_s  # [rad/s] per tick
         self.inv_vmax = 1.0 / (VELOCITY_FRACTION * kin.velocity_limit)  # (12,)
         self.lookahead_s = (delay_samples + STOP_LOOKAHEAD) * dt_s
-        self.qd_prev = np.zeros(12)
+        self.qd_prev = np.zeros(12)  # the last command (edited in place)
 
     def limit(self, q: np.ndarray, qd_cmd: np.ndarray, *, near_limits: bool) -> np.ndarray:
         out = np.empty(12)
-        _limit_into(
+        limit_into(
             q, qd_cmd, self.qd_prev, self.dqd_max, self.inv_vmax, near_limits, self.lower,
             self.upper, self.lookahead_s, out,
         )  # fmt: skip
-        self.qd_prev = out
+        self.qd_prev[:] = out
         return out
 
     def stopped(self) -> None:
         """The run stopped: the next command starts from rest."""
-        self.qd_prev = np.zeros(12)
+        self.qd_prev[:] = 0.0
 
 
 @numba.njit(cache=True)
-def _limit_into(q, qd_cmd, qd_prev, dqd_max, inv_vmax, near_limits, lower, upper, lookahead_s, out):
+def limit_into(q, qd_cmd, qd_prev, dqd_max, inv_vmax, near_limits, lower, upper, lookahead_s, out):
     """out: qd_cmd scaled as a whole (direction kept) into the per-tick step dqd_max from
     qd_prev, then into the velocity limits (1 / inv_vmax), then — near_limits — so that no joint
     reaches its limit within lookahead_s."""

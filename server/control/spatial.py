@@ -63,6 +63,16 @@ def shift_jacobian_into(J, r, out):
 
 
 @numba.njit(cache=True)
+def frame_jacobian_into(J_world, columns, p, out):
+    """out (6, n): the Jacobian at point p (world axes) of a frame moved by the joints in
+    columns (first, end) — the joints' twists at the world origin, J_world (6, n), shifted to
+    p; the other columns zero."""
+    out[:] = 0.0
+    c0, c1 = columns
+    shift_jacobian_into(J_world[:, c0:c1], p, out[:, c0:c1])
+
+
+@numba.njit(cache=True)
 def wrench_to_frame_into(w_s, R_t_s, p_t_s, out):
     """out = `wrench_to_frame`(w_s, R_t_s, p_t_s)."""
     R, p = R_t_s, p_t_s

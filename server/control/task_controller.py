@@ -23,16 +23,16 @@ axes. The moves arrive compiled (`move.CompiledMove`, SI); nothing here reads a 
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
 
 from scenes.arms import ToolSpec
-from server.control.feed import FeedAdapter
-from server.control.hybrid_law import hybrid_twist_into, world_twist_into
+from server.control import control_pass as cp
+from server.control.feed import FeedAdapter, FeedSettings
 from server.control.kinematics import DualArmModel
 from server.control.move import CompiledMove, normal_sign
+from server.control.objectives import ArmCondition
 from server.control.redundancy import ARMS, RedundancyResolver
 from server.control.safety import (
     DAMPER_ZONE,
@@ -46,17 +46,10 @@ from server.control.safety import (
     Stop,
     VelocityLimiter,
 )
-from server.control.spatial import rotate_back
-from server.control.stall import StallDetector, StallState
+from server.control.stall import StallDetector
 from server.control.stop_conditions import MoveProgress, advance, check_stop
-from server.control.task_frame import FrameOnAttachment, Measurement, measure, start_frame
-from server.control.tracking import (
-    TRACK_NO_CONTACT,
-    ContactPointFilter,
-    FrameTracker,
-    SpeedOverride,
-    track_stage,
-)
+from server.control.task_frame import FrameOnAttachment, start_frame
+from server.control.tracking import ContactPointFilter, FrameTracker, SpeedOverride
 from server.control.wrench import ContactWrenchEstimator
 from task_library.schema import RedundancySpec
 
@@ -80,10 +73,17 @@ _OVERRIDE_TAU_S = 0.2
 # burr: force below 2 N) and stopped `ring_3d_feedforward` on an offset part-arm base at a
 # singularity 0.5 s into the track.
 _OVERRIDE_TAU_DOWN_S = 0.05
+_WRIST_CENTRES = tuple(f"{a}/wrist_centre" for a in ARMS)
+# a move without deburring's feed law hands the compiled pass this one's state (it skips it)
+_NO_FEED = FeedSettings(0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0)
 _ZERO6 = np.zeros(6)
 _ZERO12 = np.zeros(12)
 for _a in (_ZERO6, _ZERO12):
     _a.setflags(write=False)
+
+
+# the compiled pass's scalars (`control_pass.SCALARS`), by name
+_PassResult = NamedTuple("_PassResult", [(name, float) for name in cp.SCALARS])
 
 
 class TickReport(NamedTuple):
@@ -144,12 +144,23 @@ class TaskController:
         # sensor origin in the tool-point frame (same axes: it sits back along the tool's z)
         self._p_tp_sensor = -tool.tool_point_in_sensor.translation
         self._holder_on_arm = kin.holder == "part_arm"
-        self._T_w_wp_fixed: np.ndarray | None = None
+        # the arm columns of the tool point, the workpiece and the wrist centres (`control_pass`
+        # makes their Jacobians from the joints')
+        self._columns = tuple(
+            kin.columns(f) for f in (_TOOL_POINT, "workpiece", *_WRIST_CENTRES)
+        )  # fmt: skip
+        self._wp_fixed: tuple[np.ndarray, np.ndarray] | None = None
         self.move: CompiledMove | None = None
         self.frame: FrameOnAttachment | None = None
         self.tracker: FrameTracker | None = None
         self.feed: FeedAdapter | None = None
         self.last_report: TickReport | None = None
+        # a move without tracking hands the compiled pass this tracker's arrays (it skips them)
+        self._no_tracker = FrameTracker(
+            mode="off", gain_per_s=0.0, feedforward=False, tangent_axis=0, normal_axis=None,
+            normal_sign=1.0, rotation_mask=np.zeros(3), chord_m=1e-3, min_force_n=0.0,
+            max_rate_rad_s=0.0,
+        )  # fmt: skip
 
     @staticmethod
     def min_margin(kin: DualArmModel, q: np.ndarray) -> float:
@@ -184,11 +195,6 @@ class TaskController:
                 force_setpoint_n=abs(float(move.setpoint[move.normal_axis])),
                 max_force_n=move.max_force_n,
             )
-        self._stall_state = None
-        # the stall watch's arrays for the compiled tracking stage (a move without one passes
-        # a placeholder's, which the stage skips)
-        st = self.stall or StallDetector(dt, force_setpoint_n=0.0, max_force_n=0.0)
-        self._stall_arrays = (self.stall is not None, st.trail, st.state, st.consts)
         if (tr := move.tracking) is not None:
             self.tracker = FrameTracker(
                 mode=tr.mode,
@@ -226,6 +232,36 @@ class TaskController:
         )
         self._z_tool = np.array(self.frame.z_tool_in_task)  # the spin axis, task axes
         self.conditions = self.monitor.conditions(q)[0]
+        self._groups_of_move()
+
+    def _groups_of_move(self) -> None:
+        """The compiled pass's input groups that stay as they are through the move
+        (`control_pass` lists them); the tracking group is rebuilt when its trail grows."""
+        move, dt = self.move, self.dt
+        travel = np.zeros(6)
+        travel[list(move.travel_axes)] = 1.0
+        self._law = (
+            move.velocity_part, move.force_gain, move.setpoint, move.contact_threshold_n,
+            move.tangent_axis, move.max_speed_m_s, move.max_rate_rad_s, move.compliance_m_n,
+            travel, dt,
+        )  # fmt: skip
+        feed = self.feed or FeedAdapter(_NO_FEED, 0.0, dt)  # a placeholder's state: skipped
+        self._feed = (self.feed is not None, feed.state)
+        self._tracking_group()
+        self._safety = (
+            self.monitor.constants, self.safety.check_constants(self._limits, self.contact_watch)
+        )  # fmt: skip
+
+    def _tracking_group(self) -> None:
+        # a move without a tracker or a stall watch passes placeholders' arrays (skipped)
+        st = self.stall or StallDetector(self.dt, force_setpoint_n=0.0, max_force_n=0.0)
+        tr = self.tracker or self._no_tracker
+        self._tracking = (
+            self.tracker is not None, -9.81 * self.estimator.mass_kg, self.override.state,
+            (self.contact_point.flags, self.contact_point.deflection_wp_m,
+             self.contact_point.point_wp_m),
+            (self.stall is not None, st.trail, st.state, st.consts), tr.arrays,
+        )  # fmt: skip
 
     def tare(self, wrench_raw: np.ndarray, q: np.ndarray) -> None:
         """Sensor bias in free air (call before the first contact). q becomes the posture
@@ -251,156 +287,114 @@ class TaskController:
     def tick(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> TickReport:
         move, frame = self.move, self.frame
         assert move is not None and frame is not None, "start_move first"
-        # (float sums: cheaper than numpy's)
-        if not math.isfinite(sum(q.tolist()) + sum(qd.tolist()) + sum(wrench_raw.tolist())):
+        # the whole law in one compiled pass (`control_pass`, stages 1–5 of the module's list):
+        # task frame, hybrid law and feed, tracking, limits and spin, redundancy, safety,
+        # velocity limits; out holds all it measured and decided
+        out = np.empty(cp.OUT_WIDTH)
+        verdict, index = cp.control_pass(*self._pass_inputs(q, qd, wrench_raw), out)
+        if verdict == cp.NON_FINITE_INPUT:
             return self._halt(Stop("aborted", "non-finite measurement"))
-        # 1. task frame: pose, relative Jacobian, measured twist and contact wrench in it
-        m = self._measure(q, qd, wrench_raw)
-        # 2. hybrid law per direction, the feed law
-        ov = self.override.value
-        t_cmd = np.empty(6)
-        hybrid_twist_into(move.velocity_part, move.force_gain, move.setpoint, m.wrench, ov, t_cmd)
-        if self.feed is not None:  # deburring: the feed follows the force resisting it
-            a = self.feed.axis
-            t_cmd[a] = self.feed.update(float(m.wrench[a]) * self.feed.sign) * ov
-        v_tan = float(t_cmd[move.tangent_axis])
-        # 3. tracking turns the frame; the speed and rate limits; the spin about the tool's axis
-        if self.tracker is not None:
-            self._track(t_cmd[3:], m, v_tan)
-        t_world = np.empty(6)  # R v, R ω_arm
-        spin_rate = world_twist_into(
-            t_cmd, move.max_speed_m_s, move.max_rate_rad_s, m.on_tool, self._z_tool, m.R, t_world
-        )
-        frame.spin(spin_rate, self.dt)
-        # 4. redundancy resolution of the relative twist (world axes)
-        res = self.redundancy.resolve(m.J_rel, t_world, q, m.R_w_wp)
-        # 5. safety, a blocked tool; else the velocity limits and the move's own stop
-        m_min, stop = self._safety(q, res, m)
-        stop = stop or self._blocked(v_tan, m.force_n)
-        qd_cmd = res.qd
+        r = _PassResult(*out[cp.OUT_SCALARS].tolist())
+        frame.spin(r.spin_rate, self.dt)
+        # the run-ending checks' outcome, a blocked tool; else the move's own stop
+        figures = out[cp.OUT_CONDITIONS].tolist()
+        part = self.conditions.part_arm if self.mode == "single" else ArmCondition(*figures[5:])
+        self.conditions = ArmConditions(ArmCondition(*figures[:5]), part)
+        stop = self._verdict(verdict, index, r)
         if stop is None:
-            qd_cmd = self.limiter.limit(q, qd_cmd, near_limits=m_min < DAMPER_ZONE)
-            stop = self._stop_conditions(m, spin_rate)
+            stop = self._stop_conditions(r, out[cp.OUT_P_TASK_WP].tolist())
         self.progress.time_s += self.dt
+        qd_cmd = out[cp.OUT_QD]
         if stop is not None and stop.outcome != "completed":
-            qd_cmd = np.zeros(12)
+            qd_cmd[:] = 0.0
             self.limiter.stopped()
-        return self._report(qd_cmd, stop, m, t_cmd, res)
+        return self._report(out, stop, r)
 
     # --- pieces of the tick --------------------------------------------------------------
-    def _measure(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> Measurement:
-        """Stage 1 (`task_frame.measure`) at q: the frame's pose, J_rel, the measured twist and
-        wrench."""
-        frame = self.frame
-        self.kin.update(q)
-        R_w_tp, p_w_tp, R_w_wp, p_w_wp, J_tp, J_wp = self._attachment_frames()
+    def _pass_inputs(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> tuple:
+        """`control_pass`'s groups for this tick: the measurements, pinocchio's kinematics at q,
+        the frame's spin, the redundancy's state; the rest is the move's (`_groups_of_move`)."""
+        kin, frame, red = self.kin, self.frame, self.redundancy
+        kin.update(q)
+        R_w_wp, p_w_wp = self._workpiece_pose()
+        kinematics = (
+            kin.joint_jacobians_world, kin.rotation(_TOOL_POINT), kin.position(_TOOL_POINT),
+            R_w_wp, p_w_wp, self._holder_on_arm, kin.position(_WRIST_CENTRES[0]),
+            kin.position(_WRIST_CENTRES[1]), self._columns,
+            self.mode == "relative" and red.nullspace_due(),
+        )  # fmt: skip
         est = self.estimator
-        return measure(
-            frame, R_w_tp, p_w_tp, J_tp, R_w_wp, p_w_wp, J_wp, qd, wrench_raw, est.tick_bias(),
-            (est.mass_kg, est.com_m), self._p_tp_sensor, self.move.contact_threshold_n,
+        on_tool = frame.attached_to == "tool"
+        frame_group = (
+            on_tool, frame.R0, frame.spin_rad if on_tool else 0.0, frame.p_m, self._z_tool,
+            est.mass_kg, est.com_m, self._p_tp_sensor,
+        )  # fmt: skip
+        if self.tracker is not None and self.tracker.make_room():
+            self._tracking_group()  # the trail grew: new arrays
+        qd_part = red.part_motion(R_w_wp) if self.mode == "feedforward" else _ZERO6
+        lim = self.limiter
+        return (
+            (q, qd, wrench_raw, est.tick_bias()), kinematics, frame_group, self._law, self._feed,
+            self._tracking, red.pass_inputs(qd_part), self._safety,
+            (lim.qd_prev, lim.dqd_max, lim.inv_vmax, lim.lookahead_s, DAMPER_ZONE),
         )  # fmt: skip
 
-    def _attachment_frames(self):
-        """Tool point and workpiece: poses (world) and Jacobians (None: the workpiece is fixed).
-        The rotations and positions are the kinematics' views (valid until its next `update`:
-        this tick's own)."""
+    def _workpiece_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """R_world_wp, p_world_wp: the kinematics' views when the part arm holds it (valid until
+        its next `update`: this tick's own), else the fixture's pose."""
         kin = self.kin
         if self._holder_on_arm:
-            R_w_wp, p_w_wp = kin.rotation("workpiece"), kin.position("workpiece")
-            J_wp = kin.jacobian("workpiece")
-        else:
-            if self._T_w_wp_fixed is None:  # clamped on the table: it never moves
-                self._T_w_wp_fixed = kin.pose("workpiece").copy()
-            T_w_wp, J_wp = self._T_w_wp_fixed, None
-            R_w_wp, p_w_wp = T_w_wp[:3, :3], T_w_wp[:3, 3]
-        return (
-            kin.rotation(_TOOL_POINT), kin.position(_TOOL_POINT), R_w_wp, p_w_wp,
-            kin.jacobian(_TOOL_POINT), J_wp,
-        )  # fmt: skip
+            return kin.rotation("workpiece"), kin.position("workpiece")
+        if self._wp_fixed is None:  # clamped on the table: it never moves
+            T = kin.pose("workpiece")  # (in the layouts of the kinematics' own views)
+            self._wp_fixed = (np.asfortranarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
+        return self._wp_fixed
 
-    def _track(self, w: np.ndarray, m: Measurement, v_tan: float) -> None:
-        """Adds the tracker's turn to ω, w (3,), in place (in contact, while the tool moves);
-        keeps the contact-point filter and the stall watch running (`tracking.track_stage`).
-        v_tan: commanded tangential speed [m/s]."""
-        tracker, stall, cp = self.tracker, self.stall, self.contact_point
-        tracker.make_room()
-        stall_out = np.zeros(3)
-        code = track_stage(
-            cp.flags, cp.deflection_wp_m, cp.point_wp_m, *self._stall_arrays, *tracker.arrays,
-            self.override.state, m.R_w_wp, m.R, m.wrench, m.p_tp_wp, m.contact, m.force_n, v_tan,
-            self.move.compliance_m_n, -9.81 * self.estimator.mass_kg, self.move.max_rate_rad_s,
-            self.dt, w, stall_out,
-        )  # fmt: skip
-        self._stall_state = None
-        if code != TRACK_NO_CONTACT and stall is not None:
-            self._stall_state = StallState(bool(stall_out[0]), bool(stall_out[1]), stall_out[2])
-
-    def _safety(self, q: np.ndarray, res, m: Measurement):
-        """The arms' condition at q, then the run-ending checks; (smallest joint
-        margin, stop or None)."""
-        keep = self.conditions if self.mode == "single" else None  # the part arm stands still
-        self.conditions, m_min = self.monitor.conditions(q, keep)
-        stop = self.safety.check(
-            self._limits, qd_cmd=res.qd, force_n=m.force_n, q=q, margin_min=m_min,
-            conditions=self.conditions, sigma_min=res.sigma_min, contact=self.contact_watch,
-            contact_now=m.contact,
-        )  # fmt: skip
-        return m_min, stop
-
-    def _blocked(self, v_tan: float, force_n: float) -> Stop | None:
-        """The stall watch's verdict of this tick (`_track` ran it): the tool is blocked."""
-        st = self._stall_state
-        if st is None or not st.blocked:
-            return None
+    def _verdict(self, verdict: int, index: int, r: _PassResult) -> Stop | None:
+        """The pass's verdict as a `Stop`: a run-ending check that fired, or the stall watch's
+        blocked tool (the frame was held)."""
+        if verdict != cp.BLOCKED:
+            return self.safety.stop_for(
+                verdict, index, self._limits, r.force_n, self.conditions, r.sigma_min
+            )  # fmt: skip
         return Stop(
             "blocked",
-            f"the tool stopped along the tangent (contact point at {st.speed_m_s * 1e3:.1f} "
-            f"mm/s, {abs(v_tan) * 1e3:.0f} mm/s commanded) with the force risen to "
-            f"{force_n:.1f} N; the frame was held",
+            f"the tool stopped along the tangent (contact point at {r.stall_speed * 1e3:.1f} "
+            f"mm/s, {abs(r.v_tangent) * 1e3:.0f} mm/s commanded) with the force risen to "
+            f"{r.force_n:.1f} N; the frame was held",
         )
 
-    def _stop_conditions(self, m: Measurement, spin_rate: float) -> Stop | None:
+    def _stop_conditions(self, r: _PassResult, p_task_wp: list[float]) -> Stop | None:
         """Progress over the workpiece (distance along the velocity-controlled directions, angle
         with the frame spin), then the rule."""
         pr, dt = self.progress, self.dt
-        tw = m.twist.tolist()
-        w = tw[3:]
-        axis = self.frame.z_tool_in_task
-        wf = [w[i] + spin_rate * axis[i] for i in range(3)]  # tool rotation + frame spin
-        travel = math.sqrt(sum(tw[i] * tw[i] for i in self.move.travel_axes))
-        advance(pr, travel, math.sqrt(wf[0] ** 2 + wf[1] ** 2 + wf[2] ** 2), dt)
-        # the task origin in the workpiece frame
-        p_wp = (
-            m.p_tp_wp.tolist()
-            if m.at_tool_point
-            else rotate_back(m.R_w_wp.tolist(), (m.p - m.p_w_wp).tolist())
-        )
+        advance(pr, r.travel_speed, r.turn_rate, dt)
         chk = check_stop(
-            self.move.stop, force_n=m.force_n, contact=m.contact, progress=pr,
-            p_task_wp=p_wp, dt=dt,
+            self.move.stop, force_n=r.force_n, contact=r.force_n > self.move.contact_threshold_n,
+            progress=pr, p_task_wp=tuple(p_task_wp), dt=dt,
         )  # fmt: skip
         return None if chk.outcome is None else Stop(chk.outcome, chk.reason)
 
-    def _report(self, qd_cmd, stop, m: Measurement, t_cmd, res) -> TickReport:
+    def _report(self, out: np.ndarray, stop: Stop | None, r: _PassResult) -> TickReport:
         rep = TickReport(
-            qd_cmd=qd_cmd,
+            qd_cmd=out[cp.OUT_QD],
             outcome=None if stop is None else stop.outcome,
             reason="" if stop is None else stop.reason,
-            wrench_task=m.wrench,
-            twist_cmd_task=t_cmd,
-            twist_meas_task=m.twist,
-            R_world_task=m.R,
-            p_world_task=m.p,
+            wrench_task=out[cp.OUT_WRENCH],
+            twist_cmd_task=out[cp.OUT_TWIST_CMD],
+            twist_meas_task=out[cp.OUT_TWIST_MEAS],
+            R_world_task=out[cp.OUT_R].reshape(3, 3),
+            p_world_task=out[cp.OUT_P],
             conditions=self.conditions,
-            damping=res.damping,
-            sigma_min=res.sigma_min,
-            task_residual=res.task_residual,
-            motion_share=res.motion_share,
+            damping=r.damping,
+            sigma_min=r.sigma_min,
+            task_residual=r.task_residual,
+            motion_share=(r.share_tool, r.share_part),
             tracking_angle_error_rad=self.tracker.angle_error_rad if self.tracker else 0.0,
             feed_force_n=self.feed.force_n if self.feed else 0.0,
             speed_override=self.override.value,
-            contact=m.contact,
-            force_n=m.force_n,
+            contact=r.force_n > self.move.contact_threshold_n,
+            force_n=r.force_n,
         )
         self.last_report = rep
         return rep

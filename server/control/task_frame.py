@@ -191,7 +191,7 @@ def measure(
     )  # fmt: skip
     has_wp = J_workpiece is not None
     on_tool = frame.attached_to == "tool"
-    force_n = _measure_into(
+    force_n = measure_into(
         on_tool, frame.R0, frame.spin_rad if on_tool else 0.0, frame.p_m, R_world_tp, p_world_tp,
         J_tool_point, R_world_wp, p_world_wp, J_workpiece if has_wp else J_tool_point, has_wp, qd,
         wrench_raw, bias, payload[0], payload[1], p_sensor_in_tool_point, R, p, J, tw, w, p_tp_wp,
@@ -254,7 +254,7 @@ def _wrench_in_task_into(w_s, R_t_s, p_sensor_tp, R_w_t, d_world, out):
 
 
 @numba.njit(cache=True)
-def _measure_into(
+def measure_into(
     on_tool, R0, spin_rad, p_att, R_w_tp, p_w_tp, J_tp, R_w_wp, p_w_wp, J_wp, has_wp, qd, w_raw, bias,
     mass_kg, com, p_sensor_tp, R, p, J, tw, w, p_tp_wp,
 ):  # fmt: skip

@@ -115,13 +115,16 @@ class FrameTracker:
             self._basis, self._trail, *self._curv,
         )  # fmt: skip
 
-    def make_room(self) -> None:
-        """Before an update: a full trail (the tool standing still) doubles."""
-        if self._st[_TRAIL_COUNT] == len(self._trail):
-            head = int(self._st[_TRAIL_HEAD])
-            self._trail = np.vstack([np.roll(self._trail, -head, axis=0), self._trail])
-            self._st[_TRAIL_HEAD] = 0.0
-            self._arrays()
+    def make_room(self) -> bool:
+        """Before an update: a full trail (the tool standing still) doubles; True when it did
+        (`arrays` is new)."""
+        if self._st[_TRAIL_COUNT] != len(self._trail):
+            return False
+        head = int(self._st[_TRAIL_HEAD])
+        self._trail = np.vstack([np.roll(self._trail, -head, axis=0), self._trail])
+        self._st[_TRAIL_HEAD] = 0.0
+        self._arrays()
+        return True
 
     on_velocity = property(lambda self: bool(self._cfg[_ON_VELOCITY]))
     on_force = property(lambda self: bool(self._cfg[_ON_FORCE]))

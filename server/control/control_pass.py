@@ -1,0 +1,224 @@
+"""The tick's arithmetic in one compiled pass: every stage's kernel, composed in the law's order.
+
+Each stage lives in its own module with its own Python API and tests (`task_frame`,
+`hybrid_law`, `feed`, `tracking`, `redundancy`/`resolution`, `safety`); this module only calls
+their compiled forms one after another, so that a tick crosses from Python into compiled code
+once instead of a dozen times (each crossing costs microseconds of argument checks, more than
+most stages' arithmetic). `TaskController.tick` prepares the inputs (pinocchio's kinematics),
+calls `control_pass` and turns its verdict into the typed outcome and the report.
+
+The inputs come in groups, each a tuple built by the controller (`TaskController._pass_inputs`):
+
+    sensed       q, q̇, raw wrench, this tick's sensor bias
+    kinematics   the joints' world Jacobians (pinocchio's, after its update at q); tool point,
+                 workpiece and wrist-centre poses and the columns of the arm moving each (their
+                 frame Jacobians are made here); is the null-space preference due?
+    frame        attached to the tool?, R0, spin ψ, origin, the tool's axis in task axes
+    law          the move's hybrid-law arrays and limits
+    feed         deburring's feed law (`feed.feed_update`)
+    tracking     contact-point filter, stall watch, tracker, speed override (`tracking.track_stage`)
+    redundancy   mode, weights, the held null-space preference and the objectives' constants
+    safety       the checks' constants and the contact watch (`safety.first_stop`)
+    limiter      the velocity limiter's previous command and constants (`safety.limit_into`)
+
+and everything the tick reports is written into one buffer, `out`, laid out by the `OUT_*`
+slices below (the controller takes views of it: a fresh buffer per tick).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from server.control.feed import feed_update
+from server.control.hybrid_law import hybrid_twist_into, world_twist_into
+from server.control.redundancy import (
+    MODE_FEEDFORWARD,
+    MODE_RELATIVE,
+    MODE_SINGLE,
+    motion_share_into,
+    nullspace_velocity_into,
+)
+from server.control.resolution import resolve_into
+from server.control.safety import VERDICT_OK, arm_figures_into, first_stop, limit_into
+from server.control.spatial import frame_jacobian_into
+from server.control.task_frame import measure_into
+from server.control.tracking import TRACK_NO_CONTACT, track_stage
+
+# the verdicts beyond `safety.first_stop`'s: the stall watch found the tool blocked; a
+# measurement was not finite
+BLOCKED, NON_FINITE_INPUT = 100, 101
+
+# `out`'s layout
+OUT_QD = slice(0, 12)  # joint velocity command [rad/s]
+OUT_WRENCH = slice(12, 18)  # contact wrench, task axes
+OUT_TWIST_CMD = slice(18, 24)  # commanded twist, task axes (before the spin split)
+OUT_TWIST_MEAS = slice(24, 30)  # measured twist, task axes
+OUT_R = slice(30, 39)  # task axes in world, row-major
+OUT_P = slice(39, 42)  # task origin, world [m]
+OUT_CONDITIONS = slice(42, 52)  # (2, 5): `ArmCondition` fields, tool arm then part arm
+OUT_P_TASK_WP = slice(52, 55)  # task origin in the workpiece frame [m]
+# scalars, in this order
+OUT_SCALARS = slice(55, 67)
+SCALARS = (
+    "force_n",  # |contact force| [N]
+    "spin_rate",  # the frame's spin rate ψ̇ [rad/s]
+    "travel_speed",  # measured speed along the move's travel axes [m/s]
+    "turn_rate",  # |measured rotation + spin| [rad/s]
+    "damping",  # λ
+    "sigma_min",
+    "task_residual",
+    "share_tool",
+    "share_part",
+    "margin_min",  # smallest joint margin of all 12 (fraction of range)
+    "stall_speed",  # the stall watch's contact-point speed [m/s]
+    "v_tangent",  # the law's tangential speed, before the limits [m/s]
+)
+OUT_WIDTH = 67
+
+
+@numba.njit(cache=True)
+def control_pass(sensed, kinematics, frame, law, feed, tracking, redundancy, safety, limiter, out):
+    """One tick of the law (`task_controller` says what each stage does); returns (verdict,
+    index): `safety.first_stop`'s code and index, or `BLOCKED`."""
+    q, qd, w_raw, bias = sensed
+    J_world, R_w_tp, p_w_tp, R_w_wp, p_w_wp, has_wp, p_wc_tool, p_wc_part, columns, \
+        nullspace_due = kinematics  # fmt: skip
+    on_tool, R0, spin_rad, p_att, z_tool, mass_kg, com, p_sensor_tp = frame
+    velocity_part, force_gain, setpoint, contact_threshold, tangent_axis, max_speed, max_rate, \
+        compliance, travel_mask, dt = law  # fmt: skip
+    has_feed, feed_state = feed
+    has_tracker, weight_n, override, contact_point, stall, tracker = tracking
+    mode, w_inv, z, damping_max, sigma_threshold, qd_part, ff_to_tool, lever2, objectives = \
+        redundancy  # fmt: skip
+    arms, checks = safety
+    qd_prev, dqd_max, inv_vmax, lookahead_s, damper_zone = limiter
+    if not (_finite(q) and _finite(qd) and _finite(w_raw)):
+        return NON_FINITE_INPUT, -1  # nothing computed, no state touched
+    R, p, wrench = out[OUT_R].reshape(3, 3), out[OUT_P], out[OUT_WRENCH]
+    twist, t_cmd, qd_cmd = out[OUT_TWIST_MEAS], out[OUT_TWIST_CMD], out[OUT_QD]
+
+    # 1. task frame: pose, relative Jacobian, measured twist and contact wrench in it
+    J_tp, J_wp = np.empty((6, 12)), np.empty((6, 12))
+    frame_jacobian_into(J_world, columns[0], p_w_tp, J_tp)
+    if has_wp:
+        frame_jacobian_into(J_world, columns[1], p_w_wp, J_wp)
+    J = np.empty((6, 12))
+    p_tp_wp = np.empty(3)
+    force_n = measure_into(
+        on_tool, R0, spin_rad, p_att, R_w_tp, p_w_tp, J_tp, R_w_wp, p_w_wp, J_wp, has_wp, qd,
+        w_raw, bias, mass_kg, com, p_sensor_tp, R, p, J, twist, wrench, p_tp_wp,
+    )  # fmt: skip
+    contact = force_n > contact_threshold
+
+    # 2. the hybrid law per direction; deburring's feed follows the force resisting it
+    ov = override[0]
+    hybrid_twist_into(velocity_part, force_gain, setpoint, wrench, ov, t_cmd)
+    if has_feed:
+        a = int(feed_state[2])
+        t_cmd[a] = feed_update(feed_state, wrench[a] * feed_state[3]) * ov
+    v_tan = t_cmd[tangent_axis]
+
+    # 3. tracking turns the frame (and watches for a stall); the speed and rate limits (in
+    # place: the report keeps the clamped command); the spin about the tool's axis
+    stall_out = np.zeros(3)  # stalled, blocked, the contact point's speed
+    track_code = TRACK_NO_CONTACT
+    if has_tracker:
+        track_code = track_stage(
+            *contact_point, *stall, *tracker, override, R_w_wp, R, wrench, p_tp_wp, contact,
+            force_n, v_tan, compliance, weight_n, max_rate, dt, t_cmd[3:], stall_out,
+        )  # fmt: skip
+    t_world = np.empty(6)
+    spin_rate = world_twist_into(t_cmd, max_speed, max_rate, on_tool, z_tool, R, t_world)
+
+    # 4. redundancy resolution of the relative twist (world axes); the null-space preference z
+    # is recomputed when due and held in between
+    if mode == MODE_RELATIVE and nullspace_due:
+        J_wc_tool, J_wc_part = np.empty((6, 12)), np.empty((6, 12))
+        frame_jacobian_into(J_world, columns[2], p_wc_tool, J_wc_tool)
+        frame_jacobian_into(J_world, columns[3], p_wc_part, J_wc_part)
+        nullspace_velocity_into(q, p_wc_tool, p_wc_part, J_wc_tool, J_wc_part, *objectives, z)
+    qd_res = np.empty(12)
+    lam, sigma_min, residual, share_tool, share_part = _resolve(
+        mode, J, t_world, w_inv, z, damping_max, sigma_threshold, qd_part, ff_to_tool, lever2,
+        qd_res,
+    )  # fmt: skip
+
+    # 5. safety: the arms' condition, the run-ending checks, a blocked tool; else the limits
+    lower, upper, inv_span, beta, det_scale, base_p, base_R = arms
+    conditions = out[OUT_CONDITIONS].reshape(2, 5)
+    m_min = arm_figures_into(q, p_wc_tool, p_wc_part, base_p, base_R, lower, upper, inv_span,
+                              beta, det_scale, conditions)  # fmt: skip
+    max_force, joint_margin, tool_moves, part_moves, min_manip, sigma_stop, has_watch, watch = \
+        checks  # fmt: skip
+    verdict, index = first_stop(
+        qd_res, force_n, max_force, q, m_min, joint_margin, lower, upper, inv_span,
+        conditions[0, 3], conditions[1, 3], tool_moves, part_moves, min_manip, sigma_min,
+        sigma_stop, has_watch, watch, contact, dt,
+    )  # fmt: skip
+    if verdict == VERDICT_OK and track_code != TRACK_NO_CONTACT and stall_out[1] != 0.0:
+        verdict = BLOCKED
+    if verdict == VERDICT_OK:
+        limit_into(q, qd_res, qd_prev, dqd_max, inv_vmax, m_min < damper_zone, lower, upper,
+                    lookahead_s, qd_cmd)  # fmt: skip
+        qd_prev[:] = qd_cmd
+    else:
+        qd_cmd[:] = qd_res
+
+    # 6. progress on the workpiece: the measured speed along the travel axes, the turn rate
+    # (tool rotation + frame spin), the task origin in the workpiece frame
+    travel = turn = 0.0
+    for i in range(3):
+        travel += travel_mask[i] * twist[i] * twist[i]
+        wf = twist[3 + i] + spin_rate * z_tool[i]
+        turn += wf * wf
+    p_task_wp = out[OUT_P_TASK_WP]
+    for i in range(3):  # R_w_wpᵀ (p − p_wp)
+        p_task_wp[i] = (R_w_wp[0, i] * (p[0] - p_w_wp[0]) + R_w_wp[1, i] * (p[1] - p_w_wp[1])
+                        + R_w_wp[2, i] * (p[2] - p_w_wp[2]))  # fmt: skip
+    s = out[OUT_SCALARS]
+    s[0], s[1], s[2], s[3] = force_n, spin_rate, math.sqrt(travel), math.sqrt(turn)
+    s[4], s[5], s[6], s[7], s[8] = lam, sigma_min, residual, share_tool, share_part
+    s[9], s[10], s[11] = m_min, stall_out[2], v_tan
+    return verdict, index
+
+
+@numba.njit(cache=True)
+def _finite(x):
+    total = 0.0  # a finite sum means every value is finite (inf − inf is nan)
+    for v in x:
+        total += v
+    return math.isfinite(total)
+
+
+@numba.njit(cache=True)
+def _resolve(mode, J, t_world, w_inv, z, damping_max, sigma_threshold, qd_part, ff_to_tool,
+             lever2, qd):  # fmt: skip
+    """`redundancy.RedundancyResolver.resolve` into qd (12,): (λ, σ_min, residual, motion
+    share of the tool arm, of the part arm)."""
+    if mode == MODE_RELATIVE:
+        lam2, sigma_min, residual = resolve_into(J, t_world, w_inv, z, damping_max,
+                                                 sigma_threshold, qd)  # fmt: skip
+        a, b = motion_share_into(J, qd, lever2)
+        return math.sqrt(lam2), sigma_min, residual, a, b
+    # the tool arm alone resolves the task (single), or the task less the part's own motion
+    # (feedforward: the part arm runs `qd_part`)
+    t_arm = t_world.copy()
+    if mode == MODE_FEEDFORWARD and ff_to_tool:
+        for i in range(6):
+            for j in range(6):
+                t_arm[i] -= J[i, 6 + j] * qd_part[j]
+    qd_a = np.empty(6)
+    lam2, sigma_min, residual = resolve_into(
+        np.ascontiguousarray(J[:, :6]), t_arm, np.ones(6), np.zeros(6), damping_max,
+        sigma_threshold, qd_a,
+    )  # fmt: skip
+    qd[:6] = qd_a
+    if mode == MODE_SINGLE:
+        qd[6:] = 0.0
+        return math.sqrt(lam2), sigma_min, residual, 1.0, 0.0
+    qd[6:] = qd_part
+    a, b = motion_share_into(J, qd, lever2)
+    return math.sqrt(lam2), sigma_min, residual, a, b
