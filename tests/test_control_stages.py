@@ -559,8 +559,9 @@ def test_a_tick_stops_on_force_and_on_bad_input(kin):
     assert rep.outcome == "force_limit" and rep.force_n == pytest.approx(45.0)
     assert rep.qd_cmd.tolist() == [0.0] * 12
     bad = ctl.tick(q, np.full(12, np.nan), push)
-    assert tuple(bad[:3]) == (bad.qd_cmd, "aborted", "non-finite measurement")
+    assert (bad.outcome, bad.reason) == ("aborted", "non-finite measurement")
     assert bad.qd_cmd.tolist() == [0.0] * 12
+    assert bad.force_n == rep.force_n  # the last figures kept
 
 
 def test_the_feed_law_is_compiled_in_si():

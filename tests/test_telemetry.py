@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from server.control import control_pass as cp
 from server.session.loop import Session
 from server.session.setup import prepare
-from server.session.telemetry import COLUMNS, WIDTH, Telemetry, write_tick_row
+from server.session.telemetry import COLUMNS, SPANS, WIDTH, Telemetry, write_tick_row
 from task_library.storage import load
 
 
@@ -54,24 +55,47 @@ def test_a_row_lands_in_its_named_columns():
 
 
 def test_the_row_writer_fills_exactly_one_row_in_column_order():
-    """Every value of a row has its own position: written as 0, 1, 2, … each column reads back
-    its own span of that count."""
-    z = np.zeros
-    args = [z(12), z(12), z(6), z(6), np.zeros(6, dtype=bool), z(6), z(6), z(3), z((3, 3)), z(3),
-            z((4, 4)), 0.0, 0.0, z(3), *[0.0] * 15, z(3), z(6), 0.0, 0.0, 0.0]  # fmt: skip
-    counter = iter(range(1000))  # number the array entries and scalars in the order written
-    numbered = []
-    for a in args:
-        if isinstance(a, np.ndarray) and a.dtype != bool:
-            b = np.array([float(next(counter)) for _ in range(a.size)]).reshape(a.shape)
-            numbered.append(b)
-        else:
-            numbered.append(a)
+    """Every value of a row has its own position: with every input numbered apart (the tick's
+    report values 1000 + their index), each column reads back its own inputs."""
+    n = iter(range(1, 1000))
+    num = lambda *shape: np.array([float(next(n)) for _ in range(int(np.prod(shape)))]).reshape(
+        shape
+    )  # noqa: E731
+    q, qd, setpoint, tool_point, T_wp, force_world, cutting, clearance = (
+        num(12), num(12), num(6), num(3), num(4, 4), num(3), num(3), num(6)
+    )  # fmt: skip
+    tick = 1000.0 + np.arange(cp.OUT_WIDTH)
+    mask = np.array([True, False, True, False, False, True])
     row = np.full(WIDTH + 1, -1.0)
-    assert write_tick_row(row, -2.0, -3.0, *numbered) == WIDTH
+    assert write_tick_row(row, -2.0, -3.0, q, qd, tick, setpoint, mask, tool_point, T_wp, 0.5,
+                          7.0, force_world, cutting, clearance, 99.0) == WIDTH  # fmt: skip
     assert row[WIDTH] == -1.0  # nothing past the row
-    assert row[:2].tolist() == [-2.0, -3.0]
-    assert row[2:14].tolist() == list(range(12))  # q_rad first, then the command
+    col = {k: row[a:b].tolist() for k, (a, b) in SPANS.items()}
+    c = cp.CONDITIONS  # ArmCondition order: wrist, elbow, shoulder, manipulability, margin
+    expected = {
+        "time_s": [-2.0], "move_index": [-3.0], "q_rad": q.tolist(), "qd_cmd_rad_s": qd.tolist(),
+        "wrench_task": tick[cp.OUT_WRENCH].tolist(), "setpoint": setpoint.tolist(),
+        "force_mask": mask.astype(float).tolist(),
+        "twist_cmd_task": tick[cp.OUT_TWIST_CMD].tolist(),
+        "twist_meas_task": tick[cp.OUT_TWIST_MEAS].tolist(),
+        "task_origin_world_m": tick[cp.OUT_P].tolist(), "task_R_world": tick[cp.OUT_R].tolist(),
+        "tool_point_true_world_m": tool_point.tolist(),
+        "T_world_workpiece_true": T_wp[:3, :3].ravel().tolist() + T_wp[:3, 3].tolist(),
+        "contact_true": [0.5], "contact_force_true_n": [7.0],
+        "contact_force_true_world_n": force_world.tolist(),
+        "manipulability": [tick[c + 3], tick[c + 8]], "min_joint_margin": [tick[c + 4], tick[c + 9]],
+        "wrist": [tick[c], tick[c + 5]], "elbow": [tick[c + 1], tick[c + 6]],
+        "shoulder_m": [tick[c + 2], tick[c + 7]], "damping": [tick[cp.DAMPING]],
+        "task_residual": [tick[cp.TASK_RESIDUAL]],
+        "arm_twist_along_relative": [tick[cp.SHARE_TOOL], tick[cp.SHARE_PART]],
+        "tracking_angle_error_rad": [tick[cp.ANGLE_ERROR]],
+        "cutting_force_true_world_n": cutting.tolist(), "clearance_true_m": clearance.tolist(),
+        "speed_override": [tick[cp.SPEED_OVERRIDE]], "feed_force_n": [tick[cp.FEED_FORCE]],
+        "tick_us": [99.0],
+    }  # fmt: skip
+    assert set(expected) == set(COLUMNS)
+    for name, values in expected.items():
+        assert col[name] == values, name
 
 
 def test_rows_grow_past_the_capacity_and_keep_their_values():

@@ -12,8 +12,10 @@ The inputs come in groups, each a tuple built by the controller (`TaskController
     sensed       q, q̇, raw wrench, this tick's sensor bias
     kinematics   the joints' world Jacobians (pinocchio's, after its update at q); tool point,
                  workpiece and wrist-centre poses and the columns of the arm moving each (their
-                 frame Jacobians are made here); is the null-space preference due?
-    frame        attached to the tool?, R0, spin ψ, origin, the tool's axis in task axes
+                 frame Jacobians are made here) — views that follow every update
+    nullspace_due  the held null-space preference is to be recomputed this tick
+    frame        attached to the tool?, R0, the spin ψ (advanced here), origin, the tool's axis
+                 in task axes, the payload and the sensor's place on the tool
     law          the move's hybrid-law arrays and limits
     feed         deburring's feed law (`feed.feed_update`)
     tracking     contact-point filter, stall watch, tracker, speed override (`tracking.track_stage`)
@@ -21,8 +23,9 @@ The inputs come in groups, each a tuple built by the controller (`TaskController
     safety       the checks' constants and the contact watch (`safety.first_stop`)
     limiter      the velocity limiter's previous command and constants (`safety.limit_into`)
 
-and everything the tick reports is written into one buffer, `out`, laid out by the `OUT_*`
-slices below (the controller takes views of it: a fresh buffer per tick).
+and everything the tick measured and decided is written into one buffer, `out`, laid out
+below: it is the tick's report (`TickReport.values`, a fresh buffer per tick), which telemetry
+copies into its row in one compiled pass.
 """
 
 from __future__ import annotations
@@ -45,48 +48,61 @@ from server.control.resolution import resolve_into
 from server.control.safety import VERDICT_OK, arm_figures_into, first_stop, limit_into
 from server.control.spatial import frame_jacobian_into
 from server.control.task_frame import measure_into
+from server.control.tracking import ANGLE_ERROR as TRACKER_ANGLE_ERROR
 from server.control.tracking import TRACK_NO_CONTACT, track_stage
 
 # the verdicts beyond `safety.first_stop`'s: the stall watch found the tool blocked; a
 # measurement was not finite
 BLOCKED, NON_FINITE_INPUT = 100, 101
 
-# `out`'s layout
-OUT_QD = slice(0, 12)  # joint velocity command [rad/s]
-OUT_WRENCH = slice(12, 18)  # contact wrench, task axes
-OUT_TWIST_CMD = slice(18, 24)  # commanded twist, task axes (before the spin split)
-OUT_TWIST_MEAS = slice(24, 30)  # measured twist, task axes
-OUT_R = slice(30, 39)  # task axes in world, row-major
-OUT_P = slice(39, 42)  # task origin, world [m]
-OUT_CONDITIONS = slice(42, 52)  # (2, 5): `ArmCondition` fields, tool arm then part arm
-OUT_P_TASK_WP = slice(52, 55)  # task origin in the workpiece frame [m]
-# scalars, in this order
-OUT_SCALARS = slice(55, 67)
-SCALARS = (
-    "force_n",  # |contact force| [N]
-    "spin_rate",  # the frame's spin rate ψ̇ [rad/s]
-    "travel_speed",  # measured speed along the move's travel axes [m/s]
-    "turn_rate",  # |measured rotation + spin| [rad/s]
-    "damping",  # λ
-    "sigma_min",
-    "task_residual",
-    "share_tool",
-    "share_part",
-    "margin_min",  # smallest joint margin of all 12 (fraction of range)
-    "stall_speed",  # the stall watch's contact-point speed [m/s]
-    "v_tangent",  # the law's tangential speed, before the limits [m/s]
-)
-OUT_WIDTH = 67
+# `out`'s layout, the start of each block (the compiled writers index it by these):
+# the joint velocity command [rad/s]; the contact wrench, task axes; the commanded twist, task
+# axes (clamped, before the spin split); the measured twist, task axes; the task axes in world
+# (row-major) and its origin [m]; the arms' `ArmCondition` fields (tool arm, then part arm);
+# the task origin in the workpiece frame [m]
+QD, WRENCH, TWIST_CMD, TWIST_MEAS, R_TASK, P_TASK, CONDITIONS, P_TASK_WP = (
+    0, 12, 18, 24, 30, 39, 42, 52
+)  # fmt: skip
+# then one value each
+(
+    FORCE_N,  # |contact force| [N]
+    CONTACT,  # 1.0: the force above the move's contact threshold
+    SPIN_RATE,  # the frame's spin rate ψ̇ [rad/s]
+    TRAVEL_SPEED,  # measured speed along the move's travel axes [m/s]
+    TURN_RATE,  # |measured rotation + spin| [rad/s]
+    DAMPING,  # λ
+    SIGMA_MIN,
+    TASK_RESIDUAL,
+    SHARE_TOOL,  # motion share (`redundancy.motion_share`)
+    SHARE_PART,
+    MARGIN_MIN,  # smallest joint margin of all 12 (fraction of range)
+    STALL_SPEED,  # the stall watch's contact-point speed [m/s]
+    V_TANGENT,  # the law's tangential speed, before the limits [m/s]
+    ANGLE_ERROR,  # the tracker's [rad] (0 without one)
+    FEED_FORCE,  # the feed law's filtered force [N] (0 without one)
+    SPEED_OVERRIDE,
+) = range(55, 71)
+OUT_WIDTH = 71
+OUT_QD, OUT_WRENCH, OUT_TWIST_CMD, OUT_TWIST_MEAS = (
+    slice(QD, QD + 12), slice(WRENCH, WRENCH + 6), slice(TWIST_CMD, TWIST_CMD + 6),
+    slice(TWIST_MEAS, TWIST_MEAS + 6),
+)  # fmt: skip
+OUT_R, OUT_P, OUT_CONDITIONS, OUT_P_TASK_WP = (
+    slice(R_TASK, R_TASK + 9), slice(P_TASK, P_TASK + 3), slice(CONDITIONS, CONDITIONS + 10),
+    slice(P_TASK_WP, P_TASK_WP + 3),
+)  # fmt: skip
+OUT_PART_CONDITION = slice(CONDITIONS + 5, CONDITIONS + 10)
 
 
 @numba.njit(cache=True)
-def control_pass(sensed, kinematics, frame, law, feed, tracking, redundancy, safety, limiter, out):
+def control_pass(
+    sensed, nullspace_due, kinematics, frame, law, feed, tracking, redundancy, safety, limiter, out
+):  # fmt: skip
     """One tick of the law (`task_controller` says what each stage does); returns (verdict,
     index): `safety.first_stop`'s code and index, or `BLOCKED`."""
     q, qd, w_raw, bias = sensed
-    J_world, R_w_tp, p_w_tp, R_w_wp, p_w_wp, has_wp, p_wc_tool, p_wc_part, columns, \
-        nullspace_due = kinematics  # fmt: skip
-    on_tool, R0, spin_rad, p_att, z_tool, mass_kg, com, p_sensor_tp = frame
+    J_world, R_w_tp, p_w_tp, R_w_wp, p_w_wp, has_wp, p_wc_tool, p_wc_part, columns = kinematics
+    on_tool, R0, frame_state, p_att, z_tool, mass_kg, com, p_sensor_tp = frame
     velocity_part, force_gain, setpoint, contact_threshold, tangent_axis, max_speed, max_rate, \
         compliance, travel_mask, dt = law  # fmt: skip
     has_feed, feed_state = feed
@@ -108,7 +124,7 @@ def control_pass(sensed, kinematics, frame, law, feed, tracking, redundancy, saf
     J = np.empty((6, 12))
     p_tp_wp = np.empty(3)
     force_n = measure_into(
-        on_tool, R0, spin_rad, p_att, R_w_tp, p_w_tp, J_tp, R_w_wp, p_w_wp, J_wp, has_wp, qd,
+        on_tool, R0, frame_state[0] if on_tool else 0.0, p_att, R_w_tp, p_w_tp, J_tp, R_w_wp, p_w_wp, J_wp, has_wp, qd,
         w_raw, bias, mass_kg, com, p_sensor_tp, R, p, J, twist, wrench, p_tp_wp,
     )  # fmt: skip
     contact = force_n > contact_threshold
@@ -132,6 +148,7 @@ def control_pass(sensed, kinematics, frame, law, feed, tracking, redundancy, saf
         )  # fmt: skip
     t_world = np.empty(6)
     spin_rate = world_twist_into(t_cmd, max_speed, max_rate, on_tool, z_tool, R, t_world)
+    frame_state[0] += spin_rate * dt
 
     # 4. redundancy resolution of the relative twist (world axes); the null-space preference z
     # is recomputed when due and held in between
@@ -178,10 +195,14 @@ def control_pass(sensed, kinematics, frame, law, feed, tracking, redundancy, saf
     for i in range(3):  # R_w_wpᵀ (p − p_wp)
         p_task_wp[i] = (R_w_wp[0, i] * (p[0] - p_w_wp[0]) + R_w_wp[1, i] * (p[1] - p_w_wp[1])
                         + R_w_wp[2, i] * (p[2] - p_w_wp[2]))  # fmt: skip
-    s = out[OUT_SCALARS]
-    s[0], s[1], s[2], s[3] = force_n, spin_rate, math.sqrt(travel), math.sqrt(turn)
-    s[4], s[5], s[6], s[7], s[8] = lam, sigma_min, residual, share_tool, share_part
-    s[9], s[10], s[11] = m_min, stall_out[2], v_tan
+    out[FORCE_N], out[CONTACT], out[SPIN_RATE] = force_n, 1.0 if contact else 0.0, spin_rate
+    out[TRAVEL_SPEED], out[TURN_RATE] = math.sqrt(travel), math.sqrt(turn)
+    out[DAMPING], out[SIGMA_MIN], out[TASK_RESIDUAL] = lam, sigma_min, residual
+    out[SHARE_TOOL], out[SHARE_PART], out[MARGIN_MIN] = share_tool, share_part, m_min
+    out[STALL_SPEED], out[V_TANGENT] = stall_out[2], v_tan
+    out[ANGLE_ERROR] = tracker[4][TRACKER_ANGLE_ERROR] if has_tracker else 0.0
+    out[FEED_FORCE] = feed_state[1] if has_feed else 0.0
+    out[SPEED_OVERRIDE] = override[0]
     return verdict, index
 
 

@@ -69,6 +69,7 @@ class RedundancyResolver:
         self._mode_code = _MODE_CODES[self.mode]
         self._ff_to_tool = self.mode == "feedforward" and redundancy.part_motion.feedforward_to_tool
         self.q_posture = kin.home()
+        self.w_inv = np.empty(12)  # (12,) W⁻¹ diagonal
         self.set_weights(redundancy.tool_arm_weight, redundancy.part_arm_weight)
         self.z_held = np.zeros(12)  # the held null-space preference (edited in place)
         self._qd_null_age = NULLSPACE_EVERY  # due at the first tick
@@ -89,9 +90,9 @@ class RedundancyResolver:
         )  # fmt: skip
 
     def set_weights(self, tool_arm_weight: float, part_arm_weight: float) -> None:
-        self.w_inv = np.concatenate(
-            [np.full(6, 1.0 / tool_arm_weight), np.full(6, 1.0 / part_arm_weight)]
-        )  # (12,) W⁻¹ diagonal
+        """(Edits W⁻¹ in place: the compiled pass's group holds the array.)"""
+        self.w_inv[:6] = 1.0 / tool_arm_weight
+        self.w_inv[6:] = 1.0 / part_arm_weight
 
     @property
     def weights(self) -> tuple[float, float]:

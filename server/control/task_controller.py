@@ -37,6 +37,7 @@ from server.control.redundancy import ARMS, RedundancyResolver
 from server.control.safety import (
     DAMPER_ZONE,
     OUTCOMES,
+    VERDICT_OK,
     ArmConditions,
     ArmMonitor,
     ContactWatch,
@@ -82,31 +83,48 @@ for _a in (_ZERO6, _ZERO12):
     _a.setflags(write=False)
 
 
-# the compiled pass's scalars (`control_pass.SCALARS`), by name
-_PassResult = NamedTuple("_PassResult", [(name, float) for name in cp.SCALARS])
+def _block(start: int, shape: tuple[int, ...]):
+    n = int(np.prod(shape))
+    return property(lambda self: self.values[start : start + n].reshape(shape))
+
+
+def _value(index: int, kind=float):
+    return property(lambda self: kind(self.values[index]))
 
 
 class TickReport(NamedTuple):
-    """Everything one tick decided and measured (arrays are the tick's own, never reused)."""
+    """Everything one tick decided and measured. `values` is the compiled pass's buffer (the
+    tick's own, never reused; its layout: `control_pass`), which telemetry copies whole; the
+    properties read it (arrays are views of it)."""
 
-    qd_cmd: np.ndarray  # (12,) joint velocity command [rad/s]
+    values: np.ndarray  # (control_pass.OUT_WIDTH,)
     outcome: Outcome | None  # set when the move ends (completed or a safety stop)
     reason: str
-    wrench_task: np.ndarray  # (6,) measured contact wrench, tool on workpiece, task axes
-    twist_cmd_task: np.ndarray  # (6,) commanded relative twist (before the spin split)
-    twist_meas_task: np.ndarray  # (6,) measured relative twist [m/s, rad/s]
-    R_world_task: np.ndarray  # (3, 3)
-    p_world_task: np.ndarray  # (3,) [m]
-    conditions: ArmConditions
-    damping: float
-    sigma_min: float
-    task_residual: float
-    motion_share: tuple[float, float]  # tool arm, part arm
-    tracking_angle_error_rad: float
-    feed_force_n: float  # the feed law's filtered force (0 without feed adaptation)
-    speed_override: float
-    contact: bool  # contact force above the move's threshold
-    force_n: float  # |contact force| [N]
+
+    qd_cmd = _block(cp.QD, (12,))  # joint velocity command [rad/s]
+    wrench_task = _block(cp.WRENCH, (6,))  # measured contact wrench, tool on workpiece, task axes
+    twist_cmd_task = _block(cp.TWIST_CMD, (6,))  # commanded relative twist (before the spin split)
+    twist_meas_task = _block(cp.TWIST_MEAS, (6,))  # measured relative twist [m/s, rad/s]
+    R_world_task = _block(cp.R_TASK, (3, 3))
+    p_world_task = _block(cp.P_TASK, (3,))  # [m]
+    damping = _value(cp.DAMPING)
+    sigma_min = _value(cp.SIGMA_MIN)
+    task_residual = _value(cp.TASK_RESIDUAL)
+    tracking_angle_error_rad = _value(cp.ANGLE_ERROR)
+    feed_force_n = _value(cp.FEED_FORCE)  # the feed law's filtered force (0 without it)
+    speed_override = _value(cp.SPEED_OVERRIDE)
+    contact = _value(cp.CONTACT, bool)  # contact force above the move's threshold
+    force_n = _value(cp.FORCE_N)  # |contact force| [N]
+
+    @property
+    def motion_share(self) -> tuple[float, float]:
+        """(tool arm, part arm)."""
+        return float(self.values[cp.SHARE_TOOL]), float(self.values[cp.SHARE_PART])
+
+    @property
+    def conditions(self) -> ArmConditions:
+        f = self.values[cp.OUT_CONDITIONS].tolist()
+        return ArmConditions(ArmCondition(*f[:5]), ArmCondition(*f[5:]))
 
 
 class TaskController:
@@ -139,6 +157,9 @@ class TaskController:
             sigma_threshold=redundancy.singular_value_threshold,
         )
         self.limiter = VelocityLimiter(kin, control_period_s, delay_samples=delay_samples)
+        lim = self.limiter
+        self._limiter = (lim.qd_prev, lim.dqd_max, lim.inv_vmax, lim.lookahead_s, DAMPER_ZONE)
+        self._qd_part = np.zeros(6)  # feedforward: the part arm's own motion of this tick
         self._delay_samples = delay_samples
         self.contact_point = ContactPointFilter(control_period_s, _FORCE_FILTER_S)
         # sensor origin in the tool-point frame (same axes: it sits back along the tool's z)
@@ -231,13 +252,24 @@ class TaskController:
             move.max_force_n, move.joint_margin_stop, move.require_contact, move.contact_threshold_n
         )
         self._z_tool = np.array(self.frame.z_tool_in_task)  # the spin axis, task axes
-        self.conditions = self.monitor.conditions(q)[0]
+        self._start_conditions = self.monitor.conditions(q)[0]
+        self._part_condition = np.array(self._start_conditions.part_arm)  # (single mode)
         self._groups_of_move()
 
     def _groups_of_move(self) -> None:
         """The compiled pass's input groups that stay as they are through the move
         (`control_pass` lists them); the tracking group is rebuilt when its trail grows."""
-        move, dt = self.move, self.dt
+        move, dt, kin, frame, est = self.move, self.dt, self.kin, self.frame, self.estimator
+        # the kinematics' views (they follow every `update`) and the fixture's pose
+        self._kinematics = (
+            kin.joint_jacobians_world, kin.rotation(_TOOL_POINT), kin.position(_TOOL_POINT),
+            *self._workpiece_pose(), self._holder_on_arm, kin.position(_WRIST_CENTRES[0]),
+            kin.position(_WRIST_CENTRES[1]), self._columns,
+        )  # fmt: skip
+        self._frame = (
+            frame.attached_to == "tool", frame.R0, frame.state, frame.p_m, self._z_tool,
+            est.mass_kg, est.com_m, self._p_tp_sensor,
+        )  # fmt: skip
         travel = np.zeros(6)
         travel[list(move.travel_axes)] = 1.0
         self._law = (
@@ -291,52 +323,38 @@ class TaskController:
         # task frame, hybrid law and feed, tracking, limits and spin, redundancy, safety,
         # velocity limits; out holds all it measured and decided
         out = np.empty(cp.OUT_WIDTH)
+        self.kin.update(q)
         verdict, index = cp.control_pass(*self._pass_inputs(q, qd, wrench_raw), out)
         if verdict == cp.NON_FINITE_INPUT:
             return self._halt(Stop("aborted", "non-finite measurement"))
-        r = _PassResult(*out[cp.OUT_SCALARS].tolist())
-        frame.spin(r.spin_rate, self.dt)
+        if self.mode == "single":  # the part arm stands still: its condition as at the start
+            out[cp.OUT_PART_CONDITION] = self._part_condition
         # the run-ending checks' outcome, a blocked tool; else the move's own stop
-        figures = out[cp.OUT_CONDITIONS].tolist()
-        part = self.conditions.part_arm if self.mode == "single" else ArmCondition(*figures[5:])
-        self.conditions = ArmConditions(ArmCondition(*figures[:5]), part)
-        stop = self._verdict(verdict, index, r)
+        stop = self._verdict(verdict, index, out)
         if stop is None:
-            stop = self._stop_conditions(r, out[cp.OUT_P_TASK_WP].tolist())
+            stop = self._stop_conditions(out)
         self.progress.time_s += self.dt
-        qd_cmd = out[cp.OUT_QD]
         if stop is not None and stop.outcome != "completed":
-            qd_cmd[:] = 0.0
+            out[cp.OUT_QD] = 0.0
             self.limiter.stopped()
-        return self._report(out, stop, r)
+        rep = TickReport(out, None, "") if stop is None else TickReport(out, *stop)
+        self.last_report = rep
+        return rep
 
     # --- pieces of the tick --------------------------------------------------------------
     def _pass_inputs(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> tuple:
-        """`control_pass`'s groups for this tick: the measurements, pinocchio's kinematics at q,
-        the frame's spin, the redundancy's state; the rest is the move's (`_groups_of_move`)."""
-        kin, frame, red = self.kin, self.frame, self.redundancy
-        kin.update(q)
-        R_w_wp, p_w_wp = self._workpiece_pose()
-        kinematics = (
-            kin.joint_jacobians_world, kin.rotation(_TOOL_POINT), kin.position(_TOOL_POINT),
-            R_w_wp, p_w_wp, self._holder_on_arm, kin.position(_WRIST_CENTRES[0]),
-            kin.position(_WRIST_CENTRES[1]), self._columns,
-            self.mode == "relative" and red.nullspace_due(),
-        )  # fmt: skip
-        est = self.estimator
-        on_tool = frame.attached_to == "tool"
-        frame_group = (
-            on_tool, frame.R0, frame.spin_rad if on_tool else 0.0, frame.p_m, self._z_tool,
-            est.mass_kg, est.com_m, self._p_tp_sensor,
-        )  # fmt: skip
+        """`control_pass`'s groups for this tick (the kinematics updated at q): the
+        measurements and what changes tick by tick; the rest is the move's (`_groups_of_move`)."""
+        red = self.redundancy
         if self.tracker is not None and self.tracker.make_room():
             self._tracking_group()  # the trail grew: new arrays
-        qd_part = red.part_motion(R_w_wp) if self.mode == "feedforward" else _ZERO6
-        lim = self.limiter
+        if self.mode == "feedforward":
+            self._qd_part[:] = red.part_motion(self._kinematics[3])
         return (
-            (q, qd, wrench_raw, est.tick_bias()), kinematics, frame_group, self._law, self._feed,
-            self._tracking, red.pass_inputs(qd_part), self._safety,
-            (lim.qd_prev, lim.dqd_max, lim.inv_vmax, lim.lookahead_s, DAMPER_ZONE),
+            (q, qd, wrench_raw, self.estimator.tick_bias()),
+            self.mode == "relative" and red.nullspace_due(), self._kinematics, self._frame,
+            self._law, self._feed, self._tracking, red.pass_inputs(self._qd_part), self._safety,
+            self._limiter,
         )  # fmt: skip
 
     def _workpiece_pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -350,66 +368,52 @@ class TaskController:
             self._wp_fixed = (np.asfortranarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
         return self._wp_fixed
 
-    def _verdict(self, verdict: int, index: int, r: _PassResult) -> Stop | None:
+    def _verdict(self, verdict: int, index: int, out: np.ndarray) -> Stop | None:
         """The pass's verdict as a `Stop`: a run-ending check that fired, or the stall watch's
         blocked tool (the frame was held)."""
+        if verdict == VERDICT_OK:
+            return None
+        force_n = float(out[cp.FORCE_N])
         if verdict != cp.BLOCKED:
+            conditions = TickReport(out, None, "").conditions
             return self.safety.stop_for(
-                verdict, index, self._limits, r.force_n, self.conditions, r.sigma_min
+                verdict, index, self._limits, force_n, conditions, float(out[cp.SIGMA_MIN])
             )  # fmt: skip
         return Stop(
             "blocked",
-            f"the tool stopped along the tangent (contact point at {r.stall_speed * 1e3:.1f} "
-            f"mm/s, {abs(r.v_tangent) * 1e3:.0f} mm/s commanded) with the force risen to "
-            f"{r.force_n:.1f} N; the frame was held",
+            f"the tool stopped along the tangent (contact point at "
+            f"{out[cp.STALL_SPEED] * 1e3:.1f} mm/s, {abs(out[cp.V_TANGENT]) * 1e3:.0f} mm/s "
+            f"commanded) with the force risen to {force_n:.1f} N; the frame was held",
         )
 
-    def _stop_conditions(self, r: _PassResult, p_task_wp: list[float]) -> Stop | None:
+    def _stop_conditions(self, out: np.ndarray) -> Stop | None:
         """Progress over the workpiece (distance along the velocity-controlled directions, angle
         with the frame spin), then the rule."""
         pr, dt = self.progress, self.dt
-        advance(pr, r.travel_speed, r.turn_rate, dt)
+        force_n, contact, _, travel, turn = out[cp.FORCE_N : cp.TURN_RATE + 1].tolist()
+        advance(pr, travel, turn, dt)
         chk = check_stop(
-            self.move.stop, force_n=r.force_n, contact=r.force_n > self.move.contact_threshold_n,
-            progress=pr, p_task_wp=tuple(p_task_wp), dt=dt,
+            self.move.stop, force_n=force_n, contact=bool(contact), progress=pr,
+            p_task_wp=tuple(out[cp.OUT_P_TASK_WP].tolist()), dt=dt,
         )  # fmt: skip
         return None if chk.outcome is None else Stop(chk.outcome, chk.reason)
-
-    def _report(self, out: np.ndarray, stop: Stop | None, r: _PassResult) -> TickReport:
-        rep = TickReport(
-            qd_cmd=out[cp.OUT_QD],
-            outcome=None if stop is None else stop.outcome,
-            reason="" if stop is None else stop.reason,
-            wrench_task=out[cp.OUT_WRENCH],
-            twist_cmd_task=out[cp.OUT_TWIST_CMD],
-            twist_meas_task=out[cp.OUT_TWIST_MEAS],
-            R_world_task=out[cp.OUT_R].reshape(3, 3),
-            p_world_task=out[cp.OUT_P],
-            conditions=self.conditions,
-            damping=r.damping,
-            sigma_min=r.sigma_min,
-            task_residual=r.task_residual,
-            motion_share=(r.share_tool, r.share_part),
-            tracking_angle_error_rad=self.tracker.angle_error_rad if self.tracker else 0.0,
-            feed_force_n=self.feed.force_n if self.feed else 0.0,
-            speed_override=self.override.value,
-            contact=r.force_n > self.move.contact_threshold_n,
-            force_n=r.force_n,
-        )
-        self.last_report = rep
-        return rep
 
     def idle_report(self) -> TickReport:
         """The report of a controller that has not ticked in this move yet: zero command and
         figures, the arms' condition at the move's start."""
-        return TickReport(
-            _ZERO12, None, "", _ZERO6, _ZERO6, _ZERO6, np.eye(3), np.zeros(3),
-            self.conditions, 0.0, 0.0, 0.0, (0.0, 0.0), 0.0, 0.0, 1.0, False, 0.0,
-        )  # fmt: skip
+        out = np.zeros(cp.OUT_WIDTH)
+        out[cp.OUT_R] = np.eye(3).ravel()
+        out[cp.OUT_CONDITIONS] = [
+            *self._start_conditions.tool_arm,
+            *self._start_conditions.part_arm,
+        ]
+        out[cp.SPEED_OVERRIDE] = 1.0
+        return TickReport(out, None, "")
 
     def _halt(self, stop: Stop) -> TickReport:
         """A tick that cannot run (non-finite input): zero command, the last figures kept."""
-        last = self.last_report or self.idle_report()
-        rep = last._replace(qd_cmd=np.zeros(12), outcome=stop.outcome, reason=stop.reason)
+        out = (self.last_report or self.idle_report()).values.copy()
+        out[cp.OUT_QD] = 0.0
+        rep = TickReport(out, *stop)
         self.last_report = rep
         return rep

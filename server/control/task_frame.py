@@ -48,7 +48,7 @@ class FrameOnAttachment:
         self.p_m = p_att_task_m  # (3,)
         self.has_offset = bool(p_att_task_m.any())  # origin away from the attachment origin
         self.at_tool_point = attached_to == "tool" and not self.has_offset
-        self.spin_rad = 0.0
+        self.state = np.zeros(1)  # the spin ψ [rad] (the tick's compiled pass advances it)
         # the tool's z axis in task axes: the spin axis, constant during the move
         self.z_tool_in_task: tuple[float, float, float] = tuple(R_att_task0[2].tolist())
 
@@ -61,8 +61,12 @@ class FrameOnAttachment:
         _spun_into(self.R0, self.spin_rad, out)
         return out
 
+    spin_rad = property(
+        lambda self: float(self.state[0]), lambda self, v: self.state.__setitem__(0, v)
+    )
+
     def spin(self, rate_rad_s: float, dt: float) -> None:
-        self.spin_rad += rate_rad_s * dt
+        self.state[0] += rate_rad_s * dt
 
 
 def start_frame(

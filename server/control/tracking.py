@@ -51,7 +51,7 @@ FIRST_CHORD_FRACTION = 1.0 / 3.0
 _K, _KI, _CHORD2, _FIRST_CHORD2, _MIN_FORCE, _MAX_RATE, _LEAD, _POINT_LAG = range(8)
 _ON_VELOCITY, _ON_FORCE, _CURV_AXIS, _TANGENT = range(8, 12)
 _TIME, _HAD_FULL_CHORD, _HAS_P_LAST, _HEADING, _HAS_BASIS = range(5)
-_ANGLE_ERROR, _RATE_DEMAND, _RATE_AHEAD, _TRAIL_HEAD, _TRAIL_COUNT = range(5, 10)
+ANGLE_ERROR, _RATE_DEMAND, _RATE_AHEAD, _TRAIL_HEAD, _TRAIL_COUNT = range(5, 10)
 _TRAIL_ROWS = 256  # (t, x, y, z) rows of the chord's trail; doubled when full (standing still)
 
 
@@ -129,8 +129,8 @@ class FrameTracker:
     on_velocity = property(lambda self: bool(self._cfg[_ON_VELOCITY]))
     on_force = property(lambda self: bool(self._cfg[_ON_FORCE]))
     angle_error_rad = property(
-        lambda self: float(self._st[_ANGLE_ERROR]),
-        lambda self, v: self._st.__setitem__(_ANGLE_ERROR, v),
+        lambda self: float(self._st[ANGLE_ERROR]),
+        lambda self, v: self._st.__setitem__(ANGLE_ERROR, v),
     )
     rate_demand = property(lambda self: float(self._st[_RATE_DEMAND]))  # unlimited turn rate
     # the rate the contour will need over the override's look-ahead
@@ -287,14 +287,14 @@ def _tracker_update(
                 e[i] += c[i]
             active = True
     if not active:
-        st[_ANGLE_ERROR] = 0.0
+        st[ANGLE_ERROR] = 0.0
         st[_RATE_AHEAD] = ahead
         for i in range(3):
             out[i] = ff[i] * mask[i]
         return
     for i in range(3):
         e[i] *= mask[i]
-    st[_ANGLE_ERROR] = math.asin(min(1.0, math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)))
+    st[ANGLE_ERROR] = math.asin(min(1.0, math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)))
     demand2 = 0.0
     for i in range(3):
         if i != curv_axis:
@@ -480,7 +480,7 @@ def track_stage(
         stall_update(stall_trail, stall_state, stall_consts, p_contact, v_tan, force_n, stall_out)
         if stall_out[0] != 0.0:  # the measured tangent is noise now: hold the frame
             _reset_trail(cfg, st, cx, cP, cflags)
-            st[_ANGLE_ERROR] = 0.0
+            st[ANGLE_ERROR] = 0.0
             return TRACK_STALLED
     turn = np.empty(3)
     _tracker_update(

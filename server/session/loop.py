@@ -177,19 +177,12 @@ class Session:
             report = self.run.controller.last_report or self.run.controller.idle_report()
         truth = self.run.cell.truth()
         move = self.run.moves[self.state.move_index]
-        c0, c1 = report.conditions
-        (s0, s1) = report.motion_share
         write_tick_row(
             self.telemetry.next_row(), reading.time_s, float(self.state.move_index),
-            reading.q_rad, qd_cmd, report.wrench_task, move.setpoint, move.force_mask,
-            report.twist_cmd_task, report.twist_meas_task, report.p_world_task,
-            report.R_world_task, truth.tool_point_world_m, truth.T_world_workpiece,
-            float(truth.contact), truth.contact_force_n, truth.contact_force_world_n,
-            c0.manipulability, c1.manipulability, c0.min_joint_margin, c1.min_joint_margin,
-            c0.wrist, c1.wrist, c0.elbow, c1.elbow, c0.shoulder_m, c1.shoulder_m,
-            report.damping, report.task_residual, s0, s1, report.tracking_angle_error_rad,
-            truth.cutting_force_world_n, truth.clearance_m, report.speed_override,
-            report.feed_force_n, tick_us,
+            reading.q_rad, qd_cmd, report.values, move.setpoint, move.force_mask,
+            truth.tool_point_world_m, truth.T_world_workpiece, float(truth.contact),
+            truth.contact_force_n, truth.contact_force_world_n, truth.cutting_force_world_n,
+            truth.clearance_m, tick_us,
         )  # fmt: skip
 
     # --- headless --------------------------------------------------------------------------

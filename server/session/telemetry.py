@@ -13,6 +13,8 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from server.control import control_pass as cp
+
 COLUMNS: dict[str, int] = {
     "time_s": 1,
     "move_index": 1,
@@ -74,26 +76,25 @@ def _put(row, i, a):
 
 @numba.njit(cache=True)
 def write_tick_row(
-    row, time_s, move_index, q, qd_cmd, wrench, setpoint, force_mask, twist_cmd, twist_meas,
-    p_task, R_task, tool_point, T_wp, contact, force_n, force_world, manip0, manip1, margin0,
-    margin1, wrist0, wrist1, elbow0, elbow1, shoulder0, shoulder1, damping, residual, share0,
-    share1, angle_error, cutting, clearance, override, feed_force, tick_us,
+    row, time_s, move_index, q, qd_cmd, tick, setpoint, force_mask, tool_point, T_wp, contact,
+    force_n, force_world, cutting, clearance, tick_us,
 ):  # fmt: skip
     """One control period's row, in `COLUMNS` order, in one compiled pass (a list of the same
     130 floats costs ~10× more in the loop); returns the number of values written (`WIDTH`).
-    T_wp (4, 4): the workpiece's pose, its rotation row-major then its position."""
+    tick: the tick's report values (`TickReport.values`, laid out by `control_pass`); T_wp
+    (4, 4): the workpiece's pose, its rotation row-major then its position."""
     row[0], row[1] = time_s, move_index
     i = _put(row, 2, q)
     i = _put(row, i, qd_cmd)
-    i = _put(row, i, wrench)
+    i = _put(row, i, tick[cp.WRENCH : cp.WRENCH + 6])
     i = _put(row, i, setpoint)
     for b in force_mask:
         row[i] = 1.0 if b else 0.0
         i += 1
-    i = _put(row, i, twist_cmd)
-    i = _put(row, i, twist_meas)
-    i = _put(row, i, p_task)
-    i = _put(row, i, R_task)
+    i = _put(row, i, tick[cp.TWIST_CMD : cp.TWIST_CMD + 6])
+    i = _put(row, i, tick[cp.TWIST_MEAS : cp.TWIST_MEAS + 6])
+    i = _put(row, i, tick[cp.P_TASK : cp.P_TASK + 3])
+    i = _put(row, i, tick[cp.R_TASK : cp.R_TASK + 9])
     i = _put(row, i, tool_point)
     for r in range(3):
         for c in range(3):
@@ -104,13 +105,17 @@ def write_tick_row(
         i += 1
     row[i], row[i + 1] = contact, force_n
     i = _put(row, i + 2, force_world)
-    for x in (manip0, manip1, margin0, margin1, wrist0, wrist1, elbow0, elbow1, shoulder0,
-              shoulder1, damping, residual, share0, share1, angle_error):  # fmt: skip
-        row[i] = x
+    # the arms' figures, per figure (tool arm, part arm): manipulability, joint margin, wrist,
+    # elbow, shoulder (`ArmCondition`'s order: wrist, elbow, shoulder, manipulability, margin)
+    for field in (3, 4, 0, 1, 2):
+        row[i], row[i + 1] = tick[cp.CONDITIONS + field], tick[cp.CONDITIONS + 5 + field]
+        i += 2
+    for k in (cp.DAMPING, cp.TASK_RESIDUAL, cp.SHARE_TOOL, cp.SHARE_PART, cp.ANGLE_ERROR):
+        row[i] = tick[k]
         i += 1
     i = _put(row, i, cutting)
     i = _put(row, i, clearance)
-    row[i], row[i + 1], row[i + 2] = override, feed_force, tick_us
+    row[i], row[i + 1], row[i + 2] = tick[cp.SPEED_OVERRIDE], tick[cp.FEED_FORCE], tick_us
     return i + 3
 
 
