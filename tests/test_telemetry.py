@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from server.cell import truth as tr
+from server.cell.truth import Truth
 from server.control import control_pass as cp
 from server.session.loop import Session
 from server.session.setup import prepare
@@ -56,19 +58,15 @@ def test_a_row_lands_in_its_named_columns():
 
 def test_the_row_writer_fills_exactly_one_row_in_column_order():
     """Every value of a row has its own position: with every input numbered apart (the tick's
-    report values 1000 + their index), each column reads back its own inputs."""
-    n = iter(range(1, 1000))
-    num = lambda *shape: np.array([float(next(n)) for _ in range(int(np.prod(shape)))]).reshape(
-        shape
-    )  # noqa: E731
-    q, qd, setpoint, tool_point, T_wp, force_world, cutting, clearance = (
-        num(12), num(12), num(6), num(3), num(4, 4), num(3), num(3), num(6)
-    )  # fmt: skip
+    report values 1000 + their index, the truth's 2000 + theirs), each column reads back its own
+    inputs."""
+    q, qd, setpoint = np.arange(1.0, 13.0), np.arange(13.0, 25.0), np.arange(25.0, 31.0)
     tick = 1000.0 + np.arange(cp.OUT_WIDTH)
+    truth = Truth(2000.0 + np.arange(tr.CLEARANCE + 6))
     mask = np.array([True, False, True, False, False, True])
     row = np.full(WIDTH + 1, -1.0)
-    assert write_tick_row(row, -2.0, -3.0, q, qd, tick, setpoint, mask, tool_point, T_wp, 0.5,
-                          7.0, force_world, cutting, clearance, 99.0) == WIDTH  # fmt: skip
+    assert write_tick_row(row, -2.0, -3.0, q, qd, tick, setpoint, mask, truth.values, 99.0) == WIDTH
+    T_wp = truth.T_world_workpiece
     assert row[WIDTH] == -1.0  # nothing past the row
     col = {k: row[a:b].tolist() for k, (a, b) in SPANS.items()}
     c = cp.CONDITIONS  # ArmCondition order: wrist, elbow, shoulder, manipulability, margin
@@ -79,17 +77,19 @@ def test_the_row_writer_fills_exactly_one_row_in_column_order():
         "twist_cmd_task": tick[cp.OUT_TWIST_CMD].tolist(),
         "twist_meas_task": tick[cp.OUT_TWIST_MEAS].tolist(),
         "task_origin_world_m": tick[cp.OUT_P].tolist(), "task_R_world": tick[cp.OUT_R].tolist(),
-        "tool_point_true_world_m": tool_point.tolist(),
+        "tool_point_true_world_m": truth.tool_point_world_m.tolist(),
         "T_world_workpiece_true": T_wp[:3, :3].ravel().tolist() + T_wp[:3, 3].tolist(),
-        "contact_true": [0.5], "contact_force_true_n": [7.0],
-        "contact_force_true_world_n": force_world.tolist(),
+        "contact_true": [truth.values[tr.CONTACT]],
+        "contact_force_true_n": [truth.contact_force_n],
+        "contact_force_true_world_n": truth.contact_force_world_n.tolist(),
         "manipulability": [tick[c + 3], tick[c + 8]], "min_joint_margin": [tick[c + 4], tick[c + 9]],
         "wrist": [tick[c], tick[c + 5]], "elbow": [tick[c + 1], tick[c + 6]],
         "shoulder_m": [tick[c + 2], tick[c + 7]], "damping": [tick[cp.DAMPING]],
         "task_residual": [tick[cp.TASK_RESIDUAL]],
         "arm_twist_along_relative": [tick[cp.SHARE_TOOL], tick[cp.SHARE_PART]],
         "tracking_angle_error_rad": [tick[cp.ANGLE_ERROR]],
-        "cutting_force_true_world_n": cutting.tolist(), "clearance_true_m": clearance.tolist(),
+        "cutting_force_true_world_n": truth.cutting_force_world_n.tolist(),
+        "clearance_true_m": truth.clearance_m.tolist(),
         "speed_override": [tick[cp.SPEED_OVERRIDE]], "feed_force_n": [tick[cp.FEED_FORCE]],
         "tick_us": [99.0],
     }  # fmt: skip

@@ -242,7 +242,8 @@ def test_the_contact_point_estimate_is_the_plants_ball_centre_but_for_the_weight
         # the controller's estimate was formed from the reading before the step: compare it
         # with the ball where that reading was taken (the truth one period earlier)
         tr = cell.truth()
-        true_wp = (tr[0] - tr[1][:3, 3]) @ tr[1][:3, :3]
+        T = tr.T_world_workpiece
+        true_wp = (tr.tool_point_world_m - T[:3, 3]) @ T[:3, :3]
         if true_f is None:
             true_f = true_wp
         T_wp = ctl.kin.pose("workpiece")
@@ -252,7 +253,7 @@ def test_the_contact_point_estimate_is_the_plants_ball_centre_but_for_the_weight
         sag_wp = mass * ctl.move.compliance_m_n * (T_wp[:3, :3].T @ np.array([0.0, 0.0, -9.81]))
         est_minus, true_f = est - true_f + sag_wp, true_wp
         if ctl.progress.time_s > 1.0:
-            R_task_wp = r.R_world_task.T @ tr[1][:3, :3]  # workpiece → task axes
+            R_task_wp = r.R_world_task.T @ T[:3, :3]  # workpiece → task axes
             errs.append(R_task_wp @ est_minus)
     e = np.array(errs)
     assert len(e) > 1000

@@ -43,10 +43,12 @@ def arm_clearances(per_kind: np.ndarray) -> tuple[float, float]:
 
 
 @numba.njit(cache=True)
-def _scan_contacts(geom, dist, cls, kind, now):
-    """Per kind of pair the smallest `dist` of the contact list into `now` (which starts at the
-    margin); returns the index of the deepest contact with dist < 0 between classified geoms (a
-    collision), or −1. geom (ncon, 2), dist (ncon,): MuJoCo's contact list."""
+def _scan_contacts(geom, dist, cls, kind, margin, now, least):
+    """Per kind of pair the smallest `dist` of the contact list (capped at the margin) into
+    `now`, and the smallest since the reset into `least`; returns the index of the deepest
+    contact with dist < 0 between classified geoms (a collision), or −1. geom (ncon, 2), dist
+    (ncon,): MuJoCo's contact list."""
+    now[:] = margin
     hit, hit_dist = -1, 0.0
     for i in range(dist.shape[0]):
         k = kind[cls[geom[i, 0]], cls[geom[i, 1]]]
@@ -56,6 +58,8 @@ def _scan_contacts(geom, dist, cls, kind, now):
             now[k] = dist[i]
         if dist[i] < hit_dist:
             hit, hit_dist = i, dist[i]
+    for k in range(now.shape[0]):
+        least[k] = min(least[k], now[k])
     return hit
 
 
@@ -91,7 +95,8 @@ class ClearanceMonitor:
         self.reset()
 
     def reset(self) -> None:
-        self.min_m = np.full(len(KIND_NAMES), self.margin_m)  # (K,) capped at the margin
+        # (K,) capped at the margin, edited in place (the cell's truth copies `now_m`)
+        self.min_m = np.full(len(KIND_NAMES), self.margin_m)
         self.now_m = self.min_m.copy()
         self.collision: Collision | None = None
 
@@ -99,13 +104,10 @@ class ClearanceMonitor:
         """Update from the contact list; True when this scan found the first collision.
 
         One compiled pass over the list (`_scan_contacts`)."""
-        now = np.full(len(KIND_NAMES), self.margin_m)
-        hit = -1
-        if d.ncon:
-            con = d.contact
-            hit = _scan_contacts(con.geom, con.dist, self._cls, self._kind, now)
-        self.now_m = now
-        np.minimum(self.min_m, now, out=self.min_m)
+        con = d.contact
+        hit = _scan_contacts(
+            con.geom, con.dist, self._cls, self._kind, self.margin_m, self.now_m, self.min_m
+        )  # fmt: skip
         if hit < 0 or self.collision is not None:
             return False
         m = self.model

@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import NamedTuple
 
 import mujoco
 import numba
@@ -28,6 +27,7 @@ from server.cell.cutting import BurrMap, CuttingParams, CuttingProcess
 from server.cell.ft_sensor import FTSensor, FTSensorOptions
 from server.cell.geometry import GeomInfo
 from server.cell.robot_cell import CellReading, Collision, RobotCell
+from server.cell.truth import CLEARANCE, Truth, truth_into
 
 
 @numba.njit(cache=True)
@@ -92,19 +92,6 @@ class CellConfig:
     cutting: CuttingParams | None = None
 
 
-class Truth(NamedTuple):
-    """Simulation ground truth: metrics and drawing only, never fed to the controller."""
-
-    tool_point_world_m: np.ndarray  # (3,) actual tool point (compliance deflection included)
-    T_world_workpiece: np.ndarray  # (4, 4)
-    contact: bool  # tool tip touches the workpiece
-    contact_force_n: float  # magnitude of the tool tip's force on the workpiece [N]
-    contact_force_world_n: np.ndarray  # (3,) that force, world axes
-    compliance_deflection_m: np.ndarray  # (3,) slide joint positions in the sensor frame
-    cutting_force_world_n: np.ndarray  # (3,) cutting force on the tool, world axes (period mean)
-    clearance_m: np.ndarray  # (K,) clearance per kind of pair (clearance.KIND_NAMES), ≤ margin
-
-
 @numba.njit(cache=True)
 def _reading_into(buf, qpos, qadr, q_offset, qvel, dadr, wrench):
     """buf (30,): the encoder angles (joint positions + their zero errors), the joint
@@ -113,23 +100,6 @@ def _reading_into(buf, qpos, qadr, q_offset, qvel, dadr, wrench):
         buf[j] = qpos[qadr[j]] + q_offset[j]
         buf[12 + j] = qvel[dadr[j]]
     buf[24:30] = wrench
-
-
-@numba.njit(cache=True)
-def _truth_into(buf, tip, wp_R, wp_p, qpos, compliance_qadr, cut, clearance, force):
-    """buf: tool point (3), the workpiece's 4 × 4 pose (16, row-major), compliance deflection
-    (3), cutting force (3), clearance (K); returns |force|."""
-    buf[0:3] = tip
-    for r in range(3):
-        for c in range(3):
-            buf[3 + 4 * r + c] = wp_R[r, c]
-        buf[3 + 4 * r + 3] = wp_p[r]
-    buf[15:19] = (0.0, 0.0, 0.0, 1.0)
-    for i in range(3):
-        buf[19 + i] = qpos[compliance_qadr[i]]
-    buf[22:25] = cut
-    buf[25:] = clearance
-    return math.sqrt(force[0] * force[0] + force[1] * force[1] + force[2] * force[2])
 
 
 class MujocoCell(RobotCell):
@@ -420,17 +390,13 @@ class MujocoCell(RobotCell):
 
     def truth(self) -> Truth:
         """Ground truth over the last control period (contact force averaged over its steps)."""
-        d = self.data
-        force = self._truth_force
-        buf = np.empty(25 + len(self.clearance.now_m))  # one copy, the fields views of it
-        force_n = _truth_into(
-            buf, self._tip_xpos, self._wp_xmat, self._wp_xpos, d.qpos, self._compliance_qadr,
-            self._cut_world, self.clearance.now_m, force,
+        out = np.empty(CLEARANCE + len(self.clearance.now_m))  # the truth's own buffer
+        truth_into(
+            out, self._tip_xpos, self._wp_xmat, self._wp_xpos, self._truth_contact,
+            self._truth_force, self.data.qpos, self._compliance_qadr, self._cut_world,
+            self.clearance.now_m,
         )  # fmt: skip
-        return Truth(
-            buf[:3], buf[3:19].reshape(4, 4), self._truth_contact, force_n, force.copy(),
-            buf[19:22], buf[22:25], buf[25:],
-        )  # fmt: skip
+        return Truth(out)
 
     def geometry(self) -> list[GeomInfo]:
         """Every visible geom as plain data (for a viewer that must not import mujoco)."""

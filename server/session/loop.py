@@ -175,14 +175,11 @@ class Session:
         """One telemetry row: the tick's report (while settling: the last one, command zero)."""
         if report is None:
             report = self.run.controller.last_report or self.run.controller.idle_report()
-        truth = self.run.cell.truth()
         move = self.run.moves[self.state.move_index]
         write_tick_row(
             self.telemetry.next_row(), reading.time_s, float(self.state.move_index),
             reading.q_rad, qd_cmd, report.values, move.setpoint, move.force_mask,
-            truth.tool_point_world_m, truth.T_world_workpiece, float(truth.contact),
-            truth.contact_force_n, truth.contact_force_world_n, truth.cutting_force_world_n,
-            truth.clearance_m, tick_us,
+            self.run.cell.truth().values, tick_us,
         )  # fmt: skip
 
     # --- headless --------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from server.cell import truth as tr
 from server.control import control_pass as cp
 
 COLUMNS: dict[str, int] = {
@@ -75,14 +76,11 @@ def _put(row, i, a):
 
 
 @numba.njit(cache=True)
-def write_tick_row(
-    row, time_s, move_index, q, qd_cmd, tick, setpoint, force_mask, tool_point, T_wp, contact,
-    force_n, force_world, cutting, clearance, tick_us,
-):  # fmt: skip
+def write_tick_row(row, time_s, move_index, q, qd_cmd, tick, setpoint, force_mask, truth, tick_us):
     """One control period's row, in `COLUMNS` order, in one compiled pass (a list of the same
     130 floats costs ~10× more in the loop); returns the number of values written (`WIDTH`).
-    tick: the tick's report values (`TickReport.values`, laid out by `control_pass`); T_wp
-    (4, 4): the workpiece's pose, its rotation row-major then its position."""
+    tick: the tick's report values (`TickReport.values`, laid out by `control_pass`); truth:
+    the period's truth values (`Truth.values`, laid out by `truth`)."""
     row[0], row[1] = time_s, move_index
     i = _put(row, 2, q)
     i = _put(row, i, qd_cmd)
@@ -95,16 +93,16 @@ def write_tick_row(
     i = _put(row, i, tick[cp.TWIST_MEAS : cp.TWIST_MEAS + 6])
     i = _put(row, i, tick[cp.P_TASK : cp.P_TASK + 3])
     i = _put(row, i, tick[cp.R_TASK : cp.R_TASK + 9])
-    i = _put(row, i, tool_point)
-    for r in range(3):
+    i = _put(row, i, truth[tr.TOOL_POINT : tr.TOOL_POINT + 3])
+    for r in range(3):  # the workpiece's rotation, row-major, then its position
         for c in range(3):
-            row[i] = T_wp[r, c]
+            row[i] = truth[tr.T_WORKPIECE + 4 * r + c]
             i += 1
     for r in range(3):
-        row[i] = T_wp[r, 3]
+        row[i] = truth[tr.T_WORKPIECE + 4 * r + 3]
         i += 1
-    row[i], row[i + 1] = contact, force_n
-    i = _put(row, i + 2, force_world)
+    row[i], row[i + 1] = truth[tr.CONTACT], truth[tr.FORCE_N]
+    i = _put(row, i + 2, truth[tr.FORCE_WORLD : tr.DEFLECTION])
     # the arms' figures, per figure (tool arm, part arm): manipulability, joint margin, wrist,
     # elbow, shoulder (`ArmCondition`'s order: wrist, elbow, shoulder, manipulability, margin)
     for field in (3, 4, 0, 1, 2):
@@ -113,8 +111,8 @@ def write_tick_row(
     for k in (cp.DAMPING, cp.TASK_RESIDUAL, cp.SHARE_TOOL, cp.SHARE_PART, cp.ANGLE_ERROR):
         row[i] = tick[k]
         i += 1
-    i = _put(row, i, cutting)
-    i = _put(row, i, clearance)
+    i = _put(row, i, truth[tr.CUTTING : tr.CLEARANCE])
+    i = _put(row, i, truth[tr.CLEARANCE :])
     row[i], row[i + 1], row[i + 2] = tick[cp.SPEED_OVERRIDE], tick[cp.FEED_FORCE], tick_us
     return i + 3
 
