@@ -7,6 +7,7 @@ limits, stop conditions.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -181,7 +182,7 @@ def test_closed_loop_ends_one_tick_after_the_closest_return():
 
 def test_stop_rule_any_all_and_timeout():
     rule_any = StopRule((ForceAbove(5.0), TimeElapsed(1.0)), "any", 2.0)
-    rule_all = rule_any._replace(combine="all")
+    rule_all = dataclasses.replace(rule_any, combine="all")
     pr = MoveProgress(time_s=0.5)
     kw = {"force_n": 6.0, "contact": True, "progress": pr, "p_task_wp": None, "dt": DT}
     assert tuple(check_stop(rule_any, **kw)) == ("completed", "force above 5.0 N")

@@ -13,7 +13,8 @@ axes (tool rotation plus frame spin), integrated from the measured twist each ti
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Literal, NamedTuple, assert_never
 
 from task_library.schema import StopSpec
@@ -101,10 +102,21 @@ StopCondition = (
 )
 
 
-class StopRule(NamedTuple):
+# a condition decided from the tick's measurements: (force [N], contact, progress, the task
+# origin in the workpiece frame [m]) → met
+Predicate = Callable[[float, bool, "MoveProgress", tuple[float, float, float]], bool]
+
+
+@dataclass(frozen=True)
+class StopRule:
     conditions: tuple[StopCondition, ...]
     combine: Literal["any", "all"]
     max_duration_s: float  # beyond this the move ends `timeout`
+    # each condition's `predicate`, its kind decided once (not at every tick)
+    tests: tuple[Predicate, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "tests", tuple(predicate(c) for c in self.conditions))
 
 
 def compile_stop(stop: StopSpec, max_duration_s: float) -> StopRule:
@@ -162,6 +174,27 @@ def closed_loop_met(progress: MoveProgress, p_task_wp: tuple[float, float, float
     return met
 
 
+def predicate(cond: StopCondition) -> Predicate:
+    """The condition as a function of the tick's measurements (`Predicate`)."""
+    match cond:
+        case ForceAbove(force_n=limit):
+            return lambda force_n, contact, progress, p: force_n > limit
+        case ForceBelow(force_n=limit):
+            return lambda force_n, contact, progress, p: force_n < limit
+        case DistanceTravelled(distance_m=d):
+            return lambda force_n, contact, progress, p: progress.distance_m >= d
+        case AngleTurned(angle_rad=a):
+            return lambda force_n, contact, progress, p: progress.angle_rad >= a
+        case ClosedLoop():
+            return lambda force_n, contact, progress, p: closed_loop_met(progress, p)
+        case TimeElapsed(time_s=t):
+            return lambda force_n, contact, progress, p: progress.time_s >= t
+        case ContactLost():
+            return lambda force_n, contact, progress, p: not contact
+        case _:
+            assert_never(cond)
+
+
 def is_met(
     cond: StopCondition,
     *,
@@ -170,23 +203,7 @@ def is_met(
     progress: MoveProgress,
     p_task_wp: tuple[float, float, float],
 ) -> bool:
-    match cond:
-        case ForceAbove(force_n=limit):
-            return force_n > limit
-        case ForceBelow(force_n=limit):
-            return force_n < limit
-        case DistanceTravelled(distance_m=d):
-            return progress.distance_m >= d
-        case AngleTurned(angle_rad=a):
-            return progress.angle_rad >= a
-        case ClosedLoop():
-            return closed_loop_met(progress, p_task_wp)
-        case TimeElapsed(time_s=t):
-            return progress.time_s >= t
-        case ContactLost():
-            return not contact
-        case _:
-            assert_never(cond)
+    return predicate(cond)(force_n, contact, progress, p_task_wp)
 
 
 class StopCheck(NamedTuple):
@@ -205,10 +222,7 @@ def check_stop(
 ) -> StopCheck:
     """`completed` with the reasons met, `timeout` when the next tick would pass the move's
     time limit, else no outcome. Every condition is evaluated (the closed loop keeps state)."""
-    met = [
-        is_met(c, force_n=force_n, contact=contact, progress=progress, p_task_wp=p_task_wp)
-        for c in rule.conditions
-    ]
+    met = [test(force_n, contact, progress, p_task_wp) for test in rule.tests]
     if any(met) if rule.combine == "any" else all(met):
         return StopCheck(
             "completed",
