@@ -25,8 +25,9 @@ STOP_SETTLE_S = 0.1
 # sensor's offset drifts); ramped so that the force loop sees no step
 RETARE_FREE_BELOW_N = 1.0
 RETARE_RAMP_S = 0.2
+# the command while the arms settle after a stop (writable, like every tick's own command: a
+# read-only array is another type to the compiled telemetry writer, compiled anew at a run's end)
 _ZERO12 = np.zeros(12)
-_ZERO12.setflags(write=False)
 
 
 @dataclass
