@@ -177,7 +177,9 @@ def serve(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_INVALID
-    print("loading the compiled control kernels (compiled once per install, ~20 s) …", flush=True)
+    print(
+        "loading the compiled control kernels (compiled once per install, ~25–50 s) …", flush=True
+    )
     try:
         wb, live = start_workbench(
             args.preset,

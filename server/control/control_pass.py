@@ -123,9 +123,10 @@ def control_pass(
         frame_jacobian_into(J_world, columns[1], p_w_wp, J_wp)
     J = np.empty((6, 12))
     p_tp_wp = np.empty(3)
+    spin = frame_state[0] if on_tool else 0.0  # a workpiece frame does not spin
     force_n = measure_into(
-        on_tool, R0, frame_state[0] if on_tool else 0.0, p_att, R_w_tp, p_w_tp, J_tp, R_w_wp, p_w_wp, J_wp, has_wp, qd,
-        w_raw, bias, mass_kg, com, p_sensor_tp, R, p, J, twist, wrench, p_tp_wp,
+        on_tool, R0, spin, p_att, R_w_tp, p_w_tp, J_tp, R_w_wp, p_w_wp, J_wp, has_wp, qd, w_raw,
+        bias, mass_kg, com, p_sensor_tp, R, p, J, twist, wrench, p_tp_wp,
     )  # fmt: skip
     contact = force_n > contact_threshold
 
@@ -167,7 +168,7 @@ def control_pass(
     lower, upper, inv_span, beta, det_scale, base_p, base_R = arms
     conditions = out[OUT_CONDITIONS].reshape(2, 5)
     m_min = arm_figures_into(q, p_wc_tool, p_wc_part, base_p, base_R, lower, upper, inv_span,
-                              beta, det_scale, conditions)  # fmt: skip
+                             beta, det_scale, conditions)  # fmt: skip
     max_force, joint_margin, tool_moves, part_moves, min_manip, sigma_stop, has_watch, watch = \
         checks  # fmt: skip
     verdict, index = first_stop(
@@ -179,7 +180,7 @@ def control_pass(
         verdict = BLOCKED
     if verdict == VERDICT_OK:
         limit_into(q, qd_res, qd_prev, dqd_max, inv_vmax, m_min < damper_zone, lower, upper,
-                    lookahead_s, qd_cmd)  # fmt: skip
+                   lookahead_s, qd_cmd)  # fmt: skip
         qd_prev[:] = qd_cmd
     else:
         qd_cmd[:] = qd_res

@@ -16,6 +16,11 @@ The tick composes stages, each a module with one job, with the data passed expli
 and returns one `TickReport` with everything telemetry records. Stop conditions use only what
 a real controller measures; the seam never enters here.
 
+The arithmetic of the stages up to the velocity limits runs as one compiled pass
+(`control_pass`, which calls each stage's kernel in this order): the tick updates pinocchio at
+q, hands the pass the stages' state, and turns its verdict into the typed outcome; the move's
+own stop rule stays here.
+
 Frames: the commanded twist is that of the tool relative to the workpiece, at the task-frame
 origin, in task axes. Force setpoints are the wrench the tool exerts on the workpiece, in task
 axes. The moves arrive compiled (`move.CompiledMove`, SI); nothing here reads a preset.
@@ -319,9 +324,9 @@ class TaskController:
     def tick(self, q: np.ndarray, qd: np.ndarray, wrench_raw: np.ndarray) -> TickReport:
         move, frame = self.move, self.frame
         assert move is not None and frame is not None, "start_move first"
-        # the whole law in one compiled pass (`control_pass`, stages 1–5 of the module's list):
-        # task frame, hybrid law and feed, tracking, limits and spin, redundancy, safety,
-        # velocity limits; out holds all it measured and decided
+        # the law in one compiled pass (`control_pass`): task frame, hybrid law and feed,
+        # tracking, limits and spin, redundancy, safety, velocity limits; out holds all it
+        # measured and decided (the report's values)
         out = np.empty(cp.OUT_WIDTH)
         self.kin.update(q)
         verdict, index = cp.control_pass(*self._pass_inputs(q, qd, wrench_raw), out)
