@@ -37,14 +37,7 @@ import numpy as np
 
 from server.control.feed import feed_update
 from server.control.hybrid_law import hybrid_twist_into, world_twist_into
-from server.control.redundancy import (
-    MODE_FEEDFORWARD,
-    MODE_RELATIVE,
-    MODE_SINGLE,
-    motion_share_into,
-    nullspace_velocity_into,
-)
-from server.control.resolution import resolve_into
+from server.control.redundancy import MODE_RELATIVE, nullspace_velocity_into, resolve_task_into
 from server.control.safety import VERDICT_OK, arm_figures_into, first_stop, limit_into
 from server.control.spatial import frame_jacobian_into
 from server.control.task_frame import measure_into
@@ -159,7 +152,7 @@ def control_pass(
         frame_jacobian_into(J_world, columns[3], p_wc_part, J_wc_part)
         nullspace_velocity_into(q, p_wc_tool, p_wc_part, J_wc_tool, J_wc_part, *objectives, z)
     qd_res = np.empty(12)
-    lam, sigma_min, residual, share_tool, share_part = _resolve(
+    lam, sigma_min, residual, share_tool, share_part = resolve_task_into(
         mode, J, t_world, w_inv, z, damping_max, sigma_threshold, qd_part, ff_to_tool, lever2,
         qd_res,
     )  # fmt: skip
@@ -213,34 +206,3 @@ def _finite(x):
     for v in x:
         total += v
     return math.isfinite(total)
-
-
-@numba.njit(cache=True)
-def _resolve(mode, J, t_world, w_inv, z, damping_max, sigma_threshold, qd_part, ff_to_tool,
-             lever2, qd):  # fmt: skip
-    """`redundancy.RedundancyResolver.resolve` into qd (12,): (λ, σ_min, residual, motion
-    share of the tool arm, of the part arm)."""
-    if mode == MODE_RELATIVE:
-        lam2, sigma_min, residual = resolve_into(J, t_world, w_inv, z, damping_max,
-                                                 sigma_threshold, qd)  # fmt: skip
-        a, b = motion_share_into(J, qd, lever2)
-        return math.sqrt(lam2), sigma_min, residual, a, b
-    # the tool arm alone resolves the task (single), or the task less the part's own motion
-    # (feedforward: the part arm runs `qd_part`)
-    t_arm = t_world.copy()
-    if mode == MODE_FEEDFORWARD and ff_to_tool:
-        for i in range(6):
-            for j in range(6):
-                t_arm[i] -= J[i, 6 + j] * qd_part[j]
-    qd_a = np.empty(6)
-    lam2, sigma_min, residual = resolve_into(
-        np.ascontiguousarray(J[:, :6]), t_arm, np.ones(6), np.zeros(6), damping_max,
-        sigma_threshold, qd_a,
-    )  # fmt: skip
-    qd[:6] = qd_a
-    if mode == MODE_SINGLE:
-        qd[6:] = 0.0
-        return math.sqrt(lam2), sigma_min, residual, 1.0, 0.0
-    qd[6:] = qd_part
-    a, b = motion_share_into(J, qd, lever2)
-    return math.sqrt(lam2), sigma_min, residual, a, b

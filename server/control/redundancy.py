@@ -18,6 +18,7 @@ does not count as producing the task.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numba
@@ -25,7 +26,7 @@ import numpy as np
 
 from server.control.kinematics import DualArmModel
 from server.control.objectives import OBJECTIVES, ArmObjectives, weighted_gradient_into
-from server.control.resolution import resolve
+from server.control.resolution import resolve, resolve_into
 from server.control.spatial import cross3
 from task_library.schema import RedundancySpec
 
@@ -116,30 +117,18 @@ class RedundancyResolver:
     def resolve(
         self, J_rel: np.ndarray, t_world: np.ndarray, q: np.ndarray, R_world_wp: np.ndarray
     ) -> RedundancyResult:
-        """J_rel (6, 12) at the task origin, world axes; t_world (6,) commanded relative twist."""
+        """J_rel (6, 12) at the task origin, world axes; t_world (6,) commanded relative twist
+        (`resolve_task_into`, which the tick's compiled pass calls too)."""
         red = self.spec
-        A, B = self.cols["tool_arm"], self.cols["part_arm"]
-        if self.mode == "relative":  # (the tick runs the same law compiled: `control_pass`)
-            res = resolve(
-                J_rel, t_world, self.w_inv, z=self._nullspace_preference(q),
-                damping_max=red.damping_max, sigma_threshold=red.singular_value_threshold,
-            )  # fmt: skip
-            share = motion_share(J_rel, res.qd)
-            return RedundancyResult(res.qd, res.damping, res.sigma_min, res.task_residual, share)
-        qd = np.zeros(12)
-        t_arm = t_world
-        if self.mode == "feedforward":
-            qd[B] = self.part_motion(R_world_wp)
-            if red.part_motion.feedforward_to_tool:
-                # the part's own motion moved to the task frame: J_rel,B q̇_B (sign included)
-                t_arm = t_world - J_rel[:, B].dot(qd[B])
-        res = resolve(
-            J_rel[:, A], t_arm, None,
-            damping_max=red.damping_max, sigma_threshold=red.singular_value_threshold,
+        z = self._nullspace_preference(q) if self.mode == "relative" else np.zeros(12)
+        qd_part = self.part_motion(R_world_wp) if self.mode == "feedforward" else np.zeros(6)
+        qd = np.empty(12)
+        lam, sigma_min, residual, share_tool, share_part = resolve_task_into(
+            self._mode_code, np.ascontiguousarray(J_rel, dtype=float),
+            np.ascontiguousarray(t_world, dtype=float), self.w_inv, z, red.damping_max,
+            red.singular_value_threshold, qd_part, self._ff_to_tool, _LEVER2, qd,
         )  # fmt: skip
-        qd[A] = res.qd
-        share = _SINGLE_SHARE if self.mode == "single" else motion_share(J_rel, qd)
-        return RedundancyResult(qd, res.damping, res.sigma_min, res.task_residual, share)
+        return RedundancyResult(qd, lam, sigma_min, residual, (share_tool, share_part))
 
     def nullspace_due(self) -> bool:
         """One tick on: is the held preference to be recomputed now (every `NULLSPACE_EVERY`
@@ -234,3 +223,34 @@ def motion_share_into(J_rel, qd, lever2):
         sa += a * c
         sb += b * c
     return sa, sb
+
+
+@numba.njit(cache=True)
+def resolve_task_into(mode, J, t_world, w_inv, z, damping_max, sigma_threshold, qd_part,
+                      ff_to_tool, lever2, qd):  # fmt: skip
+    """The mode's resolution into qd (12,) (`resolution.resolve_into`); returns (λ, σ_min,
+    residual, motion share of the tool arm, of the part arm). relative: both arms, W⁻¹ and the
+    null-space term z; single: the tool arm alone; feedforward: the part arm runs `qd_part`, the
+    tool arm the task (less the part's own motion at the task origin, with `ff_to_tool`)."""
+    if mode == MODE_RELATIVE:
+        lam2, sigma_min, residual = resolve_into(J, t_world, w_inv, z, damping_max,
+                                                 sigma_threshold, qd)  # fmt: skip
+        a, b = motion_share_into(J, qd, lever2)
+        return math.sqrt(lam2), sigma_min, residual, a, b
+    t_arm = t_world.copy()
+    if mode == MODE_FEEDFORWARD and ff_to_tool:  # J_rel,B q̇_B (sign included)
+        for i in range(6):
+            for j in range(6):
+                t_arm[i] -= J[i, 6 + j] * qd_part[j]
+    qd_a = np.empty(6)
+    lam2, sigma_min, residual = resolve_into(
+        np.ascontiguousarray(J[:, :6]), t_arm, np.ones(6), np.zeros(6), damping_max,
+        sigma_threshold, qd_a,
+    )  # fmt: skip
+    qd[:6] = qd_a
+    if mode == MODE_SINGLE:
+        qd[6:] = 0.0
+        return math.sqrt(lam2), sigma_min, residual, _SINGLE_SHARE[0], _SINGLE_SHARE[1]
+    qd[6:] = qd_part
+    a, b = motion_share_into(J, qd, lever2)
+    return math.sqrt(lam2), sigma_min, residual, a, b
