@@ -22,6 +22,8 @@ The inputs come in groups, each a tuple built by the controller (`TaskController
     redundancy   mode, weights, the held null-space preference and the objectives' constants
     safety       the checks' constants and the contact watch (`safety.first_stop`)
     limiter      the velocity limiter's previous command and constants (`safety.limit_into`)
+    stop         the move's stop rule (`stop_conditions.rule_verdict`: its kinds and values, all
+                 or any, the time limit), its progress and the conditions met
 
 and everything the tick measured and decided is written into one buffer, `out`, laid out
 below: it is the tick's report (`TickReport.values`, a fresh buffer per tick), which telemetry
@@ -40,13 +42,19 @@ from server.control.hybrid_law import hybrid_twist_into, world_twist_into
 from server.control.redundancy import MODE_RELATIVE, nullspace_velocity_into, resolve_task_into
 from server.control.safety import VERDICT_OK, arm_figures_into, first_stop, limit_into
 from server.control.spatial import frame_jacobian_into
+from server.control.stop_conditions import (
+    STOP_COMPLETED,
+    STOP_TIMEOUT,
+    advance_into,
+    rule_verdict,
+)
 from server.control.task_frame import measure_into
 from server.control.tracking import ANGLE_ERROR as TRACKER_ANGLE_ERROR
 from server.control.tracking import TRACK_NO_CONTACT, track_stage
 
 # the verdicts beyond `safety.first_stop`'s: the stall watch found the tool blocked; a
-# measurement was not finite
-BLOCKED, NON_FINITE_INPUT = 100, 101
+# measurement was not finite; the move's stop rule: completed, timed out
+BLOCKED, NON_FINITE_INPUT, COMPLETED, TIMEOUT = 100, 101, 102, 103
 
 # `out`'s layout, the start of each block (the compiled writers index it by these):
 # the joint velocity command [rad/s]; the contact wrench, task axes; the commanded twist, task
@@ -89,10 +97,12 @@ OUT_PART_CONDITION = slice(CONDITIONS + 5, CONDITIONS + 10)
 
 @numba.njit(cache=True)
 def control_pass(
-    sensed, nullspace_due, kinematics, frame, law, feed, tracking, redundancy, safety, limiter, out
+    sensed, nullspace_due, kinematics, frame, law, feed, tracking, redundancy, safety, limiter,
+    stop, out,
 ):  # fmt: skip
     """One tick of the law (`task_controller` says what each stage does); returns (verdict,
-    index): `safety.first_stop`'s code and index, or `BLOCKED`."""
+    index): `safety.first_stop`'s code and index, `BLOCKED`, or the move's own `COMPLETED` /
+    `TIMEOUT` (the stop group's `met` says which conditions)."""
     q, qd, w_raw, bias = sensed
     J_world, R_w_tp, p_w_tp, R_w_wp, p_w_wp, has_wp, p_wc_tool, p_wc_part, columns = kinematics
     on_tool, R0, frame_state, p_att, z_tool, mass_kg, com, p_sensor_tp = frame
@@ -104,6 +114,7 @@ def control_pass(
         redundancy  # fmt: skip
     arms, checks = safety
     qd_prev, dqd_max, inv_vmax, lookahead_s, damper_zone = limiter
+    kinds, values, combine_all, max_duration_s, progress, met = stop
     if not (_finite(q) and _finite(qd) and _finite(w_raw)):
         return NON_FINITE_INPUT, -1  # nothing computed, no state touched
     R, p, wrench = out[OUT_R].reshape(3, 3), out[OUT_P], out[OUT_WRENCH]
@@ -171,13 +182,6 @@ def control_pass(
     )  # fmt: skip
     if verdict == VERDICT_OK and track_code != TRACK_NO_CONTACT and stall_out[1] != 0.0:
         verdict = BLOCKED
-    if verdict == VERDICT_OK:
-        limit_into(q, qd_res, qd_prev, dqd_max, inv_vmax, m_min < damper_zone, lower, upper,
-                   lookahead_s, qd_cmd)  # fmt: skip
-        qd_prev[:] = qd_cmd
-    else:
-        qd_cmd[:] = qd_res
-
     # 6. progress on the workpiece: the measured speed along the travel axes, the turn rate
     # (tool rotation + frame spin), the task origin in the workpiece frame
     travel = turn = 0.0
@@ -185,12 +189,30 @@ def control_pass(
         travel += travel_mask[i] * twist[i] * twist[i]
         wf = twist[3 + i] + spin_rate * z_tool[i]
         turn += wf * wf
+    travel, turn = math.sqrt(travel), math.sqrt(turn)
     p_task_wp = out[OUT_P_TASK_WP]
     for i in range(3):  # R_w_wpᵀ (p − p_wp)
         p_task_wp[i] = (R_w_wp[0, i] * (p[0] - p_w_wp[0]) + R_w_wp[1, i] * (p[1] - p_w_wp[1])
                         + R_w_wp[2, i] * (p[2] - p_w_wp[2]))  # fmt: skip
+
+    # 7. no stop so far: the velocity limits, the progress, the move's own stop rule
+    if verdict == VERDICT_OK:
+        limit_into(q, qd_res, qd_prev, dqd_max, inv_vmax, m_min < damper_zone, lower, upper,
+                   lookahead_s, qd_cmd)  # fmt: skip
+        qd_prev[:] = qd_cmd
+        advance_into(progress, travel, turn, dt)
+        rule = rule_verdict(kinds, values, combine_all, max_duration_s, force_n, contact,
+                            progress, p_task_wp, dt, met)  # fmt: skip
+        if rule == STOP_COMPLETED:
+            verdict = COMPLETED
+        elif rule == STOP_TIMEOUT:
+            verdict = TIMEOUT
+    else:
+        qd_cmd[:] = qd_res
+    progress[0] += dt  # the move's time
+
     out[FORCE_N], out[CONTACT], out[SPIN_RATE] = force_n, 1.0 if contact else 0.0, spin_rate
-    out[TRAVEL_SPEED], out[TURN_RATE] = math.sqrt(travel), math.sqrt(turn)
+    out[TRAVEL_SPEED], out[TURN_RATE] = travel, turn
     out[DAMPING], out[SIGMA_MIN], out[TASK_RESIDUAL] = lam, sigma_min, residual
     out[SHARE_TOOL], out[SHARE_PART], out[MARGIN_MIN] = share_tool, share_part, m_min
     out[STALL_SPEED], out[V_TANGENT] = stall_out[2], v_tan

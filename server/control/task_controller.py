@@ -16,10 +16,9 @@ The tick composes stages, each a module with one job, with the data passed expli
 and returns one `TickReport` with everything telemetry records. Stop conditions use only what
 a real controller measures; the seam never enters here.
 
-The arithmetic of the stages up to the velocity limits runs as one compiled pass
-(`control_pass`, which calls each stage's kernel in this order): the tick updates pinocchio at
-q, hands the pass the stages' state, and turns its verdict into the typed outcome; the move's
-own stop rule stays here.
+The stages' arithmetic runs as one compiled pass (`control_pass`, which calls each stage's
+kernel in this order): the tick updates pinocchio at q, hands the pass the stages' state, and
+turns its verdict into the typed outcome with its reason.
 
 Frames: the commanded twist is that of the tool relative to the workpiece, at the task-frame
 origin, in task axes. Force setpoints are the wrench the tool exerts on the workpiece, in task
@@ -53,7 +52,12 @@ from server.control.safety import (
     VelocityLimiter,
 )
 from server.control.stall import StallDetector
-from server.control.stop_conditions import MoveProgress, advance, check_stop
+from server.control.stop_conditions import (
+    STOP_COMPLETED,
+    STOP_TIMEOUT,
+    MoveProgress,
+    stop_check,
+)
 from server.control.task_frame import FrameOnAttachment, start_frame
 from server.control.tracking import ContactPointFilter, FrameTracker, SpeedOverride
 from server.control.wrench import ContactWrenchEstimator
@@ -288,6 +292,12 @@ class TaskController:
         self._safety = (
             self.monitor.constants, self.safety.check_constants(self._limits, self.contact_watch)
         )  # fmt: skip
+        rule = move.stop
+        self._stop_met = np.zeros(len(rule.conditions), dtype=np.bool_)
+        self._stop = (
+            rule.kinds, rule.values, rule.combine == "all", rule.max_duration_s,
+            self.progress.state, self._stop_met,
+        )  # fmt: skip
 
     def _tracking_group(self) -> None:
         # a move without a tracker or a stall watch passes placeholders' arrays (skipped)
@@ -325,8 +335,8 @@ class TaskController:
         move, frame = self.move, self.frame
         assert move is not None and frame is not None, "start_move first"
         # the law in one compiled pass (`control_pass`): task frame, hybrid law and feed,
-        # tracking, limits and spin, redundancy, safety, velocity limits; out holds all it
-        # measured and decided (the report's values)
+        # tracking, limits and spin, redundancy, safety, velocity limits, the stop rule; out
+        # holds all it measured and decided (the report's values)
         out = np.empty(cp.OUT_WIDTH)
         self.kin.update(q)
         verdict, index = cp.control_pass(*self._pass_inputs(q, qd, wrench_raw), out)
@@ -334,11 +344,8 @@ class TaskController:
             return self._halt(Stop("aborted", "non-finite measurement"))
         if self.mode == "single":  # the part arm stands still: its condition as at the start
             out[cp.OUT_PART_CONDITION] = self._part_condition
-        # the run-ending checks' outcome, a blocked tool; else the move's own stop
+        # a run-ending check, a blocked tool or the move's own stop rule
         stop = self._verdict(verdict, index, out)
-        if stop is None:
-            stop = self._stop_conditions(out)
-        self.progress.time_s += self.dt
         if stop is not None and stop.outcome != "completed":
             out[cp.OUT_QD] = 0.0
             self.limiter.stopped()
@@ -359,7 +366,7 @@ class TaskController:
             (q, qd, wrench_raw, self.estimator.tick_bias()),
             self.mode == "relative" and red.nullspace_due(), self._kinematics, self._frame,
             self._law, self._feed, self._tracking, red.pass_inputs(self._qd_part), self._safety,
-            self._limiter,
+            self._limiter, self._stop,
         )  # fmt: skip
 
     def _workpiece_pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -374,10 +381,13 @@ class TaskController:
         return self._wp_fixed
 
     def _verdict(self, verdict: int, index: int, out: np.ndarray) -> Stop | None:
-        """The pass's verdict as a `Stop`: a run-ending check that fired, or the stall watch's
-        blocked tool (the frame was held)."""
+        """The pass's verdict as a `Stop`: a run-ending check that fired, the stall watch's
+        blocked tool (the frame was held), or the move's stop rule (completed, timeout)."""
         if verdict == VERDICT_OK:
             return None
+        if verdict in (cp.COMPLETED, cp.TIMEOUT):
+            code = STOP_COMPLETED if verdict == cp.COMPLETED else STOP_TIMEOUT
+            return Stop(*stop_check(self.move.stop, code, self._stop_met))
         force_n = float(out[cp.FORCE_N])
         if verdict != cp.BLOCKED:
             conditions = TickReport(out, None, "").conditions
@@ -390,18 +400,6 @@ class TaskController:
             f"{out[cp.STALL_SPEED] * 1e3:.1f} mm/s, {abs(out[cp.V_TANGENT]) * 1e3:.0f} mm/s "
             f"commanded) with the force risen to {force_n:.1f} N; the frame was held",
         )
-
-    def _stop_conditions(self, out: np.ndarray) -> Stop | None:
-        """Progress over the workpiece (distance along the velocity-controlled directions, angle
-        with the frame spin), then the rule."""
-        pr, dt = self.progress, self.dt
-        force_n, contact, _, travel, turn = out[cp.FORCE_N : cp.TURN_RATE + 1].tolist()
-        advance(pr, travel, turn, dt)
-        chk = check_stop(
-            self.move.stop, force_n=force_n, contact=bool(contact), progress=pr,
-            p_task_wp=tuple(out[cp.OUT_P_TASK_WP].tolist()), dt=dt,
-        )  # fmt: skip
-        return None if chk.outcome is None else Stop(chk.outcome, chk.reason)
 
     def idle_report(self) -> TickReport:
         """The report of a controller that has not ticked in this move yet: zero command and
