@@ -53,6 +53,15 @@ def _drift_then_read(bias, drift_step, drift_normals, filtered, noise, noise_nor
         out[j] = filtered[j] + bias[j] + noise[j] * noise_normals[j]
 
 
+@numba.njit(cache=True)
+def _lowpass_drift_read(
+    filtered, decay_n, weights, rows, bias, drift_step, drift_normals, noise, noise_normals, out
+):  # fmt: skip
+    """`_lowpass_rows` then `_drift_then_read` (`FTSensor.period_reading`)."""
+    _lowpass_rows(filtered, decay_n, weights, rows)
+    _drift_then_read(bias, drift_step, drift_normals, filtered, noise, noise_normals, out)
+
+
 @dataclass(frozen=True)
 class FTSensorOptions:
     """The sensor's imperfections. `scale` multiplies every one of them (0 = the ideal sensor)."""
@@ -160,6 +169,22 @@ class FTSensor:
         _drift_then_read(
             self.bias, self._drift_step_for(dt_s), drift, self._filtered, self._noise,
             self._standard_normal6(), out,
+        )  # fmt: skip
+        return out
+
+    def period_reading(
+        self, rows: np.ndarray, dt_s: float, period_s: float, w_true_now: np.ndarray
+    ) -> np.ndarray:
+        """`sample_rows(rows, dt_s)` then `advance_and_read(period_s, w_true_now)`: the cell's
+        once-per-period call, one compiled pass once the low-pass runs."""
+        if self._ideal or self._filtered is None or self._weights_for != (len(rows), dt_s):
+            self.sample_rows(rows, dt_s)
+            return self.advance_and_read(period_s, w_true_now)
+        out = np.empty(6)
+        drift = self._standard_normal6()
+        _lowpass_drift_read(
+            self._filtered, self._decay_n, self._weights, rows, self.bias,
+            self._drift_step_for(period_s), drift, self._noise, self._standard_normal6(), out,
         )  # fmt: skip
         return out
 

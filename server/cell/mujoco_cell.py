@@ -318,7 +318,6 @@ class MujocoCell(RobotCell):
             # F/T wrench, and the tip's contact with the workpiece (and the burr) from MuJoCo's
             # contact sensors (found, net force in world axes): the contact list costs more
             sensor_row[:] = sensors
-        self.ft.sample_rows(self._ft_rows, self._timestep)  # the F/T filter at the physics rate
         # truth is the period's mean: one physics step alone aliases contact micro-motion
         mean = np.empty(self._sensor_width)  # F/T, found, net force (3) [, on the burr: same]
         found = period_mean(rows, mean)
@@ -328,7 +327,12 @@ class MujocoCell(RobotCell):
         else:
             self._truth_force = mean[7:10]
         self._truth_contact = 2 * found >= n
-        self._sample_sensor(self.ft.advance_and_read(self.control_period_s, self._ft_view))
+        # the F/T filter at the physics rate over the period's rows, its drift, its reading
+        self._sample_sensor(
+            self.ft.period_reading(
+                self._ft_rows, self._timestep, self.control_period_s, self._ft_view
+            )
+        )
         if self.clearance.scan(d):
             self.brake()
 
