@@ -2,7 +2,10 @@
 
 A move ends `completed` when its conditions hold (`any` or `all` of them, as the preset says).
 Each kind is a small frozen value in SI units; `is_met` decides it from what a real controller
-measures (force magnitude, contact, the move's progress), never from the seam.
+measures (force magnitude, contact, the move's progress), never from the seam. The decision is
+compiled (`conditions_met_into`, `rule_verdict`: the tick's pass runs it): each condition is
+taken once per rule to its kind's code and value (`kind_code`, the exhaustive match), and the
+progress, the closed loop's state included, lives in one array (`MoveProgress.state`).
 
 Progress (`MoveProgress`) is the measured motion of the task frame relative to the workpiece:
 distance travelled by its origin along the move's velocity-controlled directions (what the move
