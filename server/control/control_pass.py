@@ -50,7 +50,7 @@ from server.control.stop_conditions import (
 )
 from server.control.task_frame import measure_into
 from server.control.tracking import ANGLE_ERROR as TRACKER_ANGLE_ERROR
-from server.control.tracking import TRACK_NO_CONTACT, track_stage
+from server.control.tracking import ARRAYS_STATE, TRACK_NO_CONTACT, track_stage
 
 # the verdicts beyond `safety.first_stop`'s: the stall watch found the tool blocked; a
 # measurement was not finite; the move's stop rule: completed, timed out
@@ -216,7 +216,7 @@ def control_pass(
     out[DAMPING], out[SIGMA_MIN], out[TASK_RESIDUAL] = lam, sigma_min, residual
     out[SHARE_TOOL], out[SHARE_PART], out[MARGIN_MIN] = share_tool, share_part, m_min
     out[STALL_SPEED], out[V_TANGENT] = stall_out[2], v_tan
-    out[ANGLE_ERROR] = tracker[4][TRACKER_ANGLE_ERROR] if has_tracker else 0.0
+    out[ANGLE_ERROR] = tracker[ARRAYS_STATE][TRACKER_ANGLE_ERROR] if has_tracker else 0.0
     out[FEED_FORCE] = feed_state[1] if has_feed else 0.0
     out[SPEED_OVERRIDE] = override[0]
     return verdict, index

@@ -48,10 +48,6 @@ class StallDetector:
         self.trail = np.zeros((n + 1, 3))  # a ring of the last n + 1 contact points
         self.state = np.zeros(3)  # points held, index of the oldest, time stalled [s]
 
-    @property
-    def stalled_s(self) -> float:
-        return float(self.state[2])
-
     def reset(self) -> None:
         """Out of contact: no contact point to follow."""
         self.state[:] = 0.0

@@ -52,6 +52,7 @@ _K, _KI, _CHORD2, _FIRST_CHORD2, _MIN_FORCE, _MAX_RATE, _LEAD, _POINT_LAG = rang
 _ON_VELOCITY, _ON_FORCE, _CURV_AXIS, _TANGENT = range(8, 12)
 _TIME, _HAD_FULL_CHORD, _HAS_P_LAST, _HEADING, _HAS_BASIS = range(5)
 ANGLE_ERROR, _RATE_DEMAND, _RATE_AHEAD, _TRAIL_HEAD, _TRAIL_COUNT = range(5, 10)
+ARRAYS_STATE = 4  # `FrameTracker.arrays[ARRAYS_STATE]`: the state vector (ANGLE_ERROR, …)
 _TRAIL_ROWS = 256  # (t, x, y, z) rows of the chord's trail; doubled when full (standing still)
 
 
@@ -109,7 +110,8 @@ class FrameTracker:
         self._arrays()
 
     def _arrays(self) -> None:
-        """`arrays`: the state the compiled passes take, in their argument order."""
+        """`arrays`: the state the compiled passes take, in their argument order (the tracker's
+        state vector at `ARRAYS_STATE`)."""
         self.arrays = (
             self._cfg, self.e_t, self.e_n, self.mask, self._st, self.omega_ff, self._p_last,
             self._basis, self._trail, *self._curv,
