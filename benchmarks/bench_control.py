@@ -8,9 +8,10 @@ For `ring_3d_dual` (two arms, relative mode, every null-space objective on, 3-D 
   physics — everything) and the real-time factor;
 - the controller tick (read → command, the hot path) from the run's own telemetry: median,
   mean, p99 [µs];
-- the bare physics of one control period (its `mj_step` calls as the cell makes them, nothing
-  else: `MujocoCell.bare_physics`) timed on the states the run went through while in contact: copies of the cell's `MjData` taken every
-  `CAPTURE_EVERY` periods in contact, each stepped one period from a fresh copy.
+- the bare physics of one control period (`MujocoCell.physics_period`: the period's `mj_step`
+  calls, the very ones the cell makes, nothing else) timed on the states the run went through
+  while in contact: copies of the cell's `MjData` taken every `CAPTURE_EVERY` periods in
+  contact, each stepped one period from a fresh copy.
 
 On a shared machine the whole-run period also counts the time other processes held the cores;
 `cpu/ph` (the run's CPU time per period over the physics) does not.
@@ -44,7 +45,7 @@ REPEATS = 5  # periods of physics timed per captured state
 
 
 def _physics_period_us(cell: MujocoCell, states: list[mujoco.MjData]) -> list[float]:
-    """Time of one control period's physics (`MujocoCell.bare_physics`: the period's mj_step
+    """Time of one control period's physics (`MujocoCell.physics_period`: the period's mj_step
     calls as the cell makes them, nothing else) from each captured state [µs]."""
     model = cell.model
     d = mujoco.MjData(model)
@@ -53,7 +54,7 @@ def _physics_period_us(cell: MujocoCell, states: list[mujoco.MjData]) -> list[fl
         for _ in range(REPEATS):
             mujoco.mj_copyData(d, model, s)
             t0 = time.perf_counter()
-            cell.bare_physics(d)
+            cell.physics_period(d)
             out.append((time.perf_counter() - t0) * 1e6)
     return out
 

@@ -234,9 +234,19 @@ def _workpiece_xml(
     return "\n".join(assets), body
 
 
-def build_cell_xml(workpiece: Workpiece, opts: CellOptions = CellOptions()) -> str:
-    """The whole cell as MJCF text. Names are prefixed `tool_arm/`, `part_arm/`, `workpiece/`."""
+def build_cell_xml(
+    workpiece: Workpiece, opts: CellOptions = CellOptions(), *, steps_per_period: int
+) -> str:
+    """The whole cell as MJCF text. Names are prefixed `tool_arm/`, `part_arm/`, `workpiece/`.
+
+    `steps_per_period`: physics steps per control period (N). The servo's control of each step
+    and each step's sensor values pass through MuJoCo's history buffers
+    (`server/cell/history.py`): the actuators keep N + 1 samples and read them (N − ½) steps
+    late, the sensors record N."""
     lay = opts.layout
+    n = steps_per_period
+    actuator_history = f'nsample="{n + 1}" delay="{(n - 0.5) * opts.timestep_s:.9g}"'
+    sensor_history = f'nsample="{n}"'
     tool = opts.tool_spec
     # a part the part arm holds can crash into the table; one clamped on the table rests on it
     wp_affinity = TABLE_BIT if opts.holder == "part_arm" else 0
@@ -310,11 +320,11 @@ def build_cell_xml(workpiece: Workpiece, opts: CellOptions = CellOptions()) -> s
             kp, kv = servo_gains(i)
             actuators.append(
                 f'<position name="{arm.name}/{j.name}" joint="{arm.name}/{j.name}" kp="{kp}" '
-                f'kv="{kv}" inheritrange="1"/>'
+                f'kv="{kv}" inheritrange="1" {actuator_history}/>'
             )
     burr_sensor = (
         f'\n    <contact name="truth/tip_on_burr" geom1="tool_arm/tool_tip" geom2="{BURR_BODY}" '
-        f'data="found force" reduce="netforce" num="1"/>'
+        f'data="found force" reduce="netforce" num="1" {sensor_history}/>'
         if burr
         else ""
     )
@@ -336,12 +346,12 @@ def build_cell_xml(workpiece: Workpiece, opts: CellOptions = CellOptions()) -> s
   <contact>{excludes}</contact>
   <actuator>{"".join(actuators)}</actuator>
   <sensor>
-    <force name="tool_arm/ft_force" site="tool_arm/ft_site"/>
-    <torque name="tool_arm/ft_torque" site="tool_arm/ft_site"/>
+    <force name="tool_arm/ft_force" site="tool_arm/ft_site" {sensor_history}/>
+    <torque name="tool_arm/ft_torque" site="tool_arm/ft_site" {sensor_history}/>
     <!-- simulation truth (metrics only): contacts found and the net force, world axes, that the
          tool tip exerts on the workpiece -->
     <contact name="truth/tip_on_workpiece" geom1="tool_arm/tool_tip" body2="workpiece"
-             data="found force" reduce="netforce" num="1"/>{burr_sensor}
+             data="found force" reduce="netforce" num="1" {sensor_history}/>{burr_sensor}
   </sensor>
   <keyframe><key name="home" qpos="{_v(home_q)}" ctrl="{_v(home_ctrl)}"/></keyframe>
 </mujoco>"""

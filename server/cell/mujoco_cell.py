@@ -26,6 +26,13 @@ from server.cell.clearance import ClearanceMonitor
 from server.cell.cutting import BurrMap, CuttingParams, CuttingProcess
 from server.cell.ft_sensor import FTSensor, FTSensorOptions
 from server.cell.geometry import GeomInfo
+from server.cell.history import (
+    buffer_addresses,
+    fill_controls,
+    gather_samples,
+    restamp,
+    schedule_controls,
+)
 from server.cell.robot_cell import CellReading, Collision, RobotCell
 from server.cell.truth import CLEARANCE, Truth, truth_into
 
@@ -48,6 +55,24 @@ def servo_controls(qd_cmd, vmax, servo_map, state, lower, upper, kv_over_kp, ctr
             q_k = min(max(b[0] * target + b[1] * qd0 + b[2] * q0, lower[j]), upper[j])
             ctrl_rows[k, j] = kv_over_kp[j] * qd_k + q_k
         state[0, j], state[1, j], state[2, j] = target, qd_k, q_k
+
+
+@numba.njit(cache=True)
+def servo_schedule(
+    qd_cmd, vmax, servo_map, state, lower, upper, kv_over_kp, ctrl_rows, history, adr, ctrl
+):  # fmt: skip
+    """`servo_controls` for the coming period, its rows scheduled step by step in the
+    actuators' history buffers (N + 1 samples each, `schedule_controls`)."""
+    servo_controls(qd_cmd, vmax, servo_map, state, lower, upper, kv_over_kp, ctrl_rows)
+    schedule_controls(history, adr, ctrl_rows.shape[0] + 1, ctrl_rows, ctrl)
+
+
+@numba.njit(cache=True)
+def sensor_period(history, adr, dims, columns, rows, mean):
+    """The period's sensor rows (N, W) from the sensors' history buffers (N samples each,
+    `gather_samples`), their mean and the count of steps in contact (`period_mean`)."""
+    gather_samples(history, adr, dims, columns, rows.shape[0], rows)
+    return period_mean(rows, mean)
 
 
 @numba.njit(cache=True)
@@ -105,7 +130,9 @@ def _reading_into(buf, qpos, qadr, q_offset, qvel, dadr, wrench):
 class MujocoCell(RobotCell):
     def __init__(self, config: CellConfig) -> None:
         self.config = config
-        self.xml = build_cell_xml(config.workpiece, config.cell)
+        servo = config.servo
+        self._substeps = max(1, round(servo.control_period_s / config.cell.timestep_s))
+        self.xml = build_cell_xml(config.workpiece, config.cell, steps_per_period=self._substeps)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -138,9 +165,7 @@ class MujocoCell(RobotCell):
         self._compliance_qadr = np.array(
             [m.jnt_qposadr[m.joint(f"tool_arm/compliance_{a}").id] for a in "xyz"]
         )
-        servo = config.servo
         self.control_period_s = servo.control_period_s
-        self._substeps = max(1, round(servo.control_period_s / m.opt.timestep))
         if abs(self._substeps * m.opt.timestep - servo.control_period_s) > 1e-9:
             raise ValueError(
                 f"control_period_s={servo.control_period_s} must be a multiple of the physics "
@@ -164,11 +189,17 @@ class MujocoCell(RobotCell):
         self._ctrl_rows = np.zeros((self._substeps, 12))  # position actuator controls per step
         if not np.array_equal(self._act, np.arange(12)):
             raise RuntimeError("actuators must be declared in joint order")
+        # the controls per step and the sensors' values per step pass through MuJoCo's history
+        # buffers (server/cell/history.py): a period is one MuJoCo loop, not N Python steps
+        self._history = self.data.history  # a view (its buffer never moves)
+        self._act_history = buffer_addresses(
+            m.actuator_historyadr, m.actuator_history, self._act, self._substeps + 1, "actuators"
+        )
         self._cmd_fifo: deque[np.ndarray] = deque()
         # F/T force, torque, the truth contact sensor and, with a burr, the burr's contact
-        # sensor follow one another in sensordata: one slice read per step
+        # sensor follow one another in sensordata, and so in the period's sensor rows
         if self._truth_adr != self._force_adr + 6:
-            raise RuntimeError("the truth contact sensor must follow the F/T sensor (one read)")
+            raise RuntimeError("the truth contact sensor must follow the F/T sensor")
         burr_sensor = [s for s in range(m.nsensor) if m.sensor(s).name == "truth/tip_on_burr"]
         self._sensor_width = 10
         if burr_sensor:
@@ -179,13 +210,19 @@ class MujocoCell(RobotCell):
         # [, tip on the burr: found, net force (4)]
         self._sensor_rows = np.zeros((self._substeps, self._sensor_width))
         self._ft_rows = self._sensor_rows[:, :6]
-        # per physics step: its row of controls and of sensors (views made once)
-        self._step_rows = list(zip(self._ctrl_rows, self._sensor_rows, strict=True))
+        sensor_ids = np.array(
+            [m.sensor(s).id for s in ("tool_arm/ft_force", "tool_arm/ft_torque")]
+            + [m.sensor("truth/tip_on_workpiece").id]
+            + burr_sensor
+        )
+        self._sensor_history = buffer_addresses(
+            m.sensor_historyadr, m.sensor_history, sensor_ids, self._substeps, "sensors"
+        )
+        self._sensor_dims = m.sensor_dim[sensor_ids].astype(np.int64)
+        self._sensor_columns = (m.sensor_adr[sensor_ids] - self._force_adr).astype(np.int64)
         self._ctrl = self.data.ctrl
         self._timestep = m.opt.timestep
-        sensors = self.data.sensordata
-        self._sensor_view = sensors[self._force_adr : self._force_adr + self._sensor_width]
-        self._ft_view = sensors[self._force_adr : self._force_adr + 6]  # force then torque
+        self._ft_view = self.data.sensordata[self._force_adr : self._force_adr + 6]  # f, then m
         self._burr_force_world = np.zeros(3)
         # The arm geoms' gap only lists near pairs as inactive contacts (no force) for the
         # clearance scan, which reads the contact list once per period, after the last step. It
@@ -222,6 +259,7 @@ class MujocoCell(RobotCell):
         q = np.clip(np.asarray(q_rad, dtype=float) - self._q_offset, self._lower, self._upper)
         d.qpos[self._qadr] = q
         d.ctrl[self._act] = q
+        fill_controls(self._history, self._act_history, self._substeps + 1, d.ctrl)
         self._q_ref[:] = q
         self._qd_servo[:] = 0.0
         self._qd_cmd = np.zeros(12)
@@ -236,6 +274,9 @@ class MujocoCell(RobotCell):
         if settle:
             mujoco.mj_step(m, d, settle)
         d.time = 0.0
+        # the buffers' samples re-stamped to the reset clock (MuJoCo pushes them in time order)
+        restamp(self._history, self._act_history, self._substeps + 1, 0.0, self._timestep)
+        restamp(self._history, self._sensor_history, self._substeps, 0.0, self._timestep)
         self.ft.reset()
         self.ft.sample(self._ft_view, m.opt.timestep)  # it copies
         self._sample_sensor(self.ft.reading(self._ft_view))  # reading copies: the view is safe
@@ -295,32 +336,27 @@ class MujocoCell(RobotCell):
         return np.vstack([qd, q])
 
     def step(self) -> None:
-        """One control period: N physics steps, the servo's controls for each from one compiled
+        """One control period: the servo's controls for each physics step from one compiled
         pass over its state (`servo_controls`: the lag, the integrated reference clipped to the
-        joint range, the velocity feed-forward)."""
-        m, d, n = self.model, self.data, self._substeps
-        servo_controls(
+        joint range, the velocity feed-forward), scheduled in the actuators' history buffers;
+        MuJoCo's N steps; each step's sensor values from the sensors' history buffers."""
+        d, n = self.data, self._substeps
+        servo_schedule(
             self._qd_cmd, self._vmax, self._servo_map, self._servo_state, self._lower,
-            self._upper, self._kv_over_kp, self._ctrl_rows,
+            self._upper, self._kv_over_kp, self._ctrl_rows, self._history, self._act_history,
+            self._ctrl,
         )  # fmt: skip
-        cut = self._cutting_wrenches() if self.process is not None else None
-        ctrl, sensors, rows, gap = self._ctrl, self._sensor_view, self._sensor_rows, self._geom_gap
-        if self._gap_toggles:
-            gap[:] = self._gap_off
-        for k, (ctrl_row, sensor_row) in enumerate(self._step_rows):
-            ctrl[:] = ctrl_row  # actuators are declared in joint order
-            if cut is not None:
-                d.xfrc_applied[self._tool_body] = cut[0] * cut[2][k]
-                d.xfrc_applied[self._wp_body] = cut[1] * cut[2][k]
-            if k == n - 1 and self._gap_toggles:
-                gap[:] = self._gap_on  # the clearance scan reads this step's contacts
-            mujoco.mj_step(m, d)
-            # F/T wrench, and the tip's contact with the workpiece (and the burr) from MuJoCo's
-            # contact sensors (found, net force in world axes): the contact list costs more
-            sensor_row[:] = sensors
+        if self.process is None:
+            self.physics_period(d)
+        else:
+            self._cutting_period(self._cutting_wrenches())
         # truth is the period's mean: one physics step alone aliases contact micro-motion
+        rows = self._sensor_rows
         mean = np.empty(self._sensor_width)  # F/T, found, net force (3) [, on the burr: same]
-        found = period_mean(rows, mean)
+        found = sensor_period(
+            self._history, self._sensor_history, self._sensor_dims, self._sensor_columns, rows,
+            mean,
+        )  # fmt: skip
         if self._sensor_width == 14:  # the burr is part of the workpiece: one contact force
             self._burr_force_world = mean[11:14]
             self._truth_force = mean[7:10] + self._burr_force_world
@@ -336,11 +372,10 @@ class MujocoCell(RobotCell):
         if self.clearance.scan(d):
             self.brake()
 
-    # --- simulation only ---------------------------------------------------------------------
-    def bare_physics(self, d: mujoco.MjData) -> None:
-        """One control period of MuJoCo physics on `d` as `step` runs it (the gap on for the last
-        step only), with the actuator controls held: what the cell needs, nothing of the servo,
-        sensors or scan (for benchmarks)."""
+    def physics_period(self, d: mujoco.MjData) -> None:
+        """One control period of MuJoCo physics on `d`: N steps with the controls its history
+        buffers hold, the arm geoms' gap on for the last step only. The whole of the cell's
+        physics when nothing is cut (and what the benchmarks time)."""
         m, n = self.model, self._substeps
         if self._gap_toggles:
             self._geom_gap[:] = self._gap_off
@@ -349,6 +384,19 @@ class MujocoCell(RobotCell):
             mujoco.mj_step(m, d)
         else:
             mujoco.mj_step(m, d, n)
+
+    def _cutting_period(self, cut: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        """`physics_period` with the cutting wrenches (tool, workpiece, ripple per step) applied,
+        one step at a time: the ripple changes them at every step."""
+        m, d, n, gap = self.model, self.data, self._substeps, self._geom_gap
+        if self._gap_toggles:
+            gap[:] = self._gap_off
+        for k in range(n):
+            d.xfrc_applied[self._tool_body] = cut[0] * cut[2][k]
+            d.xfrc_applied[self._wp_body] = cut[1] * cut[2][k]
+            if k == n - 1 and self._gap_toggles:
+                gap[:] = self._gap_on  # the clearance scan reads this step's contacts
+            mujoco.mj_step(m, d)
 
     def _cutting_wrenches(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Cut for the period that just ended; (tool wrench, workpiece wrench, ripple per step)
