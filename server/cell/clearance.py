@@ -43,7 +43,7 @@ def arm_clearances(per_kind: np.ndarray) -> tuple[float, float]:
 
 
 @numba.njit(cache=True)
-def _scan_contacts(geom, dist, cls, kind, margin, now, least):
+def scan_contacts(geom, dist, cls, kind, margin, now, least):
     """Per kind of pair the smallest `dist` of the contact list (capped at the margin) into
     `now`, and the smallest since the reset into `least`; returns the index of the deepest
     contact with dist < 0 between classified geoms (a collision), or −1. geom (ncon, 2), dist
@@ -87,11 +87,11 @@ class ClearanceMonitor:
     def __init__(self, m: mujoco.MjModel, *, margin_m: float) -> None:
         self.model = m
         self.margin_m = margin_m
-        self._cls = _geom_classes(m)
-        self._kind = np.full((7, 7), -1, dtype=np.int64)  # (class, class) → kind index
+        self.geom_class = _geom_classes(m)  # (ngeom,) the class of each geom
+        self.pair_kind = np.full((7, 7), -1, dtype=np.int64)  # (class, class) → kind index
         for k, pairs in enumerate(CLEARANCE_KINDS.values()):
             for a, b in pairs:
-                self._kind[a, b] = self._kind[b, a] = k
+                self.pair_kind[a, b] = self.pair_kind[b, a] = k
         self.reset()
 
     def reset(self) -> None:
@@ -103,11 +103,17 @@ class ClearanceMonitor:
     def scan(self, d: mujoco.MjData) -> bool:
         """Update from the contact list; True when this scan found the first collision.
 
-        One compiled pass over the list (`_scan_contacts`)."""
+        One compiled pass over the list (`scan_contacts`)."""
         con = d.contact
-        hit = _scan_contacts(
-            con.geom, con.dist, self._cls, self._kind, self.margin_m, self.now_m, self.min_m
+        hit = scan_contacts(
+            con.geom, con.dist, self.geom_class, self.pair_kind, self.margin_m, self.now_m,
+            self.min_m,
         )  # fmt: skip
+        return self.note_collision(d, hit)
+
+    def note_collision(self, d: mujoco.MjData, hit: int) -> bool:
+        """The scan's verdict (`scan_contacts`: the deepest collision's index in the contact list,
+        or −1) taken; True when it is the first collision since the reset."""
         if hit < 0 or self.collision is not None:
             return False
         m = self.model

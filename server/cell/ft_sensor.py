@@ -22,6 +22,7 @@ configurable; 200 Hz is used (a first-order lag of 0.8 ms).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -34,32 +35,35 @@ GAMMA_RESOLUTION = (1 / 40, 1 / 40, 1 / 20, 1 / 800, 1 / 800, 1 / 800)
 NORMAL_BLOCK_ROWS = 256
 
 
+class PeriodModel(NamedTuple):
+    """The sensor over one control period of N physics steps, for compiled code: the filter's
+    state (6,), its decay over the N steps and the weight of each step's row (N,), the offset's
+    state (6,) and its RMS drift per period (6,), the white noise's RMS (6,)."""
+
+    filtered: np.ndarray
+    decay_n: float
+    weights: np.ndarray
+    bias: np.ndarray
+    drift_step: np.ndarray
+    noise: np.ndarray
+
+
 @numba.njit(cache=True)
-def _lowpass_rows(filtered, decay_n, weights, rows):
-    """filtered ← cᴺ filtered + Σₖ weightsₖ rowsₖ, in place (`FTSensor.sample_rows`)."""
-    for j in range(filtered.shape[0]):
+def lowpass_drift_read(
+    filtered, decay_n, weights, bias, drift_step, noise, rows, drift_normals, noise_normals, out
+):  # fmt: skip
+    """One period of the sensor (a `PeriodModel`'s fields first), its state edited in place: the
+    low-pass over the period's rows (N, 6) in one product, f ← cᴺ f + Σₖ a cᴺ⁻¹⁻ᵏ wₖ
+    (c = 1 − a); the offset's drift, bias += drift_step · n₁; the reading,
+    out = f + bias + noise · n₂ (`FTSensor.sample` per row, then `advance`, then `reading`).
+    The model's fields go one by one: a tuple argument costs numba's dispatch ~1.7 µs more."""
+    for j in range(6):
         acc = 0.0
         for k in range(rows.shape[0]):
             acc += weights[k] * rows[k, j]
         filtered[j] = decay_n * filtered[j] + acc
-
-
-@numba.njit(cache=True)
-def _drift_then_read(bias, drift_step, drift_normals, filtered, noise, noise_normals, out):
-    """bias += drift_step · n₁ (in place), then out = filtered + bias + noise · n₂
-    (`FTSensor.advance` then `reading`, in one compiled pass)."""
-    for j in range(bias.shape[0]):
         bias[j] = bias[j] + drift_step[j] * drift_normals[j]
         out[j] = filtered[j] + bias[j] + noise[j] * noise_normals[j]
-
-
-@numba.njit(cache=True)
-def _lowpass_drift_read(
-    filtered, decay_n, weights, rows, bias, drift_step, drift_normals, noise, noise_normals, out
-):  # fmt: skip
-    """`_lowpass_rows` then `_drift_then_read` (`FTSensor.period_reading`)."""
-    _lowpass_rows(filtered, decay_n, weights, rows)
-    _drift_then_read(bias, drift_step, drift_normals, filtered, noise, noise_normals, out)
 
 
 @dataclass(frozen=True)
@@ -82,8 +86,9 @@ class FTSensorOptions:
 class FTSensor:
     """Turns the exact wrench at the measuring plane into what the sensor electronics report.
 
-    `sample(w_true, dt)` runs the filter over one physics step (`sample_rows` over several);
-    `reading()` returns the filtered value plus offset and noise, once per control period.
+    `sample(w_true, dt)` runs the filter over one physics step, `advance(dt)` lets the offset
+    drift, `reading()` returns the filtered value plus offset and noise. A cell's control period
+    runs all three in compiled code on `period_model` (`lowpass_drift_read`).
     """
 
     def __init__(self, options: FTSensorOptions) -> None:
@@ -102,7 +107,6 @@ class FTSensor:
         self._noise = s * np.asarray(o.noise_rms, dtype=float)
         self._filtered: np.ndarray | None = None
         self._ideal = s == 0.0
-        self._weights_for: tuple[int, float] | None = None
         self._drift_for: float | None = None
         self._normals = np.empty((0, 6))  # drawn lazily: the bias above comes first
         self._normal_next = 0
@@ -126,26 +130,6 @@ class FTSensor:
         a = 1.0 - np.exp(-dt_s * 2 * np.pi * bw)  # exact discrete first-order lag
         self._filtered += a * (w_true - self._filtered)
 
-    def sample_rows(self, rows: np.ndarray, dt_s: float) -> None:
-        """`sample` on each row of (N, 6) in turn — N physics steps of the low-pass in one
-        product: f_N = cᴺ f_0 + Σₖ a cᴺ⁻¹⁻ᵏ wₖ with c = 1 − a."""
-        bw = self.options.bandwidth_hz
-        if self._ideal or bw <= 0:
-            self._filtered = rows[-1].copy()
-            return
-        if self._filtered is None:
-            self._filtered = rows[0].copy()
-            rows = rows[1:]
-        n = len(rows)
-        if n == 0:
-            return
-        if self._weights_for != (n, dt_s):
-            c = float(np.exp(-dt_s * 2 * np.pi * bw))
-            self._weights = (1.0 - c) * c ** np.arange(n - 1, -1, -1)  # (N,)
-            self._decay_n = c**n
-            self._weights_for = (n, dt_s)
-        _lowpass_rows(self._filtered, self._decay_n, self._weights, rows)
-
     def advance(self, dt_s: float) -> None:
         """Let the offset drift over dt (once per control period)."""
         if not self._ideal:
@@ -158,35 +142,29 @@ class FTSensor:
             self._drift_for = dt_s
         return self._drift_step
 
-    def advance_and_read(self, dt_s: float, w_true_now: np.ndarray) -> np.ndarray:
-        """`advance(dt_s)` then `reading(w_true_now)`, the same values in one compiled pass (the
-        cell's once-per-period call)."""
-        if self._ideal or self._filtered is None:
-            self.advance(dt_s)
-            return self.reading(w_true_now)
-        out = np.empty(6)
-        drift = self._standard_normal6()
-        _drift_then_read(
-            self.bias, self._drift_step_for(dt_s), drift, self._filtered, self._noise,
-            self._standard_normal6(), out,
+    def period_model(self, n: int, dt_s: float, period_s: float) -> PeriodModel:
+        """The arrays of one control period of N physics steps in compiled code
+        (`lowpass_drift_read`, which edits the state in place): the filter over the period's
+        rows, the offset's drift, the reading. The ideal sensor and an unfiltered one are the
+        same formula (the last row alone, no offset or noise), so a run takes one path. The
+        model shares the sensor's state arrays: make it again after `reset` or `advance`."""
+        if self._filtered is None:
+            raise RuntimeError("the F/T sensor needs a first sample (`sample`) before a period")
+        bw = self.options.bandwidth_hz
+        if self._ideal or bw <= 0:
+            weights, decay_n = np.zeros(n), 0.0
+            weights[-1] = 1.0
+        else:
+            c = float(np.exp(-dt_s * 2 * np.pi * bw))  # per step, as in `sample`
+            weights, decay_n = (1.0 - c) * c ** np.arange(n - 1, -1, -1), c**n
+        return PeriodModel(
+            self._filtered, decay_n, weights, self.bias, self._drift_step_for(period_s),
+            self._noise,
         )  # fmt: skip
-        return out
 
-    def period_reading(
-        self, rows: np.ndarray, dt_s: float, period_s: float, w_true_now: np.ndarray
-    ) -> np.ndarray:
-        """`sample_rows(rows, dt_s)` then `advance_and_read(period_s, w_true_now)`: the cell's
-        once-per-period call, one compiled pass once the low-pass runs."""
-        if self._ideal or self._filtered is None or self._weights_for != (len(rows), dt_s):
-            self.sample_rows(rows, dt_s)
-            return self.advance_and_read(period_s, w_true_now)
-        out = np.empty(6)
-        drift = self._standard_normal6()
-        _lowpass_drift_read(
-            self._filtered, self._decay_n, self._weights, rows, self.bias,
-            self._drift_step_for(period_s), drift, self._noise, self._standard_normal6(), out,
-        )  # fmt: skip
-        return out
+    def draw_normals(self) -> tuple[np.ndarray, np.ndarray]:
+        """This period's standard normals for the drift and the noise, in that order."""
+        return self._standard_normal6(), self._standard_normal6()
 
     def reading(self, w_true_now: np.ndarray) -> np.ndarray:
         """(6,) what the sensor reports: filtered wrench + offset + noise."""

@@ -22,9 +22,9 @@ import numpy as np
 from scenes.arms import ARM_NAMES, JOINT_NAMES
 from scenes.cell_mjcf import BURR_BODY, BURR_PARKED_M, CellOptions, build_cell_xml, servo_gains
 from scenes.workpiece import Workpiece
-from server.cell.clearance import ClearanceMonitor
+from server.cell.clearance import ClearanceMonitor, scan_contacts
 from server.cell.cutting import BurrMap, CuttingParams, CuttingProcess
-from server.cell.ft_sensor import FTSensor, FTSensorOptions
+from server.cell.ft_sensor import FTSensor, FTSensorOptions, lowpass_drift_read
 from server.cell.geometry import GeomInfo
 from server.cell.history import (
     buffer_addresses,
@@ -34,7 +34,7 @@ from server.cell.history import (
     schedule_controls,
 )
 from server.cell.robot_cell import CellReading, Collision, RobotCell
-from server.cell.truth import CLEARANCE, Truth, truth_into
+from server.cell.truth import CLEARANCE, DEFLECTION, FORCE_WORLD, Truth, truth_into
 
 
 @numba.njit(cache=True)
@@ -65,14 +65,6 @@ def servo_schedule(
     actuators' history buffers (N + 1 samples each, `schedule_controls`)."""
     servo_controls(qd_cmd, vmax, servo_map, state, lower, upper, kv_over_kp, ctrl_rows)
     schedule_controls(history, adr, ctrl_rows.shape[0] + 1, ctrl_rows, ctrl)
-
-
-@numba.njit(cache=True)
-def sensor_period(history, adr, dims, columns, rows, mean):
-    """The period's sensor rows (N, W) from the sensors' history buffers (N samples each,
-    `gather_samples`), their mean and the count of steps in contact (`period_mean`)."""
-    gather_samples(history, adr, dims, columns, rows.shape[0], rows)
-    return period_mean(rows, mean)
 
 
 @numba.njit(cache=True)
@@ -127,6 +119,55 @@ def _reading_into(buf, qpos, qadr, q_offset, qvel, dadr, wrench):
     buf[24:30] = wrench
 
 
+@numba.njit(cache=True)
+def period_outputs(
+    reading, qpos, qadr, q_offset, qvel, dadr, wrench,
+    truth, tip, wp_R, wp_p, contact, force, compliance_qadr, cut, clearance,
+):  # fmt: skip
+    """The period's reading (`_reading_into`) and its truth (`truth_into`) in one pass."""
+    _reading_into(reading, qpos, qadr, q_offset, qvel, dadr, wrench)
+    truth_into(truth, tip, wp_R, wp_p, contact, force, qpos, compliance_qadr, cut, clearance)
+
+
+@numba.njit(cache=True)
+def sense_period(
+    history, sensors, rows, mean,
+    ft_filtered, ft_decay_n, ft_weights, ft_bias, ft_drift_step, ft_noise,
+    drift_normals, noise_normals, extra_noise,
+    contact_geom, contact_dist, geom_class, pair_kind, margin, clearance_now, clearance_min,
+    reading, qpos, joint_adr, q_offset, qvel,
+    truth, tip, wp_R, wp_p, compliance_qadr, cut,
+):  # fmt: skip
+    """The end of a control period in one compiled pass, of the cell's own kernels: each step's
+    sensor values from the sensors' history buffers (`gather_samples`; sensors (3, S): their
+    buffers' addresses, widths, first columns) and their mean (`period_mean`); the F/T sensor's
+    period (`lowpass_drift_read`) plus the extra white noise; the clearance scan
+    (`scan_contacts`); the reading (`_reading_into`; joint_adr (2, 12): qpos, qvel addresses)
+    and the truth (`truth_into`), its contact force the tip's on the part (and the burr: the
+    sensor rows' last four columns, when there are 14). Returns the scan's verdict."""
+    n = rows.shape[0]
+    gather_samples(history, sensors[0], sensors[1], sensors[2], n, rows)
+    found = period_mean(rows, mean)
+    wrench = np.empty(6)
+    lowpass_drift_read(
+        ft_filtered, ft_decay_n, ft_weights, ft_bias, ft_drift_step, ft_noise, rows[:, :6],
+        drift_normals, noise_normals, wrench,
+    )  # fmt: skip
+    for j in range(6):
+        wrench[j] += extra_noise[j]
+    force = mean[7:10].copy()
+    if mean.shape[0] == 14:  # the burr is part of the workpiece: one contact force
+        force += mean[11:14]
+    hit = scan_contacts(
+        contact_geom, contact_dist, geom_class, pair_kind, margin, clearance_now, clearance_min
+    )  # fmt: skip
+    _reading_into(reading, qpos, joint_adr[0], q_offset, qvel, joint_adr[1], wrench)
+    truth_into(
+        truth, tip, wp_R, wp_p, 2 * found >= n, force, qpos, compliance_qadr, cut, clearance_now
+    )  # fmt: skip
+    return hit
+
+
 class MujocoCell(RobotCell):
     def __init__(self, config: CellConfig) -> None:
         self.config = config
@@ -140,6 +181,7 @@ class MujocoCell(RobotCell):
         jids = [m.joint(n).id for n in self.joint_names]
         self._qadr = np.array([m.jnt_qposadr[j] for j in jids])
         self._dadr = np.array([m.jnt_dofadr[j] for j in jids])
+        self._joint_adr = np.stack([self._qadr, self._dadr]).astype(np.int64)
         self._act = np.array([m.actuator(n).id for n in self.joint_names])
         self._lower = m.jnt_range[jids, 0].copy()
         self._upper = m.jnt_range[jids, 1].copy()
@@ -172,6 +214,7 @@ class MujocoCell(RobotCell):
                 f"timestep {m.opt.timestep}"
             )
         self._rng = np.random.default_rng(servo.seed)
+        self._no_noise = np.zeros(6)
         self.ft = FTSensor(servo.ft_sensor)
         self._q_offset = (
             np.asarray(servo.joint_offset_rad, dtype=float)
@@ -179,8 +222,8 @@ class MujocoCell(RobotCell):
             else np.zeros(12)
         )
         self.clearance = ClearanceMonitor(m, margin_m=config.cell.clearance_margin_m)
+        self._truth_width = CLEARANCE + len(self.clearance.now_m)
         self._truth_force = np.zeros(3)
-        self._truth_contact = False
         # The servo's state at the start of a period, one row each: the clipped velocity target
         # of the period, the lagged velocity q̇₀, the position reference q_ref,₀ [rad/s, rad]
         self._servo_state = np.zeros((3, 12))
@@ -218,8 +261,14 @@ class MujocoCell(RobotCell):
         self._sensor_history = buffer_addresses(
             m.sensor_historyadr, m.sensor_history, sensor_ids, self._substeps, "sensors"
         )
-        self._sensor_dims = m.sensor_dim[sensor_ids].astype(np.int64)
-        self._sensor_columns = (m.sensor_adr[sensor_ids] - self._force_adr).astype(np.int64)
+        # (3, S): each sensor's buffer address, width and first column in the period's rows
+        self._sensors = np.stack(
+            [
+                self._sensor_history,
+                m.sensor_dim[sensor_ids],
+                m.sensor_adr[sensor_ids] - self._force_adr,
+            ]
+        ).astype(np.int64)
         self._ctrl = self.data.ctrl
         self._timestep = m.opt.timestep
         self._ft_view = self.data.sensordata[self._force_adr : self._force_adr + 6]  # f, then m
@@ -279,7 +328,8 @@ class MujocoCell(RobotCell):
         restamp(self._history, self._sensor_history, self._substeps, 0.0, self._timestep)
         self.ft.reset()
         self.ft.sample(self._ft_view, m.opt.timestep)  # it copies
-        self._sample_sensor(self.ft.reading(self._ft_view))  # reading copies: the view is safe
+        wrench = self.ft.reading(self._ft_view) + self._extra_noise()
+        self._ft_model = self.ft.period_model(self._substeps, self._timestep, self.control_period_s)
         self.clearance.reset()
         self.clearance.scan(d)
         if self.process is not None:
@@ -287,21 +337,40 @@ class MujocoCell(RobotCell):
             self._cut_world = np.zeros(3)
             self._burr_force_world = np.zeros(3)
             self._place_burr(None)
+        self._truth_force = np.zeros(3)  # no period has run since: no contact measured yet
+        reading, truth = np.empty(30), np.empty(self._truth_width)
+        period_outputs(
+            reading, self._qpos, self._qadr, self._q_offset, self._qvel, self._dadr, wrench,
+            truth, self._tip_xpos, self._wp_xmat, self._wp_xpos, False, self._truth_force,
+            self._compliance_qadr, self._cut_world, self.clearance.now_m,
+        )  # fmt: skip
+        self._publish(reading, truth)
 
     def read(self) -> CellReading:
         """The latest sample. Pure: reading twice gives the same values (the sensor's noise is
-        drawn once per period, in `step`), so a progress display cannot change a run."""
-        buf = np.empty(30)  # one copy, owned by the reading: q, q̇, wrench are views of it
-        _reading_into(buf, self._qpos, self._qadr, self._q_offset, self._qvel, self._dadr, self._w)
-        return CellReading(float(self.data.time), buf[:12], buf[12:24], buf[24:])
+        drawn once per period, in `step`), so a progress display cannot change a run. Each
+        reading owns its arrays (one copy of the period's, which `step` made once)."""
+        buf = self._reading_values.copy()  # q, q̇, wrench are views of it
+        return CellReading(self._time_s, buf[:12], buf[12:24], buf[24:])
 
-    def _sample_sensor(self, w: np.ndarray) -> None:
-        """The F/T reading of this period: the sensor model's `w` plus any extra white noise."""
+    def _publish(self, reading: np.ndarray, truth: np.ndarray) -> None:
+        """The period's reading (30,) and truth, made once as it ends: `read` copies the one,
+        `truth` hands out the other, read-only (each period has a new buffer, so a truth handed
+        out earlier keeps its values)."""
+        self._reading_values = reading
+        self._time_s = float(self.data.time)
+        truth.flags.writeable = False
+        self._truth = Truth(truth)
+
+    def _extra_noise(self) -> np.ndarray:
+        """(6,) this period's extra white noise on the F/T reading (`sensor_noise_n`) [N, N·m]."""
         noise = self.config.servo.sensor_noise_n
-        if noise > 0:
-            w[:3] += self._rng.normal(0.0, noise, 3)
-            w[3:] += self._rng.normal(0.0, noise * 0.02, 3)
-        self._w = w
+        if noise <= 0:
+            return self._no_noise
+        extra = np.empty(6)
+        extra[:3] = self._rng.normal(0.0, noise, 3)
+        extra[3:] = self._rng.normal(0.0, noise * 0.02, 3)
+        return extra
 
     def collision(self) -> Collision | None:
         return self.clearance.collision
@@ -340,7 +409,7 @@ class MujocoCell(RobotCell):
         pass over its state (`servo_controls`: the lag, the integrated reference clipped to the
         joint range, the velocity feed-forward), scheduled in the actuators' history buffers;
         MuJoCo's N steps; each step's sensor values from the sensors' history buffers."""
-        d, n = self.data, self._substeps
+        d = self.data
         servo_schedule(
             self._qd_cmd, self._vmax, self._servo_map, self._servo_state, self._lower,
             self._upper, self._kv_over_kp, self._ctrl_rows, self._history, self._act_history,
@@ -350,26 +419,25 @@ class MujocoCell(RobotCell):
             self.physics_period(d)
         else:
             self._cutting_period(self._cutting_wrenches())
-        # truth is the period's mean: one physics step alone aliases contact micro-motion
-        rows = self._sensor_rows
+        # each step's sensors, the F/T reading, the clearances, the reading and the truth (the
+        # contact force is the period's mean: one physics step alone aliases contact micro-motion)
         mean = np.empty(self._sensor_width)  # F/T, found, net force (3) [, on the burr: same]
-        found = sensor_period(
-            self._history, self._sensor_history, self._sensor_dims, self._sensor_columns, rows,
-            mean,
+        reading, truth = np.empty(30), np.empty(self._truth_width)
+        drift, noise = self.ft.draw_normals()
+        con, cl = d.contact, self.clearance
+        hit = sense_period(
+            self._history, self._sensors, self._sensor_rows, mean,
+            *self._ft_model, drift, noise, self._extra_noise(),
+            con.geom, con.dist, cl.geom_class, cl.pair_kind, cl.margin_m, cl.now_m, cl.min_m,
+            reading, self._qpos, self._joint_adr, self._q_offset, self._qvel,
+            truth, self._tip_xpos, self._wp_xmat, self._wp_xpos, self._compliance_qadr,
+            self._cut_world,
         )  # fmt: skip
-        if self._sensor_width == 14:  # the burr is part of the workpiece: one contact force
+        self._publish(reading, truth)
+        if self.process is not None:  # the next period's cut takes this one's contact forces
+            self._truth_force = truth[FORCE_WORLD:DEFLECTION]
             self._burr_force_world = mean[11:14]
-            self._truth_force = mean[7:10] + self._burr_force_world
-        else:
-            self._truth_force = mean[7:10]
-        self._truth_contact = 2 * found >= n
-        # the F/T filter at the physics rate over the period's rows, its drift, its reading
-        self._sample_sensor(
-            self.ft.period_reading(
-                self._ft_rows, self._timestep, self.control_period_s, self._ft_view
-            )
-        )
-        if self.clearance.scan(d):
+        if cl.note_collision(d, hit):
             self.brake()
 
     def physics_period(self, d: mujoco.MjData) -> None:
@@ -442,13 +510,7 @@ class MujocoCell(RobotCell):
 
     def truth(self) -> Truth:
         """Ground truth over the last control period (contact force averaged over its steps)."""
-        out = np.empty(CLEARANCE + len(self.clearance.now_m))  # the truth's own buffer
-        truth_into(
-            out, self._tip_xpos, self._wp_xmat, self._wp_xpos, self._truth_contact,
-            self._truth_force, self.data.qpos, self._compliance_qadr, self._cut_world,
-            self.clearance.now_m,
-        )  # fmt: skip
-        return Truth(out)
+        return self._truth
 
     def geometry(self) -> list[GeomInfo]:
         """Every visible geom as plain data (for a viewer that must not import mujoco)."""
