@@ -68,8 +68,8 @@ bench: venv
 	done
 
 clean:
-	rm -rf .pytest_cache .ruff_cache build dist test-artifacts *.egg-info
-	find . -path ./$(VENV) -prune -o -type d -name __pycache__ -exec rm -rf {} +  # numba's cache too
+	rm -rf .pytest_cache .ruff_cache .numba_cache build dist test-artifacts *.egg-info
+	find . -path ./$(VENV) -prune -o -type d -name __pycache__ -exec rm -rf {} +
 
 distclean: clean
 	rm -rf $(VENV)

@@ -1,0 +1,95 @@
+"""The compiled kernels' disk cache is kept per version of the sources (`server/kernel_cache.py`):
+numba alone re-checks only the file a cached kernel is defined in, so a kernel that inlines
+another module's kernel would go on running that kernel's old code after it changed."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+from server.kernel_cache import sources_fingerprint, use_kernel_cache
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _package(tmp_path: Path, callee_returns: int) -> Path:
+    """A package whose cached kernel `caller.g` inlines `callee.f` from another file."""
+    pkg = tmp_path / "kpkg"
+    pkg.mkdir(exist_ok=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "callee.py").write_text(
+        f"import numba\n\n@numba.njit(cache=True)\ndef f():\n    return {callee_returns}\n"
+    )
+    (pkg / "caller.py").write_text(
+        "import numba\nfrom kpkg.callee import f\n\n"
+        "@numba.njit(cache=True)\ndef g():\n    return f()\n"
+    )
+    return pkg
+
+
+def _run_caller(tmp_path: Path, guarded: bool) -> int:
+    """`kpkg.caller.g()` in a fresh interpreter: numba's own cache next to the sources, or
+    (guarded) the per-version cache under tmp_path / "cache"."""
+    guard = (
+        "from pathlib import Path\n"
+        "from server.kernel_cache import use_kernel_cache\n"
+        f"use_kernel_cache(Path({str(tmp_path / 'kpkg')!r}), Path({str(tmp_path / 'cache')!r}))\n"
+    )
+    code = (guard if guarded else "") + "import kpkg.caller\nprint(kpkg.caller.g())\n"
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{REPO}"}
+    env.pop("NUMBA_CACHE_DIR", None)
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120,
+        check=True,
+    )  # fmt: skip
+    return int(out.stdout.split()[-1])
+
+
+def test_a_change_in_an_inlined_kernels_file_is_compiled_afresh(tmp_path):
+    pkg = _package(tmp_path, 1)
+    assert _run_caller(tmp_path, guarded=False) == 1
+    assert _run_caller(tmp_path, guarded=True) == 1
+    _package(tmp_path, 2)  # the callee's file changes; the caller's does not
+    os.utime(pkg / "callee.py", ns=(1, 1))
+    # numba's own check misses it: the premise of the per-version cache
+    assert _run_caller(tmp_path, guarded=False) == 1
+    assert _run_caller(tmp_path, guarded=True) == 2
+
+
+def test_the_fingerprint_follows_names_and_contents(tmp_path):
+    pkg = _package(tmp_path, 1)
+    a = sources_fingerprint(pkg)
+    assert sources_fingerprint(pkg) == a
+    (pkg / "callee.py").write_text((pkg / "callee.py").read_text() + "\n")
+    b = sources_fingerprint(pkg)
+    (pkg / "extra.py").write_text("")
+    assert len({a, b, sources_fingerprint(pkg)}) == 3
+
+
+def test_other_versions_are_removed_and_nothing_else(tmp_path, monkeypatch):
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    pkg = _package(tmp_path, 1)
+    root = tmp_path / "cache"
+    (root / "0123456789abcdef").mkdir(parents=True)  # an older version's
+    (root / "keep-me").mkdir()  # not ours
+    cache = use_kernel_cache(pkg, root)
+    assert cache == root / sources_fingerprint(pkg) and cache.is_dir()
+    assert sorted(p.name for p in root.iterdir()) == sorted([cache.name, "keep-me"])
+    assert os.environ["NUMBA_CACHE_DIR"] == str(cache)
+
+
+def test_importing_the_server_points_numba_at_this_versions_cache(tmp_path):
+    env = {**os.environ, "DUET_NUMBA_CACHE_ROOT": str(tmp_path), "PYTHONPATH": str(REPO)}
+    env.pop("NUMBA_CACHE_DIR", None)
+    code = textwrap.dedent("""
+        import os, server, numba
+        print(os.environ["NUMBA_CACHE_DIR"]); print(numba.config.CACHE_DIR)
+    """)
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    expected = str(tmp_path / sources_fingerprint(REPO / "server"))
+    assert out.stdout.split() == [expected, expected]
