@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from scenes.arms import TOOLS, Pose
-from server.cell.ft_sensor import GAMMA_RANGE, GAMMA_RESOLUTION, FTSensor, FTSensorOptions
+from server.cell.ft_sensor import (
+    GAMMA_RANGE,
+    GAMMA_RESOLUTION,
+    FTSensor,
+    FTSensorOptions,
+    lowpass_drift_read,
+)
 from server.control.payload import PayloadIdentificationError, identify_payload
 from server.control.wrench import GRAVITY_WORLD, ContactWrenchEstimator
 from server.session import identification as ident
@@ -77,6 +83,32 @@ def test_sensor_bandwidth_lags_a_step_by_its_time_constant():
     for _ in range(round(tau / dt)):
         s.sample(step, dt)
     assert s.reading(step)[0] == pytest.approx(10.0 * (1 - np.exp(-1)), rel=0.03)
+
+
+@pytest.mark.parametrize(
+    "options",
+    [FTSensorOptions(seed=3), FTSensorOptions.ideal(), FTSensorOptions(bandwidth_hz=0.0, seed=4)],
+    ids=["realistic", "ideal", "unfiltered"],
+)
+def test_a_compiled_period_is_the_sensor_step_by_step(options, rng):
+    """`period_model` + `lowpass_drift_read` over a period's rows = `sample` per row, then
+    `advance`, then `reading` (same normals, in the same order), period after period."""
+    n, dt, period = 4, 0.001, 0.004
+    by_step, compiled = FTSensor(options), FTSensor(options)
+    w0 = rng.normal(size=6)
+    by_step.sample(w0, dt)
+    compiled.sample(w0, dt)
+    model = compiled.period_model(n, dt, period)
+    for _ in range(300):  # more normals than one block of the generator holds
+        rows = rng.normal(size=(n, 6)) * 20.0
+        for row in rows:
+            by_step.sample(row, dt)
+        by_step.advance(period)
+        expected = by_step.reading(rows[-1])
+        got = np.empty(6)
+        lowpass_drift_read(*model, rows, *compiled.draw_normals(), got)
+        np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(compiled.bias, by_step.bias, rtol=1e-12, atol=1e-12)
 
 
 # --- identification math ---------------------------------------------------------------------
