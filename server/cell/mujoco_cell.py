@@ -215,6 +215,7 @@ class MujocoCell(RobotCell):
             )
         self._rng = np.random.default_rng(servo.seed)
         self._no_noise = np.zeros(6)
+        self._noisy = servo.sensor_noise_n > 0
         self.ft = FTSensor(servo.ft_sensor)
         self._q_offset = (
             np.asarray(servo.joint_offset_rad, dtype=float)
@@ -252,6 +253,7 @@ class MujocoCell(RobotCell):
         # (N, 10 | 14) sensors after each step: F/T (6), tip on the part: found, net force (4)
         # [, tip on the burr: found, net force (4)]
         self._sensor_rows = np.zeros((self._substeps, self._sensor_width))
+        self._sensor_mean = np.zeros(self._sensor_width)
         self._ft_rows = self._sensor_rows[:, :6]
         sensor_ids = np.array(
             [m.sensor(s).id for s in ("tool_arm/ft_force", "tool_arm/ft_torque")]
@@ -364,9 +366,9 @@ class MujocoCell(RobotCell):
 
     def _extra_noise(self) -> np.ndarray:
         """(6,) this period's extra white noise on the F/T reading (`sensor_noise_n`) [N, N·m]."""
-        noise = self.config.servo.sensor_noise_n
-        if noise <= 0:
+        if not self._noisy:
             return self._no_noise
+        noise = self.config.servo.sensor_noise_n
         extra = np.empty(6)
         extra[:3] = self._rng.normal(0.0, noise, 3)
         extra[3:] = self._rng.normal(0.0, noise * 0.02, 3)
@@ -421,13 +423,15 @@ class MujocoCell(RobotCell):
             self._cutting_period(self._cutting_wrenches())
         # each step's sensors, the F/T reading, the clearances, the reading and the truth (the
         # contact force is the period's mean: one physics step alone aliases contact micro-motion)
-        mean = np.empty(self._sensor_width)  # F/T, found, net force (3) [, on the burr: same]
-        reading, truth = np.empty(30), np.empty(self._truth_width)
+        mean = self._sensor_mean  # F/T, found, net force (3) [, on the burr: same]
+        outputs = np.empty(30 + self._truth_width)  # this period's own: handed out
+        reading, truth = outputs[:30], outputs[30:]
         drift, noise = self.ft.draw_normals()
+        extra = self._extra_noise()
         con, cl = d.contact, self.clearance
         hit = sense_period(
             self._history, self._sensors, self._sensor_rows, mean,
-            *self._ft_model, drift, noise, self._extra_noise(),
+            *self._ft_model, drift, noise, extra,
             con.geom, con.dist, cl.geom_class, cl.pair_kind, cl.margin_m, cl.now_m, cl.min_m,
             reading, self._qpos, self._joint_adr, self._q_offset, self._qvel,
             truth, self._tip_xpos, self._wp_xmat, self._wp_xpos, self._compliance_qadr,
@@ -436,8 +440,8 @@ class MujocoCell(RobotCell):
         self._publish(reading, truth)
         if self.process is not None:  # the next period's cut takes this one's contact forces
             self._truth_force = truth[FORCE_WORLD:DEFLECTION]
-            self._burr_force_world = mean[11:14]
-        if cl.note_collision(d, hit):
+            self._burr_force_world = mean[11:14].copy()
+        if hit >= 0 and cl.note_collision(d, hit):
             self.brake()
 
     def physics_period(self, d: mujoco.MjData) -> None:
