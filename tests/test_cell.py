@@ -49,6 +49,23 @@ def test_servo_tracks_velocity_commands(plate):
     assert np.allclose(r.qd_rad_s, qd, atol=2e-3)
 
 
+@pytest.mark.parametrize("delay", [0, 1, 3])
+def test_a_command_acts_after_the_servo_delay_and_a_brake_drops_those_in_flight(plate, delay):
+    cell = MujocoCell(CellConfig(plate, servo=ServoOptions(delay_samples=delay)))
+    sent = [np.full(12, 0.01 * (k + 1)) for k in range(8)]
+    for k, qd in enumerate(sent):
+        cell.command(qd)
+        cell.step()
+        acting = cell._servo_state[0]  # the period's velocity target
+        expected = sent[k - delay] if k >= delay else np.zeros(12)
+        np.testing.assert_array_equal(acting, expected)
+    cell.brake()
+    for _ in range(delay):  # what was in flight is dropped: the servo holds
+        cell.command(np.full(12, 0.5))
+        cell.step()
+        np.testing.assert_array_equal(cell._servo_state[0], 0.0)
+
+
 def test_velocity_limits_are_enforced(plate):
     cell = MujocoCell(CellConfig(plate))
     for _ in range(50):
@@ -102,6 +119,20 @@ def test_bad_commands_are_refused(plate):
         cell.command(np.full(12, np.nan))
     with pytest.raises(ValueError, match="12 finite"):
         cell.command(np.zeros(6))
+    # a refused command loses nothing: those in flight act as sent (the servo's delay is 1)
+    a, b, c = (np.full(12, v) for v in (0.01, 0.02, 0.03))
+    cell.command(a)
+    cell.step()
+    cell.command(b)
+    bad = b.copy()
+    bad[5] = np.inf
+    with pytest.raises(ValueError, match="12 finite"):
+        cell.command(bad)
+    cell.step()
+    np.testing.assert_array_equal(cell._servo_state[0], a)
+    cell.command(c)
+    cell.step()
+    np.testing.assert_array_equal(cell._servo_state[0], b)
 
 
 def test_workpiece_on_part_arm_moves_with_it(plate):

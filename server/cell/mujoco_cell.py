@@ -12,7 +12,6 @@ Ground truth (contact, true tool position) is exposed through `truth()` for metr
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, field
 
 import mujoco
@@ -58,11 +57,27 @@ def servo_controls(qd_cmd, vmax, servo_map, state, lower, upper, kv_over_kp, ctr
 
 
 @numba.njit(cache=True)
+def push_command(commands, newest, qd):
+    """qd (12,) into the command ring (delay + 1, 12) after its newest slot (newest[0]), when
+    every value is finite; returns whether it was."""
+    for j in range(qd.shape[0]):
+        if not math.isfinite(qd[j]):
+            return False
+    i = (newest[0] + 1) % commands.shape[0]
+    commands[i] = qd
+    newest[0] = i
+    return True
+
+
+@numba.njit(cache=True)
 def servo_schedule(
-    qd_cmd, vmax, servo_map, state, lower, upper, kv_over_kp, ctrl_rows, history, adr, ctrl
+    commands, newest, vmax, servo_map, state, lower, upper, kv_over_kp, ctrl_rows, history, adr,
+    ctrl,
 ):  # fmt: skip
-    """`servo_controls` for the coming period, its rows scheduled step by step in the
-    actuators' history buffers (N + 1 samples each, `schedule_controls`)."""
+    """`servo_controls` for the coming period on the command sent `delay` periods ago (the
+    ring's oldest slot), its rows scheduled step by step in the actuators' history buffers
+    (N + 1 samples each, `schedule_controls`)."""
+    qd_cmd = commands[(newest[0] + 1) % commands.shape[0]]
     servo_controls(qd_cmd, vmax, servo_map, state, lower, upper, kv_over_kp, ctrl_rows)
     schedule_controls(history, adr, ctrl_rows.shape[0] + 1, ctrl_rows, ctrl)
 
@@ -239,7 +254,9 @@ class MujocoCell(RobotCell):
         self._act_history = buffer_addresses(
             m.actuator_historyadr, m.actuator_history, self._act, self._substeps + 1, "actuators"
         )
-        self._cmd_fifo: deque[np.ndarray] = deque()
+        # the commands in flight: sent, not yet acting (the servo's delay), in a ring
+        self._commands = np.zeros((servo.delay_samples + 1, 12))
+        self._newest_command = np.zeros(1, dtype=np.int64)
         # F/T force, torque, the truth contact sensor and, with a burr, the burr's contact
         # sensor follow one another in sensordata, and so in the period's sensor rows
         if self._truth_adr != self._force_adr + 6:
@@ -313,8 +330,7 @@ class MujocoCell(RobotCell):
         fill_controls(self._history, self._act_history, self._substeps + 1, d.ctrl)
         self._q_ref[:] = q
         self._qd_servo[:] = 0.0
-        self._qd_cmd = np.zeros(12)
-        self._cmd_fifo = deque(np.zeros(12) for _ in range(self.config.servo.delay_samples))
+        self._commands[:] = 0.0
         mujoco.mj_forward(m, d)
         settle = max(0, round(settle_s / m.opt.timestep))
         if settle > 1 and self._gap_toggles:
@@ -382,17 +398,16 @@ class MujocoCell(RobotCell):
         the velocity loop's state dropped (what a robot's own collision reaction does)."""
         self._q_ref[:] = self.data.qpos[self._qadr]
         self._qd_servo[:] = 0.0
-        self._qd_cmd = np.zeros(12)
-        self._cmd_fifo = deque(np.zeros(12) for _ in range(len(self._cmd_fifo)))
+        self._commands[:] = 0.0
 
     def command(self, qd_rad_s: np.ndarray) -> None:
-        qd = np.array(qd_rad_s, dtype=float)  # a copy: the caller may reuse its array
-        # a finite sum of squares means every value is finite (one product: `sum`'s Python
-        # wrapper costs more); on an overflow the element-wise test decides
-        if qd.shape != (12,) or not (math.isfinite(qd.dot(qd)) or np.isfinite(qd).all()):
+        """Sends the joint velocities (12,) [rad/s]: they act `delay_samples` periods later. The
+        values are copied (the caller may reuse its array)."""
+        qd = np.asarray(qd_rad_s, dtype=float)
+        if not (qd.flags.writeable and qd.flags.c_contiguous):  # one compiled signature only
+            qd = qd.copy()
+        if qd.shape != (12,) or not push_command(self._commands, self._newest_command, qd):
             raise ValueError(f"joint velocity command must be 12 finite values, got {qd!r}")
-        self._cmd_fifo.append(qd)
-        self._qd_cmd = self._cmd_fifo.popleft()
 
     @staticmethod
     def _servo_map_rows(lag_s: float, dt_s: float, n: int) -> np.ndarray:
@@ -413,7 +428,7 @@ class MujocoCell(RobotCell):
         MuJoCo's N steps; each step's sensor values from the sensors' history buffers."""
         d = self.data
         servo_schedule(
-            self._qd_cmd, self._vmax, self._servo_map, self._servo_state, self._lower,
+            self._commands, self._newest_command, self._vmax, self._servo_map, self._servo_state, self._lower,
             self._upper, self._kv_over_kp, self._ctrl_rows, self._history, self._act_history,
             self._ctrl,
         )  # fmt: skip
