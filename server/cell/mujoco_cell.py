@@ -4,7 +4,9 @@ The inner servo behaves like an industrial joint controller: the velocity comman
 period is (optionally) delayed by whole samples, passed through a first-order lag, clipped to the
 joint velocity limits and integrated into a position reference that a stiff position servo tracks
 (MuJoCo `position` actuators, with velocity feed-forward ctrl = q_ref + kv/kp·q̇_ref so that a
-constant velocity is tracked without the steady lag kv/kp·q̇).
+constant velocity is tracked without the steady lag kv/kp·q̇). The controls of a period's physics
+steps go into the actuators' history buffers and each step's sensor values come back from the
+sensors' (`server/cell/history.py`), so that a period is MuJoCo's own loop.
 
 Ground truth (contact, true tool position) is exposed through `truth()` for metrics only.
 """
@@ -428,9 +430,9 @@ class MujocoCell(RobotCell):
         MuJoCo's N steps; each step's sensor values from the sensors' history buffers."""
         d = self.data
         servo_schedule(
-            self._commands, self._newest_command, self._vmax, self._servo_map, self._servo_state, self._lower,
-            self._upper, self._kv_over_kp, self._ctrl_rows, self._history, self._act_history,
-            self._ctrl,
+            self._commands, self._newest_command, self._vmax, self._servo_map, self._servo_state,
+            self._lower, self._upper, self._kv_over_kp, self._ctrl_rows, self._history,
+            self._act_history, self._ctrl,
         )  # fmt: skip
         if self.process is None:
             self.physics_period(d)
