@@ -178,7 +178,8 @@ def serve(args: argparse.Namespace) -> int:
         )
         return EXIT_INVALID
     print(
-        "loading the compiled control kernels (compiled once per install, ~25–50 s) …", flush=True
+        "loading the compiled control kernels (compiled once per version of the code, ~50–70 s) …",
+        flush=True,
     )
     try:
         wb, live = start_workbench(

@@ -1,8 +1,9 @@
 """Compile the hot path once, before anything is timed or paced.
 
 The cell's period and the control tick's stages are numba kernels cached on disk
-(`cache=True`, next to their modules). On a fresh install the first run compiles them (~25–50 s
-on a 2-core machine); after that they load from the cache in ~2 s per process. A live
+(`cache=True`, in `.numba_cache/<hash of the sources>`: `server/kernel_cache.py`). On a fresh
+install, and after any change to the server's code, the first run compiles them (~50–70 s on a
+2-core machine); after that they load from the cache in ~2 s per process. A live
 session that compiled on the operator's first Run would freeze for those seconds, and two test
 workers would compile the same kernels side by side, so the workbench and the test command
 call `compile_hot_path` first: two short headless runs, one per kind of kernel signature
@@ -42,7 +43,10 @@ def compile_hot_path() -> float:
 
 
 def main() -> int:
-    print("compiling the control kernels (once per install, ~25–50 s; cached after) …", flush=True)
+    print(
+        "compiling the control kernels (once per version of the code, ~50–70 s; cached after) …",
+        flush=True,
+    )
     print(f"ready in {compile_hot_path():.1f} s", flush=True)
     return 0
 
