@@ -14,7 +14,7 @@ from server.cell.history import (
     restamp,
     schedule_controls,
 )
-from server.cell.mujoco_cell import CellConfig, MujocoCell
+from server.cell.mujoco_cell import CellConfig, MujocoCell, ServoOptions
 
 N = 4  # physics steps per period
 DT = 0.001
@@ -147,10 +147,13 @@ def test_buffer_addresses_name_what_lacks_its_buffer():
         buffer_addresses(m.sensor_historyadr, m.sensor_history, np.arange(3), 3, "sensors")
 
 
-def test_the_cell_schedules_each_step_of_its_servo(plate):
-    """In the cell itself: when its period's physics starts, the actuators' buffers answer each
-    step's time with that step's servo row, and the period's sensor rows are its steps'."""
-    cell = MujocoCell(CellConfig(plate))
+@pytest.mark.parametrize("period_s", [0.001, 0.004, 0.008])
+def test_the_cell_schedules_each_step_of_its_servo(plate, period_s):
+    """In the cell itself (1, 4 and 8 physics steps per period): when its period's physics
+    starts, the actuators' buffers answer each step's time with that step's servo row, and the
+    period's sensor rows are its steps'."""
+    servo = ServoOptions(control_period_s=period_s, lag_s=0.004)
+    cell = MujocoCell(CellConfig(plate, servo=servo))
     m, d, n = cell.model, cell.data, cell._substeps
     start = mujoco.MjData(m)
     physics = cell.physics_period
@@ -165,7 +168,8 @@ def test_the_cell_schedules_each_step_of_its_servo(plate):
     cell.command(np.full(12, -0.1))
     cell.step()  # the first command acts now (one period late), lagged and integrated
     rows = cell._ctrl_rows.copy()
-    assert np.ptp(rows[:, 0]) > 0  # the lag and the integration change it at every step
+    if n > 1:
+        assert np.ptp(rows[:, 0]) > 0  # the lag and the integration change it at every step
     # the period replayed step by step from its start: the same controls, rows and end state
     a = m.sensor_adr[m.sensor("tool_arm/ft_force").id]
     sensor_rows = np.empty_like(cell._sensor_rows)
