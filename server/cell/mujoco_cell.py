@@ -273,19 +273,17 @@ class MujocoCell(RobotCell):
         # [, tip on the burr: found, net force (4)]
         self._sensor_rows = np.zeros((self._substeps, self._sensor_width))
         self._sensor_mean = np.zeros(self._sensor_width)
-        self._ft_rows = self._sensor_rows[:, :6]
         sensor_ids = np.array(
             [m.sensor(s).id for s in ("tool_arm/ft_force", "tool_arm/ft_torque")]
             + [m.sensor("truth/tip_on_workpiece").id]
             + burr_sensor
         )
-        self._sensor_history = buffer_addresses(
-            m.sensor_historyadr, m.sensor_history, sensor_ids, self._substeps, "sensors"
-        )
         # (3, S): each sensor's buffer address, width and first column in the period's rows
         self._sensors = np.stack(
             [
-                self._sensor_history,
+                buffer_addresses(
+                    m.sensor_historyadr, m.sensor_history, sensor_ids, self._substeps, "sensors"
+                ),
                 m.sensor_dim[sensor_ids],
                 m.sensor_adr[sensor_ids] - self._force_adr,
             ]
@@ -335,17 +333,12 @@ class MujocoCell(RobotCell):
         self._commands[:] = 0.0
         mujoco.mj_forward(m, d)
         settle = max(0, round(settle_s / m.opt.timestep))
-        if settle > 1 and self._gap_toggles:
-            m.geom_gap[:] = self._gap_off
-            mujoco.mj_step(m, d, settle - 1)
-            m.geom_gap[:] = self._gap_on
-            settle = 1
         if settle:
-            mujoco.mj_step(m, d, settle)
+            self._steps_gap_last(d, settle)
         d.time = 0.0
         # the buffers' samples re-stamped to the reset clock (MuJoCo pushes them in time order)
         restamp(self._history, self._act_history, self._substeps + 1, 0.0, self._timestep)
-        restamp(self._history, self._sensor_history, self._substeps, 0.0, self._timestep)
+        restamp(self._history, self._sensors[0], self._substeps, 0.0, self._timestep)
         self.ft.reset()
         self.ft.sample(self._ft_view, m.opt.timestep)  # it copies
         wrench = self.ft.reading(self._ft_view) + self._extra_noise()
@@ -465,14 +458,18 @@ class MujocoCell(RobotCell):
         """One control period of MuJoCo physics on `d`: N steps with the controls its history
         buffers hold, the arm geoms' gap on for the last step only. The whole of the cell's
         physics when nothing is cut (and what the benchmarks time)."""
-        m, n = self.model, self._substeps
-        if self._gap_toggles:
+        self._steps_gap_last(d, self._substeps)
+
+    def _steps_gap_last(self, d: mujoco.MjData, steps: int) -> None:
+        """`steps` physics steps on `d`, the arm geoms' gap on for the last one only (the
+        clearance scan reads that step's contacts)."""
+        m = self.model
+        if self._gap_toggles and steps > 1:
             self._geom_gap[:] = self._gap_off
-            mujoco.mj_step(m, d, n - 1)
+            mujoco.mj_step(m, d, steps - 1)
             self._geom_gap[:] = self._gap_on
-            mujoco.mj_step(m, d)
-        else:
-            mujoco.mj_step(m, d, n)
+            steps = 1
+        mujoco.mj_step(m, d, steps)
 
     def _cutting_period(self, cut: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
         """`physics_period` with the cutting wrenches (tool, workpiece, ripple per step) applied,
