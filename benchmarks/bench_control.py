@@ -9,9 +9,12 @@ For `ring_3d_dual` (two arms, relative mode, every null-space objective on, 3-D 
 - the controller tick (read → command, the hot path) from the run's own telemetry: median,
   mean, p99 [µs];
 - the bare physics of one control period (`MujocoCell.physics_period`: the period's `mj_step`
-  calls, the very ones the cell makes, nothing else) timed on the states the run went through
-  while in contact: copies of the cell's `MjData` taken every `CAPTURE_EVERY` periods in
-  contact, each stepped one period from a fresh copy.
+  calls, the very ones the cell makes, nothing else) timed on the states the run goes through
+  while in contact: every `CAPTURE_EVERY` periods in contact the run pauses, a copy of the
+  cell's `MjData` is stepped one period `REPEATS` times (each from a fresh copy), and the run
+  goes on; the pauses are taken out of the run's own time. The two are so timed in the same
+  stretch of the run, interleaved: a shared machine slowing down or speeding up mid-run moves
+  both alike, and their ratio holds (timed one after the other, it moved by ±0.3 here).
 
 On a shared machine the whole-run period also counts the time other processes held the cores;
 `cpu/ph` (the run's CPU time per period over the physics) does not.
@@ -44,53 +47,54 @@ CAPTURE_EVERY = 50  # periods between captured in-contact states
 REPEATS = 5  # periods of physics timed per captured state
 
 
-def _physics_period_us(cell: MujocoCell, states: list[mujoco.MjData]) -> list[float]:
-    """Time of one control period's physics (`MujocoCell.physics_period`: the period's mj_step
-    calls as the cell makes them, nothing else) from each captured state [µs]."""
+def _physics_period_us(cell: MujocoCell, state: mujoco.MjData, scratch: mujoco.MjData) -> list[float]:
+    """Times of one control period's physics (`MujocoCell.physics_period`: the period's mj_step
+    calls as the cell makes them, nothing else) from `state`, each from a fresh copy [µs]."""
     model = cell.model
-    d = mujoco.MjData(model)
     out = []
-    for s in states:
-        for _ in range(REPEATS):
-            mujoco.mj_copyData(d, model, s)
-            t0 = time.perf_counter()
-            cell.physics_period(d)
-            out.append((time.perf_counter() - t0) * 1e6)
+    for _ in range(REPEATS):
+        mujoco.mj_copyData(scratch, model, state)
+        t0 = time.perf_counter()
+        cell.physics_period(scratch)
+        out.append((time.perf_counter() - t0) * 1e6)
     return out
 
 
 def bench(name: str) -> dict[str, float]:
     session = Session(prepare(load(name)))
     cell = session.run.cell
-    m = cell.model
-    states: list[mujoco.MjData] = []
+    scratch = mujoco.MjData(cell.model)
+    physics: list[float] = []
     periods = 0
+    paused_wall = paused_cpu = 0.0  # the physics timings' own time, out of the run's
     t0, c0 = time.perf_counter(), time.process_time()
     session.begin()
     while not session.state.done:
         session.step()
         periods += 1
         if periods % CAPTURE_EVERY == 0 and cell.truth().contact:
-            d = mujoco.MjData(m)
-            mujoco.mj_copyData(d, m, cell.data)
-            states.append(d)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            p0, q0 = time.perf_counter(), time.process_time()
+            physics += _physics_period_us(cell, cell.data, scratch)
+            paused_wall += time.perf_counter() - p0
+            paused_cpu += time.process_time() - q0
+    wall = time.perf_counter() - t0 - paused_wall
+    cpu = time.process_time() - c0 - paused_cpu
     tel = session.telemetry
     tick = tel["tick_us"]
     sim = float(tel["time_s"][-1] - tel["time_s"][0]) + cell.control_period_s
-    physics = statistics.median(_physics_period_us(cell, states))
+    ph = statistics.median(physics)
     period_us = wall / periods * 1e6
     return {
         "tick_median_us": float(np.median(tick)),
         "tick_mean_us": float(np.mean(tick)),
         "tick_p99_us": float(np.percentile(tick, 99)),
-        "physics_period_us": physics,
-        "states": len(states),
+        "physics_period_us": ph,
+        "states": len(physics) // REPEATS,
         "period_us": period_us,
         # CPU time per period: what the run costs when other processes take turns on the cores
         "period_cpu_us": cpu / periods * 1e6,
         "realtime_factor": sim / wall,
-        "physics_rtf": cell.control_period_s * 1e6 / physics,
+        "physics_rtf": cell.control_period_s * 1e6 / ph,
     }
 
 

@@ -93,12 +93,16 @@ def test_layer_imports_only_downward(package):
 # The project's own layers: what each may import of the others (a module is allowed when it is
 # one of these or inside one; the empty package modules `server`, `server.cell`, ... on the way
 # to an allowed module are allowed too, and so is `server.kernel_cache`, which the `server`
-# package's init runs: it only names numba's cache directory). The panels get the loops'
+# package's init runs: it only names numba's cache directory, and `server.compiled_record`, a
+# numba type below every layer that compiled kernels take their inputs in). The panels get the loops'
 # snapshot and geometry types from their MuJoCo-free modules, never the loops themselves.
 PROJECT_LAYERS: dict[str, tuple[str, ...]] = {
     "scenes": ("scenes",),
     "task_library": ("task_library", "scenes"),
-    "server.control": ("server.control", "server.kernel_cache", "scenes", "task_library"),
+    "server.control": (
+        "server.control", "server.kernel_cache", "server.compiled_record", "scenes",
+        "task_library",
+    ),
     "web_panels": (
         "web_panels", "scenes", "task_library", "server.kernel_cache",
         "server.bind", "server.session.views", "server.cell.geometry",

@@ -36,6 +36,7 @@ from server.cell.history import (
 )
 from server.cell.robot_cell import CellReading, Collision, RobotCell
 from server.cell.truth import CLEARANCE, DEFLECTION, FORCE_WORLD, Truth, truth_into
+from server.compiled_record import Record, record
 
 
 @numba.njit(cache=True)
@@ -72,13 +73,13 @@ def push_command(commands, newest, qd):
 
 
 @numba.njit(cache=True)
-def servo_schedule(
-    commands, newest, vmax, servo_map, state, lower, upper, kv_over_kp, ctrl_rows, history, adr,
-    ctrl,
-):  # fmt: skip
+def servo_schedule(servo):
     """`servo_controls` for the coming period on the command sent `delay` periods ago (the
     ring's oldest slot), its rows scheduled step by step in the actuators' history buffers
-    (N + 1 samples each, `schedule_controls`)."""
+    (N + 1 samples each, `schedule_controls`). servo: a `Record` of (commands, newest, vmax,
+    servo_map, state, lower, upper, kv_over_kp, ctrl_rows, history, adr, ctrl)."""
+    commands, newest, vmax, servo_map, state, lower, upper, kv_over_kp, ctrl_rows, history, adr, \
+        ctrl = servo.items  # fmt: skip
     qd_cmd = commands[(newest[0] + 1) % commands.shape[0]]
     servo_controls(qd_cmd, vmax, servo_map, state, lower, upper, kv_over_kp, ctrl_rows)
     schedule_controls(history, adr, ctrl_rows.shape[0] + 1, ctrl_rows, ctrl)
@@ -148,12 +149,7 @@ def period_outputs(
 
 @numba.njit(cache=True)
 def sense_period(
-    history, sensors, rows, mean,
-    ft_filtered, ft_decay_n, ft_weights, ft_bias, ft_drift_step, ft_noise,
-    drift_normals, noise_normals, extra_noise,
-    contact_geom, contact_dist, geom_class, pair_kind, margin, clearance_now, clearance_min,
-    reading, qpos, joint_adr, q_offset, qvel,
-    truth, tip, wp_R, wp_p, compliance_qadr, cut,
+    sense, drift_normals, noise_normals, extra_noise, contact_geom, contact_dist, reading, truth
 ):  # fmt: skip
     """The end of a control period in one compiled pass, of the cell's own kernels: each step's
     sensor values from the sensors' history buffers (`gather_samples`; sensors (3, S): their
@@ -161,7 +157,13 @@ def sense_period(
     period (`lowpass_drift_read`) plus the extra white noise; the clearance scan
     (`scan_contacts`); the reading (`_reading_into`; joint_adr (2, 12): qpos, qvel addresses)
     and the truth (`truth_into`), its contact force the tip's on the part (and the burr: the
-    sensor rows' last four columns, when there are 14). Returns the scan's verdict."""
+    sensor rows' last four columns, when there are 14). Returns the scan's verdict. sense: a
+    `Record` of what stays from period to period (`MujocoCell._sense_record`); the normals, the
+    extra noise and the contact list's views are this period's, reading and truth its outputs."""
+    history, sensors, rows, mean, ft, clearance, state = sense.items
+    ft_filtered, ft_decay_n, ft_weights, ft_bias, ft_drift_step, ft_noise = ft
+    geom_class, pair_kind, margin, clearance_now, clearance_min = clearance
+    qpos, joint_adr, q_offset, qvel, tip, wp_R, wp_p, compliance_qadr, cut = state
     n = rows.shape[0]
     gather_samples(history, sensors[0], sensors[1], sensors[2], n, rows)
     found = period_mean(rows, mean)
@@ -289,6 +291,15 @@ class MujocoCell(RobotCell):
             ]
         ).astype(np.int64)
         self._ctrl = self.data.ctrl
+        # the servo's period kernel's arrays as one compiled record (`server.compiled_record`:
+        # one object to unbox per call, not a dozen arrays); all edited in place
+        self._servo = record(
+            (
+                self._commands, self._newest_command, self._vmax, self._servo_map,
+                self._servo_state, self._lower, self._upper, self._kv_over_kp, self._ctrl_rows,
+                self._history, self._act_history, self._ctrl,
+            )
+        )  # fmt: skip
         self._timestep = m.opt.timestep
         self._ft_view = self.data.sensordata[self._force_adr : self._force_adr + 6]  # f, then m
         self._burr_force_world = np.zeros(3)
@@ -342,12 +353,12 @@ class MujocoCell(RobotCell):
         self.ft.reset()
         self.ft.sample(self._ft_view, m.opt.timestep)  # it copies
         wrench = self.ft.reading(self._ft_view) + self._extra_noise()
-        self._ft_model = self.ft.period_model(self._substeps, self._timestep, self.control_period_s)
+        self._sense = self._sense_record()
         self.clearance.reset()
         self.clearance.scan(d)
         if self.process is not None:
             self.process.reset()
-            self._cut_world = np.zeros(3)
+            self._cut_world[:] = 0.0
             self._burr_force_world = np.zeros(3)
             self._place_burr(None)
         self._truth_force = np.zeros(3)  # no period has run since: no contact measured yet
@@ -358,6 +369,23 @@ class MujocoCell(RobotCell):
             self._compliance_qadr, self._cut_world, self.clearance.now_m,
         )  # fmt: skip
         self._publish(reading, truth)
+
+    def _sense_record(self) -> Record:
+        """`sense_period`'s arrays that stay from period to period (edited in place, or views
+        into MjData) as one compiled record; made at reset, with the F/T sensor's period model
+        (which shares the sensor's state arrays, made anew at its reset)."""
+        cl = self.clearance
+        ft = self.ft.period_model(self._substeps, self._timestep, self.control_period_s)
+        return record(
+            (
+                self._history, self._sensors, self._sensor_rows, self._sensor_mean, tuple(ft),
+                (cl.geom_class, cl.pair_kind, cl.margin_m, cl.now_m, cl.min_m),
+                (
+                    self._qpos, self._joint_adr, self._q_offset, self._qvel, self._tip_xpos,
+                    self._wp_xmat, self._wp_xpos, self._compliance_qadr, self._cut_world,
+                ),
+            )
+        )  # fmt: skip
 
     def read(self) -> CellReading:
         """The latest sample. Pure: reading twice gives the same values (the sensor's noise is
@@ -422,11 +450,7 @@ class MujocoCell(RobotCell):
         joint range, the velocity feed-forward), scheduled in the actuators' history buffers;
         MuJoCo's N steps; each step's sensor values from the sensors' history buffers."""
         d = self.data
-        servo_schedule(
-            self._commands, self._newest_command, self._vmax, self._servo_map, self._servo_state,
-            self._lower, self._upper, self._kv_over_kp, self._ctrl_rows, self._history,
-            self._act_history, self._ctrl,
-        )  # fmt: skip
+        servo_schedule(self._servo)
         if self.process is None:
             self.physics_period(d)
         else:
@@ -439,14 +463,7 @@ class MujocoCell(RobotCell):
         drift, noise = self.ft.draw_normals()
         extra = self._extra_noise()
         con, cl = d.contact, self.clearance
-        hit = sense_period(
-            self._history, self._sensors, self._sensor_rows, mean,
-            *self._ft_model, drift, noise, extra,
-            con.geom, con.dist, cl.geom_class, cl.pair_kind, cl.margin_m, cl.now_m, cl.min_m,
-            reading, self._qpos, self._joint_adr, self._q_offset, self._qvel,
-            truth, self._tip_xpos, self._wp_xmat, self._wp_xpos, self._compliance_qadr,
-            self._cut_world,
-        )  # fmt: skip
+        hit = sense_period(self._sense, drift, noise, extra, con.geom, con.dist, reading, truth)
         self._publish(reading, truth)
         if self.process is not None:  # the next period's cut takes this one's contact forces
             self._truth_force = truth[FORCE_WORLD:DEFLECTION]
@@ -505,7 +522,7 @@ class MujocoCell(RobotCell):
         )
         self._place_burr(self.process.support_pose)
         ripple = self.process.ripple(d.time + self._step_times)
-        self._cut_world = f_w * float(ripple.mean())
+        self._cut_world[:] = f_w * float(ripple.mean())
         # body wrenches [f; (p − c) × f] (mju_cross: np.cross costs ~30× more on 3-vectors)
         tool, wp = np.empty(6), np.empty(6)
         tool[:3], wp[:3] = f_w, -f_w

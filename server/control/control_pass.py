@@ -7,13 +7,16 @@ once instead of a dozen times (each crossing costs microseconds of argument chec
 most stages' arithmetic). `TaskController.tick` prepares the inputs (pinocchio's kinematics),
 calls `control_pass` and turns its verdict into the typed outcome and the report.
 
-The inputs come in groups, each a tuple built by the controller (`TaskController._pass_inputs`):
+The inputs come in groups, each a tuple built by the controller: this tick's (`sensed`,
+`nullspace_due`) and the move's, which stay as they are through a move (their arrays are edited in
+place) and are handed over as one compiled record of their tuple (`server.compiled_record`: one
+object to unbox instead of some seventy arrays, ~3 µs a tick instead of ~26 µs here).
 
     sensed       q, q̇, raw wrench, this tick's sensor bias
+    nullspace_due  the held null-space preference is to be recomputed this tick
     kinematics   the joints' world Jacobians (pinocchio's, after its update at q); tool point,
                  workpiece and wrist-centre poses and the columns of the arm moving each (their
                  frame Jacobians are made here) — views that follow every update
-    nullspace_due  the held null-space preference is to be recomputed this tick
     frame        attached to the tool?, R0, the spin ψ (advanced here), origin, the tool's axis
                  in task axes, the payload and the sensor's place on the tool
     law          the move's hybrid-law arrays and limits
@@ -96,14 +99,13 @@ OUT_PART_CONDITION = slice(CONDITIONS + 5, CONDITIONS + 10)
 
 
 @numba.njit(cache=True)
-def control_pass(
-    sensed, nullspace_due, kinematics, frame, law, feed, tracking, redundancy, safety, limiter,
-    stop, out,
-):  # fmt: skip
-    """One tick of the law (`task_controller` says what each stage does); returns (verdict,
-    index): `safety.first_stop`'s code and index, `BLOCKED`, or the move's own `COMPLETED` /
-    `TIMEOUT` (the stop group's `met` says which conditions)."""
+def control_pass(sensed, nullspace_due, groups, out):
+    """One tick of the law (`task_controller` says what each stage does) on this tick's
+    measurements and the move's groups (a `Record` of their tuple); returns (verdict, index):
+    `safety.first_stop`'s code and index, `BLOCKED`, or the move's own `COMPLETED` / `TIMEOUT`
+    (the stop group's `met` says which conditions)."""
     q, qd, w_raw, bias = sensed
+    kinematics, frame, law, feed, tracking, redundancy, safety, limiter, stop = groups.items
     J_world, R_w_tp, p_w_tp, R_w_wp, p_w_wp, has_wp, p_wc_tool, p_wc_part, columns = kinematics
     on_tool, R0, frame_state, p_att, z_tool, mass_kg, com, p_sensor_tp = frame
     velocity_part, force_gain, setpoint, contact_threshold, tangent_axis, max_speed, max_rate, \

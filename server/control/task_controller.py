@@ -32,6 +32,7 @@ from typing import NamedTuple
 import numpy as np
 
 from scenes.arms import ToolSpec
+from server.compiled_record import record
 from server.control import control_pass as cp
 from server.control.feed import FeedAdapter, FeedSettings
 from server.control.kinematics import DualArmModel
@@ -298,6 +299,17 @@ class TaskController:
             rule.kinds, rule.values, rule.combine == "all", rule.max_duration_s,
             self.progress.state, self._stop_met,
         )  # fmt: skip
+        self._pack_groups()
+
+    def _pack_groups(self) -> None:
+        """The move's groups as the pass's one record (`server.compiled_record`)."""
+        self._groups = record(
+            (
+                self._kinematics, self._frame, self._law, self._feed, self._tracking,
+                self.redundancy.pass_inputs(self._qd_part), self._safety, self._limiter,
+                self._stop,
+            )
+        )  # fmt: skip
 
     def _tracking_group(self) -> None:
         # a move without a tracker or a stall watch passes placeholders' arrays (skipped)
@@ -360,13 +372,12 @@ class TaskController:
         red = self.redundancy
         if self.tracker is not None and self.tracker.make_room():
             self._tracking_group()  # the trail grew: new arrays
+            self._pack_groups()
         if self.mode == "feedforward":
             self._qd_part[:] = red.part_motion(self._kinematics[3])
         return (
             (q, qd, wrench_raw, self.estimator.tick_bias()),
-            self.mode == "relative" and red.nullspace_due(), self._kinematics, self._frame,
-            self._law, self._feed, self._tracking, red.pass_inputs(self._qd_part), self._safety,
-            self._limiter, self._stop,
+            self.mode == "relative" and red.nullspace_due(), self._groups,
         )  # fmt: skip
 
     def _workpiece_pose(self) -> tuple[np.ndarray, np.ndarray]:
