@@ -152,3 +152,50 @@ def test_a_reading_owns_its_arrays_and_reading_again_changes_nothing(plate):
         np.testing.assert_array_equal(x, y)
     a.q_rad[:] = 0.0  # a caller's edit stays in its own reading
     assert cell.read().q_rad.tolist() == b.q_rad.tolist() != a.q_rad.tolist()
+
+
+def test_a_cycle_is_a_command_and_a_step_and_a_refused_one_loses_nothing(plate):
+    """`cycle` (the loop's call: the command pushed by the servo's compiled period) runs the
+    very periods `command` + `step` run, for the loop's own command arrays and for any other
+    (a list, a read-only array: converted like `command`); a refused command raises and runs no
+    period, the commands in flight kept."""
+    cells = [MujocoCell(CellConfig(plate)) for _ in range(2)]
+    rng = np.random.default_rng(3)
+    frozen = np.full(12, 0.01)
+    frozen.flags.writeable = False
+    commands = [rng.uniform(-0.2, 0.2, 12) for _ in range(5)] + [frozen, [0.02] * 12]
+    for qd in commands:
+        cells[0].command(qd)
+        cells[0].step()
+        cells[1].cycle(qd)
+        a, b = cells[0].read(), cells[1].latest()
+        assert a.time_s == b.time_s
+        for x, y in zip(a[1:], b[1:], strict=True):
+            np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(cells[0].data.qpos, cells[1].data.qpos)
+    cell = cells[1]
+    time_s, state = cell.latest().time_s, cell._servo_state.copy()
+    bad = np.zeros(12)
+    bad[3] = np.nan
+    for qd in (bad, np.zeros(6)):
+        with pytest.raises(ValueError, match="12 finite"):
+            cell.cycle(qd)
+    assert cell.latest().time_s == time_s  # no period ran
+    np.testing.assert_array_equal(cell._servo_state, state)
+    cells[0].command(np.zeros(12))
+    cells[0].step()
+    cell.cycle(np.zeros(12))
+    np.testing.assert_array_equal(cells[0].data.qpos, cell.data.qpos)
+
+
+def test_the_latest_reading_is_the_periods_own_and_never_written_again(plate):
+    cell = MujocoCell(CellConfig(plate))
+    cell.cycle(np.full(12, 0.05))
+    first = cell.latest()
+    q = first.q_rad.copy()
+    assert cell.latest() is first  # handed out as it is, no copy
+    np.testing.assert_array_equal(cell.read().q_rad, q)
+    for _ in range(3):
+        cell.cycle(np.full(12, 0.05))
+    np.testing.assert_array_equal(first.q_rad, q)  # later periods have buffers of their own
+    assert not np.array_equal(cell.latest().q_rad, q)

@@ -73,16 +73,20 @@ def push_command(commands, newest, qd):
 
 
 @numba.njit(cache=True)
-def servo_schedule(servo):
+def servo_schedule(servo, qd, push):
     """`servo_controls` for the coming period on the command sent `delay` periods ago (the
     ring's oldest slot), its rows scheduled step by step in the actuators' history buffers
-    (N + 1 samples each, `schedule_controls`). servo: a `Record` of (commands, newest, vmax,
-    servo_map, state, lower, upper, kv_over_kp, ctrl_rows, history, adr, ctrl)."""
+    (N + 1 samples each, `schedule_controls`); first, when `push`, qd sent (`push_command`).
+    Returns False, nothing done, when qd is not finite. servo: a `Record` of (commands, newest,
+    vmax, servo_map, state, lower, upper, kv_over_kp, ctrl_rows, history, adr, ctrl)."""
     commands, newest, vmax, servo_map, state, lower, upper, kv_over_kp, ctrl_rows, history, adr, \
         ctrl = servo.items  # fmt: skip
+    if push and not push_command(commands, newest, qd):
+        return False
     qd_cmd = commands[(newest[0] + 1) % commands.shape[0]]
     servo_controls(qd_cmd, vmax, servo_map, state, lower, upper, kv_over_kp, ctrl_rows)
     schedule_controls(history, adr, ctrl_rows.shape[0] + 1, ctrl_rows, ctrl)
+    return True
 
 
 @numba.njit(cache=True)
@@ -394,12 +398,30 @@ class MujocoCell(RobotCell):
         buf = self._reading_values.copy()  # q, q̇, wrench are views of it
         return CellReading(self._time_s, buf[:12], buf[12:24], buf[24:])
 
+    def latest(self) -> CellReading:
+        """The period's own reading, not a copy: its arrays are views of a buffer of this
+        period alone, which the cell never writes again (and nor may the caller)."""
+        return self._reading
+
+    def cycle(self, qd_rad_s: np.ndarray) -> None:
+        """`command` and `step` in one: the command pushed by the servo's period kernel."""
+        qd = qd_rad_s
+        if not (
+            type(qd) is np.ndarray and qd.dtype == np.float64 and qd.shape == (12,)
+            and qd.flags.c_contiguous and qd.flags.writeable
+        ):  # fmt: skip
+            return super().cycle(qd)  # (one compiled signature only: `command` converts)
+        if not servo_schedule(self._servo, qd, True):
+            raise ValueError(f"joint velocity command must be 12 finite values, got {qd!r}")
+        self._period()
+
     def _publish(self, reading: np.ndarray, truth: np.ndarray) -> None:
-        """The period's reading (30,) and truth, made once as it ends: `read` copies the one,
-        `truth` hands out the other, read-only (each period has a new buffer, so a truth handed
-        out earlier keeps its values)."""
+        """The period's reading (30,) and truth, made once as it ends: `read` copies the one
+        (`latest` hands it out as it is), `truth` hands out the other, read-only (each period has
+        a new buffer, so a truth handed out earlier keeps its values)."""
         self._reading_values = reading
         self._time_s = float(self.data.time)
+        self._reading = CellReading(self._time_s, reading[:12], reading[12:24], reading[24:])
         truth.flags.writeable = False
         self._truth = Truth(truth)
 
@@ -449,8 +471,12 @@ class MujocoCell(RobotCell):
         pass over its state (`servo_controls`: the lag, the integrated reference clipped to the
         joint range, the velocity feed-forward), scheduled in the actuators' history buffers;
         MuJoCo's N steps; each step's sensor values from the sensors' history buffers."""
+        servo_schedule(self._servo, self._ctrl_rows[0], False)  # (the command: sent before)
+        self._period()
+
+    def _period(self) -> None:
+        """The period's physics once its controls are scheduled, and what it measured."""
         d = self.data
-        servo_schedule(self._servo)
         if self.process is None:
             self.physics_period(d)
         else:

@@ -61,6 +61,17 @@ class RobotCell(ABC):
     def reset(self, q_rad: np.ndarray) -> None:
         """Bring the arms to q_rad at rest (a real cell: a point-to-point move)."""
 
+    def cycle(self, qd_rad_s: np.ndarray) -> None:
+        """One control cycle as a driver runs it: the command sent (`command`), the next period
+        awaited (`step`)."""
+        self.command(qd_rad_s)
+        self.step()
+
+    def latest(self) -> CellReading:
+        """The latest measurement for a caller that only reads it, which a cell may hand out
+        without a copy (`read` returns arrays the caller owns)."""
+        return self.read()
+
     def collision(self) -> Collision | None:
         """The first unplanned contact, once the cell has detected one (it then holds still)."""
         return None

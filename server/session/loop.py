@@ -120,7 +120,7 @@ class Session:
             return
         r = self.run
         ctl = r.controller
-        reading = r.cell.read()
+        reading = r.cell.latest()  # (read only: not a copy)
         t0 = time.perf_counter()
         if self._settle_left > 0:
             report = None
@@ -128,9 +128,8 @@ class Session:
             report = ctl.tick(reading.q_rad, reading.qd_rad_s, reading.wrench_sensor)
         tick_us = (time.perf_counter() - t0) * 1e6
         qd_cmd = _ZERO12 if report is None else report.qd_cmd
-        r.cell.command(qd_cmd)
         self._record(reading, qd_cmd, report, tick_us)
-        r.cell.step()
+        r.cell.cycle(qd_cmd)  # the command sent, the period run
         hit = r.cell.collision()
         if hit is not None and self._settle_left == 0:
             # the cell's collision detection stopped the arms; the run ends like any stop
