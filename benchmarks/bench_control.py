@@ -47,7 +47,9 @@ CAPTURE_EVERY = 50  # periods between captured in-contact states
 REPEATS = 5  # periods of physics timed per captured state
 
 
-def _physics_period_us(cell: MujocoCell, state: mujoco.MjData, scratch: mujoco.MjData) -> list[float]:
+def _physics_period_us(
+    cell: MujocoCell, state: mujoco.MjData, scratch: mujoco.MjData
+) -> list[float]:
     """Times of one control period's physics (`MujocoCell.physics_period`: the period's mj_step
     calls as the cell makes them, nothing else) from `state`, each from a fresh copy [µs]."""
     model = cell.model
