@@ -50,7 +50,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import mujoco
+import numba
 import numpy as np
 
 from scenes.workpiece import Seam
@@ -113,49 +113,48 @@ class BurrMap:
         """Index of the map cell nearest to p, searched around `hint`: the cutter moves at most
         0.4 mm per 4 ms period at 100 mm/s, two cells, so ±`_SEARCH_CELLS` find it (the whole
         map is searched when the nearest lies at the window's edge: a first call, or a jump)."""
-        lo, hi = max(0, hint - _SEARCH_CELLS), min(len(self.s_m), hint + _SEARCH_CELLS + 1)
-        d2 = np.sum((self.points_m[lo:hi] - p_m) ** 2, axis=1)
-        i = lo + int(np.argmin(d2))
-        if i in (lo, hi - 1) and (lo > 0 or hi < len(self.s_m)):  # at the window's edge: search all
-            i = int(np.argmin(np.sum((self.points_m - p_m) ** 2, axis=1)))
-        return i
+        return int(nearest_cell(self.points_m, _vector(p_m), hint, _SEARCH_CELLS))
 
 
 class CuttingProcess:
     """Per control period: cut the burr under the cutter at the rate its thrust allows, return
-    the cutting force on the tool, and place the uncut burr's support for the next period."""
+    the cutting force on the tool, and place the uncut burr's support for the next period. The
+    period is one compiled pass (`cut_period`) over the burr map's arrays and the process's
+    state array; this class holds them and names their values."""
 
     def __init__(self, burr: BurrMap, params: CuttingParams, cutter_radius_m: float) -> None:
         self.burr = burr
         self.params = params
         self.radius_m = cutter_radius_m
-        self._k_force = params.specific_energy_j_m3 / (params.omega_rad_s * cutter_radius_m)
+        k_force = params.specific_energy_j_m3 / (params.omega_rad_s * cutter_radius_m)
         self.kappa_m3_per_n_s = params.removal_m3_per_n_s * cutter_radius_m  # κ = ω r/(k_n u)
-        self._half_cells = math.ceil(cutter_radius_m / burr.spacing_m) + 1
-        self._cell_volume = burr.spacing_m * params.burr_width_m  # m³ per m of height
+        # (the constants of `cut_period`, in its order)
+        self._constants = np.array(
+            [
+                cutter_radius_m, params.burr_width_m, k_force, self.kappa_m3_per_n_s,
+                params.normal_ratio, burr.spacing_m * params.burr_width_m,  # m³ per m of height
+                math.ceil(cutter_radius_m / burr.spacing_m) + 1, _SEARCH_CELLS,
+            ]
+        )  # fmt: skip
+        self._state = np.zeros(_STATE_WIDTH)
+        self._force = np.zeros(3)
+        self._support_origin = np.zeros(3)
+        self._support_axes = np.zeros((3, 3))  # rows t, n, t × n
         self.reset()
 
     def reset(self) -> None:
         self.burr.reset()
-        self._hint, self._p_prev, self.removed_volume_m3 = 0, None, 0.0
+        self._state[:] = 0.0
         self.support_pose: tuple[np.ndarray, np.ndarray] | None = None
-        self.thrust_n = 0.0  # the thrust applied as a force (beyond the burr contact's)
 
-    def _footprint(self, p: np.ndarray):
-        """(index, c_n, along offset, a², cell slice) of the cutter at p, or None when it passes
-        beside the burr (across the edge farther than r beyond the burr's half-width)."""
-        b = self.burr
-        i = self._hint = b.nearest(p, self._hint)
-        rel = p - b.points_m[i]
-        n, t = b.normals[i], b.tangents[i]
-        c_n = float(rel @ n)
-        along = float(rel @ t)
-        across = math.sqrt(max(float(rel @ rel) - c_n * c_n - along * along, 0.0))
-        a = max(across - 0.5 * self.params.burr_width_m, 0.0)
-        if a >= self.radius_m:
-            return None
-        lo, hi = max(0, i - self._half_cells), min(len(b.s_m), i + self._half_cells + 1)
-        return i, c_n, along, a * a, slice(lo, hi)
+    @property
+    def removed_volume_m3(self) -> float:
+        return float(self._state[_REMOVED])
+
+    @property
+    def thrust_n(self) -> float:
+        """The thrust applied as a force (beyond the burr contact's) [N]."""
+        return float(self._state[_THRUST])
 
     def update(
         self,
@@ -169,86 +168,230 @@ class CuttingProcess:
         deflection), workpiece frame; the mean contact force on the cutter over the period that
         just ended — all of it (part and burr) and the burr's alone, workpiece axes → the cutting
         force on the tool (3,), workpiece axes, without ripple. Removes what it cut from the map
-        and sets `support_pose` for the next period."""
-        p_prev, self._p_prev = self._p_prev, p_mount_wp_m.copy()
-        thrust_prev, self.thrust_n = self.thrust_n, 0.0
-        fp = self._footprint(p_cutter_wp_m)
-        if fp is None:
-            self.support_pose = None
-            return np.zeros(3)
-        i, c_n, along, a2, sl = fp
-        b, r = self.burr, self.radius_m
-        t, n = b.tangents[i], b.normals[i]
-        ds = b.s_m[sl] - (b.s_m[i] + along)
-        chord2 = r * r - a2 - ds * ds
-        inside = chord2 > 0.0
-        lowest = c_n - math.sqrt(r * r - a2)  # the cutter's lowest point above the nominal edge
-        v_along = 0.0 if p_prev is None else float((p_mount_wp_m - p_prev) @ t) / dt_s
-        # the section the cutter is engaging: the burr just ahead of it down to its lowest point
-        # (read before this period's cut)
-        ahead = (ds > 0.0) if v_along >= 0.0 else (ds < 0.0)
-        section = float(np.max(b.height_m[sl][ahead & inside], initial=0.0)) - max(lowest, 0.0)
-        # the normal force it presses on the part with (on the edge it could all go into the burr)
-        f_press = max(float(f_contact_wp_n @ n), 0.0) + thrust_prev
-        if f_press > 0.0 and inside.any():
-            self._cut(sl, inside, c_n - np.sqrt(chord2[inside]), lowest,
-                      self.kappa_m3_per_n_s * f_press * dt_s)  # fmt: skip
-        self.support_pose = self._support(i, along, a2, sl)
-        if p_prev is None or section <= 0.0:
-            return np.zeros(3)
-        f_t = self._k_force * section * self.params.burr_width_m * abs(v_along)  # u·A·v/(ω r)
-        # the thrust k_n·F_t: what the burr's contact does not already carry
-        f_b = max(float(f_burr_wp_n @ n), 0.0)
-        self.thrust_n = max(self.params.normal_ratio * f_t - f_b, 0.0)
-        feed_dir = t if v_along >= 0.0 else -t
-        return -f_t * feed_dir + self.thrust_n * n
-
-    def _cut(
-        self, sl: slice, inside: np.ndarray, reach: np.ndarray, lowest: float, dv: float
-    ) -> float:
-        """Sink the cutter's surface (`reach` along n per cell inside its footprint) by the depth
-        that removes dv [m³], at most until its lowest point (`lowest` above the nominal edge)
-        reaches the edge; returns the volume removed."""
-        h_all = self.burr.height_m[sl]
-        h = h_all[inside]
-        if not (h > 0.0).any():
-            return 0.0
-        eps_max = max(lowest, 0.0)
-        # removed height per cell at sinking depth ε: clip(h − reach + ε, 0, h), piecewise linear
-        eps = np.concatenate([reach - h, reach, [eps_max]])
-        eps = np.unique(np.minimum(eps, eps_max))
-        vol = np.clip(h[None, :] - reach[None, :] + eps[:, None], 0.0, h[None, :]).sum(axis=1)
-        vol *= self._cell_volume
-        e = float(np.interp(min(dv, vol[-1]), vol, eps))
-        new = np.minimum(h, np.maximum(reach - e, 0.0))
-        removed = float((h - new).sum()) * self._cell_volume
-        h_all[inside] = new
-        self.burr.height_m[sl] = h_all
-        self.removed_volume_m3 += removed
-        return removed
-
-    def _support(self, i: int, along: float, a2: float, sl: slice):
-        """The uncut burr's top under the cutter: the pose (origin, R = [t n t×n]) of the burr
-        body, workpiece frame, whose top face is the lowest the cutter's lowest point can be
-        without entering the burr, or None when there is no burr there (the edge carries it)."""
-        b, r = self.burr, self.radius_m
-        h = b.height_m[sl]
-        ds = b.s_m[sl] - (b.s_m[i] + along)
-        chord2 = r * r - a2 - ds * ds
-        ok = (chord2 > 0.0) & (h > 0.0)
-        if not ok.any():
-            return None
-        top = float(np.max(h[ok] + np.sqrt(chord2[ok]))) - math.sqrt(r * r - a2)
-        if top <= 0.0:
-            return None
-        t, n = b.tangents[i], b.normals[i]
-        origin = b.points_m[i] + along * t + top * n
-        axes = np.empty((3, 3))  # rows t, n, t × n (mju_cross: np.cross costs ~30× more here)
-        axes[0], axes[1] = t, n
-        mujoco.mju_cross(axes[2], t, n)
-        return origin, axes.T
+        and sets `support_pose` for the next period (the pose (origin, R = [t n t×n]) of the burr
+        body, workpiece frame, or None when there is no burr under the cutter)."""
+        b = self.burr
+        supported = cut_period(
+            b.points_m, b.tangents, b.normals, b.s_m, b.height_m, self._constants, self._state,
+            _vector(p_cutter_wp_m), _vector(p_mount_wp_m), _vector(f_contact_wp_n),
+            _vector(f_burr_wp_n), float(dt_s), self._force, self._support_origin,
+            self._support_axes,
+        )  # fmt: skip
+        self.support_pose = (
+            (self._support_origin.copy(), self._support_axes.T.copy()) if supported else None
+        )
+        return self._force.copy()
 
     def ripple(self, t_s: np.ndarray) -> np.ndarray:
         """Tooth-passing factor 1 + a·sin(2π f_z t) at the physics steps' times."""
         p = self.params
         return 1.0 + p.ripple_fraction * np.sin(2.0 * math.pi * p.tooth_frequency_hz * t_s)
+
+
+# the process's state array: the robot's last mount point is known (1.0) and where it was; the
+# thrust applied as a force [N]; the volume removed so far [m³]; the map cell nearest the cutter
+_HAS_PREV, _P_PREV, _THRUST, _REMOVED, _HINT = 0, 1, 4, 5, 6
+_STATE_WIDTH = 7
+
+
+def _vector(v) -> np.ndarray:
+    """(3,) float64, contiguous (one compiled signature)."""
+    return np.ascontiguousarray(v, dtype=np.float64)
+
+
+@numba.njit(cache=True)
+def _dot3(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@numba.njit(cache=True)
+def _sum(a):
+    """numpy's own (pairwise) summation, so that the compiled period adds up as `ndarray.sum`."""
+    n = a.shape[0]
+    if n < 8:
+        res = 0.0
+        for v in a:
+            res += v
+        return res
+    if n <= 128:
+        r = a[:8].copy()
+        m = n - n % 8
+        for i in range(8, m, 8):
+            for j in range(8):
+                r[j] += a[i + j]
+        res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        for i in range(m, n):
+            res += a[i]
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _sum(a[:n2]) + _sum(a[n2:])
+
+
+@numba.njit(cache=True)
+def _nearest_in(points, p, lo, hi):
+    best, best_d2 = lo, np.inf
+    for k in range(lo, hi):
+        dx, dy, dz = points[k, 0] - p[0], points[k, 1] - p[1], points[k, 2] - p[2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 < best_d2:
+            best, best_d2 = k, d2
+    return best
+
+
+@numba.njit(cache=True)
+def nearest_cell(points, p, hint, search):
+    """`BurrMap.nearest`: the map cell nearest to p, searched within ±search of hint (the whole
+    map when the nearest lies at the window's edge)."""
+    n = points.shape[0]
+    lo, hi = max(0, hint - search), min(n, hint + search + 1)
+    i = _nearest_in(points, p, lo, hi)
+    if (i == lo or i == hi - 1) and (lo > 0 or hi < n):
+        i = _nearest_in(points, p, 0, n)
+    return i
+
+
+@numba.njit(cache=True)
+def _interp(x, xp, fp):
+    """numpy's `interp` at one x (xp increasing)."""
+    n = xp.shape[0]
+    if x > xp[n - 1]:
+        return fp[n - 1]
+    if x < xp[0]:
+        return fp[0]
+    j = np.searchsorted(xp, x, side="right") - 1  # xp[j] ≤ x < xp[j + 1], as numpy finds it
+    if j == n - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    y = slope * (x - xp[j]) + fp[j]
+    if math.isnan(y):
+        y = slope * (x - xp[j + 1]) + fp[j + 1]
+        if math.isnan(y) and fp[j] == fp[j + 1]:
+            y = fp[j]
+    return y
+
+
+@numba.njit(cache=True)
+def _cut(height, lo, inside, reach, lowest, dv, cell_volume):
+    """Sink the cutter's surface (`reach` along n per cell inside its footprint, which starts at
+    cell lo) by the depth that removes dv [m³], at most until its lowest point (`lowest` above
+    the nominal edge) reaches the edge; returns the volume removed."""
+    k = reach.shape[0]
+    h = np.empty(k)
+    j = 0
+    for c in range(inside.shape[0]):
+        if inside[c]:
+            h[j] = height[lo + c]
+            j += 1
+    if not (h > 0.0).any():
+        return 0.0
+    eps_max = max(lowest, 0.0)
+    # removed height per cell at sinking depth ε: clip(h − reach + ε, 0, h), piecewise linear
+    eps = np.unique(np.minimum(np.concatenate((reach - h, reach, np.array([eps_max]))), eps_max))
+    vol = np.empty(eps.shape[0])
+    row = np.empty(k)
+    for e in range(eps.shape[0]):
+        for c in range(k):
+            row[c] = min(max(h[c] - reach[c] + eps[e], 0.0), h[c])
+        vol[e] = _sum(row) * cell_volume
+    e = _interp(min(dv, vol[-1]), vol, eps)
+    new = np.minimum(h, np.maximum(reach - e, 0.0))
+    removed = _sum(h - new) * cell_volume
+    j = 0
+    for c in range(inside.shape[0]):
+        if inside[c]:
+            height[lo + c] = new[j]
+            j += 1
+    return removed
+
+
+@numba.njit(cache=True)
+def _support(height, s_m, points, t, n, i, lo, hi, along, a2, r, origin, axes):
+    """The uncut burr's top under the cutter: the burr body's pose (origin, axes rows t, n,
+    t × n), workpiece frame, whose top face is the lowest the cutter's lowest point can be
+    without entering the burr; False when there is no burr there (the edge carries it)."""
+    top = -np.inf
+    for c in range(lo, hi):
+        ds = s_m[c] - (s_m[i] + along)
+        chord2 = r * r - a2 - ds * ds
+        if chord2 > 0.0 and height[c] > 0.0:
+            top = max(top, height[c] + math.sqrt(chord2))
+    if top == -np.inf:
+        return False
+    top -= math.sqrt(r * r - a2)
+    if top <= 0.0:
+        return False
+    for k in range(3):
+        origin[k] = points[i, k] + along * t[k] + top * n[k]
+        axes[0, k], axes[1, k] = t[k], n[k]
+    axes[2, 0] = t[1] * n[2] - t[2] * n[1]
+    axes[2, 1] = t[2] * n[0] - t[0] * n[2]
+    axes[2, 2] = t[0] * n[1] - t[1] * n[0]
+    return True
+
+
+@numba.njit(cache=True)
+def cut_period(
+    points, tangents, normals, s_m, height, constants, state, p_cutter, p_mount, f_contact,
+    f_burr, dt, force, origin, axes,
+):  # fmt: skip
+    """One period of `CuttingProcess.update` (the module's docstring has the model): the
+    cutter's footprint on the map, the section it engages, the cut its thrust allows (height
+    edited in place), the burr's support for the next period (origin, axes; returns whether
+    there is one) and the cutting force on the tool (force, workpiece axes)."""
+    r, width, k_force, kappa, normal_ratio, cell_volume = constants[:6]
+    half_cells, search = int(constants[6]), int(constants[7])
+    has_prev = state[_HAS_PREV] > 0.0
+    p_prev = state[_P_PREV : _P_PREV + 3].copy()
+    state[_P_PREV : _P_PREV + 3] = p_mount
+    state[_HAS_PREV] = 1.0
+    thrust_prev = state[_THRUST]
+    state[_THRUST] = 0.0
+    force[:] = 0.0
+    # the footprint: nearest cell, the cutter's centre off the nominal edge (c_n), along it and
+    # across it beyond the burr's half-width (a); none when it passes beside the burr
+    i = nearest_cell(points, p_cutter, int(state[_HINT]), search)
+    state[_HINT] = i
+    rel = p_cutter - points[i]
+    t, n = tangents[i], normals[i]
+    c_n = _dot3(rel, n)
+    along = _dot3(rel, t)
+    across = math.sqrt(max(_dot3(rel, rel) - c_n * c_n - along * along, 0.0))
+    a = max(across - 0.5 * width, 0.0)
+    if a >= r:
+        return False
+    a2 = a * a
+    lo, hi = max(0, i - half_cells), min(s_m.shape[0], i + half_cells + 1)
+    ds = s_m[lo:hi] - (s_m[i] + along)
+    chord2 = r * r - a2 - ds * ds
+    inside = chord2 > 0.0
+    lowest = c_n - math.sqrt(r * r - a2)  # the cutter's lowest point above the nominal edge
+    v_along = 0.0
+    if has_prev:
+        v_along = _dot3(p_mount - p_prev, t) / dt
+    # the section the cutter is engaging: the burr just ahead of it down to its lowest point
+    # (read before this period's cut)
+    peak = 0.0
+    for c in range(hi - lo):
+        if inside[c] and ((ds[c] > 0.0) if v_along >= 0.0 else (ds[c] < 0.0)):
+            peak = max(peak, height[lo + c])
+    section = peak - max(lowest, 0.0)
+    # the normal force it presses on the part with (on the edge it could all go into the burr)
+    f_press = max(_dot3(f_contact, n), 0.0) + thrust_prev
+    if f_press > 0.0 and inside.any():
+        reach = c_n - np.sqrt(chord2[inside])
+        state[_REMOVED] += _cut(
+            height, lo, inside, reach, lowest, kappa * f_press * dt, cell_volume
+        )  # fmt: skip
+    supported = _support(height, s_m, points, t, n, i, lo, hi, along, a2, r, origin, axes)
+    if not has_prev or section <= 0.0:
+        return supported
+    f_t = k_force * section * width * abs(v_along)  # u·A·v/(ω r)
+    # the thrust k_n·F_t: what the burr's contact does not already carry
+    f_b = max(_dot3(f_burr, n), 0.0)
+    thrust = max(normal_ratio * f_t - f_b, 0.0)
+    state[_THRUST] = thrust
+    sign = 1.0 if v_along >= 0.0 else -1.0
+    for k in range(3):
+        force[k] = -f_t * (sign * t[k]) + thrust * n[k]
+    return supported

@@ -6,8 +6,9 @@ install, and after any change to the server's code, the first run compiles them 
 2-core machine); after that they load from the cache in ~2 s per process. A live
 session that compiled on the operator's first Run would freeze for those seconds, and two test
 workers would compile the same kernels side by side, so the workbench and the test command
-call `compile_hot_path` first: two short headless runs, one per kind of kernel signature
-(a part held by the part arm in relative mode; a part on the table, one arm).
+call `compile_hot_path` first: three short headless runs, one per kind of kernel signature
+(a part held by the part arm in relative mode; a part on the table, one arm; deburring, whose
+cell runs the cutting process's kernel too).
 """
 
 from __future__ import annotations
@@ -19,8 +20,9 @@ from server.session.setup import prepare
 from task_library.storage import load
 
 # presets whose first periods touch every compiled stage (relative mode with the part held, the
-# null-space objectives and tracking; single mode with the part on the table)
-_WARMUP_PRESETS = ("ring_3d_dual", "disc_single")
+# null-space objectives and tracking; single mode with the part on the table; the feed law and
+# the cutting process)
+_WARMUP_PRESETS = ("ring_3d_dual", "disc_single", "deburr_dual")
 _PERIODS = 20
 _ready = False  # this process has loaded the kernels
 
