@@ -422,7 +422,7 @@ class MujocoCell(RobotCell):
         self._reading_values = reading
         self._time_s = float(self.data.time)
         self._reading = CellReading(self._time_s, reading[:12], reading[12:24], reading[24:])
-        truth.flags.writeable = False
+        truth.setflags(write=False)
         self._truth = Truth(truth)
 
     def _extra_noise(self) -> np.ndarray:

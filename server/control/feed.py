@@ -10,7 +10,6 @@ the arms' response ≈ 50 ms in all) γ ≈ 3/s keeps γ·τ ≈ 0.15, well damp
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numba
@@ -72,10 +71,6 @@ class FeedAdapter:
     def update(self, force_along_feed_n: float) -> float:
         """Force the tool exerts along its feed direction [N] → signed feed velocity [m/s]."""
         return feed_update(self.state, force_along_feed_n)
-
-    @property
-    def saturated_high(self) -> bool:
-        return math.isclose(self.feed_m_s, self.v_max)
 
 
 @numba.njit(cache=True)

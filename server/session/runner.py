@@ -15,6 +15,7 @@ from server.session.loop import Session
 from server.session.metrics import compute_metrics
 from server.session.report import write_report
 from server.session.setup import check_taught_path, prepare
+from server.session.warmup import freeze_long_lived
 from task_library.schema import Preset
 
 TIMING_KEYS = ("wall_time_s", "realtime_factor", "control_tick_us")
@@ -34,6 +35,7 @@ def run_preset(
     session = Session(run)
     if on_session is not None:
         on_session(session)
+    freeze_long_lived()  # no full garbage-collector pass over the libraries mid-run
     session.run_headless(progress)
     metrics = compute_metrics(session, preset_name=preset.name)
     if out_dir is not None:

@@ -13,6 +13,7 @@ cell runs the cutting process's kernel too).
 
 from __future__ import annotations
 
+import gc
 import time
 
 from server.session.loop import Session
@@ -25,6 +26,7 @@ from task_library.storage import load
 _WARMUP_PRESETS = ("ring_3d_dual", "disc_single", "deburr_dual")
 _PERIODS = 20
 _ready = False  # this process has loaded the kernels
+_frozen = False  # this process's long-lived objects are out of the collector's passes
 
 
 def compile_hot_path() -> float:
@@ -41,12 +43,28 @@ def compile_hot_path() -> float:
         for _ in range(_PERIODS):
             session.step()
     _ready = True
+    freeze_long_lived()
     return time.perf_counter() - t0
+
+
+def freeze_long_lived() -> None:
+    """Leave every object alive now — the libraries, the loaded kernels, the process's set-up —
+    out of the cyclic garbage collector's passes from now on (`gc.freeze`, after one last
+    collection), once per process. They live as long as the process anyway, and a full pass
+    over them stops a control loop for ~80 ms here (~170 000 objects), several times a run: 20
+    periods of a live cell, and ~3 % of a headless run's time. Objects made later are collected
+    as before (and what refcounting frees is freed whether frozen or not)."""
+    global _frozen
+    if _frozen:
+        return
+    gc.collect()
+    gc.freeze()
+    _frozen = True
 
 
 def main() -> int:
     print(
-        "compiling the control kernels (once per version of the code, ~50–70 s; cached after) …",
+        "compiling the control kernels (once per version of the code, ~1–2 min; cached after) …",
         flush=True,
     )
     print(f"ready in {compile_hot_path():.1f} s", flush=True)
