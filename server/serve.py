@@ -178,7 +178,7 @@ def serve(args: argparse.Namespace) -> int:
         )
         return EXIT_INVALID
     print(
-        "loading the compiled control kernels (compiled once per version of the code, ~50–70 s) …",
+        "loading the compiled control kernels (compiled once per version of the code, ~1–2 min) …",
         flush=True,
     )
     try:

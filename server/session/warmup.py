@@ -2,7 +2,7 @@
 
 The cell's period and the control tick's stages are numba kernels cached on disk
 (`cache=True`, in `.numba_cache/<hash of the sources>`: `server/kernel_cache.py`). On a fresh
-install, and after any change to the server's code, the first run compiles them (~50–70 s on a
+install, and after any change to the server's code, the first run compiles them (~1–2 min on a
 2-core machine); after that they load from the cache in ~2 s per process. A live
 session that compiled on the operator's first Run would freeze for those seconds, and two test
 workers would compile the same kernels side by side, so the workbench and the test command
