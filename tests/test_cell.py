@@ -199,3 +199,27 @@ def test_the_latest_reading_is_the_periods_own_and_never_written_again(plate):
         cell.cycle(np.full(12, 0.05))
     np.testing.assert_array_equal(first.q_rad, q)  # later periods have buffers of their own
     assert not np.array_equal(cell.latest().q_rad, q)
+
+
+def test_the_clearance_monitor_reports_what_the_compiled_period_measured(plate):
+    """The monitor's minimum and current clearances (the live panel's, the metrics') are the ones
+    the cell's compiled period writes, across resets: after a reset, too, they follow the truth."""
+    cell = MujocoCell(CellConfig(plate))
+    kin = DualArmModel(tool=cell.config.cell.tool_spec)
+    top = kin.forward(kin.home(), "workpiece")[:3, 3] + np.array([0.0, 0.0, 0.04])
+    r_tip = cell.config.cell.tool_spec.tip_radius_m
+    for gap_m in (0.020, 0.004):  # the tool tip 20 mm, then 4 mm above the plate
+        q = _place_tool(cell, kin, top + [0.0, 0.0, r_tip + gap_m])
+        at_reset = cell.clearance.now_m.copy()
+        lift = np.zeros(12)
+        lift[1] = -0.05  # the tool arm's shoulder: the tool rises, its clearances change
+        for _ in range(30):
+            cell.cycle(lift)
+        now = cell.clearance.now_m
+        assert not np.array_equal(now, at_reset)
+        np.testing.assert_array_equal(now, cell.truth().clearance_m)
+        assert (cell.clearance.min_m <= now).all()
+        assert now.min() < cell.clearance.margin_m  # the tip near the plate: measured
+        cell.reset(q)  # the minima start again: one scan, at the reset pose
+        np.testing.assert_array_equal(cell.clearance.min_m, cell.clearance.now_m)
+        np.testing.assert_array_equal(cell.clearance.now_m, cell.truth().clearance_m)

@@ -95,9 +95,13 @@ class ClearanceMonitor:
         self.reset()
 
     def reset(self) -> None:
-        # (K,) capped at the margin, edited in place (the cell's truth copies `now_m`)
-        self.min_m = np.full(len(KIND_NAMES), self.margin_m)
-        self.now_m = self.min_m.copy()
+        # (K,) capped at the margin, edited in place, never replaced: the cell's compiled
+        # period holds these very arrays (and its truth copies `now_m`)
+        if not hasattr(self, "min_m"):
+            self.min_m = np.empty(len(KIND_NAMES))
+            self.now_m = np.empty(len(KIND_NAMES))
+        self.min_m[:] = self.margin_m
+        self.now_m[:] = self.margin_m
         self.collision: Collision | None = None
 
     def scan(self, d: mujoco.MjData) -> bool:
