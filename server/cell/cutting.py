@@ -109,12 +109,6 @@ class BurrMap:
     def reset(self) -> None:
         self.height_m[:] = self.initial_m
 
-    def nearest(self, p_m: np.ndarray, hint: int) -> int:
-        """Index of the map cell nearest to p, searched around `hint`: the cutter moves at most
-        0.4 mm per 4 ms period at 100 mm/s, two cells, so ±`_SEARCH_CELLS` find it (the whole
-        map is searched when the nearest lies at the window's edge: a first call, or a jump)."""
-        return int(nearest_cell(self.points_m, _vector(p_m), hint, _SEARCH_CELLS))
-
 
 class CuttingProcess:
     """Per control period: cut the burr under the cutter at the rate its thrust allows, return
@@ -241,8 +235,9 @@ def _nearest_in(points, p, lo, hi):
 
 @numba.njit(cache=True)
 def nearest_cell(points, p, hint, search):
-    """`BurrMap.nearest`: the map cell nearest to p, searched within ±search of hint (the whole
-    map when the nearest lies at the window's edge)."""
+    """The map cell nearest to p, searched within ±search of hint: the cutter moves at most
+    0.4 mm per 4 ms period at 100 mm/s, two cells, so ±`_SEARCH_CELLS` find it (the whole map is
+    searched when the nearest lies at the window's edge: a first call, or a jump)."""
     n = points.shape[0]
     lo, hi = max(0, hint - search), min(n, hint + search + 1)
     i = _nearest_in(points, p, lo, hi)
