@@ -301,16 +301,15 @@ def _cut(height, lo, inside, reach, lowest, dv, cell_volume):
 
 
 @numba.njit(cache=True)
-def _support(height, s_m, points, t, n, i, lo, hi, along, a2, r, origin, axes):
+def _support(height, lo, chord2, points, t, n, i, along, a2, r, origin, axes):
     """The uncut burr's top under the cutter: the burr body's pose (origin, axes rows t, n,
     t × n), workpiece frame, whose top face is the lowest the cutter's lowest point can be
-    without entering the burr; False when there is no burr there (the edge carries it)."""
+    without entering the burr; False when there is no burr there (the edge carries it).
+    chord2: r² − a² − Δs² per cell of the footprint, which starts at cell lo."""
     top = -np.inf
-    for c in range(lo, hi):
-        ds = s_m[c] - (s_m[i] + along)
-        chord2 = r * r - a2 - ds * ds
-        if chord2 > 0.0 and height[c] > 0.0:
-            top = max(top, height[c] + math.sqrt(chord2))
+    for c in range(chord2.shape[0]):
+        if chord2[c] > 0.0 and height[lo + c] > 0.0:
+            top = max(top, height[lo + c] + math.sqrt(chord2[c]))
     if top == -np.inf:
         return False
     top -= math.sqrt(r * r - a2)
@@ -378,7 +377,7 @@ def cut_period(
         state[_REMOVED] += _cut(
             height, lo, inside, reach, lowest, kappa * f_press * dt, cell_volume
         )  # fmt: skip
-    supported = _support(height, s_m, points, t, n, i, lo, hi, along, a2, r, origin, axes)
+    supported = _support(height, lo, chord2, points, t, n, i, along, a2, r, origin, axes)
     if not has_prev or section <= 0.0:
         return supported
     f_t = k_force * section * width * abs(v_along)  # u·A·v/(ω r)
