@@ -19,6 +19,13 @@ CUTTER_R = 0.006
 DT = 0.004
 
 
+def _dot3(a: np.ndarray, b: np.ndarray) -> float:
+    """a · b summed left to right, as the kernel does. Not `a @ b`: numpy hands that to BLAS,
+    whose kernel is chosen for the CPU at run time (OpenBLAS's AVX-512 one fuses the multiply and
+    the add), so its last bit differs between machines: here on a third of random 3-vectors."""
+    return float(a[0] * b[0] + a[1] * b[1] + a[2] * b[2])
+
+
 class NumpyCuttingProcess:
     """`CuttingProcess` as numpy array code, one call per step of the model (the reference)."""
 
@@ -45,8 +52,8 @@ class NumpyCuttingProcess:
         i = self._hint = self._nearest(p, self._hint)
         rel = p - b.points_m[i]
         n, t = b.normals[i], b.tangents[i]
-        c_n, along = float(rel @ n), float(rel @ t)
-        across = math.sqrt(max(float(rel @ rel) - c_n * c_n - along * along, 0.0))
+        c_n, along = _dot3(rel, n), _dot3(rel, t)
+        across = math.sqrt(max(_dot3(rel, rel) - c_n * c_n - along * along, 0.0))
         a = max(across - 0.5 * self.params.burr_width_m, 0.0)
         if a >= self.radius_m:
             return None
@@ -67,10 +74,10 @@ class NumpyCuttingProcess:
         chord2 = r * r - a2 - ds * ds
         inside = chord2 > 0.0
         lowest = c_n - math.sqrt(r * r - a2)
-        v_along = 0.0 if p_prev is None else float((p_mount - p_prev) @ t) / dt_s
+        v_along = 0.0 if p_prev is None else _dot3(p_mount - p_prev, t) / dt_s
         ahead = (ds > 0.0) if v_along >= 0.0 else (ds < 0.0)
         section = float(np.max(b.height_m[sl][ahead & inside], initial=0.0)) - max(lowest, 0.0)
-        f_press = max(float(f_contact @ n), 0.0) + thrust_prev
+        f_press = max(_dot3(f_contact, n), 0.0) + thrust_prev
         if f_press > 0.0 and inside.any():
             self._cut(sl, inside, c_n - np.sqrt(chord2[inside]), lowest,
                       self.kappa_m3_per_n_s * f_press * dt_s)  # fmt: skip
@@ -78,7 +85,7 @@ class NumpyCuttingProcess:
         if p_prev is None or section <= 0.0:
             return np.zeros(3)
         f_t = self._k_force * section * self.params.burr_width_m * abs(v_along)
-        f_b = max(float(f_burr @ n), 0.0)
+        f_b = max(_dot3(f_burr, n), 0.0)
         self.thrust_n = max(self.params.normal_ratio * f_t - f_b, 0.0)
         feed_dir = t if v_along >= 0.0 else -t
         return -f_t * feed_dir + self.thrust_n * n
