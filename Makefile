@@ -52,9 +52,11 @@ browser:
 	bash .ci/ensure-chromium
 
 # The simulation-bound tests on every core (pytest-xdist), then, alone, the tests that start
-# servers and browsers or measure pacing (marked `serial` by tests/conftest.py).
+# servers and browsers or measure pacing (marked `serial` by tests/conftest.py). worksteal: a
+# worker that runs out of tests takes some of the other's (the runs last 0.1–30 s; with the
+# default split one core sat idle for the last ~10 % of the time, 291 → 269 s measured here).
 test: lint browser warmup
-	$(BIN)/pytest -q -n auto -m "not serial" --durations=15
+	$(BIN)/pytest -q -n auto --dist worksteal -m "not serial" --durations=15
 	$(BIN)/pytest -q -m serial --durations=15
 
 format: venv
