@@ -22,8 +22,8 @@ def _plate() -> Workpiece:
 
 
 # Modules whose tests start servers, browsers or worker clusters, or measure wall-clock pacing:
-# they run alone after the rest (`make test`: `pytest -n auto -m "not serial"`, then
-# `pytest -m serial`), so that no other test competes with them for the cores.
+# they run alone after the rest (`make test`: `pytest -n auto --dist worksteal -m "not serial"`,
+# then `pytest -m serial`), so that no other test competes with them for the cores.
 SERIAL_MODULES = frozenset({
     "test_api.py", "test_api_fuzz.py", "test_api_hardening.py", "test_api_sweeps.py",
     "test_browser.py", "test_browser_robustness.py", "test_workbench_door.py",
