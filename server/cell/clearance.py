@@ -92,14 +92,13 @@ class ClearanceMonitor:
         for k, pairs in enumerate(CLEARANCE_KINDS.values()):
             for a, b in pairs:
                 self.pair_kind[a, b] = self.pair_kind[b, a] = k
+        # (K,) capped at the margin, edited in place, never replaced: the cell's compiled
+        # period holds these very arrays (and its truth copies `now_m`)
+        self.min_m = np.empty(len(KIND_NAMES))
+        self.now_m = np.empty(len(KIND_NAMES))
         self.reset()
 
     def reset(self) -> None:
-        # (K,) capped at the margin, edited in place, never replaced: the cell's compiled
-        # period holds these very arrays (and its truth copies `now_m`)
-        if not hasattr(self, "min_m"):
-            self.min_m = np.empty(len(KIND_NAMES))
-            self.now_m = np.empty(len(KIND_NAMES))
         self.min_m[:] = self.margin_m
         self.now_m[:] = self.margin_m
         self.collision: Collision | None = None

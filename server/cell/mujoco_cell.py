@@ -72,6 +72,21 @@ def push_command(commands, newest, qd):
     return True
 
 
+def _command_array(qd_rad_s) -> np.ndarray:
+    """A joint velocity command as the compiled push takes it: (12,) float64, writeable and
+    contiguous (one compiled signature); refused (`_bad_command`) when it has another shape."""
+    qd = np.asarray(qd_rad_s, dtype=float)
+    if not (qd.flags.writeable and qd.flags.c_contiguous):
+        qd = qd.copy()
+    if qd.shape != (12,):
+        raise _bad_command(qd)
+    return qd
+
+
+def _bad_command(qd: np.ndarray) -> ValueError:
+    return ValueError(f"joint velocity command must be 12 finite values, got {qd!r}")
+
+
 @numba.njit(cache=True)
 def servo_schedule(servo, qd, push):
     """`servo_controls` for the coming period on the command sent `delay` periods ago (the
@@ -405,14 +420,9 @@ class MujocoCell(RobotCell):
 
     def cycle(self, qd_rad_s: np.ndarray) -> None:
         """`command` and `step` in one: the command pushed by the servo's period kernel."""
-        qd = qd_rad_s
-        if not (
-            type(qd) is np.ndarray and qd.dtype == np.float64 and qd.shape == (12,)
-            and qd.flags.c_contiguous and qd.flags.writeable
-        ):  # fmt: skip
-            return super().cycle(qd)  # (one compiled signature only: `command` converts)
+        qd = _command_array(qd_rad_s)
         if not servo_schedule(self._servo, qd, True):
-            raise ValueError(f"joint velocity command must be 12 finite values, got {qd!r}")
+            raise _bad_command(qd)
         self._period()
 
     def _publish(self, reading: np.ndarray, truth: np.ndarray) -> None:
@@ -448,11 +458,9 @@ class MujocoCell(RobotCell):
     def command(self, qd_rad_s: np.ndarray) -> None:
         """Sends the joint velocities (12,) [rad/s]: they act `delay_samples` periods later. The
         values are copied (the caller may reuse its array)."""
-        qd = np.asarray(qd_rad_s, dtype=float)
-        if not (qd.flags.writeable and qd.flags.c_contiguous):  # one compiled signature only
-            qd = qd.copy()
-        if qd.shape != (12,) or not push_command(self._commands, self._newest_command, qd):
-            raise ValueError(f"joint velocity command must be 12 finite values, got {qd!r}")
+        qd = _command_array(qd_rad_s)
+        if not push_command(self._commands, self._newest_command, qd):
+            raise _bad_command(qd)
 
     @staticmethod
     def _servo_map_rows(lag_s: float, dt_s: float, n: int) -> np.ndarray:
