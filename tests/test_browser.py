@@ -528,20 +528,30 @@ def test_a_failing_callback_is_reported_and_the_loop_runs_on(bench: Bench, page,
     )
     report = Path(bench.live.snapshot().report_path)
     report.unlink()
-    click_button(page, "Run")
-    wait_until(page, lambda: bench.live.snapshot().state == "running", 10, "the next run")
-    t0 = bench.live.snapshot().sim_time_s
-    with caplog.at_level(logging.WARNING, logger="duet.web"):
-        click_button(page, "Download report")
-        wait_until(page, lambda: "report download failed" in body_text(page), 10, "the notice")
-    assert "FileNotFoundError" in body_text(page) and report.name in body_text(page)
-    logged = [r for r in caplog.records if "report download failed" in r.getMessage()]
-    assert logged and logged[0].exc_info is not None, "the failure is not in the log"
-    wait_until(page, lambda: bench.live.snapshot().sim_time_s > t0 + 1.0, 10, "the run going on")
-    snap = bench.live.snapshot()
-    assert snap.state == "running" and snap.last_error is None
-    click_button(page, "Stop")
-    wait_until(page, lambda: bench.live.snapshot().state == "done", 20, "the controlled stop")
+    # The next run goes at real time, not SPEED: its ~17 s simulated then outlast the ≤ 11 s of
+    # checks below on a slow machine (at SPEED it took ~4 s and once ended, "done", before them).
+    bench.live.speed = 1.0
+    try:
+        click_button(page, "Run")
+        wait_until(page, lambda: bench.live.snapshot().state == "running", 10, "the next run")
+        t0 = bench.live.snapshot().sim_time_s
+        with caplog.at_level(logging.WARNING, logger="duet.web"):
+            click_button(page, "Download report")
+            wait_until(page, lambda: "report download failed" in body_text(page), 10, "the notice")
+        assert "FileNotFoundError" in body_text(page) and report.name in body_text(page)
+        logged = [r for r in caplog.records if "report download failed" in r.getMessage()]
+        assert logged and logged[0].exc_info is not None, "the failure is not in the log"
+        t_failed = bench.live.snapshot().sim_time_s
+        assert t_failed > t0, "the run stood still while the callback failed"
+        wait_until(
+            page, lambda: bench.live.snapshot().sim_time_s > t_failed + 1.0, 10, "the run going on"
+        )
+        snap = bench.live.snapshot()
+        assert snap.state == "running" and snap.last_error is None
+        click_button(page, "Stop")
+        wait_until(page, lambda: bench.live.snapshot().state == "done", 20, "the controlled stop")
+    finally:
+        bench.live.speed = SPEED
 
 
 def test_calibration_panel_runs_shows_residuals_and_accepts(bench: Bench, page) -> None:
