@@ -257,10 +257,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
         f"  residual RMS    {e.residual_rms_n:.4f} N, {e.residual_rms_nm:.5f} N·m; condition {e.condition:.1f}"
     )
     t = doc["truth"]
-    print(
-        f"  vs simulated truth: mass {t['mass_error_fraction']:+.2%}, centre of mass "
-        f"{t['com_error_mm']:.2f} mm"
-    )
+    if t is not None:  # a simulated cell's (a robot has none)
+        print(
+            f"  vs simulated truth: mass {t['mass_error_fraction']:+.2%}, centre of mass "
+            f"{t['com_error_mm']:.2f} mm"
+        )
     out = Path(args.out) if args.out else Path("runs") / "identification"
     out.mkdir(parents=True, exist_ok=True)
     (out / "identification.json").write_text(json.dumps(doc, indent=2), encoding="utf-8")

@@ -57,7 +57,7 @@ def result_markdown(s: dict[str, Any]) -> str:
             f"tool catalogue (without identification): {c['mass_kg']:.4f} kg, "
             f"{_vec(c['com_in_sensor_mm'], '{:.2f}')} mm  "
         )
-    if "truth" in s:
+    if s.get("truth") is not None:  # a simulated cell's (a robot has none)
         t = s["truth"]
         lines.append(
             f"error vs truth: mass **{t['mass_error_fraction']:+.2%}**, centre of mass "

@@ -1,16 +1,23 @@
 """The plant interface: what the control loop may ask of a robot cell, simulated or real.
 
-A real robot driver (KUKA RSI, ABB EGM, UR RTDE …) implements the same four calls: read joint
-positions/velocities and the raw F/T sensor wrench, command joint velocities for the next control
-period, and step (for a real cell: block until the next interpolation cycle).
+A real robot driver (KUKA RSI, ABB EGM, UR RTDE, ros2_control …) implements the same four calls:
+read joint positions/velocities and the raw F/T sensor wrench, command joint velocities for the
+next control period, and step (for a real cell: block until the next interpolation cycle).
+
+What only a simulator has — ground truth of each period, the arms' clearance scan, the cutting
+process — are optional capabilities (`truth()`, `clearance`, `process`): the loop and the metrics
+ask for them and do without (measured figures, labelled so) when a cell has none.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from server.cell.truth import Truth
 
 
 class CellReading(NamedTuple):
@@ -39,11 +46,21 @@ class Collision(NamedTuple):
     time_s: float
 
 
+class CellLinkLost(RuntimeError):
+    """The link to a real cell broke (stale readings, a clock jump, a lost publisher): the run
+    ends with outcome `link_lost`, zero velocity commanded."""
+
+
 class RobotCell(ABC):
-    """Two arms, one F/T sensor, joint-velocity commands every `control_period_s`."""
+    """Two arms, one F/T sensor, joint-velocity commands every `control_period_s`.
+
+    Simulator-only capabilities default to absent: `truth()` returns None, `clearance` (the arms'
+    clearance monitor) and `process` (the cutting process) are None."""
 
     joint_names: tuple[str, ...]
     control_period_s: float
+    clearance: Any = None
+    process: Any = None
 
     @abstractmethod
     def read(self) -> CellReading:
@@ -75,3 +92,17 @@ class RobotCell(ABC):
     def collision(self) -> Collision | None:
         """The first unplanned contact, once the cell has detected one (it then holds still)."""
         return None
+
+    def truth(self) -> Truth | None:
+        """The last period's simulation ground truth; None on a cell that has none (a robot)."""
+        return None
+
+    def stop(self) -> None:
+        """Command zero joint velocity now. Every end of a run calls it, errors included: a
+        robot's velocity controller may hold the last command it was sent (ros2_control's
+        forward_command_controller does)."""
+        self.command(np.zeros(12))
+
+    def close(self) -> None:
+        """Release the cell (connections, threads); the arms are stopped first."""
+        self.stop()

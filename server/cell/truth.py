@@ -21,6 +21,10 @@ import numpy as np
 TOOL_POINT, T_WORKPIECE, CONTACT, FORCE_N, FORCE_WORLD, DEFLECTION, CUTTING, CLEARANCE = (
     0, 3, 19, 20, 21, 24, 27, 30
 )  # fmt: skip
+# the kinds of pair whose clearance is scanned (`clearance.KIND_NAMES`, which imports MuJoCo; a
+# test holds the two equal), and the whole buffer's width
+N_CLEARANCE_KINDS = 6
+WIDTH = CLEARANCE + N_CLEARANCE_KINDS
 
 
 class Truth(NamedTuple):

@@ -7,7 +7,8 @@ controller's own kinematics on the measured joint angles, as on a real cell. An 
 stored per cell and tool (`payload_identification.json` next to the base calibration) and from
 then on every run of that cell uses it for gravity compensation and tare.
 
-`truth()` reads the plant's payload from the MuJoCo model, for tests and the report only.
+`plant_payload` reads the plant's payload from the MuJoCo model, for tests and the report only;
+on a cell that is no simulator (a robot) the result has no truth to compare with.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 from scenes.arms import TOOLS
 from scenes.workpiece import Workpiece
 from server.cell.mujoco_cell import MujocoCell
+from server.cell.robot_cell import RobotCell
 from server.control.kinematics import DualArmModel
 from server.control.payload import PayloadEstimate, identify_payload
 from server.session.calibration_store import cell_key
@@ -62,8 +64,8 @@ class IdentificationResult:
 
     estimate: PayloadEstimate
     poses_deg: tuple[tuple[float, float, float], ...]
-    truth_mass_kg: float
-    truth_com_in_sensor_m: np.ndarray
+    truth_mass_kg: float | None  # the plant's payload; None on a cell without truth (a robot)
+    truth_com_in_sensor_m: np.ndarray | None
     key: str = ""  # the store's key: cell and tool
     catalogue: tuple[float, np.ndarray] | None = None  # what the controller knows without it
     status: Literal["pending", "accepted", "rejected"] = "pending"
@@ -118,7 +120,9 @@ class IdentificationResult:
             "residuals_per_pose": e.residuals.tolist(),
             "condition": e.condition,
             "poses_deg": [list(p) for p in self.poses_deg],
-            "truth": {
+            "truth": None
+            if self.truth_mass_kg is None or self.truth_com_in_sensor_m is None
+            else {
                 "mass_kg": self.truth_mass_kg,
                 "com_in_sensor_mm": (self.truth_com_in_sensor_m * 1e3).tolist(),
                 "mass_error_fraction": (e.mass_kg - self.truth_mass_kg) / self.truth_mass_kg,
@@ -163,8 +167,9 @@ def plant_payload(cell: MujocoCell) -> tuple[float, np.ndarray]:
 
 class IdentificationRoutine(CellRoutine):
     """One identification on a cell built from the preset's `cell` settings (its own MuJoCo
-    cell). `workpiece`: the one already resolved for the run; otherwise resolved as `duet run`
-    does, a mesh path against `base_dir` (the preset's folder).
+    cell), or on the caller's `cell` (a robot's driver: any `RobotCell`). `workpiece`: the one
+    already resolved for the run; otherwise resolved as `duet run` does, a mesh path against
+    `base_dir` (the preset's folder).
 
         routine = IdentificationRoutine(preset)
         for event in routine.events():    # StaticPoseEvent per pose, then the result event
@@ -182,15 +187,17 @@ class IdentificationRoutine(CellRoutine):
         workpiece: Workpiece | None = None,
         poses_deg=POSES_DEG,
         on_tick: Callable[[], None] | None = None,
+        cell: RobotCell | None = None,
     ) -> None:
         from server.session.setup import cell_config, controller_model, resolve_workpiece
 
         if workpiece is None:
             workpiece = resolve_workpiece(preset, base_dir)
-        super().__init__(MujocoCell(cell_config(preset, workpiece)), on_tick)
+        config = cell_config(preset, workpiece)
+        super().__init__(MujocoCell(config) if cell is None else cell, on_tick)
         self.preset = preset
         self.poses_deg = tuple(tuple(float(x) for x in p) for p in poses_deg)
-        self.kin: DualArmModel = controller_model(preset, self.cell.config)
+        self.kin: DualArmModel = controller_model(preset, config)
         self.q_home = self.kin.home()
         self.cell.reset(self.q_home)
         self.result: IdentificationResult | None = None
@@ -210,7 +217,9 @@ class IdentificationRoutine(CellRoutine):
             yield StaticPoseEvent(k, pose, wrenches[-1], readings[-1].time_s)
         self.doing = "the fit"
         est = identify_payload(rotations, wrenches)
-        m_true, c_true = plant_payload(self.cell)
+        m_true, c_true = (
+            plant_payload(self.cell) if isinstance(self.cell, MujocoCell) else (None, None)
+        )
         self.result = IdentificationResult(
             est, self.poses_deg, m_true, c_true, store_key(self.preset),
             catalogue_payload(self.preset),
@@ -238,10 +247,11 @@ def identify(
     base_dir: Path | None = None,
     workpiece: Workpiece | None = None,
     poses_deg=POSES_DEG,
+    cell: RobotCell | None = None,
 ) -> IdentificationResult:
     """The routine run to its end on the caller's thread (`duet identify`, before a run)."""
     return IdentificationRoutine(
-        preset, base_dir=base_dir, workpiece=workpiece, poses_deg=poses_deg
+        preset, base_dir=base_dir, workpiece=workpiece, poses_deg=poses_deg, cell=cell
     ).run()
 
 

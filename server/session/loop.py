@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from server.cell.robot_cell import CellLinkLost
+from server.cell.truth import WIDTH as TRUTH_WIDTH
 from server.session.setup import PreparedRun
 from server.session.telemetry import Telemetry, write_tick_row
 
@@ -28,6 +30,9 @@ RETARE_RAMP_S = 0.2
 # the command while the arms settle after a stop (writable, like every tick's own command: a
 # read-only array is another type to the compiled telemetry writer, compiled anew at a run's end)
 _ZERO12 = np.zeros(12)
+# a cell without ground truth (a robot) records NaN where a simulator records its truth: the
+# metrics then judge the run from what was measured, and say so
+_NO_TRUTH = np.full(TRUTH_WIDTH, np.nan)
 
 
 @dataclass
@@ -62,6 +67,7 @@ class Session:
         self._settle_left = 0
         self.wall_time_s = 0.0
         self.started = False
+        self.has_truth = run.cell.truth() is not None
 
     # --- lifecycle -------------------------------------------------------------------------
     def begin(self) -> None:
@@ -129,7 +135,11 @@ class Session:
         tick_us = (time.perf_counter() - t0) * 1e6
         qd_cmd = _ZERO12 if report is None else report.qd_cmd
         self._record(reading, qd_cmd, report, tick_us)
-        r.cell.cycle(qd_cmd)  # the command sent, the period run
+        try:
+            r.cell.cycle(qd_cmd)  # the command sent, the period run
+        except CellLinkLost as e:
+            self._link_lost(str(e))
+            return
         hit = r.cell.collision()
         if hit is not None and self._settle_left == 0:
             # the cell's collision detection stopped the arms; the run ends like any stop
@@ -171,6 +181,20 @@ class Session:
         self.state.reason = report.reason
         self._settle_left = max(1, round(STOP_SETTLE_S / r.cell.control_period_s))
 
+    def _link_lost(self, reason: str) -> None:
+        """The cell's link broke: no period can be settled over it; zeros are sent (the cell's
+        `stop`) and the run ends now with outcome `link_lost`."""
+        if self.state.outcome is None or self._settle_left == 0:
+            move = self.run.moves[self.state.move_index]
+            now = float(self.telemetry["time_s"][-1]) if self.telemetry.n else self._move_start_s
+            self.state.moves.append(
+                MoveRecord(move.name, "link_lost", reason, self._move_start_s, now)
+            )
+            self.state.outcome, self.state.reason = "link_lost", reason
+        self._settle_left = 0
+        self.state.done = True
+        self.run.cell.stop()
+
     def _record(self, reading, qd_cmd, report, tick_us: float) -> None:
         """One telemetry row: the tick's report (while settling: the last one, command zero)."""
         if report is None:
@@ -179,20 +203,25 @@ class Session:
         write_tick_row(
             self.telemetry.next_row(), reading.time_s, float(self.state.move_index),
             reading.q_rad, qd_cmd, report.values, move.setpoint, move.force_mask,
-            self.run.cell.truth().values, tick_us,
+            truth.values if (truth := self.run.cell.truth()) is not None else _NO_TRUTH, tick_us,
         )  # fmt: skip
 
     # --- headless --------------------------------------------------------------------------
     def run_headless(self, progress: Callable[[float], None] | None = None) -> RunState:
         t0 = time.perf_counter()
-        if not self.started:
-            self.begin()
-        k = 0
-        while not self.state.done:
-            self.step()
-            k += 1
-            if progress is not None and k % 250 == 0:
-                progress(self.progress)
+        try:
+            if not self.started:
+                self.begin()
+            k = 0
+            while not self.state.done:
+                self.step()
+                k += 1
+                if progress is not None and k % 250 == 0:
+                    progress(self.progress)
+        except CellLinkLost as e:  # a reading lost outside a period (the start, a re-tare)
+            self._link_lost(str(e))
+        finally:
+            self.run.cell.stop()  # every end of a run, errors included, leaves zeros commanded
         self.wall_time_s += time.perf_counter() - t0
         if progress is not None:
             progress(1.0)

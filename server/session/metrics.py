@@ -5,6 +5,13 @@ The *tracking phase* is every tick of a move with tracking on, from 0.5 s after 
 Force errors are taken on the simulated contact force (what the part really felt), projected on
 the task's normal axis, against the normal setpoint; `measured_force_error_rms_n` is the same
 from the F/T sensor estimate the controller used.
+
+On a cell without ground truth (a robot: `Session.has_truth` False) the same figures come from
+what was measured, and `metrics["ground_truth"]` says so: contact is the controller's own test
+(the measured contact force above the move's threshold), the force error is the F/T estimate's,
+the tool point is the controller's kinematic model on the measured joints with the compliance's
+deflection estimated from the measured force (f / K_c), and the part's pose is the model's too.
+Figures only a simulator can give (clearances, deburring's burr map) are left out.
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from scenes.arms import TOOLS
 from scenes.workpiece import Seam
 from server.cell.clearance import ARM_KINDS, KIND_NAMES
 from server.control.move import normal_axis as control_normal_axis
@@ -24,13 +32,55 @@ TRACKING_SETTLE_S = 0.5
 ARMS = ("tool_arm", "part_arm")
 
 
+def contact_flags(session: Session) -> np.ndarray:
+    """(n,) bool per tick: the simulated contact, or on a cell without truth the controller's own
+    test (the measured contact force above the move's threshold)."""
+    tel = session.telemetry
+    if session.has_truth:
+        return tel["contact_true"] > 0.5
+    threshold = np.array([m.contact_threshold_n for m in session.run.moves])
+    force_n = np.linalg.norm(tel["wrench_task"][:, :3], axis=1)
+    return force_n > threshold[tel["move_index"].astype(int)]
+
+
+def measured_tool_points(session: Session, mask: np.ndarray) -> np.ndarray:
+    """(n, 3) the tool point in the workpiece frame at the ticks in mask, as the controller
+    knows it: its kinematic model on the measured joints (the part's pose included), the
+    compliance's deflection estimated from the measured contact force, −f / K_c."""
+    run, tel = session.run, session.telemetry
+    q = tel["q_rad"][mask]
+    R_task = tel["task_R_world"][mask].reshape(-1, 3, 3)
+    f_world = np.einsum("nij,nj->ni", R_task, tel["wrench_task"][mask][:, :3])
+    c = np.array([m.compliance_m_n for m in run.moves])[tel["move_index"][mask].astype(int)]
+    out = np.empty((len(q), 3))
+    for k in range(len(q)):
+        T_w_wp = run.kin.forward(q[k], "workpiece")
+        p = run.kin.forward(q[k], "tool_arm/tool_point")[:3, 3] - c[k] * f_world[k]
+        out[k] = T_w_wp[:3, :3].T @ (p - T_w_wp[:3, 3])
+    return out
+
+
+def tool_points(session: Session, mask: np.ndarray) -> np.ndarray:
+    """(n, 3) the tool point in the workpiece frame at the ticks in mask: the simulation's truth,
+    or on a cell without it what was measured (`measured_tool_points`)."""
+    if session.has_truth:
+        return tool_points_in_workpiece(session.telemetry, mask)
+    return measured_tool_points(session, mask)
+
+
+def measured_workpiece_rotations(session: Session, mask: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) the part's orientation in world by the controller's model on the measured q."""
+    q = session.telemetry["q_rad"][mask]
+    return np.array([session.run.kin.forward(x, "workpiece")[:3, :3] for x in q]).reshape(-1, 3, 3)
+
+
 def tracking_mask(session: Session) -> np.ndarray:
     tel = session.telemetry
     moves = session.run.moves
     mi = tel["move_index"].astype(int)
     tracked = np.array([m.spec.tracking.mode != "off" for m in moves])[mi]
     t = tel["time_s"]
-    contact = tel["contact_true"] > 0.5
+    contact = contact_flags(session)
     out = np.zeros(tel.n, dtype=bool)
     for k in np.unique(mi[tracked]):
         sel = (mi == k) & contact
@@ -77,6 +127,8 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
         "sim_time_s": sim_time,
         "wall_time_s": wall,
         "realtime_factor": sim_time / wall if wall > 0 else None,
+        # True: figures judged on the simulation's truth; False: on what was measured (a robot)
+        "ground_truth": session.has_truth,
         "moves": [
             {"name": m.name, "outcome": m.outcome, "reason": m.reason, "duration_s": m.duration_s}
             for m in st.moves
@@ -84,9 +136,11 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
     }
     if tel.n == 0:
         return out
+    truth = session.has_truth
     mask = tracking_mask(session)
-    tool = run.cell.config.cell.tool_spec
+    tool = TOOLS[run.preset.cell.tool]
     seam = run.workpiece.seam
+    contact_all = contact_flags(session)
     tracking: dict[str, Any] = {"ticks": int(mask.sum())}
     if mask.any():
         sp = tel["setpoint"][mask]
@@ -95,19 +149,23 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
         normal = control_normal_axis(fmask[0].tolist(), sp[0].tolist())
         normal_axis = 0 if normal is None else normal
         f_set = float(abs(sp[0, normal_axis]))
-        # the part's real contact force along the task normal (other contacts, e.g. against a
-        # collar, are other directions of the same task and not part of this error)
-        R_task_all = tel["task_R_world"][mask].reshape(-1, 3, 3)
-        n_world = R_task_all[:, :, normal_axis] * np.sign(sp[0, normal_axis])
-        # (with a cutting process on, its normal component is part of what the tool exerts)
-        f_on_part = (
-            tel["contact_force_true_world_n"][mask] - tel["cutting_force_true_world_n"][mask]
-        )
-        f_true = np.sum(f_on_part * n_world, axis=1)
         f_meas = tel["wrench_task"][mask][:, normal_axis] * np.sign(sp[0, normal_axis])
-        contact = tel["contact_true"][mask] > 0.5
+        if truth:
+            # the part's real contact force along the task normal (other contacts, e.g. against
+            # a collar, are other directions of the same task and not part of this error)
+            R_task_all = tel["task_R_world"][mask].reshape(-1, 3, 3)
+            n_world = R_task_all[:, :, normal_axis] * np.sign(sp[0, normal_axis])
+            # (with a cutting process on, its normal component is part of what the tool exerts)
+            f_on_part = (
+                tel["contact_force_true_world_n"][mask] - tel["cutting_force_true_world_n"][mask]
+            )
+            f_true = np.sum(f_on_part * n_world, axis=1)
+        else:
+            f_true = f_meas  # the F/T estimate is all a robot has
+        contact = contact_all[mask]
         err = f_true - f_set
         tracking.update(
+            force_source="simulated contact" if truth else "F/T sensor (measured)",
             force_setpoint_n=f_set,
             force_error_rms_n=float(np.sqrt(np.mean(err**2))),
             force_error_max_n=float(np.max(np.abs(err))),
@@ -120,17 +178,21 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
             ),
         )
         if seam is not None:
-            all_contact = (tel["contact_true"] > 0.5) & np.isin(
+            all_contact = contact_all & np.isin(
                 tel["move_index"].astype(int), np.unique(tel["move_index"][mask].astype(int))
             )
-            pts_all = tool_points_in_workpiece(tel, all_contact)
+            pts_all = tool_points(session, all_contact)
             cov, _ = seam_coverage(seam, pts_all, tool.tip_radius_m)
-            pts = tool_points_in_workpiece(tel, mask)
+            pts = tool_points(session, mask)
             _, idx = seam_coverage(seam, pts, tool.tip_radius_m)
             # orientation: task normal axis (world) vs the seam's inward normal (world)
             R_task = tel["task_R_world"][mask].reshape(-1, 3, 3)
             n_task = R_task[:, :, normal_axis] * np.sign(sp[0, normal_axis])
-            R_wp = tel["T_world_workpiece_true"][mask][:, :9].reshape(-1, 3, 3)
+            R_wp = (
+                tel["T_world_workpiece_true"][mask][:, :9].reshape(-1, 3, 3)
+                if truth
+                else measured_workpiece_rotations(session, mask)
+            )
             n_seam = -np.einsum("nij,nj->ni", R_wp, seam.normals[idx])
             cosang = np.clip(np.sum(n_task * n_seam, axis=1), -1.0, 1.0)
             ang = np.rad2deg(np.arccos(cosang))
@@ -143,14 +205,15 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
     deburring = deburring_metrics(session, deburring_phase(session, mask))
     if deburring is not None:
         out["deburring"] = deburring
-    clear_mm = np.min(tel["clearance_true_m"], axis=0) * 1e3  # (K,) over the whole run
-    clear = dict(zip(KIND_NAMES, clear_mm.tolist(), strict=True))
-    margin_mm = run.cell.config.cell.clearance_margin_m * 1e3
-    out["clearance"] = {
-        # clearances are measured up to the contact margin: a value equal to it means "at least"
-        "margin_mm": margin_mm,
-        **{f"{k}_mm": v for k, v in clear.items()},
-    }
+    clear: dict[str, float | None] = dict.fromkeys(KIND_NAMES)
+    if run.cell.clearance is not None:
+        clear_mm = np.min(tel["clearance_true_m"], axis=0) * 1e3  # (K,) over the whole run
+        clear = dict(zip(KIND_NAMES, clear_mm.tolist(), strict=True))
+        out["clearance"] = {
+            # measured up to the contact margin: a value equal to it means "at least"
+            "margin_mm": run.cell.clearance.margin_m * 1e3,
+            **{f"{k}_mm": v for k, v in clear.items()},
+        }
     share_raw = tel["arm_twist_along_relative"].sum(axis=0)
     total = float(share_raw.sum())
     out["arms"] = {
@@ -161,7 +224,9 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
             "min_elbow": float(np.min(tel["elbow"][:, k])),
             "min_shoulder_m": float(np.min(tel["shoulder_m"][:, k])),
             "motion_share": float(share_raw[k] / total) if total > 0 else 0.0,
-            "min_clearance_mm": min(clear[n] for n in ARM_KINDS[a]),
+            "min_clearance_mm": (
+                None if clear[ARM_KINDS[a][0]] is None else min(clear[n] for n in ARM_KINDS[a])
+            ),
         }
         for k, a in enumerate(ARMS)
     }

@@ -20,14 +20,14 @@ import numpy as np
 
 from server.session.deburr_metrics import deburring_phase, deburring_samples
 from server.session.loop import Session
-from server.session.metrics import tracking_mask
-from server.session.telemetry import tool_points_in_workpiece
+from server.session.metrics import tool_points, tracking_mask
 
 
 def _force_plot(session: Session, ax) -> None:
     tel = session.telemetry
     t = tel["time_s"]
-    ax.plot(t, tel["contact_force_true_n"], lw=0.8, label="contact force (sim) [N]")
+    if session.has_truth:
+        ax.plot(t, tel["contact_force_true_n"], lw=0.8, label="contact force (sim) [N]")
     fm = tel["force_mask"] > 0.5
     sp = np.where(fm[:, :3], np.abs(tel["setpoint"][:, :3]), np.nan)
     ax.plot(t, np.nanmax(np.where(np.isnan(sp), -np.inf, sp), axis=1).clip(0), "k--", lw=0.8,
@@ -48,7 +48,7 @@ def _orientation_plot(session: Session, ax) -> None:
     if seam is None or not mask.any():
         ax.text(0.5, 0.5, "no seam / no tracking phase", ha="center", transform=ax.transAxes)
         return
-    pts = tool_points_in_workpiece(tel, mask)
+    pts = tool_points(session, mask)
     d = np.linalg.norm(pts[:, None, :] - seam.points_m[None, ::4, :], axis=2)
     idx = np.argmin(d, axis=1) * 4
     s = seam.arc_length_m[idx] * 1000
@@ -79,8 +79,9 @@ def _margin_plot(session: Session, ax) -> None:
 def _path_plot(session: Session, fig) -> None:
     tel = session.telemetry
     ax = fig.add_subplot(2, 2, 4, projection="3d")
-    pts = tool_points_in_workpiece(tel, np.ones(tel.n, dtype=bool)) * 1000
-    ax.plot(pts[:, 0], pts[:, 1], pts[:, 2], lw=0.8, label="tool point (sim)")
+    pts = tool_points(session, np.ones(tel.n, dtype=bool)) * 1000
+    source = "sim" if session.has_truth else "measured"
+    ax.plot(pts[:, 0], pts[:, 1], pts[:, 2], lw=0.8, label=f"tool point ({source})")
     seam = session.run.workpiece.seam
     if seam is not None:
         s = seam.points_m * 1000

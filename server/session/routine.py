@@ -12,8 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from server.cell.mujoco_cell import MujocoCell
-from server.cell.robot_cell import CellReading
+from server.cell.robot_cell import CellReading, RobotCell
 
 _ZERO12 = np.zeros(12)
 _ZERO12.setflags(write=False)
@@ -24,7 +23,7 @@ class CellRoutine:
 
     collision_error: type[Exception] = RuntimeError
 
-    def __init__(self, cell: MujocoCell, on_tick: Callable[[], None] | None = None) -> None:
+    def __init__(self, cell: RobotCell, on_tick: Callable[[], None] | None = None) -> None:
         self.cell = cell
         self.dt = cell.control_period_s
         self.on_tick = on_tick

@@ -11,6 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from server.cell.robot_cell import RobotCell
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
 from server.session.report import write_report
@@ -28,9 +29,11 @@ def run_preset(
     base_dir: Path | None = None,
     progress: Callable[[float], None] | None = None,
     on_session: Callable[[Session], None] | None = None,
+    cell: RobotCell | None = None,
 ) -> tuple[dict[str, Any], Session]:
-    """on_session receives the Session before it runs (e.g. to stream its telemetry)."""
-    run = prepare(preset, base_dir=base_dir)
+    """on_session receives the Session before it runs (e.g. to stream its telemetry); `cell`:
+    a robot's cell instead of the preset's simulated one (`setup.prepare`)."""
+    run = prepare(preset, base_dir=base_dir, cell=cell)
     check_taught_path(preset, run.workpiece)  # refused before it starts, with the number
     session = Session(run)
     if on_session is not None:

@@ -18,6 +18,7 @@ from scenes.workpiece import Workpiece
 from server.cell.cutting import CuttingParams
 from server.cell.ft_sensor import FTSensorOptions
 from server.cell.mujoco_cell import CellConfig, MujocoCell, ServoOptions
+from server.cell.robot_cell import RobotCell
 from server.control.ik import solve_frame_ik
 from server.control.kinematics import DualArmModel
 from server.control.task_controller import CompiledMove, TaskController
@@ -47,7 +48,7 @@ def resolve_workpiece(preset: Preset, base_dir: Path | None = None) -> Workpiece
 class PreparedRun:
     preset: Preset
     workpiece: Workpiece
-    cell: MujocoCell
+    cell: RobotCell  # the simulated cell (MujocoCell) unless the caller gave a robot's
     kin: DualArmModel
     controller: TaskController
     moves: list[CompiledMove]
@@ -248,22 +249,30 @@ def controller_model(preset: Preset, config: CellConfig) -> DualArmModel:
 _IDENTIFIED: dict[str, tuple[float, np.ndarray]] = {}  # per process: one identification per cell
 
 
-def controller_payload(preset: Preset, cell: MujocoCell) -> tuple[tuple[float, np.ndarray], str]:
+def controller_payload(preset: Preset, cell: RobotCell) -> tuple[tuple[float, np.ndarray], str]:
     """The payload the controller compensates, and where it comes from.
 
-    ideal cell: the plant's own (the controller knows it exactly); `payload_model = nominal`: the
-    tool's catalogue data; `identified`: the accepted identification stored for this cell, or,
-    when none is stored, one identification run on this cell's settings before the run."""
+    ideal cell: the plant's own (the controller knows it exactly; a cell that is no simulator
+    has no plant to read: the catalogue's); `payload_model = nominal`: the tool's catalogue
+    data; `identified`: the accepted identification stored for this cell, or, when none is
+    stored, one identification before the run — on this cell's settings in a simulator of its
+    own, or on the cell itself when it is a robot (its wrist turns through the poses)."""
     from server.session import identification as ident
 
     c = preset.cell
-    if c.ideal:
+    simulated = isinstance(cell, MujocoCell)
+    if c.ideal and simulated:
         return ident.plant_payload(cell), "plant (ideal cell)"
-    if c.payload_model == "nominal":
+    if c.payload_model == "nominal" or c.ideal:
         return ident.catalogue_payload(preset), "tool catalogue (no identification)"
     stored = ident.stored_payload(c)
     if stored is not None:
         return stored
+    if not simulated:
+        res = ident.identify(preset, cell=cell)
+        return (res.estimate.mass_kg, res.estimate.com_in_sensor_m), (
+            "identified on the cell before the run (none stored for it)"
+        )
     key = ident.store_key(preset)
     cache = key + json.dumps(c.model_dump(mode="json"), sort_keys=True)
     if cache not in _IDENTIFIED:
@@ -272,11 +281,16 @@ def controller_payload(preset: Preset, cell: MujocoCell) -> tuple[tuple[float, n
     return _IDENTIFIED[cache], "identified before the run (none stored for this cell)"
 
 
-def prepare(preset: Preset, *, base_dir: Path | None = None) -> PreparedRun:
+def prepare(
+    preset: Preset, *, base_dir: Path | None = None, cell: RobotCell | None = None
+) -> PreparedRun:
+    """Everything a run needs. `cell`: a cell of the caller's (a robot's driver) instead of the
+    preset's simulated one; the controller's model is built from the preset either way."""
     workpiece = resolve_workpiece(preset, base_dir)
     check_start_clear(preset, workpiece)
     config = cell_config(preset, workpiece)
-    cell = MujocoCell(config)
+    if cell is None:
+        cell = MujocoCell(config)
     _, layout_note = controller_layout(preset.cell)
     kin = controller_model(preset, config)
     payload, source = controller_payload(preset, cell)

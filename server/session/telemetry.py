@@ -44,7 +44,7 @@ COLUMNS: dict[str, int] = {
     "tracking_angle_error_rad": 1,
     "cutting_force_true_world_n": 3,  # the process's cutting force on the tool (deburring)
     # simulation truth: clearance per pair kind (server/cell/clearance.py KIND_NAMES), ≤ margin
-    "clearance_true_m": 6,
+    "clearance_true_m": tr.N_CLEARANCE_KINDS,
     "speed_override": 1,  # the controller's slow-down on contours tighter than its turn rate
     "feed_force_n": 1,  # the controller's filtered force resisting the feed (0: no adaptation)
     "tick_us": 1,
