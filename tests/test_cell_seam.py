@@ -12,12 +12,14 @@ from measured_cell import MeasuredOnlyCell
 from server.cell import truth
 from server.cell.clearance import KIND_NAMES
 from server.cell.mujoco_cell import MujocoCell
+from server.session.calibration import CalibrationRoutine, calibration_cell
 from server.session.identification import identify, plant_payload
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
 from server.session.runner import run_preset
 from server.session.setup import cell_config, prepare, resolve_workpiece
-from task_library.overrides import apply_overrides
+from task_library.calibration import CalibrationSpec, validate_calibration
+from task_library.overrides import apply_overrides, apply_to_data
 from task_library.storage import load
 
 
@@ -91,3 +93,23 @@ def test_the_payload_is_identified_on_the_cell_it_is_given() -> None:
     m_true, c_true = plant_payload(plant)
     assert res.estimate.mass_kg == pytest.approx(m_true, rel=0.02)
     assert np.linalg.norm(res.estimate.com_in_sensor_m - c_true) < 2e-3
+
+
+@pytest.mark.slow
+def test_the_base_calibration_touches_with_the_cell_it_is_given() -> None:
+    """The touch routine on a cell with no truth (the simulated calibration cell behind only
+    `RobotCell`'s calls): it finds the same base pose as on the simulated cell itself, tick for
+    tick the same plant, and has no truth to report."""
+    spec = validate_calibration(
+        apply_to_data(
+            CalibrationSpec().model_dump(mode="json"),
+            ["cell.part_arm_base_offset.xyz_mm=[3.0, 4.0, 0.0]"],
+        )
+    )
+    sim = CalibrationRoutine(spec).run()
+    cell = MeasuredOnlyCell(calibration_cell(spec))
+    result = CalibrationRoutine(spec, cell=cell).run()
+    assert cell.periods > 1000  # the routine's moves and touches drove the given cell
+    assert result.T_true is None and result.error_vs_truth is None
+    np.testing.assert_allclose(result.fit.T, sim.fit.T, atol=1e-12)
+    assert sim.error_vs_truth[0] < 1.5  # mm: and that pose is the true one, as the sim says

@@ -47,6 +47,7 @@ from scenes.calibration_artifact import calibration_sphere
 from scenes.cell_mjcf import CellOptions
 from scenes.rotations import matrix_to_rpy
 from server.cell.mujoco_cell import CellConfig, MujocoCell
+from server.cell.robot_cell import RobotCell
 from server.control.base_calibration import (
     CalibrationError,
     DegenerateCalibrationError,
@@ -280,34 +281,52 @@ def touch_directions(d0: np.ndarray, n: int, cone_rad: float) -> list[np.ndarray
     return out
 
 
+def calibration_cell(spec: CalibrationSpec) -> MujocoCell:
+    """The simulated cell of a calibration: the preset's realistic arms, sensor and servo, the
+    sphere (within its radius tolerance) in the part arm's gripper, the bases where they truly
+    stand (`cell.part_arm_base_offset`)."""
+    c = spec.cell
+    radius_m = spec.sphere_radius_mm / 1000.0
+    tol = 0.0 if c.ideal else spec.sphere_radius_tolerance_mm / 1000.0
+    true_radius_m = radius_m + tol * np.random.default_rng([c.seed, 25]).uniform(-1.0, 1.0)
+    opts = CellOptions(
+        tool=c.tool,
+        layout=true_layout(c),
+        holder="part_arm",
+        workpiece_in_holder=pose_from_spec(c.workpiece_pose),
+        compliance_n_m=plant_compliance_n_m(c),  # the real spring; the routine's _k_c is the model
+        friction=c.friction,
+        **plant_tool_extra_mass(c),  # the same tool as the runs': heavier than its catalogue
+    )
+    servo = servo_options(c)  # the realistic sensor, servo and encoder errors
+    return MujocoCell(CellConfig(calibration_sphere(true_radius_m), opts, servo))
+
+
 class CalibrationRoutine(CellRoutine):
-    """One calibration run on the simulated cell (see the module docstring)."""
+    """One calibration run on the simulated cell, or on a cell of the caller's (see the module
+    docstring)."""
 
     collision_error = CalibrationError
 
-    def __init__(self, spec: CalibrationSpec, *, on_tick: Callable[[], None] | None = None) -> None:
+    def __init__(
+        self,
+        spec: CalibrationSpec,
+        *,
+        on_tick: Callable[[], None] | None = None,
+        cell: RobotCell | None = None,
+    ) -> None:
+        """`cell`: the cell to touch the sphere with (a robot's driver: any `RobotCell`, the
+        sphere in the part arm's gripper); by default the simulated one (`calibration_cell`)."""
         self.spec = spec
         c = spec.cell
         self.tool = TOOLS[c.tool]
         self.radius_m = spec.sphere_radius_mm / 1000.0  # nominal: what the fit assumes
-        tol = 0.0 if c.ideal else spec.sphere_radius_tolerance_mm / 1000.0
-        self.true_radius_m = self.radius_m + tol * np.random.default_rng([c.seed, 25]).uniform(
-            -1.0, 1.0
-        )
-        artifact = calibration_sphere(self.true_radius_m)
+        self.artifact = calibration_sphere(self.radius_m)  # the controller's model of it
         in_holder = pose_from_spec(c.workpiece_pose)
         self._true_layout = true_layout(c)
-        opts = CellOptions(
-            tool=c.tool,
-            layout=self._true_layout,
-            holder="part_arm",
-            workpiece_in_holder=in_holder,
-            compliance_n_m=plant_compliance_n_m(c),  # the real spring; _k_c below is the model
-            friction=c.friction,
-            **plant_tool_extra_mass(c),  # the same tool as the runs': heavier than its catalogue
-        )
-        servo = servo_options(c)  # the realistic sensor, servo and encoder errors
-        super().__init__(MujocoCell(CellConfig(artifact, opts, servo)), on_tick)
+        simulated = cell is None
+        super().__init__(calibration_cell(spec) if simulated else cell, on_tick)
+        self._simulated = simulated
         # the payload the controller compensates and the deflection model uses: the accepted
         # identification of this cell and tool, else the tool's catalogue data (never the plant's)
         self.payload, self.payload_source = stored_payload(c) or (
@@ -504,7 +523,7 @@ class CalibrationRoutine(CellRoutine):
         but `completed` or a watched abort raises."""
         run = PreparedRun(
             preset=None,  # type: ignore[arg-type]  # the loop reads the cell, controller, moves
-            workpiece=self.cell.config.workpiece, cell=self.cell, kin=self.kin, controller=ctl,
+            workpiece=self.artifact, cell=self.cell, kin=self.kin, controller=ctl,
             moves=[CompiledMove.from_spec(m) for m in moves], q_start=self.cell.read().q_rad,
             reachable=True,
         )  # fmt: skip
@@ -756,7 +775,7 @@ class CalibrationRoutine(CellRoutine):
         ]  # fmt: skip
         self.result = CalibrationResult(
             self.cell_key, fit, self.points, spec.max_residual_rms_mm,
-            T_true=self._part_base_T(self._true_layout),
+            T_true=self._part_base_T(self._true_layout) if self._simulated else None,
         )  # fmt: skip
         yield ResultEvent(self.result)
 
@@ -769,9 +788,12 @@ class CalibrationRoutine(CellRoutine):
 
 
 def run_calibration(
-    spec: CalibrationSpec, on_event: Callable[[Event], None] | None = None
+    spec: CalibrationSpec,
+    on_event: Callable[[Event], None] | None = None,
+    *,
+    cell: RobotCell | None = None,
 ) -> CalibrationResult:
-    return CalibrationRoutine(spec).run(on_event)
+    return CalibrationRoutine(spec, cell=cell).run(on_event)
 
 
 __all__ += ["DegenerateCalibrationError"]

@@ -9,6 +9,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from server.cell.robot_cell import RobotCell
 from server.session.calibration import (
     CalibrationError,
     CalibrationResult,
@@ -73,10 +74,17 @@ def _touch_record(ev: TouchEvent) -> dict[str, Any]:
 
 
 def calibrate(
-    spec: CalibrationSpec, out_dir: Path, *, accept: bool, out: TextIO, quiet: bool = False
+    spec: CalibrationSpec,
+    out_dir: Path,
+    *,
+    accept: bool,
+    out: TextIO,
+    quiet: bool = False,
+    cell: RobotCell | None = None,
 ) -> bool:
-    """Run the routine; write out_dir/calibration.json (also when it fails). True on success."""
-    routine = CalibrationRoutine(spec)
+    """Run the routine (on `cell`, a robot's, or the simulated cell); write
+    out_dir/calibration.json (also when it fails). True on success."""
+    routine = CalibrationRoutine(spec, cell=cell)
     touches: list[dict[str, Any]] = []
     print(routine.prior_note, file=out)
     payload_note = f"payload {routine.payload[0]:.4f} kg: {routine.payload_source}"
