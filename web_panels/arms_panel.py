@@ -59,5 +59,7 @@ class ArmsPanel:
 
 
 def _mm(v: float, margin: float) -> str:
+    if v != v:  # NaN: a robot's cell has no clearance scan (a simulator's capability)
+        return "not measured"
     text = f"≥ {margin:.0f} mm" if v >= margin - 1e-9 else f"{v:.1f} mm"
     return f"**{text} ⚠**" if v < CLOSE_MM else text

@@ -207,6 +207,10 @@ def sense_period(
 
 
 class MujocoCell(RobotCell):
+    """The simulated cell: the plant of every in-process run (truth, clearance, cutting)."""
+
+    simulated = True
+
     def __init__(self, config: CellConfig) -> None:
         self.config = config
         servo = config.servo
@@ -610,6 +614,12 @@ class MujocoCell(RobotCell):
                 )
             )
         return out
+
+    def pose_arms(self, q_rad: np.ndarray) -> None:
+        """Show the arms at q_rad (12,) without stepping: the body poses of a model that draws
+        a robot's measured joints (`body_poses`); the physics' state is not for stepping after."""
+        self.data.qpos[self._qadr] = q_rad
+        mujoco.mj_kinematics(self.model, self.data)
 
     def body_names(self) -> list[str]:
         return [self.model.body(b).name for b in range(self.model.nbody)]

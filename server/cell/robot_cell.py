@@ -55,10 +55,13 @@ class RobotCell(ABC):
     """Two arms, one F/T sensor, joint-velocity commands every `control_period_s`.
 
     Simulator-only capabilities default to absent: `truth()` returns None, `clearance` (the arms'
-    clearance monitor) and `process` (the cutting process) are None."""
+    clearance monitor) and `process` (the cutting process) are None. `simulated`: the cell runs
+    as fast as it is stepped and `reset` puts the arms anywhere at once (a simulator); False for
+    a robot, whose `step` waits for its next cycle and whose `reset` is a real motion."""
 
     joint_names: tuple[str, ...]
     control_period_s: float
+    simulated: bool = False
     clearance: Any = None
     process: Any = None
 
@@ -96,6 +99,11 @@ class RobotCell(ABC):
     def truth(self) -> Truth | None:
         """The last period's simulation ground truth; None on a cell that has none (a robot)."""
         return None
+
+    def problems(self) -> list[str]:
+        """What stops a run on this cell now, one line each (a robot's link: joints not found,
+        readings stale, no wrench); empty when it can run."""
+        return []
 
     def stop(self) -> None:
         """Command zero joint velocity now. Every end of a run calls it, errors included: a

@@ -6,6 +6,13 @@ immutable command objects put on a queue the loop drains between ticks — and r
 immutable `Snapshot`. A failing command is reported in the snapshot's `last_error`; it never
 stops the loop.
 
+On a robot's cell (any `RobotCell` that is not `simulated`, e.g. `Ros2Cell`) the same loop runs
+unpaced — the cell's `step` waits for the robot's cycle — and nothing moves the arms but a Run or
+a Move to start the operator asked for: loading a preset never resets the robot, Run is refused
+while the cell reports a problem (`RobotCell.problems`: the link) or the robot stands away from
+the task's start, and Move to start brings it there at a safe speed (`joint_move.JointMove`).
+The arms are drawn by a model of the cell posed at the measured joints.
+
 A finished run's results (metrics, telemetry CSV, report: 1-4 s) are written on a worker
 thread, so the loop keeps publishing snapshots meanwhile: `state` is "done" at once and
 `writing_results` says the files are on their way. The worker only reads the finished
@@ -28,13 +35,16 @@ import numpy as np
 
 from server.cell.clearance import arm_clearances
 from server.cell.geometry import GeomInfo
+from server.cell.mujoco_cell import MujocoCell
+from server.cell.robot_cell import RobotCell
 from server.session.jog import jog, loaded_tool_in_workpiece
+from server.session.joint_move import SAFE_SPEED_RAD_S, JointMove, farthest_joint
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
 from server.session.pacing import Pacer
 from server.session.precheck import precheck, precheck_preset
 from server.session.runner import write_results
-from server.session.setup import check_taught_path, prepare
+from server.session.setup import cell_config, check_taught_path, prepare
 from server.session.views import BurrView, Snapshot, State
 from task_library.schema import Preset
 
@@ -43,6 +53,8 @@ log = logging.getLogger("duet.live")
 SNAPSHOT_HZ = 30.0  # snapshots for viewers; the loop itself ticks every control period
 TRACE_POINTS = 2000  # recent tool-path points kept for drawing
 SHARE_RECENT_TAU_S = 0.5  # time constant of the recent motion share (shows a weight change)
+# a robot within this of the task's start (every joint) is there: Run starts without a move
+START_TOLERANCE_RAD = float(np.deg2rad(0.5))
 BURR_HZ = 2.0  # the burr map changes slowly (mm/s feed): viewers get a fresh copy this often
 
 
@@ -93,7 +105,13 @@ class Jog:
     frame: Literal["tool", "world"]
 
 
-Command = Run | Pause | Stop | Reset | StepOnce | SetWeights | LoadPreset | Jog
+@dataclass(frozen=True)
+class MoveToStart:
+    """A robot's cell: move the arms to the loaded task's start at a safe speed (the operator's
+    confirmation of the move that the check before Run asks for)."""
+
+
+Command = Run | Pause | Stop | Reset | StepOnce | SetWeights | LoadPreset | Jog | MoveToStart
 
 
 @dataclass
@@ -106,9 +124,15 @@ class _Loaded:
 
 class LiveSession:
     def __init__(self, preset: Preset, *, base_dir: Path | None = None, out_root: Path | None = None,
-                 speed: float = 1.0) -> None:  # fmt: skip
+                 speed: float = 1.0, cell: RobotCell | None = None) -> None:  # fmt: skip
+        """`cell`: a robot's cell that every preset loaded runs on (None: each preset's own
+        simulated cell)."""
         self.out_root = Path(out_root) if out_root else Path("runs") / "live"
         self.speed = speed
+        self._robot = cell if cell is not None and not cell.simulated else None
+        self._given_cell = cell
+        self._view: MujocoCell | None = None  # a robot's: the model that draws it
+        self._joint_move: tuple[JointMove, float] | None = None  # (move, its start time [s])
         self._queue: queue.Queue[Command] = queue.Queue(maxsize=256)
         self._stop_thread = threading.Event()
         self._thread: threading.Thread | None = None
@@ -174,12 +198,17 @@ class LiveSession:
 
     # --- the loop thread -------------------------------------------------------------------
     def _load(self, preset: Preset, base_dir: Path | None) -> None:
-        run = prepare(preset, base_dir=base_dir)
+        run = prepare(preset, base_dir=base_dir, cell=self._given_cell)
         self._problems = precheck(run)
         session = Session(run)
-        if run.reachable:
-            run.cell.reset(run.q_start)
-        self._loaded = _Loaded(preset, base_dir, session, run.cell.geometry())
+        if self._robot is None:
+            if run.reachable:
+                run.cell.reset(run.q_start)
+            view = run.cell
+        else:  # a robot is never moved by loading a task: a model of the cell draws it
+            self._view = view = MujocoCell(cell_config(preset, run.workpiece))
+            self._joint_move = None
+        self._loaded = _Loaded(preset, base_dir, session, view.geometry())
         self._geometry_version += 1
         self._run_id += 1
         self._state = "idle"
@@ -201,6 +230,8 @@ class LiveSession:
                 if self._state == "done":
                     self._load(self._loaded.preset, self._loaded.base_dir)
                     s = self._loaded.session
+                if self._robot is not None:
+                    self._check_robot_ready(s)
                 check_taught_path(self._loaded.preset, s.run.workpiece)  # before anything moves
                 s.begin()
                 self._state = "done" if s.state.done else "running"
@@ -217,6 +248,21 @@ class LiveSession:
                 self._state = "running"  # let the controlled stop play out
         elif isinstance(cmd, Reset):
             self._load(self._loaded.preset, self._loaded.base_dir)
+        elif isinstance(cmd, MoveToStart):
+            if self._robot is None:
+                raise ValueError("Move to start is for a robot's cell: the simulated cell is there")
+            if self._state not in ("idle", "done"):
+                raise ValueError("move to start only while idle: Stop the run first")
+            if not s.run.reachable:
+                raise ValueError(f"the task's start cannot be reached: {s.run.unreachable_reason}")
+            problems = self._robot.problems()
+            if problems:
+                raise ValueError("the robot cannot move — " + "; ".join(problems))
+            if self._state == "done":
+                self._load(self._loaded.preset, self._loaded.base_dir)
+                s = self._loaded.session
+            q = self._robot.read().q_rad
+            self._joint_move = (JointMove(q, s.run.q_start), self._robot.read().time_s)
         elif isinstance(cmd, StepOnce):
             if self._state == "idle":
                 s.begin()
@@ -230,6 +276,8 @@ class LiveSession:
         elif isinstance(cmd, LoadPreset):
             self._load(cmd.preset, cmd.base_dir)
         elif isinstance(cmd, Jog):
+            if self._robot is not None:
+                raise ValueError("jog the robot with its own pendant: Duet jogs the simulated cell")
             if self._state != "idle":
                 raise ValueError("jog only while idle: Reset the run first")
             run = s.run
@@ -238,6 +286,42 @@ class LiveSession:
             run.cell.reset(q)
         else:  # pragma: no cover
             raise TypeError(f"unknown command {cmd!r}")
+
+    def _check_robot_ready(self, s: Session) -> None:
+        """Run on a robot only when its link is sound and it stands at the task's start."""
+        assert self._robot is not None
+        problems = self._robot.problems()
+        if problems:
+            raise ValueError("not started — " + "; ".join(problems))
+        q = self._robot.read().q_rad
+        name, off = farthest_joint(q, s.run.q_start, self._robot.joint_names)
+        if off > START_TOLERANCE_RAD:
+            raise ValueError(
+                f"not started — the robot stands {np.rad2deg(off):.1f}° from the task's start "
+                f"at {name} (at most {np.rad2deg(START_TOLERANCE_RAD):.1f}°): Move to start "
+                f"brings it there at {np.rad2deg(SAFE_SPEED_RAD_S):.0f}°/s"
+            )
+
+    def _robot_idle(self) -> None:
+        """A robot's cell between runs: the joint move the operator asked for, one period at a
+        time, else only reading (its joint states stream; nothing is commanded)."""
+        assert self._robot is not None
+        if self._joint_move is None:
+            return
+        move, t0 = self._joint_move
+        reading = self._robot.read()
+        t = reading.time_s - t0
+        try:
+            if move.arrived(t, reading.q_rad):
+                self._joint_move = None
+                self._robot.stop()
+                return
+            self._robot.cycle(move.velocity(t, reading.q_rad))
+        except Exception as e:  # a lost link ends the move; the loop goes on
+            self._joint_move = None
+            log.exception("move to start failed")
+            self._last_error = f"MoveToStart: {e}"
+            self._robot.stop()
 
     def _drain(self) -> None:
         while True:
@@ -276,7 +360,11 @@ class LiveSession:
             self._share_recent += alpha * (
                 tel.cols["arm_twist_along_relative"][tel.n - 1] - self._share_recent
             )
-            self._trace.append(tel.cols["tool_point_true_world_m"][tel.n - 1].copy())
+            if s.has_truth:
+                self._trace.append(tel.cols["tool_point_true_world_m"][tel.n - 1].copy())
+            else:  # the model's tool point at the measured joints
+                q = tel.cols["q_rad"][tel.n - 1]
+                self._trace.append(s.run.kin.forward(q, "tool_arm/tool_point")[:3, 3].copy())
             i = tel.n - 1
             mask = tel.cols["force_mask"][i, :3] > 0.5
             err = 0.0
@@ -341,14 +429,17 @@ class LiveSession:
                     s.wall_time_s += now - running_since
                 running_since = now
                 pacer.speed = self.speed
-                if not pacer.wait(s.run.cell.read().time_s):
-                    self._tick()
+                if self._robot is not None or not pacer.wait(s.run.cell.read().time_s):
+                    self._tick()  # (a robot's cell paces itself: its step waits for the cycle)
             elif self._pending_steps > 0 and not s.state.done:
                 running_since = None
                 self._tick()
                 s.wall_time_s += time.perf_counter() - now
                 self._pending_steps -= 1
                 pacer.restart()
+            elif self._robot is not None and self._joint_move is not None:
+                running_since = None
+                self._robot_idle()
             else:
                 running_since = None
                 pacer.restart()
@@ -379,6 +470,9 @@ class LiveSession:
         idx = min(s.state.move_index, len(run.moves) - 1)
         move = run.moves[idx]
         q = run.cell.read().q_rad
+        view = run.cell if self._view is None or self._robot is None else self._view
+        if view is not run.cell:
+            view.pose_arms(q)  # a robot drawn at its measured joints
         margins = np.minimum(q - run.kin.lower, run.kin.upper - q) / (run.kin.upper - run.kin.lower)
         cond = ctl.last_report.conditions if ctl.last_report else ctl.arm_conditions(q)
         total = float(self._share.sum())
@@ -399,8 +493,8 @@ class LiveSession:
             move_name=move.name,
             outcome=s.state.outcome,
             reason=s.state.reason,
-            body_names=tuple(run.cell.body_names()),
-            body_poses=run.cell.body_poses(),
+            body_names=tuple(view.body_names()),
+            body_poses=view.body_poses(),
             T_world_task=T,
             force_mask=move.force_mask.copy(),
             wrench_task=tel.cols["wrench_task"][i].copy() if i >= 0 else np.zeros(6),
@@ -430,9 +524,7 @@ class LiveSession:
             burr=self._burr,
             problems=self._problems,
             checked=self._checked,
-            clearance_now_mm=arm_clearances(run.cell.clearance.now_m * 1e3),
-            clearance_min_mm=arm_clearances(run.cell.clearance.min_m * 1e3),
-            clearance_margin_mm=run.cell.clearance.margin_m * 1e3,
+            **_clearance_fields(run.cell.clearance),
             T_workpiece_tool=loaded_tool_in_workpiece(run, q) if self._state == "idle" else None,
             payload_mass_kg=ctl.estimator.mass_kg,
             payload_com_mm=tuple(float(v) * 1e3 for v in ctl.estimator.com_m),
@@ -441,6 +533,18 @@ class LiveSession:
         for a in (snap.body_poses, snap.T_world_task, snap.joint_margins, snap.trace_world_m):
             a.setflags(write=False)
         return snap
+
+
+def _clearance_fields(clearance: Any) -> dict[str, Any]:
+    """The snapshot's clearance fields from the cell's monitor; NaN on a cell without one."""
+    if clearance is None:
+        nan2 = (float("nan"), float("nan"))
+        return {"clearance_now_mm": nan2, "clearance_min_mm": nan2, "clearance_margin_mm": 0.0}
+    return {
+        "clearance_now_mm": arm_clearances(clearance.now_m * 1e3),
+        "clearance_min_mm": arm_clearances(clearance.min_m * 1e3),
+        "clearance_margin_mm": clearance.margin_m * 1e3,
+    }
 
 
 def _write_results(session: Session, preset_name: str, out: Path) -> tuple[dict[str, Any], str]:

@@ -260,7 +260,7 @@ def controller_payload(preset: Preset, cell: RobotCell) -> tuple[tuple[float, np
     from server.session import identification as ident
 
     c = preset.cell
-    simulated = isinstance(cell, MujocoCell)
+    simulated = isinstance(cell, MujocoCell)  # the plant's own model can be read
     if c.ideal and simulated:
         return ident.plant_payload(cell), "plant (ideal cell)"
     if c.payload_model == "nominal" or c.ideal:
