@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 import pytest
-
 from measured_cell import MeasuredOnlyCell
+
 from server.cell.mujoco_cell import MujocoCell
 from server.session.joint_move import SAFE_SPEED_RAD_S
 from server.session.live import LiveSession, MoveToStart, Run
