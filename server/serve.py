@@ -15,12 +15,14 @@ from typing import Any
 
 from server.bind import is_loopback
 from server.cell.geometry import GeomInfo
+from server.cell.robot_cell import RobotCell
 from server.session.calibration_runner import CalibrationRunner
 from server.session.identification_runner import IdentificationRunner
 from server.session.live import (
     Jog,
     LiveSession,
     LoadPreset,
+    MoveToStart,
     Pause,
     Reset,
     Run,
@@ -82,6 +84,9 @@ class LiveSessionPort:
     def jog(self, translation_m, rotation_rad, frame: str) -> None:
         self.live.submit(Jog(tuple(translation_m), tuple(rotation_rad), frame))  # type: ignore[arg-type]
 
+    def move_to_start(self) -> None:
+        self.live.submit(MoveToStart())
+
     def check(self, preset: Preset, base_dir: Path | None) -> None:
         self.live.check(preset, base_dir)
 
@@ -116,16 +121,18 @@ def start_workbench(
     out_root: Path | None = None,
     verbose: bool = False,
     token: str | None = None,
+    cell: RobotCell | None = None,
 ) -> tuple[Any, LiveSession]:
     """Start a live session and its workbench; returns (workbench, session). Caller closes both
-    (`workbench.close()` then `session.close()`)."""
+    (`workbench.close()` then `session.close()`). `cell`: a robot's cell every task runs on
+    (None: each preset's simulated cell)."""
     from server.session.warmup import compile_hot_path
     from web_panels.workbench import Workbench
 
     preset, base = load_preset(preset_name or default_preset_name())
     compile_hot_path()  # the kernels loaded now, not in the live loop at the operator's first Run
     out_root = Path(out_root) if out_root is not None else Path("runs") / "live"
-    live = LiveSession(preset, base_dir=base, out_root=out_root, speed=speed)
+    live = LiveSession(preset, base_dir=base, out_root=out_root, speed=speed, cell=cell)
     live.start()
     try:
         wb = Workbench(
@@ -177,6 +184,13 @@ def serve(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_INVALID
+    cell = None
+    if getattr(args, "cell", "sim") == "ros2":
+        try:
+            cell = _robot_cell(getattr(args, "cell_file", None))
+        except ValueError as e:  # a bad cell file, joints or wrench not as it says
+            print(f"error: {e}", file=sys.stderr)
+            return EXIT_INVALID
     print(
         "loading the compiled control kernels (compiled once per version of the code, ~1–2 min) …",
         flush=True,
@@ -188,8 +202,11 @@ def serve(args: argparse.Namespace) -> int:
             port=port,
             speed=float(getattr(args, "speed", 1.0) or 1.0),
             token=token,
+            cell=cell,
         )
     except PresetError as e:
+        if cell is not None:
+            cell.close()
         print(f"error: {e}", file=sys.stderr)
         return EXIT_INVALID
     except OSError as e:  # port in use, cannot bind
@@ -210,4 +227,17 @@ def serve(args: argparse.Namespace) -> int:
             api.stop()
         wb.close()
         live.close()
+        if cell is not None:
+            cell.close()  # zeros published: the robot's controller holds the last command
     return EXIT_OK
+
+
+def _robot_cell(cell_file: str | None) -> RobotCell:
+    """The ROS 2 cell of `duet serve --cell ros2` (the shipped file for Duet's own plant when
+    no file is given), connected: its joints found and its wrench's frame checked."""
+    from server.ros2.cell_file import load_cell_file
+    from server.ros2.ros2_cell import Ros2Cell
+
+    cfg = load_cell_file(cell_file)
+    print(f"connecting to the cell over ROS 2 ({cell_file or 'Duet plant cell file'}) …")
+    return Ros2Cell(cfg)

@@ -26,7 +26,8 @@ def _plate() -> Workpiece:
 # then `pytest -m serial`), so that no other test competes with them for the cores.
 SERIAL_MODULES = frozenset({
     "test_api.py", "test_api_fuzz.py", "test_api_hardening.py", "test_api_sweeps.py",
-    "test_browser.py", "test_browser_robustness.py", "test_workbench_door.py",
+    "test_browser.py", "test_browser_robustness.py", "test_browser_robot.py",
+    "test_workbench_door.py",
     "test_live_session.py", "test_pacing.py", "test_sweep_runs.py",
 })  # fmt: skip
 

@@ -68,6 +68,12 @@ class RunPanel:
             self.step_ticks = NumberField(
                 gui, guard, "step ticks", 1, lo=1, hi=10_000, integer=True
             )
+            # a robot's cell only: the joint move to the task's start that Run asks for
+            self.move_to_start = gui.add_button("Move to start", visible=False)
+            self.move_to_start.on_click(
+                guard.wrap(lambda _: self.session.move_to_start(), "move to start")
+            )
+            self.robot = gui.add_markdown("")
             self.status = gui.add_markdown("idle")
             self.check = gui.add_markdown("")  # the check before Run (the session's)
             self.metrics = gui.add_markdown("")
@@ -151,6 +157,28 @@ class RunPanel:
         if text != self.check.content:
             self.check.content = text
 
+    def _show_robot(self, snap: Snapshot) -> None:
+        """A robot's cell: its link and the Move to start button (hidden on the simulator)."""
+        if not snap.robot:
+            if self.move_to_start.visible:
+                self.move_to_start.visible = False
+                self.robot.content = ""
+            return
+        self.move_to_start.visible = True
+        disabled = snap.state not in ("idle", "done") or snap.robot_moving
+        if self.move_to_start.disabled != disabled:
+            self.move_to_start.disabled = disabled
+        link = (
+            "**link:** " + "; ".join(snap.robot_problems)
+            if snap.robot_problems
+            else "link ✓ (joint states and wrench fresh)"
+        )
+        text = f"robot **{snap.robot}** · {link}" + (
+            " · moving to the start…" if snap.robot_moving else ""
+        )
+        if self.robot.content != text:
+            self.robot.content = text
+
     def update(self, snap: Snapshot) -> None:
         """Status line every call; a notification and the metrics when a run ends."""
         n = len(self.session.preset.moves)
@@ -165,6 +193,7 @@ class RunPanel:
                 else ""
             )
         )
+        self._show_robot(snap)
         self._request_check()
         self._show_check(snap)
         if snap.last_error and snap.last_error != self._last_error:

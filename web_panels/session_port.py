@@ -50,6 +50,10 @@ class SessionPort(Protocol):
         """Step the loaded tool point in the tool frame or the world (idle only)."""
         ...
 
+    def move_to_start(self) -> None:
+        """A robot's cell: move the arms to the loaded task's start at a safe speed."""
+        ...
+
     def check(self, preset: Preset, base_dir: Path | None) -> None:
         """Check `preset` before Run without loading it (the result arrives in a snapshot)."""
         ...

@@ -529,10 +529,18 @@ class LiveSession:
             payload_mass_kg=ctl.estimator.mass_kg,
             payload_com_mm=tuple(float(v) * 1e3 for v in ctl.estimator.com_m),
             payload_source=run.payload_source,
+            robot="" if self._robot is None else robot_label(self._robot),
+            robot_problems=() if self._robot is None else tuple(self._robot.problems()),
+            robot_moving=self._joint_move is not None,
         )
         for a in (snap.body_poses, snap.T_world_task, snap.joint_margins, snap.trace_world_m):
             a.setflags(write=False)
         return snap
+
+
+def robot_label(cell: RobotCell) -> str:
+    """How the workbench names a robot's cell (its `label`, else its type)."""
+    return str(getattr(cell, "label", "") or type(cell).__name__)
 
 
 def _clearance_fields(clearance: Any) -> dict[str, Any]:

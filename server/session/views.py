@@ -74,6 +74,10 @@ class Snapshot:
     payload_mass_kg: float = 0.0
     payload_com_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
     payload_source: str = ""
+    # a robot's cell (empty: the simulated cell): what it is, and what stops a run on it now
+    robot: str = ""
+    robot_problems: tuple[str, ...] = ()
+    robot_moving: bool = False  # the joint move to the task's start the operator asked for
 
 
 @dataclass(frozen=True)
