@@ -1,10 +1,13 @@
-"""Where numba keeps the compiled kernels: one directory per version of the package's sources.
+"""Where numba keeps the compiled kernels: one directory per version of the kernels' sources.
 
 numba's disk cache (`cache=True`) checks a compiled function against the one file it is defined
 in. The control pass and the cell's period are compiled with kernels of other modules inlined, so
 after a change to one of those (a `git pull`, an edit) the cached pass would go on running the
-old code, silently. The cache directory is therefore named by a hash of every source file of the
-package: any change compiles afresh, and the directories of other versions are removed.
+old code, silently. The cache directory is therefore named by a hash of the kernels' sources:
+every file of the package that imports numba, and every project module those import, however
+indirectly (module-level constants a kernel reads are frozen into it when it compiles). An edit
+of anything else — the API, the sweeps, the panels, the CLI — compiles nothing; a change to a
+kernel's sources compiles afresh, and the directories of other versions are removed.
 
 `server/__init__.py` calls `use_kernel_cache` before any module defines a kernel. It only sets
 numba's `NUMBA_CACHE_DIR` (and numba's config, when numba is already imported), so the layers
@@ -14,6 +17,7 @@ that never compile anything do not import numba for it. `DUET_NUMBA_CACHE_ROOT` 
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import os
 import re
@@ -26,11 +30,62 @@ ROOT_ENV = "DUET_NUMBA_CACHE_ROOT"
 _FINGERPRINT = re.compile(r"[0-9a-f]{16}")
 
 
+_USES_NUMBA = re.compile(rb"^[ \t]*(?:import numba|from numba[ .])", re.MULTILINE)
+
+
+def _module_file(root: Path, name: str) -> Path | None:
+    """The file of project module `name` (dotted) under root, or None (not the project's)."""
+    base = root.joinpath(*name.split("."))
+    for path in (base.with_suffix(".py"), base / "__init__.py"):
+        if path.is_file():
+            return path
+    return None
+
+
+def _imported_files(root: Path, path: Path) -> set[Path]:
+    """The project files `path` imports anywhere in it (function-level imports included), with
+    the `__init__.py` of every package on the way."""
+    package = path.relative_to(root).with_suffix("").parts[:-1]
+    names: list[str] = []
+    for node in ast.walk(ast.parse(path.read_bytes(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            parts = list(package[: len(package) - node.level + 1]) if node.level else []
+            module = ".".join([*parts, *(node.module.split(".") if node.module else [])])
+            names.append(module)
+            names += [f"{module}.{a.name}" for a in node.names]  # `from pkg import module`
+    found: set[Path] = set()
+    for name in names:
+        parts = name.split(".")
+        for k in range(1, len(parts) + 1):
+            f = _module_file(root, ".".join(parts[:k]))
+            if f is not None:
+                found.add(f)
+    return found
+
+
+def kernel_sources(package_dir: Path) -> list[Path]:
+    """The files whose change must recompile: every `.py` file under `package_dir` that imports
+    numba, and the project files (under its parent) they import, transitively."""
+    root = package_dir.parent
+    todo = [p for p in sorted(package_dir.rglob("*.py")) if _USES_NUMBA.search(p.read_bytes())]
+    seen: set[Path] = set()
+    while todo:
+        path = todo.pop()
+        if path in seen:
+            continue
+        seen.add(path)
+        todo += sorted(_imported_files(root, path) - seen)
+    return sorted(seen)
+
+
 def sources_fingerprint(package_dir: Path) -> str:
-    """A hash of every `.py` file under `package_dir`, names and contents."""
+    """A hash of the kernels' sources (`kernel_sources`), names and contents."""
     h = hashlib.sha1()
-    for path in sorted(package_dir.rglob("*.py")):
-        h.update(path.relative_to(package_dir).as_posix().encode())
+    root = package_dir.parent
+    for path in kernel_sources(package_dir):
+        h.update(path.relative_to(root).as_posix().encode())
         h.update(b"\0")
         h.update(path.read_bytes())
     return h.hexdigest()[:16]

@@ -10,7 +10,7 @@ import sys
 import textwrap
 from pathlib import Path
 
-from server.kernel_cache import sources_fingerprint, use_kernel_cache
+from server.kernel_cache import kernel_sources, sources_fingerprint, use_kernel_cache
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -59,14 +59,39 @@ def test_a_change_in_an_inlined_kernels_file_is_compiled_afresh(tmp_path):
     assert _run_caller(tmp_path, guarded=True) == 2
 
 
-def test_the_fingerprint_follows_names_and_contents(tmp_path):
+def test_the_fingerprint_follows_the_kernels_sources_and_nothing_else(tmp_path):
     pkg = _package(tmp_path, 1)
     a = sources_fingerprint(pkg)
     assert sources_fingerprint(pkg) == a
     (pkg / "callee.py").write_text((pkg / "callee.py").read_text() + "\n")
     b = sources_fingerprint(pkg)
-    (pkg / "extra.py").write_text("")
-    assert len({a, b, sources_fingerprint(pkg)}) == 3
+    assert b != a  # a kernel's file changed
+    (pkg / "api.py").write_text("import kpkg.caller\nROUTES = 1\n")  # uses kernels, defines none
+    assert sources_fingerprint(pkg) == b
+    (pkg / "api.py").write_text("import kpkg.caller\nROUTES = 2\n")
+    assert sources_fingerprint(pkg) == b  # an edit there compiles nothing
+    (pkg / "limits.py").write_text("MAX = 3\n")  # a constant module, not imported yet
+    assert sources_fingerprint(pkg) == b
+    (pkg / "callee.py").write_text(
+        "import numba\nfrom kpkg import limits\n\n@numba.njit(cache=True)\ndef f():\n"
+        "    return limits.MAX\n"
+    )
+    c = sources_fingerprint(pkg)
+    (pkg / "limits.py").write_text("MAX = 4\n")  # a kernel reads it: frozen in when compiled
+    d = sources_fingerprint(pkg)
+    (pkg / "new_kernel.py").write_text("import numba\n")
+    assert len({a, b, c, d, sources_fingerprint(pkg)}) == 5
+
+
+def test_the_projects_fingerprint_leaves_out_what_defines_no_kernel():
+    files = {p.relative_to(REPO).as_posix() for p in kernel_sources(REPO / "server")}
+    for kernel in ("server/control/control_pass.py", "server/cell/mujoco_cell.py",
+                   "server/session/telemetry.py", "scenes/arms.py"):  # fmt: skip
+        assert kernel in files
+    for other in ("server/cli.py", "server/serve.py", "server/session/live.py"):
+        assert other not in files
+    for folder in ("server/api/", "server/sweep/", "server/ros2/", "web_panels/"):
+        assert not any(f.startswith(folder) for f in files), folder
 
 
 def test_other_versions_are_removed_and_nothing_else(tmp_path, monkeypatch):
