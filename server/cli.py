@@ -177,17 +177,73 @@ def _summary(m: dict) -> str:
     return ", ".join(parts)
 
 
+# --- a real cell (--cell ros2) -------------------------------------------------------------
+def _uses_ros2(args: argparse.Namespace) -> bool:
+    return args.command == "plant" or getattr(args, "cell", "sim") == "ros2"
+
+
+def _ros2_cell(args: argparse.Namespace, control_period_ms: float | None = None):
+    """The robot's cell of `--cell ros2` (connected: joint names, wrench frame checked), or
+    None for the simulated cell. Raises CellFileError / Ros2CellError (exit 2)."""
+    if getattr(args, "cell", "sim") != "ros2":
+        return None
+    from server.ros2.cell_file import CellFileError, load_cell_file
+    from server.ros2.ros2_cell import Ros2Cell
+
+    cfg = load_cell_file(args.cell_file)
+    if control_period_ms is not None and abs(cfg.control_period_ms - control_period_ms) > 1e-9:
+        raise CellFileError(
+            f"control_period_ms: the cell file says {cfg.control_period_ms:g} ms, the preset's "
+            f"cell.control_period_ms is {control_period_ms:g} ms"
+        )
+    print(f"connecting to the cell over ROS 2 ({args.cell_file or 'Duet plant cell file'}) …")
+    return Ros2Cell(cfg)
+
+
+def _ros2_errors() -> tuple[type[Exception], ...]:
+    from server.ros2.cell_file import CellFileError
+    from server.ros2.ros2_cell import Ros2CellError
+
+    return (CellFileError, Ros2CellError)
+
+
+def _write_ros2_record(cell, session, out: Path) -> None:
+    """Beside a run over ROS 2: the telemetry at full precision (telemetry.npy, `COLUMNS` order)
+    and the link's counts (ros2.json), which `server.ros2.scoring` joins with the plant's truth."""
+    from server.session.telemetry import COLUMNS
+
+    tel = session.telemetry
+    np.save(out / "telemetry.npy", np.hstack([tel.cols[k][: tel.n] for k in COLUMNS]))
+    doc = {"commands_sent": cell.commands_sent, "sync": cell.config.sync}
+    (out / "ros2.json").write_text(json.dumps(doc, indent=2), encoding="utf-8")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from server.session.runner import run_preset
 
+    cell = None
     try:
         preset, base = _load_with_overrides(args.preset, args.set or [])
         out = Path(args.out) if args.out else Path("runs") / preset.name
+        cell = _ros2_cell(args, preset.cell.control_period_ms)
         metrics, session = run_preset(
-            preset, out, base_dir=base, progress=None if args.quiet else _progress_bar(preset.name)
+            preset,
+            out,
+            base_dir=base,
+            progress=None if args.quiet else _progress_bar(preset.name),
+            cell=cell,
         )
+        if cell is not None:
+            _write_ros2_record(cell, session, out)
     except PresetError as e:
         return _fail(str(e))
+    except Exception as e:
+        if args.cell != "ros2" or not isinstance(e, _ros2_errors()):
+            raise
+        return _fail(str(e))
+    finally:
+        if cell is not None:
+            cell.close()  # zeros published, the node gone
     for note in session.run.notes:  # e.g. which part-arm base pose the controller used
         print(note)
     print(_summary(metrics))
@@ -225,7 +281,17 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     except PresetError as e:
         return _fail(str(e))
     out = Path(args.out) if args.out else Path("runs") / "calibration"
-    ok = calibrate(spec, out, accept=args.accept, out=sys.stdout)
+    cell = None
+    try:
+        cell = _ros2_cell(args)
+        ok = calibrate(spec, out, accept=args.accept, out=sys.stdout, cell=cell)
+    except Exception as e:
+        if args.cell != "ros2" or not isinstance(e, _ros2_errors()):
+            raise
+        return _fail(str(e))
+    finally:
+        if cell is not None:
+            cell.close()
     return EXIT_OK if ok else EXIT_NOT_COMPLETED
 
 
@@ -235,11 +301,20 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from server.control.payload import PayloadIdentificationError
     from server.session import identification as ident
 
+    cell = None
     try:
         preset, base = _load_with_overrides(args.preset, args.set or [])
-        res = ident.identify(preset, base_dir=base)
+        cell = _ros2_cell(args, preset.cell.control_period_ms)
+        res = ident.identify(preset, base_dir=base, cell=cell)
     except (PresetError, PayloadIdentificationError, ident.IdentificationError) as e:
         return _fail(str(e))
+    except Exception as e:
+        if args.cell != "ros2" or not isinstance(e, _ros2_errors()):
+            raise
+        return _fail(str(e))
+    finally:
+        if cell is not None:
+            cell.close()
     e = res.estimate
     doc = res.to_json()
     c, cs = e.com_in_sensor_m * 1e3, e.com_sigma_m * 1e3
@@ -272,6 +347,27 @@ def cmd_identify(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_plant(args: argparse.Namespace) -> int:
+    from server.ros2.cell_file import CellFileError, load_cell_file
+    from server.ros2.plant import serve_plant
+
+    try:
+        preset, base = _load_with_overrides(args.preset, args.set or [])
+        cfg = load_cell_file(args.cell_file)
+        if args.command_timeout_periods < 1:
+            raise CellFileError("--command-timeout-periods: at least 1")
+        return serve_plant(
+            preset,
+            cfg,
+            realtime=args.realtime,
+            command_timeout_periods=args.command_timeout_periods,
+            out_dir=Path(args.out) if args.out else None,
+            base_dir=base,
+        )
+    except (PresetError, CellFileError, ValueError) as e:
+        return _fail(str(e))
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     from server.serve import serve
 
@@ -282,6 +378,20 @@ def cmd_api(args: argparse.Namespace) -> int:
     from server.api.server import run_from_args
 
     return run_from_args(args)
+
+
+def _add_cell_arguments(s: argparse.ArgumentParser) -> None:
+    s.add_argument(
+        "--cell",
+        choices=["sim", "ros2"],
+        default="sim",
+        help="sim: the preset's simulated cell (default); ros2: a robot over ROS 2 (duet plant)",
+    )
+    s.add_argument(
+        "--cell-file",
+        metavar="FILE",
+        help="with --cell ros2: the cell file (default: Duet's own plant, `duet plant`)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -311,6 +421,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="output folder (default runs/PRESET)")
     s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a preset field")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_cell_arguments(s)
     s.set_defaults(func=cmd_run)
 
     s = sub.add_parser("compare", help="run two presets and write a side-by-side report")
@@ -333,6 +444,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="output folder for calibration.json (default runs/calibration)")
     s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a setting")
     s.add_argument("--accept", action="store_true", help="save it: later runs of this cell use it")
+    _add_cell_arguments(s)
     s.set_defaults(func=cmd_calibrate)
 
     s = sub.add_parser(
@@ -342,7 +454,31 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="output folder for identification.json")
     s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a preset field")
     s.add_argument("--accept", action="store_true", help="save it: later runs of this cell use it")
+    _add_cell_arguments(s)
     s.set_defaults(func=cmd_identify)
+
+    s = sub.add_parser(
+        "plant",
+        help="serve a preset's simulated cell over ROS 2 (ros2_control's topics), for --cell ros2",
+    )
+    s.add_argument("preset", help="shipped or user preset name, or a path to a .toml file")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a preset field")
+    s.add_argument(
+        "--realtime",
+        action="store_true",
+        help="a period every control period of wall time (default: lock-step, one per command)",
+    )
+    s.add_argument("--cell-file", metavar="FILE", help="topics and names (default: Duet's plant)")
+    s.add_argument("--out", metavar="DIR", help="write plant.json and truth.npz here on exit")
+    s.add_argument(
+        "--command-timeout-periods",
+        type=int,
+        default=250,
+        metavar="N",
+        help="no command for N periods stops the arms (default 250: 1 s at 4 ms; lock-step: "
+        "N periods of wall time)",
+    )
+    s.set_defaults(func=cmd_plant)
 
     from server.sweep.commands import add_parsers as add_sweep_parsers
 
@@ -362,8 +498,26 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _sigterm_exits() -> None:
+    """SIGTERM ends a ROS command as Ctrl-C does (its clean-up publishes zeros)."""
+    import signal
+
+    def _exit(signum, frame):
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, _exit)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if _uses_ros2(args):
+        from server.ros2 import env
+
+        try:
+            env.ensure(reexec=argv is None)  # once: the ROS 2 wheels' library path, SHM DDS
+        except env.Ros2Unavailable as e:
+            return _fail(str(e))
+        _sigterm_exits()
     if args.command == "scenes":
         words = [w for w in args.words if w != "show"]
         if len(words) > 1:
