@@ -42,7 +42,7 @@ def _module_file(root: Path, name: str) -> Path | None:
     return None
 
 
-def _imported_files(root: Path, path: Path) -> set[Path]:
+def project_imports(root: Path, path: Path) -> set[Path]:
     """The project files `path` imports anywhere in it (function-level imports included), with
     the `__init__.py` of every package on the way."""
     package = path.relative_to(root).with_suffix("").parts[:-1]
@@ -76,7 +76,7 @@ def kernel_sources(package_dir: Path) -> list[Path]:
         if path in seen:
             continue
         seen.add(path)
-        todo += sorted(_imported_files(root, path) - seen)
+        todo += sorted(project_imports(root, path) - seen)
     return sorted(seen)
 
 

@@ -67,14 +67,14 @@ from server.session.calibration_store import StoredCalibration, cell_key, save_c
 from server.session.identification import catalogue_payload, stored_payload
 from server.session.installation import controller_layout, true_layout
 from server.session.loop import Session
-from server.session.routine import CellRoutine
-from server.session.setup import (
-    PreparedRun,
+from server.session.plant_config import (
     plant_compliance_n_m,
     plant_tool_extra_mass,
     pose_from_spec,
     servo_options,
 )
+from server.session.routine import CellRoutine
+from server.session.setup import PreparedRun
 from task_library.calibration import CalibrationSpec
 from task_library.schema import (
     DirectionsSpec,

@@ -189,7 +189,7 @@ class IdentificationRoutine(CellRoutine):
         on_tick: Callable[[], None] | None = None,
         cell: RobotCell | None = None,
     ) -> None:
-        from server.session.setup import cell_config, controller_model, resolve_workpiece
+        from server.session.plant_config import cell_config, controller_model, resolve_workpiece
 
         if workpiece is None:
             workpiece = resolve_workpiece(preset, base_dir)

@@ -19,13 +19,14 @@ import json
 import math
 import sys
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
 from server.sweep.objective import Objective
 from server.sweep.plan import SweepPlan, make_plan
 from server.sweep.spec import Axis, SweepError, format_value, parse_axes
+from server.sweep.tune_result import TrialRecord, TuneResult
 from task_library.overrides import apply_overrides
 from task_library.schema import Preset
 from task_library.storage import PresetError, load, locate, save_user_preset, to_toml, validate
@@ -108,31 +109,6 @@ class TuneSettings:
             address=a.address,
             workers=a.workers,
         )
-
-
-@dataclass
-class TrialRecord:
-    number: int
-    params: dict[str, float]
-    state: str  # complete | pruned
-    value: float | None  # the aggregate cost (complete trials)
-    ran: int  # variants that ran before it ended
-    passes: bool
-
-
-@dataclass
-class TuneResult:
-    best_params: dict[str, float]
-    tuned_path: Path
-    trials: list[TrialRecord]
-    check_original: list[dict[str, Any]]
-    check_tuned: list[dict[str, Any]]
-    original_agg: float
-    tuned_agg: float
-    original_passes: bool
-    tuned_passes: bool
-    report: Path
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def _bound_pruner():

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import html
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -14,9 +13,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from server.sweep.report import _png
-
-if TYPE_CHECKING:
-    from server.sweep.tune import TuneResult
+from server.sweep.tune_result import TuneResult
 
 
 def _history(result: TuneResult):
