@@ -68,6 +68,7 @@ def test_disc_single_runs_on_a_cell_without_truth_and_is_judged_on_what_was_meas
     assert np.all(cell.commands[-1] == 0.0)  # the run ended with zeros sent
 
 
+@pytest.mark.slow
 def test_a_lost_link_ends_the_run_with_link_lost_and_zeros_sent() -> None:
     preset = _nominal_disc()
     cell = MeasuredOnlyCell(_plant(preset), link_lost_after=300)
@@ -83,6 +84,7 @@ def test_a_lost_link_ends_the_run_with_link_lost_and_zeros_sent() -> None:
     assert m["outcome"] == "link_lost"
 
 
+@pytest.mark.slow
 def test_the_payload_is_identified_on_the_cell_it_is_given() -> None:
     preset = load("disc_single")
     plant = _plant(preset)

@@ -107,6 +107,7 @@ def _sloped_star_stl(tmp_path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow  # a closed-loop run or a decomposition
 def test_run_refused_where_the_collision_error_on_its_path_exceeds_the_bound(tmp_path):
     """A non-extrusion whose decomposition overran its budget collides as its convex hull,
     which bridges the star's valleys: the run is refused before it starts, with the number."""
@@ -133,6 +134,7 @@ def test_unknown_mesh_parameter_names_the_field(tmp_path):
         prepare(Preset.model_validate(d))
 
 
+@pytest.mark.slow  # a closed-loop run or a decomposition
 def test_collision_error_map_shows_where_the_hull_bridges(tmp_path):
     hull_only = load_mesh_workpiece(
         _sloped_star_stl(tmp_path), time_budget_s=0.01, cache_dir=tmp_path / "c"
@@ -144,6 +146,7 @@ def test_collision_error_map_shows_where_the_hull_bridges(tmp_path):
     assert (rgb[emap.error_m < 1e-6] == (120, 190, 120)).all()
 
 
+@pytest.mark.slow  # a closed-loop run or a decomposition
 def test_scenes_show_prints_the_collision_error_map(tmp_path):
     out = subprocess.run(
         [sys.executable, "-m", "server.cli", "scenes", "show", "star", "--param", "seed=1",
@@ -175,6 +178,7 @@ def _short_wall(v: float, **wall: float) -> dict:
     return generality_preset(Case("wall", 1, v), **wall)
 
 
+@pytest.mark.slow  # a closed-loop run or a decomposition
 def test_blocked_tool_ends_blocked_with_the_frame_held():
     """The wall's far end carries a block: the ball runs into it. The move ends `blocked`
     before the force limit, and the frame does not turn while the ball stands."""
@@ -193,6 +197,7 @@ def test_blocked_tool_ends_blocked_with_the_frame_held():
     assert turn.max() < 0.1
 
 
+@pytest.mark.slow  # a closed-loop run or a decomposition
 def test_open_wall_ends_completed_when_contact_is_lost():
     """`stop = {contact_lost = true}` ends the move `completed` where contact is lost. The wall
     is a block: the tracker follows its face, round the 90° corner at its far end (y = +65 mm,
@@ -249,6 +254,7 @@ def test_curvature_estimate_follows_a_clothoid():
 SAMPLE = [("star", 1, 50.0), ("ellipse", 0, 50.0)]
 
 
+@pytest.mark.slow  # a closed-loop run or a decomposition
 @pytest.mark.parametrize(("family", "seed", "speed"), SAMPLE)
 def test_generality_sample_meets_the_figures_over_a_stretch(family, seed, speed, monkeypatch):
     """The suite's presets over 120 mm of their contour (coverage is the benchmark's: a
@@ -268,6 +274,7 @@ def test_generality_sample_meets_the_figures_over_a_stretch(family, seed, speed,
     assert meets_figures({**row, "coverage": 1.0}), row
 
 
+@pytest.mark.slow  # a closed-loop run or a decomposition
 def test_imported_wall_tracks_end_to_end(tmp_path):
     """A steep wavy wall exported as STL (with its seam beside it) and imported as a user
     would: exact prisms, and the whole face tracked."""

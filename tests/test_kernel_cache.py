@@ -10,6 +10,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 from server.kernel_cache import kernel_sources, sources_fingerprint, use_kernel_cache
 
 REPO = Path(__file__).resolve().parents[1]
@@ -48,6 +50,7 @@ def _run_caller(tmp_path: Path, guarded: bool) -> int:
     return int(out.stdout.split()[-1])
 
 
+@pytest.mark.slow  # compiles kernels in two fresh interpreters
 def test_a_change_in_an_inlined_kernels_file_is_compiled_afresh(tmp_path):
     pkg = _package(tmp_path, 1)
     assert _run_caller(tmp_path, guarded=False) == 1

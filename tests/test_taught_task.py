@@ -60,6 +60,7 @@ def _taught_at_min_x(seam) -> np.ndarray:
     return taught_frame(seam.points_m[k], seam.normals[k])
 
 
+@pytest.mark.slow  # a closed-loop run or a decomposition
 def test_a_task_taught_on_an_unseen_star_meets_the_tracking_figures_at_50_mm_s():
     """A click on the rim of a seeded star with concave stretches (seed 5: not one the curvature
     filter was tuned on), the proposal as it comes, at 50 mm/s: issue 14's figures (the
@@ -87,6 +88,7 @@ def test_on_a_drafted_wall_the_frame_turns_about_the_part_axis():
     np.testing.assert_allclose(np.linalg.det(C[:3, :3]), 1.0)
 
 
+@pytest.mark.slow  # a closed-loop run or a decomposition
 def test_a_task_taught_on_a_drafted_frustum_goes_all_the_way_round(tmp_path, monkeypatch):
     """A user's mesh with an 18° draft (a frustum, r 60 → 40 mm over 60 mm, in millimetres),
     clicked half-way up: turning about the normal's own binormal the frame rolled off the
@@ -122,6 +124,7 @@ def test_the_part_arm_turns_the_clicked_side_towards_the_tool_arm():
     assert all(-350.0 <= a6(d) <= 350.0 for d in range(-180, 181, 5))
 
 
+@pytest.mark.slow  # a closed-loop run or a decomposition
 def test_a_click_on_the_far_side_of_a_held_part_is_run_all_the_way_round():
     """The thesis ring held by the part arm, clicked on the side facing away from the tool arm
     (θ = 180°): with the part arm's A6 at its fixed 180° the tool arm could not reach the start

@@ -229,6 +229,7 @@ def test_import_scale_and_size_check(tmp_path: Path) -> None:
     np.testing.assert_allclose(wp.mesh.extents, [0.1, 0.08, 0.05])
 
 
+@pytest.mark.slow  # a V-HACD decomposition
 def test_import_concave_decomposes_and_caches(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
