@@ -139,11 +139,13 @@ def load_mesh_workpiece(
     if ext is not None:  # exact: prisms over a convex partition of the outline
         pieces = tuple(
             trimesh.Trimesh(p.vertices @ ext.R_mesh_ext.T, p.faces, process=False)
-            for p in prism_pieces(ext.outline_xy_m, ext.z0_m, ext.z1_m)
+            for p in prism_pieces(ext.outline_xy_m, ext.z0_m, ext.z1_m, list(ext.holes_xy_m))
         )
         err_max, err_median = measure_collision_error(mesh, pieces)
         axis = "xyz"[int(np.argmax(np.abs(ext.R_mesh_ext[:, 2])))]
-        note = f"extrusion along {axis}: {len(pieces)} exact convex prisms"
+        holes = len(ext.holes_xy_m)
+        with_holes = f" with {holes} hole{'s' if holes != 1 else ''}" if holes else ""
+        note = f"extrusion along {axis}{with_holes}: {len(pieces)} exact convex prisms"
         return _workpiece(path, mesh, pieces, err_max, err_median, note, params, seam)
 
     key = hashlib.sha256(
