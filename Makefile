@@ -2,6 +2,7 @@
 #
 #   make run     start the workbench on http://127.0.0.1:8080
 #   make test    ruff (lint + format check), Debian chromium if missing, then pytest
+#   make check   the everyday loop: ruff and the fast tests (no closed-loop runs, servers, browsers)
 #
 # The venv is (re)installed only when pyproject.toml is newer than $(STAMP).
 
@@ -11,7 +12,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
 .DEFAULT_GOAL := help
-.PHONY: help venv warmup browser ros2 run test lint format bench clean distclean
+.PHONY: help venv warmup browser ros2 run test check lint format bench clean distclean
 
 help:
 	@echo "make venv       create/update $(VENV) (pip install -e '.[test]')"
@@ -19,6 +20,7 @@ help:
 	@echo "make ros2       install ROS 2 (rclpy, Fast DDS, messages) from PyPI into $(ROS2)"
 	@echo "make run        start the workbench (duet serve) on http://127.0.0.1:8080"
 	@echo "make test       ruff check, ruff format --check, chromium if missing, pytest (parallel, then serial)"
+	@echo "make check      the fast tier: ruff, then the tests marked neither slow nor serial (both cores)"
 	@echo "make lint       ruff check + ruff format --check"
 	@echo "make format     ruff check --fix + ruff format"
 	@echo "make bench      run every benchmarks/bench_*.py"
@@ -65,6 +67,11 @@ lint: venv
 # one-line error naming the command, before any test runs.
 browser:
 	bash .ci/ensure-chromium
+
+# The everyday loop: every test that is neither a closed-loop run (`slow`) nor starts servers or
+# browsers (`serial`), on every core, after the kernels are compiled once. CI runs `make test`.
+check: lint warmup
+	$(BIN)/pytest -q -n auto -m "not slow and not serial" --durations=10
 
 # The simulation-bound tests on every core (pytest-xdist), then, alone, the tests that start
 # servers and browsers or measure pacing (marked `serial` by tests/conftest.py). worksteal: a

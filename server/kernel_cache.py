@@ -17,7 +17,6 @@ that never compile anything do not import numba for it. `DUET_NUMBA_CACHE_ROOT` 
 
 from __future__ import annotations
 
-import ast
 import hashlib
 import os
 import re
@@ -33,33 +32,62 @@ _FINGERPRINT = re.compile(r"[0-9a-f]{16}")
 _USES_NUMBA = re.compile(rb"^[ \t]*(?:import numba|from numba[ .])", re.MULTILINE)
 
 
-def _module_file(root: Path, name: str) -> Path | None:
-    """The file of project module `name` (dotted) under root, or None (not the project's)."""
-    base = root.joinpath(*name.split("."))
-    for path in (base.with_suffix(".py"), base / "__init__.py"):
-        if path.is_file():
-            return path
-    return None
+def project_modules(root: Path) -> dict[str, Path]:
+    """Every module of the project's packages under root (top-level folders with an
+    `__init__.py`), by dotted name: a package by its name, its `__init__.py` as the file."""
+    out: dict[str, Path] = {}
+    for top in sorted(root.iterdir()):
+        if not (top / "__init__.py").is_file():
+            continue
+        for path in top.rglob("*.py"):
+            parts = path.relative_to(root).with_suffix("").parts
+            out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return out
 
 
-def project_imports(root: Path, path: Path) -> set[Path]:
+# `import a.b, c as d` and `from .a import (b, c as d)` (parenthesised over lines, too), anywhere
+# in a file: function-level imports count. A text scan, not a parse: it runs at every start of a
+# server process (~20 ms for the kernels' files, where `ast` took ~0.4 s); a line in a docstring
+# that reads like an import only ever adds a file, which costs a needless compile, never a stale
+# kernel.
+_IMPORT = re.compile(
+    r"^[ \t]*(?:from[ \t]+(\.*[\w.]*)[ \t]+import[ \t]+(\([^)]*\)|[^\n#;]*)|import[ \t]+([^\n#;]*))",
+    re.MULTILINE,
+)
+
+
+def _names(listed: str) -> list[str]:
+    """`a, b as c` or `(a,\n b)` → ["a", "b"]."""
+    out = []
+    for item in listed.strip("()").replace("\\", " ").split(","):
+        words = item.split()
+        if words:
+            out.append(words[0])
+    return out
+
+
+def project_imports(root: Path, path: Path, modules: dict[str, Path] | None = None) -> set[Path]:
     """The project files `path` imports anywhere in it (function-level imports included), with
-    the `__init__.py` of every package on the way."""
+    the `__init__.py` of every package on the way. `modules`: `project_modules(root)`, if the
+    caller has it already."""
+    modules = project_modules(root) if modules is None else modules
     package = path.relative_to(root).with_suffix("").parts[:-1]
     names: list[str] = []
-    for node in ast.walk(ast.parse(path.read_bytes(), filename=str(path))):
-        if isinstance(node, ast.Import):
-            names += [a.name for a in node.names]
-        elif isinstance(node, ast.ImportFrom):
-            parts = list(package[: len(package) - node.level + 1]) if node.level else []
-            module = ".".join([*parts, *(node.module.split(".") if node.module else [])])
-            names.append(module)
-            names += [f"{module}.{a.name}" for a in node.names]  # `from pkg import module`
+    for m in _IMPORT.finditer(path.read_text(encoding="utf-8")):
+        source, listed, plain = m.groups()
+        if plain is not None:
+            names += _names(plain)
+            continue
+        level = len(source) - len(source.lstrip("."))
+        parts = list(package[: len(package) - level + 1]) if level else []
+        module = ".".join([*parts, *filter(None, source.lstrip(".").split("."))])
+        names.append(module)
+        names += [f"{module}.{n}" for n in _names(listed)]  # `from pkg import module`
     found: set[Path] = set()
     for name in names:
         parts = name.split(".")
         for k in range(1, len(parts) + 1):
-            f = _module_file(root, ".".join(parts[:k]))
+            f = modules.get(".".join(parts[:k]))
             if f is not None:
                 found.add(f)
     return found
@@ -69,6 +97,7 @@ def kernel_sources(package_dir: Path) -> list[Path]:
     """The files whose change must recompile: every `.py` file under `package_dir` that imports
     numba, and the project files (under its parent) they import, transitively."""
     root = package_dir.parent
+    modules = project_modules(root)
     todo = [p for p in sorted(package_dir.rglob("*.py")) if _USES_NUMBA.search(p.read_bytes())]
     seen: set[Path] = set()
     while todo:
@@ -76,7 +105,7 @@ def kernel_sources(package_dir: Path) -> list[Path]:
         if path in seen:
             continue
         seen.add(path)
-        todo += sorted(project_imports(root, path) - seen)
+        todo += sorted(project_imports(root, path, modules) - seen)
     return sorted(seen)
 
 

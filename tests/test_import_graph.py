@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from server.kernel_cache import project_imports
+from server.kernel_cache import project_imports, project_modules
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("server", "scenes", "task_library", "web_panels")
@@ -24,10 +24,11 @@ def import_graph(root: Path = ROOT) -> dict[str, set[str]]:
     """module → the project modules it imports (its own packages' __init__ left out: a module
     always runs its package's __init__ first, which is no circle of its making)."""
     graph: dict[str, set[str]] = {}
+    modules = project_modules(root)
     for pkg in PACKAGES:
         for path in sorted((root / pkg).rglob("*.py")):  # (a resolved root: resolved paths)
             m = _module(path, root)
-            deps = {_module(f, root) for f in project_imports(root, path)}
+            deps = {_module(f, root) for f in project_imports(root, path, modules)}
             graph[m] = {d for d in deps if d != m and not m.startswith(d + ".")}
     return graph
 
