@@ -209,12 +209,13 @@ def _ros2_errors() -> tuple[type[Exception], ...]:
 
 def _write_ros2_record(cell, session, out: Path) -> None:
     """Beside a run over ROS 2: the telemetry at full precision (telemetry.npy, `COLUMNS` order)
-    and the link's counts (ros2.json), which `server.ros2.scoring` joins with the plant's truth."""
+    and the link's record (ros2.json), which `server.ros2.scoring` joins with the plant's truth."""
+    from server.ros2.scoring import session_record
     from server.session.telemetry import COLUMNS
 
     tel = session.telemetry
     np.save(out / "telemetry.npy", np.hstack([tel.cols[k][: tel.n] for k in COLUMNS]))
-    doc = {"commands_sent": cell.commands_sent, "sync": cell.config.sync}
+    doc = session_record(session, cell)
     (out / "ros2.json").write_text(json.dumps(doc, indent=2), encoding="utf-8")
 
 
@@ -234,6 +235,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             cell=cell,
         )
         if cell is not None:
+            cell.close()  # zeros published and acknowledged: every command counted
             _write_ros2_record(cell, session, out)
     except PresetError as e:
         return _fail(str(e))

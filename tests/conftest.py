@@ -29,6 +29,7 @@ SERIAL_MODULES = frozenset({
     "test_browser.py", "test_browser_robustness.py", "test_browser_robot.py",
     "test_workbench_door.py",
     "test_live_session.py", "test_pacing.py", "test_sweep_runs.py",
+    "test_ros2.py",  # ROS 2 plant + run processes
 })  # fmt: skip
 
 

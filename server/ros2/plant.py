@@ -168,6 +168,8 @@ class Plant:
     def _step(self) -> None:
         self.cell.cycle(self.held)
         self.periods += 1
+        if self.periods % 1000 == 0:
+            self.log(f"period {self.periods} (t = {self.cell.latest().time_s:.2f} s)")
         hit = self.cell.collision()
         if hit is not None and self.collision is None:
             self.collision = f"{hit.body_a} ({hit.geom_a}) touched {hit.body_b} ({hit.geom_b})"
@@ -180,11 +182,17 @@ class Plant:
         self.held[:] = 0.0
         self._timed_out = True
         without = self.periods - self._last_command_period
+        wall = time.monotonic() - self._last_command_s
         self.log(
             f"command timeout: no command for {self.timeout_periods} periods; the arms are stopped"
         )
         self.timeout_stops.append(
-            {"period": self.periods, "periods_without_command": without, "periods_to_rest": None}
+            {
+                "period": self.periods,
+                "periods_without_command": without,  # lock-step: the wall time says it
+                "wall_s_without_command": round(wall, 4),
+                "periods_to_rest": None,
+            }
         )
 
     def _at_rest(self) -> bool:
@@ -240,6 +248,7 @@ class Plant:
             k += 1
             if self._at_rest() and k >= 2:
                 stop["periods_to_rest"] = k
+                self.log(f"at rest {k} periods after the timeout")
                 return
             next_t += self.period_s
             self._spin(next_t - time.monotonic())
@@ -262,6 +271,7 @@ class Plant:
             if stop is not None and self._timed_out and stop["periods_to_rest"] is None:
                 if self._at_rest():
                     stop["periods_to_rest"] = self.periods - stop["period"]
+                    self.log(f"at rest {stop['periods_to_rest']} periods after the timeout")
             if (
                 not self._timed_out
                 and self.received
@@ -283,7 +293,11 @@ class Plant:
             "sync": "realtime" if self.realtime else "lockstep",
             "control_period_ms": self.period_s * 1e3,
             "periods_stepped": self.periods,
+            # lock-step: each command set runs one period; the rest ran after a timeout
             "command_sets": self.command_sets,
+            "periods_after_timeouts": self.periods - self.command_sets
+            if not self.realtime
+            else None,
             "commands_received": self.received,
             "commands_rejected": self.rejected,
             "command_timeout_periods": self.timeout_periods,

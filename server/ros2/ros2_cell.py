@@ -317,10 +317,17 @@ class Ros2Cell(RobotCell):
             raise CellLinkLost(self._lost)
         return self._reading
 
+    @property
+    def t0_ns(self) -> int:
+        """The cell's stamp at connect: `read().time_s` counts from it."""
+        return self._t0_ns
+
     def _publish(self, qd: np.ndarray) -> None:
+        """One command set (a command per arm); `commands_sent` counts them, zeros included."""
         for k, (pub, msg) in enumerate(zip(self._pubs, self._msgs, strict=True)):
             msg.data = qd[6 * k : 6 * k + 6].tolist()
             pub.publish(msg)
+        self.commands_sent += 1
 
     def command(self, qd_rad_s: np.ndarray) -> None:
         """Publish the joint velocities (12,) [rad/s], each joint clipped to its limit. A value
@@ -332,7 +339,6 @@ class Ros2Cell(RobotCell):
             self.stop()
             raise ValueError(f"joint velocity command must be 12 finite values, got {qd!r}")
         self._publish(np.clip(qd, -self._vmax, self._vmax))
-        self.commands_sent += 1
 
     def step(self) -> None:
         """Wait for the next period's joint states and wrench (lock-step: the period the plant

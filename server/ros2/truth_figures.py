@@ -3,7 +3,7 @@
 The plant does not see the controller's moves or task frame, so these are the plant's view:
 the coverage of the seam by the true tool point in contact (`metrics.seam_coverage`, the same
 rule as a run's), and the true contact force along the seam's true normal against the tracking
-move's normal setpoint, from 0.5 s after the first contact to the last contact. The exact
+move's normal setpoint, from 0.5 s after the first contact to 0.5 s before the last. The exact
 figures of a run (its tracking phase, its task normal) come from joining the run's telemetry with
 the plant's truth: `server.ros2.scoring`.
 """
@@ -29,7 +29,7 @@ def tracking_setpoint_n(run) -> float | None:
 
 def plant_truth_figures(run, truth: np.ndarray, time_s: np.ndarray) -> dict[str, Any]:
     out: dict[str, Any] = {
-        "phase": "from 0.5 s after the first true contact to the last (the plant's own view)"
+        "phase": "from 0.5 s after the first true contact to 0.5 s before the last (the plant's own view)"
     }
     if len(truth) == 0:
         return out
@@ -51,7 +51,10 @@ def plant_truth_figures(run, truth: np.ndarray, time_s: np.ndarray) -> dict[str,
     last = len(contact) - 1 - int(np.argmax(contact[::-1]))
     phase = np.zeros(len(contact), dtype=bool)
     phase[first : last + 1] = True
-    phase &= time_s >= time_s[first] + TRACKING_SETTLE_S
+    # the moves are the controller's: the settle taken at both ends (approach, retract)
+    phase &= (time_s >= time_s[first] + TRACKING_SETTLE_S) & (
+        time_s <= time_s[last] - TRACKING_SETTLE_S
+    )
     f_set = tracking_setpoint_n(run)
     if not phase.any() or f_set is None:
         return out
