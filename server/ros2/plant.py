@@ -33,13 +33,12 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from geometry_msgs.msg import WrenchStamped
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from server.ros2.cell_file import CellFile
-from server.ros2.ros2_cell import QOS, set_stamp
+from server.ros2.ros2_cell import QOS, make_executor, set_stamp
 from server.ros2.truth_figures import plant_truth_figures
 from task_library.schema import Preset
 
@@ -115,7 +114,7 @@ class Plant:
             self.node.create_subscription(
                 Float64MultiArray, arm.commands_topic, lambda m, k=k: self._on_command(k, m), QOS
             )
-        self._executor = SingleThreadedExecutor(context=self._context)
+        self._executor = make_executor(self._context)
         self._executor.add_node(self.node)
         self._last_command_s = time.monotonic()
         self._last_command_period = 0

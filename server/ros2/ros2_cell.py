@@ -38,6 +38,21 @@ from server.ros2.cell_file import CellFile
 QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 
 
+def make_executor(context):
+    """rclpy's EventsExecutor (its wait and dispatch in C++) where the wheels have it, else the
+    SingleThreadedExecutor; DUET_ROS2_EXECUTOR=single forces the latter."""
+    import os
+
+    if os.environ.get("DUET_ROS2_EXECUTOR", "events") != "single":
+        try:
+            from rclpy.experimental import EventsExecutor
+
+            return EventsExecutor(context=context)
+        except ImportError:
+            pass
+    return SingleThreadedExecutor(context=context)
+
+
 class Ros2CellError(ValueError):
     """The cell cannot be run as its file describes it (refused before the run)."""
 
@@ -153,7 +168,10 @@ class Ros2Cell(RobotCell):
         ]
         self._msgs = [Float64MultiArray() for _ in self._pubs]
         self.commands_sent = 0
-        self._executor = SingleThreadedExecutor(context=self._context)
+        # wall time from a command's publishing to the arrival of the period it produced [s]
+        self.round_trips_s: list[float] = []
+        self._sent_s = 0.0
+        self._executor = make_executor(self._context)
         self._executor.add_node(self.node)
         self._spinner = threading.Thread(target=self._spin, name="ros2-cell", daemon=True)
         self._spinner.start()
@@ -303,7 +321,21 @@ class Ros2Cell(RobotCell):
                     f"wrench stale: stamped {(js - self._wrench_stamp_ns) * 1e-6:+.1f} ms from "
                     "the joint states"
                 )
+            arrived = max(max(t.arrival_s for t in self._topics.values()), self._wrench_arrival_s)
+            self.round_trips_s.append(arrived - self._sent_s)
             self._take_sample()
+
+    def round_trip_stats(self) -> dict[str, float | int]:
+        """Median and p99 of `round_trips_s` [ms] (lock-step: command out, its period back)."""
+        rt = np.array(self.round_trips_s) * 1e3
+        if not len(rt):
+            return {"periods": 0}
+        return {
+            "periods": len(rt),
+            "median_ms": float(np.median(rt)),
+            "p99_ms": float(np.percentile(rt, 99)),
+            "max_ms": float(np.max(rt)),
+        }
 
     # --- RobotCell -------------------------------------------------------------------------
     def read(self) -> CellReading:
@@ -338,6 +370,7 @@ class Ros2Cell(RobotCell):
         if qd.shape != (12,) or not np.all(np.isfinite(qd)):
             self.stop()
             raise ValueError(f"joint velocity command must be 12 finite values, got {qd!r}")
+        self._sent_s = time.monotonic()
         self._publish(np.clip(qd, -self._vmax, self._vmax))
 
     def step(self) -> None:

@@ -36,6 +36,7 @@ def session_record(session: Session, cell) -> dict[str, Any]:
         "sync": cell.config.sync,
         "t0_ns": cell.t0_ns,
         "wall_time_s": session.wall_time_s,
+        "round_trip": cell.round_trip_stats(),
         "outcome": st.outcome,
         "reason": st.reason,
         "moves": [
