@@ -2,15 +2,24 @@
 
 MuJoCo collides with the convex hull of every mesh geom, so a concave part must be split into
 convex pieces first. An extrusion of a 2-D outline (constant cross-section along x, y or z: walls,
-plates, profiles) is split exactly, into convex prisms over a partition of its outline
-(`scenes.extrusion`). Any other concave mesh goes to V-HACD (vhacdx), in a child process that can be killed when it
-overruns its time budget. Decompositions are cached on disk by content hash, so a part that was
-loaded once loads again in well under a second.
+plates, profiles, rings and frames with holes) is split exactly, into convex prisms over a
+partition of its outline (`scenes.extrusion`). Any other concave mesh goes to V-HACD (vhacdx).
+
+That decomposition is bounded by *work*, never by wall-clock time: every parameter that shapes its
+result (voxel resolution, hull count, vertices per hull, recursion depth; `DecompositionWork`) is
+fixed per call and V-HACD runs single-threaded, so the same file gives the same pieces — bit for
+bit, measured under a CPU-hogging neighbour — on an idle and on a busy machine, hence the same
+collision-error map and the same verdict on a run. It runs in a child process (a C++ call cannot
+be stopped from a Python thread, and a crash stays there) under a generous wall-clock *hang
+guard*: overrunning it is an error, never a coarser model. Decompositions are cached on disk by
+content hash and work parameters, so a part that was loaded once loads again in well under a
+second.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import io
 import json
 import logging
@@ -22,6 +31,7 @@ import tempfile
 import time
 import zipfile
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import trimesh
@@ -42,20 +52,52 @@ MIN_EXTENT_M = 5e-3  # a 5 mm ball stylus cannot trace anything smaller
 # volume ≥ (1 − this) × hull volume ⇒ treat as convex: one piece, no decomposition.
 CONVEX_VOLUME_TOLERANCE = 1e-3
 
-# V-HACD settings, measured on a 2-core machine (max error, time): on a wavy disc (r = 40 mm, ±6 mm
-# waves) 64 hulls at 200k voxels give ~1.2 mm in ~1.3 s; 32 hulls give 1.2-2.1 mm depending on
-# vertex order, 400k voxels double the time for nothing. findBestPlane takes an L-shaped bar from
-# 20 pieces / 3.0 mm to 3 pieces / 1.3 mm.
-VHACD_PARAMS: dict[str, int | float | bool | str] = {
-    "maxConvexHulls": 64,
-    "resolution": 200_000,
+# V-HACD's work, measured on a 2-core machine (max error, time): on a wavy disc (r = 40 mm, ±6 mm
+# waves) 64 hulls at 200k voxels give ~1.2 mm in 3–5 s single-threaded on an idle machine, 8–20 s
+# beside two CPU hogs (same pieces); 32 hulls give 1.2-2.1 mm depending on vertex order, 400k
+# voxels double the time for nothing. findBestPlane takes an L-shaped bar from 20 pieces / 3.0 mm
+# to 3 pieces / 1.3 mm.
+
+
+class DecompositionWork(NamedTuple):
+    """The work V-HACD may do: every parameter of the decomposition that can change its result.
+
+    Fixed per call (and part of the cache key), so the result is a function of the file and these
+    numbers only. `max_hulls = 1` is the part's exact convex hull (no V-HACD)."""
+
+    resolution: int = 200_000  # voxels the part is sampled into
+    max_hulls: int = 64
+    max_vertices_per_hull: int = 64
+    max_recursion_depth: int = 10  # V-HACD's splitting depth (its default)
+
+    def vhacd_params(self) -> dict[str, int | float | bool | str]:
+        return {
+            **_VHACD_FIXED,
+            "resolution": int(self.resolution),
+            "maxConvexHulls": int(self.max_hulls),
+            "maxNumVerticesPerCH": int(self.max_vertices_per_hull),
+            "maxRecursionDepth": int(self.max_recursion_depth),
+        }
+
+
+# The rest of V-HACD's parameters. asyncACD = False: V-HACD's asynchronous mode computes hulls on a
+# thread pool; the synchronous one is single-threaded, so its result cannot depend on scheduling
+# (measured: both gave identical hulls in 8 runs with and without two CPU hogs beside them).
+_VHACD_FIXED: dict[str, int | float | bool | str] = {
     "minimumVolumePercentErrorAllowed": 1.0,
-    "maxNumVerticesPerCH": 64,
     "shrinkWrap": True,
     "findBestPlane": True,
+    "fillMode": "flood",
+    "minEdgeLength": 2,
+    "asyncACD": False,
 }
+DEFAULT_WORK = DecompositionWork()
+VHACD_PARAMS = DEFAULT_WORK.vhacd_params()
+# Wall-clock hang guard for the decomposition [s]: ~15× the longest measured (200k voxels beside
+# two CPU hogs on 2 cores). Only a guard: overrunning it is an error, the result never depends on it.
+DEFAULT_HANG_GUARD_S = 300.0
 # Bump when the cache layout or anything feeding the decomposition changes: old entries then miss.
-_CACHE_FORMAT = 1
+_CACHE_FORMAT = 2
 
 # Runs in a fresh interpreter that imports only numpy and vhacdx (fast start, nothing to inherit).
 # vhacdx takes faces in VTK layout, [3, i, j, k, 3, ...]: given a plain (F, 3) array it silently
@@ -77,10 +119,6 @@ class MeshImportError(WorkpieceError):
     """The file cannot be used as a workpiece (unreadable, not closed, too big...)."""
 
 
-class _DecompositionFailed(Exception):
-    """V-HACD overran its budget or crashed; the caller falls back to the convex hull."""
-
-
 def default_cache_dir() -> Path:
     return Path.home() / ".cache" / "duet" / "meshes"
 
@@ -89,26 +127,34 @@ def load_mesh_workpiece(
     path: str | os.PathLike[str],
     *,
     scale: float = 1.0,
-    time_budget_s: float = 10.0,
+    work: DecompositionWork = DEFAULT_WORK,
+    time_budget_s: float = DEFAULT_HANG_GUARD_S,
     cache_dir: str | os.PathLike[str] | None = None,
+    progress: bool | None = None,
 ) -> Workpiece:
     """Load a watertight STL / OBJ / GLB as a workpiece (no seam: it has no ground truth).
 
     scale:          multiplies the file's coordinates into metres (1e-3 for a file in mm)
-    time_budget_s:  wall-clock limit for the convex decomposition
+    work:           what the convex decomposition may do (resolution, hulls, …): its result
+                    depends on the file and these only
+    time_budget_s:  wall-clock hang guard for the decomposition: past it MeshImportError (never a
+                    coarser model; the result does not depend on it)
     cache_dir:      where decompositions are kept (default ~/.cache/duet/meshes)
+    progress:       a progress bar on stderr while V-HACD runs (None: only when stderr is a
+                    terminal)
 
     The part is moved into the workpiece frame: origin at the centre of its bounding box's lowest
     face, axes and +z kept from the file (so export it standing on its base).
 
-    A convex mesh (volume within 0.1 % of its hull's) is one piece. An extrusion (see
-    `scenes.extrusion.find_extrusion`) becomes exact convex prisms. Otherwise V-HACD splits it;
-    when that overruns `time_budget_s` or crashes, the result falls back to the single convex hull,
-    with its (large) error measured into `collision_error_max_m`, a warning logged, and the reason
-    in `description`. A fallback is not cached, so a later load with more time retries.
+    A convex mesh (volume within 0.1 % of its hull's) is one piece. An extrusion, holes allowed
+    (see `scenes.extrusion.find_extrusion`), becomes exact convex prisms. Otherwise V-HACD splits
+    it with `work`, its (measured) error in `collision_error_max_m`; `work.max_hulls = 1` is the
+    convex hull. A run on a part whose model is too far off where the tool goes is refused when it
+    starts (`server.session.setup`); finer `work` or an extrusion is the fix.
 
     Raises MeshImportError for a file that is missing, of another type, over 20 MB or 200k faces,
-    unparseable, empty, not watertight, or of implausible size for the cell.
+    unparseable, empty, not watertight, or of implausible size for the cell; for `work` out of
+    range; and when the decomposition crashes or overruns the hang guard.
 
     A seam for the metrics (never for the controller) may sit next to the file as
     `<stem>.seam.json`: {"points": [[x, y, z], …], "normals": [[…], …], "closed": bool}, points in
@@ -118,6 +164,9 @@ def load_mesh_workpiece(
     path = Path(path)
     if not (math.isfinite(scale) and scale > 0.0):
         raise MeshImportError(f"scale must be a positive finite number, got {scale!r}")
+    work = check_work(work)
+    if not (math.isfinite(time_budget_s) and time_budget_s > 0.0):
+        raise MeshImportError(f"time_budget_s must be a positive number, got {time_budget_s!r}")
     data = _read_checked(path)
     mesh = _parse(data, path)
     mesh.apply_scale(scale)
@@ -148,27 +197,60 @@ def load_mesh_workpiece(
         note = f"extrusion along {axis}{with_holes}: {len(pieces)} exact convex prisms"
         return _workpiece(path, mesh, pieces, err_max, err_median, note, params, seam)
 
-    key = hashlib.sha256(
-        data + json.dumps([scale, _CACHE_FORMAT, VHACD_PARAMS], sort_keys=True).encode()
-    ).hexdigest()
-    cache_file = (Path(cache_dir) if cache_dir is not None else default_cache_dir()) / f"{key}.npz"
+    if work.max_hulls == 1:  # asked for one piece: the exact hull, no V-HACD needed
+        err_max, err_median = measure_collision_error(mesh, (hull,))
+        note = f"convex hull (max_hulls = 1); collision error up to {err_max * 1e3:.1f} mm"
+        return _workpiece(path, mesh, (hull,), err_max, err_median, note, params, seam)
+
+    cache_file = (Path(cache_dir) if cache_dir is not None else default_cache_dir()) / (
+        cache_key(data, scale, work) + ".npz"
+    )
+    what = f"V-HACD, {work.resolution / 1e3:g}k voxels, ≤ {work.max_hulls} hulls"
     cached = _cache_read(cache_file)
     if cached is not None:
         pieces, err_max, err_median = cached
-        note = f"{len(pieces)} convex pieces (V-HACD, cached)"
+        note = f"{len(pieces)} convex pieces ({what}, cached)"
         return _workpiece(path, mesh, pieces, err_max, err_median, note, params, seam)
 
-    try:
-        pieces = _decompose(mesh, time_budget_s)
-    except _DecompositionFailed as exc:
-        err_max, err_median = measure_collision_error(mesh, (hull,))
-        note = f"convex hull fallback: {exc}; collision error up to {err_max * 1e3:.1f} mm"
-        log.warning("%s: %s", path.name, note)
-        return _workpiece(path, mesh, (hull,), err_max, err_median, note, params, seam)
+    pieces = _decompose(mesh, work, time_budget_s, label=path.name, progress=progress)
     err_max, err_median = measure_collision_error(mesh, pieces)
     _cache_write(cache_file, pieces, err_max, err_median)
-    note = f"{len(pieces)} convex pieces (V-HACD)"
+    note = f"{len(pieces)} convex pieces ({what})"
     return _workpiece(path, mesh, pieces, err_max, err_median, note, params, seam)
+
+
+# Accepted ranges of the work parameters (V-HACD's own: 10k–64M voxels, hulls ≥ 1).
+RESOLUTION_RANGE = (10_000, 10_000_000)
+MAX_HULLS_RANGE = (1, 1024)
+
+
+def check_work(work: DecompositionWork) -> DecompositionWork:
+    """`work` with integer fields in range, or MeshImportError naming the one that is not."""
+    fields = {}
+    for name, lo, hi in (
+        ("resolution", *RESOLUTION_RANGE),
+        ("max_hulls", *MAX_HULLS_RANGE),
+        ("max_vertices_per_hull", 8, 1024),
+        ("max_recursion_depth", 1, 64),
+    ):
+        value = getattr(work, name)
+        if isinstance(value, bool) or not float(value).is_integer() or not lo <= value <= hi:
+            raise MeshImportError(
+                f"decomposition {name} must be an integer in [{lo}, {hi}], got {value!r}"
+            )
+        fields[name] = int(value)
+    return DecompositionWork(**fields)
+
+
+def cache_key(data: bytes, scale: float, work: DecompositionWork) -> str:
+    """The decomposition's cache key: the file's bytes, the scale, every V-HACD parameter and the
+    vhacdx version (a new V-HACD may split differently)."""
+    try:
+        version = importlib.metadata.version("vhacdx")
+    except importlib.metadata.PackageNotFoundError:  # pragma: no cover - it is a dependency
+        version = "unknown"
+    salt = json.dumps([scale, _CACHE_FORMAT, work.vhacd_params(), version], sort_keys=True)
+    return hashlib.sha256(data + salt.encode()).hexdigest()
 
 
 def _workpiece(
@@ -285,34 +367,77 @@ def _check_mesh(mesh: trimesh.Trimesh, label: str) -> None:
         )
 
 
-def _decompose(mesh: trimesh.Trimesh, time_budget_s: float) -> tuple[trimesh.Trimesh, ...]:
-    """V-HACD in a child interpreter, killed after `time_budget_s` (a C++ call cannot be stopped
-    from a Python thread, and a process is also immune to the library crashing)."""
+def _decompose(
+    mesh: trimesh.Trimesh,
+    work: DecompositionWork,
+    hang_guard_s: float,
+    *,
+    label: str = "mesh",
+    progress: bool | None = None,
+) -> tuple[trimesh.Trimesh, ...]:
+    """V-HACD with `work` in a child interpreter; MeshImportError when it crashes, returns nothing
+    solid, or is still running after `hang_guard_s` (then it is killed)."""
+    from tqdm import tqdm
+
+    what = f"V-HACD, {work.resolution / 1e3:g}k voxels, ≤ {work.max_hulls} hulls"
     started = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="duet-vhacd-") as tmp:
         src, dst = Path(tmp) / "in.npz", Path(tmp) / "out.npz"
         np.savez(src, vertices=np.asarray(mesh.vertices, float), faces=np.asarray(mesh.faces))
+        args = [sys.executable, "-c", _VHACD_CHILD, str(src), str(dst)]
+        proc = subprocess.Popen(
+            [*args, json.dumps(work.vhacd_params())],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        # V-HACD reports no progress through vhacdx: the bar shows that it runs, and for how long.
+        bar = tqdm(
+            desc=f"{label}: convex decomposition ({what})",
+            total=None,
+            unit="s",
+            bar_format="{desc}: {elapsed}",
+            disable=None if progress is None else not progress,
+            leave=False,
+        )
         try:
-            proc = subprocess.run(
-                [sys.executable, "-c", _VHACD_CHILD, str(src), str(dst), json.dumps(VHACD_PARAMS)],
-                capture_output=True,
-                text=True,
-                timeout=max(0.0, time_budget_s - (time.monotonic() - started)),
-                check=False,
-            )
-        except subprocess.TimeoutExpired:  # subprocess.run has already killed the child
-            raise _DecompositionFailed(
-                f"decomposition exceeded the {time_budget_s:g} s budget"
-            ) from None
+            while True:
+                try:
+                    _, stderr = proc.communicate(timeout=0.5)
+                    break
+                except subprocess.TimeoutExpired:
+                    if time.monotonic() - started > hang_guard_s:
+                        proc.kill()
+                        proc.communicate()
+                        raise MeshImportError(
+                            f"{label}: the convex decomposition ({what}) did not finish within "
+                            f"its {hang_guard_s:g} s hang guard. Its result does not depend on "
+                            "time, so nothing coarser stands in: allow it more time "
+                            "(decomposition_budget_s), lower its resolution or hull count "
+                            "(decomposition_resolution, decomposition_max_hulls), or export the "
+                            "part as an extrusion"
+                        ) from None
+                    bar.refresh()
+        finally:
+            bar.close()
+            if proc.poll() is None:  # interrupted (Ctrl-C): leave no V-HACD behind
+                proc.kill()
+                proc.wait()
         if proc.returncode != 0 or not dst.exists():
-            tail = (proc.stderr or "").strip().splitlines()[-1:] or ["no message"]
-            raise _DecompositionFailed(f"decomposition failed (exit {proc.returncode}: {tail[0]})")
+            tail = (stderr or "").strip().splitlines()[-1:] or ["no message"]
+            raise MeshImportError(
+                f"{label}: the convex decomposition ({what}) failed (exit {proc.returncode}: "
+                f"{tail[0]})"
+            )
         with np.load(dst) as out:
-            hulls = [out[name] for name in out.files]
+            hulls = [out[f"hull{k}"] for k in range(len(out.files))]
+    log.info("%s: %s took %.1f s", label, what, time.monotonic() - started)
     # V-HACD can emit flat slivers (and a mesh with no volume is no collision piece): drop them.
     pieces = tuple(p for p in (convex_piece(h) for h in hulls) if p is not None)
     if not pieces:
-        raise _DecompositionFailed("decomposition returned no solid pieces")
+        raise MeshImportError(
+            f"{label}: the convex decomposition ({what}) returned no solid pieces"
+        )
     return pieces
 
 

@@ -16,7 +16,16 @@ from typing import Any
 
 import numpy as np
 
-from scenes.mesh_import import SUPPORTED_SUFFIXES, MeshImportError, load_mesh_workpiece
+from scenes.mesh_import import (
+    DEFAULT_HANG_GUARD_S,
+    DEFAULT_WORK,
+    MAX_HULLS_RANGE,
+    RESOLUTION_RANGE,
+    SUPPORTED_SUFFIXES,
+    DecompositionWork,
+    MeshImportError,
+    load_mesh_workpiece,
+)
 from scenes.workpiece import Workpiece
 from scenes.workpieces import (
     WORKPIECES,
@@ -26,11 +35,13 @@ from scenes.workpieces import (
     build_workpiece,
 )
 
-# A mesh file's parameters: `decomposition_budget_s` bounds a non-extrusion's convex decomposition
-# (past it, the convex hull stands in, with its measured error).
-MESH_PARAMS = ("decomposition_budget_s",)
-DEFAULT_DECOMPOSITION_BUDGET_S = 10.0
-MAX_DECOMPOSITION_BUDGET_S = 600.0
+# A mesh file's parameters. A non-extrusion's convex decomposition is bounded by work:
+# `decomposition_resolution` (voxels) and `decomposition_max_hulls` (1: the convex hull) fix its
+# result, the same on any machine. `decomposition_budget_s` is only its wall-clock hang guard:
+# past it the part fails to load with an error (it never changes the model).
+MESH_PARAMS = ("decomposition_budget_s", "decomposition_max_hulls", "decomposition_resolution")
+DEFAULT_DECOMPOSITION_BUDGET_S = DEFAULT_HANG_GUARD_S
+MAX_DECOMPOSITION_BUDGET_S = 3600.0
 
 
 def mesh_path(name: str, base_dir: Path | None) -> Path:
@@ -43,12 +54,15 @@ def is_mesh_name(name: str) -> bool:
 
 
 @functools.lru_cache(maxsize=8)
-def _mesh(path: Path, mtime: float, scale: float, budget_s: float) -> Workpiece:
+def _mesh(
+    path: Path, mtime: float, scale: float, budget_s: float, work: DecompositionWork
+) -> Workpiece:
     del mtime  # part of the cache key: a re-uploaded file is read again
-    return load_mesh_workpiece(path, scale=scale, time_budget_s=budget_s)
+    return load_mesh_workpiece(path, scale=scale, time_budget_s=budget_s, work=work)
 
 
-def _budget_s(params: Mapping[str, Any]) -> float:
+def _mesh_params(params: Mapping[str, Any]) -> tuple[float, DecompositionWork]:
+    """(hang guard [s], decomposition work) of a mesh file's `workpiece_params`."""
     unknown = sorted(set(params) - set(MESH_PARAMS))
     if unknown:
         raise WorkpieceError(
@@ -58,10 +72,29 @@ def _budget_s(params: Mapping[str, Any]) -> float:
     budget = float(params.get("decomposition_budget_s", DEFAULT_DECOMPOSITION_BUDGET_S))
     if not 0.0 < budget <= MAX_DECOMPOSITION_BUDGET_S:
         raise WorkpieceError(
-            "cell.workpiece_params.decomposition_budget_s must be in "
-            f"(0, {MAX_DECOMPOSITION_BUDGET_S:g}] s, got {budget}"
+            "cell.workpiece_params.decomposition_budget_s (the decomposition's hang guard) must "
+            f"be in (0, {MAX_DECOMPOSITION_BUDGET_S:g}] s, got {budget}"
         )
-    return budget
+    ints = {}
+    for key, (lo, hi), default in (
+        ("decomposition_resolution", RESOLUTION_RANGE, DEFAULT_WORK.resolution),
+        ("decomposition_max_hulls", MAX_HULLS_RANGE, DEFAULT_WORK.max_hulls),
+    ):
+        value = params.get(key, default)
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not float(value).is_integer()
+            or not lo <= value <= hi
+        ):
+            raise WorkpieceError(
+                f"cell.workpiece_params.{key} must be an integer in [{lo}, {hi}], got {value!r}"
+            )
+        ints[key] = int(value)
+    work = DEFAULT_WORK._replace(
+        resolution=ints["decomposition_resolution"], max_hulls=ints["decomposition_max_hulls"]
+    )
+    return budget, work
 
 
 def resolve_workpiece(
@@ -85,11 +118,13 @@ def resolve_workpiece(
         except UnknownWorkpieceError as e:
             raise WorkpieceError(f"cell.workpiece: {e}") from None
         raise WorkpieceError(f"cell.workpiece: unknown workpiece {name!r}")  # pragma: no cover
-    budget = _budget_s(params)
+    budget, work = _mesh_params(params)
     path = mesh_path(name, base_dir)
     try:
         mtime = path.stat().st_mtime if path.exists() else 0.0
-        wp = _copy_workpiece(_mesh(path, mtime, mesh_scale, budget))  # callers may edit theirs
+        wp = _copy_workpiece(
+            _mesh(path, mtime, mesh_scale, budget, work)
+        )  # callers may edit theirs
     except MeshImportError as e:
         raise WorkpieceError(f"cell.workpiece: {e}") from None
     if seam_plane is None:

@@ -10,7 +10,7 @@ import pytest
 import trimesh
 
 from scenes import mesh_import
-from scenes.mesh_import import MeshImportError, load_mesh_workpiece
+from scenes.mesh_import import DecompositionWork, MeshImportError, load_mesh_workpiece
 from scenes.workpiece import Workpiece
 from scenes.workpieces import (
     WORKPIECES,
@@ -256,16 +256,33 @@ def test_import_concave_decomposes_and_caches(
         np.testing.assert_array_equal(a.vertices, b.vertices)
 
 
-def test_import_over_budget_falls_back_to_hull(tmp_path: Path) -> None:
+def test_import_hang_guard_fails_with_an_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`time_budget_s` (`decomposition_budget_s` in a preset) is now only the decomposition's
+    wall-clock hang guard: past it the import fails with an error naming the fixes. It used to be
+    a budget past which the convex hull silently stood in, so a busy machine got another model;
+    it no longer changes the model (the work parameters do: `DecompositionWork`). The stand-in
+    V-HACD hangs for good, so the guard fires on any machine, fast or slow."""
+    monkeypatch.setattr(mesh_import, "_VHACD_CHILD", "import time; time.sleep(600)")
     path = tmp_path / "wavy.stl"
     _wavy_disc(top_centre_m=0.012).export(path)
     cache = tmp_path / "cache"
-    wp = load_mesh_workpiece(path, time_budget_s=0.01, cache_dir=cache)
+    with pytest.raises(MeshImportError, match=r"hang guard.*decomposition_resolution"):
+        load_mesh_workpiece(path, time_budget_s=1.0, cache_dir=cache)
+    assert not list(cache.glob("*.npz"))  # nothing cached
+
+
+def test_import_one_hull_is_the_convex_hull(tmp_path: Path) -> None:
+    """max_hulls = 1 asks for the convex hull (what an overrun budget used to give, now only on
+    request): one piece, its large error reported, not hidden."""
+    path = tmp_path / "wavy.stl"
+    _wavy_disc(top_centre_m=0.012).export(path)
+    wp = load_mesh_workpiece(path, work=DecompositionWork(max_hulls=1), cache_dir=tmp_path / "c")
     assert len(wp.collision_pieces) == 1
-    assert "fallback" in wp.description
-    # The hull bridges the 12 mm deep waves: the error is reported, not hidden.
+    assert "convex hull" in wp.description
+    # The hull bridges the 12 mm deep waves.
     assert wp.collision_error_max_m > 6e-3
-    assert not list(cache.glob("*.npz"))  # a fallback is not cached
 
 
 def test_import_rejects_open_mesh(tmp_path: Path) -> None:
