@@ -196,3 +196,32 @@ def test_two_bodies_or_touching_loops_are_no_extrusion():
     a = extruded_mesh(_rect(0.0, 0.0, 0.1, 0.1), 0.0, 0.05)
     b = extruded_mesh(_rect(0.2, 0.0, 0.3, 0.1), 0.0, 0.05)
     assert find_extrusion(trimesh.util.concatenate([a, b])) is None
+
+
+@pytest.mark.slow
+def test_mujoco_sees_the_ring_with_its_hole(tmp_path: Path):
+    """In the simulated cell, rays along the ring's axis pass through the hole and hit the wall,
+    0.5 mm either side of the hole's and the outline's edges."""
+    import mujoco
+
+    from scenes.cell_mjcf import build_cell_xml
+
+    wp = load_mesh_workpiece(_ring_stl_mm(tmp_path, "x"), scale=1e-3, cache_dir=tmp_path / "c")
+    m = mujoco.MjModel.from_xml_string(build_cell_xml(wp, steps_per_period=4))
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    body = m.body("workpiece").id
+    R, p0 = d.xmat[body].reshape(3, 3), d.xpos[body]
+    geoms = [m.geom(f"workpiece/piece{k}").id for k in range(len(wp.collision_pieces))]
+    lo, hi = wp.mesh.bounds
+    c = 0.5 * (lo + hi)
+
+    def hit(dy: float, dz: float) -> bool:
+        start = p0 + R @ np.array([lo[0] - 0.05, c[1] + dy, c[2] + dz])
+        direction = R @ np.array([1.0, 0.0, 0.0])
+        return any(mujoco.mj_rayMesh(m, d, g, start, direction) >= 0.0 for g in geoms)
+
+    # the hole is 70 mm across along y and 140 mm along z; the outline 120 and 190 mm
+    assert not hit(0.0, 0.0)
+    assert [hit(dy, 0.0) for dy in (0.0345, 0.0355, 0.0595, 0.0605)] == [False, True, True, False]
+    assert [hit(0.0, dz) for dz in (0.0695, 0.0705, 0.0945, 0.0955)] == [False, True, True, False]
