@@ -58,7 +58,7 @@ def test_deburr_dual_holds_the_cutting_force_and_removes_the_burr(tmp_path):
     assert t["force_error_rms_n"] <= 0.10 * t["force_setpoint_n"], t  # the normal force, true
     # 15 N removes up to 113 mm³/s (cutting.py): more than the burr the adapted feed brings
     assert d["residual_burr_max_mm"] <= 0.1, d
-    assert 0.0 <= d["residual_burr_rms_mm"] <= d["residual_burr_max_mm"], d
+    assert d["residual_burr_passed_max_mm"] <= 0.1, d  # nothing left behind where it passed
     assert d["removed_fraction"] > 0.99
     assert d["feed_at_max_burr_m_s"] <= 0.6 * d["feed_at_min_burr_m_s"], d
     assert d["regulated_fraction"] > 0.8  # the law was in its range for most of the cut
@@ -75,8 +75,9 @@ def test_constant_feed_lets_the_cutting_force_follow_the_burr(tmp_path):
     assert d["cutting_force_rms_error_n"] is None  # no setpoint: nothing was regulated
     t = m["tracking"]
     assert t["force_error_rms_n"] <= 0.10 * t["force_setpoint_n"], t
-    assert d["residual_burr_passed_max_mm"] is not None
-    assert 0.0 <= d["residual_burr_rms_mm"] <= d["residual_burr_max_mm"], d
+    # 5 mm/s is slow enough for 15 N to cut the thickest burr (README: residual 0.000 mm)
+    assert d["residual_burr_passed_max_mm"] <= 0.1, d
+    assert d["residual_burr_max_mm"] <= 0.1, d
 
 
 # --- the process model in the cell ----------------------------------------------------------

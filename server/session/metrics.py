@@ -24,6 +24,8 @@ from scenes.arms import TOOLS
 from scenes.workpiece import Seam
 from server.cell.clearance import ARM_KINDS, KIND_NAMES
 from server.control.move import normal_axis as control_normal_axis
+from server.control.redundancy import motion_share
+from server.control.task_frame import relative_jacobian
 from server.session.deburr_metrics import deburring_metrics, deburring_phase
 from server.session.loop import Session
 from server.session.telemetry import tool_points_in_workpiece
@@ -72,6 +74,36 @@ def measured_workpiece_rotations(session: Session, mask: np.ndarray) -> np.ndarr
     """(n, 3, 3) the part's orientation in world by the controller's model on the measured q."""
     q = session.telemetry["q_rad"][mask]
     return np.array([session.run.kin.forward(x, "workpiece")[:3, :3] for x in q]).reshape(-1, 3, 3)
+
+
+MOTION_SHARE_STRIDE = 5  # periods per sample of the measured motion share (20 ms at 4 ms)
+
+
+def measured_motion_share(session: Session) -> tuple[float, float] | None:
+    """(tool arm, part arm): each arm's share of the relative motion it really made — its
+    twist at the task origin from the *measured* joint motion (q over `MOTION_SHARE_STRIDE`
+    periods), projected on the relative twist both made (`redundancy.motion_share`, summed over
+    the run). The telemetry's `arm_twist_along_relative` is the same from the command before the
+    velocity limiter and the servo; the two differ where a limit or the servo's lag took motion
+    from an arm. None when the arms made no relative motion."""
+    run, tel = session.run, session.telemetry
+    n = tel.n - MOTION_SHARE_STRIDE
+    if n <= 0:
+        return None
+    kin = run.kin
+    q = tel["q_rad"]
+    p_task = tel["task_origin_world_m"]
+    dt = MOTION_SHARE_STRIDE * run.cell.control_period_s
+    sums = np.zeros(2)
+    for k in range(0, n, MOTION_SHARE_STRIDE):
+        kin.update(q[k])
+        J = relative_jacobian(
+            kin.jacobian("tool_arm/tool_point"), kin.jacobian("workpiece"), p_task[k],
+            kin.position("tool_arm/tool_point"), kin.position("workpiece"), at_tool_point=False,
+        )  # fmt: skip
+        sums += motion_share(J, (q[k + MOTION_SHARE_STRIDE] - q[k]) / dt)
+    total = float(sums.sum())
+    return (float(sums[0] / total), float(sums[1] / total)) if total > 0 else None
 
 
 def tracking_mask(session: Session) -> np.ndarray:
@@ -216,6 +248,7 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
         }
     share_raw = tel["arm_twist_along_relative"].sum(axis=0)
     total = float(share_raw.sum())
+    share_meas = measured_motion_share(session)
     out["arms"] = {
         a: {
             "min_joint_margin": float(np.min(tel["min_joint_margin"][:, k])),
@@ -223,7 +256,8 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
             "min_wrist": float(np.min(tel["wrist"][:, k])),
             "min_elbow": float(np.min(tel["elbow"][:, k])),
             "min_shoulder_m": float(np.min(tel["shoulder_m"][:, k])),
-            "motion_share": float(share_raw[k] / total) if total > 0 else 0.0,
+            "motion_share": float(share_raw[k] / total) if total > 0 else 0.0,  # commanded
+            "motion_share_measured": None if share_meas is None else share_meas[k],
             "min_clearance_mm": (
                 None if clear[ARM_KINDS[a][0]] is None else min(clear[n] for n in ARM_KINDS[a])
             ),
