@@ -54,8 +54,8 @@ CONVEX_VOLUME_TOLERANCE = 1e-3
 
 # V-HACD's work, measured on a 2-core machine (max error, time): on a wavy disc (r = 40 mm, ±6 mm
 # waves) 64 hulls at 200k voxels give ~1.2 mm in 3–5 s single-threaded on an idle machine, 8–20 s
-# beside two CPU hogs (same pieces); 32 hulls give 1.2-2.1 mm depending on vertex order, 400k
-# voxels double the time for nothing. findBestPlane takes an L-shaped bar from 20 pieces / 3.0 mm
+# beside two CPU hogs (the same pieces, bit for bit); 32 hulls give 1.2-2.1 mm depending on
+# vertex order, 400k voxels double the time for nothing. findBestPlane takes an L-shaped bar from 20 pieces / 3.0 mm
 # to 3 pieces / 1.3 mm.
 
 
@@ -93,8 +93,9 @@ _VHACD_FIXED: dict[str, int | float | bool | str] = {
 }
 DEFAULT_WORK = DecompositionWork()
 VHACD_PARAMS = DEFAULT_WORK.vhacd_params()
-# Wall-clock hang guard for the decomposition [s]: ~15× the longest measured (200k voxels beside
-# two CPU hogs on 2 cores). Only a guard: overrunning it is an error, the result never depends on it.
+# Wall-clock hang guard for the decomposition [s]: ~10× the longest import measured (200k voxels,
+# 64 hulls beside two CPU hogs on a 2-core machine already loaded by others: 34 s with the error
+# measure). Only a guard: overrunning it is an error, the result never depends on it.
 DEFAULT_HANG_GUARD_S = 300.0
 # Bump when the cache layout or anything feeding the decomposition changes: old entries then miss.
 _CACHE_FORMAT = 2
