@@ -15,6 +15,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -66,6 +67,21 @@ def _short_spec(name: str = "tiny") -> dict[str, Any]:
     for m in spec["moves"]:
         m["max_duration_s"] = 1.0
     return spec
+
+
+def _hold_spec() -> dict[str, Any]:
+    """disc_single's cell holding still in free air for 900 s simulated, the longest run the
+    schema allows: certain to be still running when a test acts on it mid-run (cancel, kill,
+    restart) on any machine. Its physics alone runs at ~45× real time here (~20 s for the run);
+    ending within the few milliseconds such a test takes would need ~10⁵× (a full disc_single,
+    ~34 s simulated, ends in ~1.3 s here: a fast machine could finish it before the request)."""
+    spec = load("disc_single").model_dump(mode="json", exclude_none=True)
+    spec["name"] = "hold"
+    spec["moves"] = [{"name": "hold", "stop": {"time_s": 900.0}, "max_duration_s": 900.0}]
+    return spec
+
+
+LONG = {"spec": _hold_spec()}
 
 
 # --- in-process: catalogue, presets, validation -------------------------------------------
@@ -220,14 +236,14 @@ def test_unknown_run_ids_are_404(client: TestClient) -> None:
 
 
 def test_full_queue_is_429_with_retry_after_and_queued_runs_cancel(tmp_path: Path) -> None:
-    # One worker, two queue slots, runs of ~34 s simulated: whether or not the worker has
-    # finished importing MuJoCo, the queue is full by the fourth submission at the latest, and
-    # the last run accepted waits behind a long one.
+    # One worker, two queue slots, runs of 900 s simulated (LONG): whether or not the worker
+    # has finished importing MuJoCo, the queue is full by the fourth submission at the latest,
+    # the last run accepted waits behind a long one, and none has ended when it is cancelled.
     app = create_app(data_dir=tmp_path / "data", workers=1, queue_size=2)
     with TestClient(app) as c:
         accepted: list[str] = []
         for _ in range(4):
-            r = c.post("/runs", json={"preset": "disc_single"})
+            r = c.post("/runs", json=LONG)
             if r.status_code != 202:
                 break
             assert r.headers["location"] == r.json()["url"]
@@ -371,18 +387,24 @@ def test_run_stream_results_and_parity_with_duet_run(
     assert r.status_code == 202
     run_id = r.json()["id"]
     url = server.url.replace("http", "ws") + f"/runs/{run_id}/stream"
-    messages, stamps = [], []
+    messages = []
     with ws_connect(url, additional_headers=server.headers, proxy=None, open_timeout=10) as ws:
         for raw in ws:  # ends when the server closes after the final message
             messages.append(json.loads(raw))
-            stamps.append(time.monotonic())
     assert messages[-1]["status"] == "done" and messages[-1]["outcome"] == "timeout"
     progress = [m["progress"] for m in messages]
     assert progress == sorted(progress) and progress[-1] == 1.0
     assert any(m["live"] and "sim_time_s" in m["live"] for m in messages)
-    assert len(messages) <= 10.5 * (stamps[-1] - stamps[0]) + 2  # ≤ 10 Hz
-
     run = api.get(f"/runs/{run_id}").json()
+    # ≤ 10 Hz, counted against the server's own clock (the run's start and end as it recorded
+    # them), not the client's receive times, which a loaded machine bunches up: the stream
+    # polls every 0.1 s and sends only what changed, so at most one message per poll while the
+    # run is running, plus the one while it was queued and the final one
+    span_s = (
+        datetime.fromisoformat(run["finished_at"]) - datetime.fromisoformat(run["started_at"])
+    ).total_seconds()
+    assert len(messages) <= 10.5 * span_s + 3, (len(messages), span_s)
+
     assert run["status"] == "done" and run["progress"] == 1.0
     assert run["started_at"] and run["finished_at"] and run["created_at"] <= run["started_at"]
     csv = api.get(run["telemetry_url"])
@@ -445,7 +467,7 @@ def test_preset_put_then_run_over_http(api: httpx.Client) -> None:
 
 
 def test_cancel_a_running_run_terminates_its_worker(server: ApiProcess, api: httpx.Client) -> None:
-    run_id = api.post("/runs", json={"preset": "disc_single"}).json()["id"]  # ~34 s simulated
+    run_id = api.post("/runs", json=LONG).json()["id"]  # still running when cancelled
     _wait_progress(api, run_id)
     workers_before = worker_pids(server.proc.pid)
     assert len(workers_before) == 1
@@ -465,7 +487,7 @@ def test_cancel_a_running_run_terminates_its_worker(server: ApiProcess, api: htt
 def test_a_crashed_worker_fails_its_run_and_is_replaced(
     server: ApiProcess, api: httpx.Client
 ) -> None:
-    run_id = api.post("/runs", json={"preset": "disc_single"}).json()["id"]
+    run_id = api.post("/runs", json=LONG).json()["id"]  # still running when its worker dies
     _wait_progress(api, run_id)
     (pid,) = worker_pids(server.proc.pid)
     os.kill(pid, signal.SIGKILL)  # what a segfault or the OOM killer looks like
@@ -490,7 +512,7 @@ def test_restart_after_sigkill_keeps_finished_runs_and_fails_interrupted(
             assert done["status"] == "done"
             files = {p.name: p.read_bytes() for p in (srv.data_dir / "runs" / done_id).iterdir()}
             assert {"metrics.json", "telemetry.csv", "report.html"} <= set(files)
-            running_id = c.post("/runs", json={"preset": "disc_single"}).json()["id"]
+            running_id = c.post("/runs", json=LONG).json()["id"]  # running when killed
             queued_id = c.post("/runs", json={"preset": "disc_single"}).json()["id"]
             _wait_progress(c, running_id)
         workers = worker_pids(srv.proc.pid)
@@ -514,7 +536,7 @@ def test_restart_after_sigkill_keeps_finished_runs_and_fails_interrupted(
                 assert r["status"] == "failed" and "interrupted" in r["error"], r
             assert c.get("/runs").json()["total"] == 3
             # a clean stop (SIGTERM, as systemd or Ctrl-C) also records why a run ended
-            stopped_id = c.post("/runs", json={"preset": "disc_single"}).json()["id"]
+            stopped_id = c.post("/runs", json=LONG).json()["id"]  # running when stopped
             _wait_progress(c, stopped_id)
         again.stop()
         # uvicorn shuts down cleanly, then re-raises the SIGTERM it caught

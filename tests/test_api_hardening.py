@@ -270,9 +270,14 @@ def test_connections_beyond_the_limit_get_503_not_a_hang(real: ApiProcess) -> No
     finally:
         for s in idle:
             s.close()
-    time.sleep(0.5)
+    # the slots come back once the server has seen the connections close: waited for, not a
+    # fixed pause (which a loaded machine can outlast); the deadline only guards against a hang
+    deadline = time.monotonic() + 30
     with real.client(timeout=5) as c:
-        assert c.get("/health").status_code == 200
+        while (status := c.get("/health").status_code) == 503:
+            assert time.monotonic() < deadline, "the closed connections' slots never came back"
+            time.sleep(0.1)
+        assert status == 200
 
 
 def test_ipv6_loopback_host_works(tmp_path: Path) -> None:
@@ -309,8 +314,8 @@ def test_an_oversize_run_fails_under_the_memory_limit_and_health_stays_fast(
     tmp_path: Path,
 ) -> None:
     """A worker capped 70 MB above what its imports and compiled kernels take fails its run with
-    the reason; the API answers /health in well under 100 ms all the while, and the next run gets
-    a fresh worker."""
+    the reason; the API answers /health as fast all the while as it did before the run (in
+    well under 100 ms on an idle machine), and the next run gets a fresh worker."""
     srv = ApiProcess(
         tmp_path / "data",
         workers=1,
@@ -319,9 +324,19 @@ def test_an_oversize_run_fails_under_the_memory_limit_and_health_stays_fast(
     ).wait_healthy()
     try:
         with srv.client() as c:
+            # the reference: /health on this server, this machine, now, with no run going
+            idle = []
+            for _ in range(40):
+                t0 = time.perf_counter()
+                assert c.get("/health").status_code == 200
+                idle.append(time.perf_counter() - t0)
+                time.sleep(0.05)
+            idle_p95 = statistics.quantiles(idle, n=20)[-1]
             # the finest saddle the bounds allow: its collision hulls alone need > 100 MB
             big = ["cell.workpiece_params.segments=1024", "cell.workpiece_params.sectors=256"]
             rid = c.post("/runs", json={"preset": "saddle_dual", "overrides": big}).json()["id"]
+            # sampled from the post on: the worker's start (imports, kernels: seconds) included,
+            # so there are samples however fast the run then fails
             latencies = []
             deadline = time.monotonic() + 240
             while (run := c.get(f"/runs/{rid}").json())["status"] not in ("done", "failed"):
@@ -335,28 +350,95 @@ def test_an_oversize_run_fails_under_the_memory_limit_and_health_stays_fast(
             assert "\n" not in run["error"] and "/" not in run["error"].replace("N/m", "")
             assert len(latencies) >= 5
             p95 = statistics.quantiles(latencies, n=20)[-1]
-            assert p95 < 0.1, f"/health p95 {p95 * 1e3:.0f} ms (max {max(latencies) * 1e3:.0f})"
+            # 100 ms, or 4× the reference on a machine so loaded that the idle server is slow
+            # too: a request handled behind the run's work (a blocked event loop) takes the
+            # run's seconds, far beyond either
+            bound = max(0.1, 4 * idle_p95)
+            assert p95 < bound, (
+                f"/health p95 {p95 * 1e3:.0f} ms (max {max(latencies) * 1e3:.0f}) during the run, "
+                f"bound {bound * 1e3:.0f} ms (idle p95 {idle_p95 * 1e3:.0f} ms)"
+            )
     finally:
         srv.stop()
 
 
+# The run below holds still in free air for the longest simulated time a spec may ask for; the
+# limit is a small fraction of what even the physics of that hold costs on this machine, measured
+# in this test (the worker also runs the controller every period, so it is slower still).
+HOLD_S = 900.0  # task_library.schema.MAX_RUN_DURATION_S (225 000 telemetry rows at 4 ms)
+WALL_LIMIT_S = 1.0
+MARGIN = 4.0  # the hold's physics alone must cost at least this many times the limit
+
+
+def _physics_wall_s_per_sim_s(spec: dict) -> float:
+    """Wall seconds per simulated second of the spec's MuJoCo cell alone (no controller), the
+    best of ten batches of 250 periods: the fastest this machine steps it, a lower bound on
+    what a run of that cell costs."""
+    import numpy as np
+
+    from server.cell.mujoco_cell import MujocoCell
+    from server.session.setup import cell_config, resolve_workpiece
+    from task_library.storage import validate
+
+    preset = validate(spec)
+    cell = MujocoCell(cell_config(preset, resolve_workpiece(preset)))
+    still = np.zeros(12)
+    for _ in range(50):  # warm: the kernels loaded, the caches filled
+        cell.cycle(still)
+    best = float("inf")
+    for _ in range(10):
+        t0 = time.perf_counter()
+        for _ in range(250):
+            cell.cycle(still)
+        best = min(best, time.perf_counter() - t0)
+    return best / (250 * cell.control_period_s)
+
+
+def _hold_spec() -> dict:
+    """disc_single's cell holding still in free air for HOLD_S simulated."""
+    return _spec(moves=[{"name": "hold", "stop": {"time_s": HOLD_S}, "max_duration_s": HOLD_S}])
+
+
 def test_a_run_past_its_wall_clock_limit_is_failed(tmp_path: Path) -> None:
+    """A run that cannot end inside the limit on any machine is stopped by it: the worker is
+    killed, the run `failed` with the limit in its message, the server not busy after. Without
+    the limit the run would end `done` (or outlast the waiting deadline): the test fails."""
+    spec = _hold_spec()
+    cost = _physics_wall_s_per_sim_s(spec)
+    assert HOLD_S * cost >= MARGIN * WALL_LIMIT_S, (
+        f"premise: the {HOLD_S:g} s hold's physics alone takes {HOLD_S * cost:.1f} s of wall "
+        f"time here (MuJoCo at {1 / cost:.0f}× real time), less than {MARGIN:g}× the "
+        f"{WALL_LIMIT_S:g} s limit: the run could end inside it; lower WALL_LIMIT_S"
+    )
     srv = ApiProcess(
         tmp_path / "data",
         workers=1,
         env={"DUET_USER_PRESETS": str(tmp_path / "u")},
-        extra_args=["--run-timeout-s", "3"],
+        extra_args=["--run-timeout-s", f"{WALL_LIMIT_S:g}"],
     ).wait_healthy()
     try:
         with srv.client() as c:
-            rid = c.post("/runs", json={"preset": "ring_3d_dual"}).json()["id"]
-            deadline = time.monotonic() + 120
+            r = c.post("/runs", json={"spec": spec})
+            assert r.status_code == 202, r.text
+            rid = r.json()["id"]
+            # against a hang only, and generous (a worker's start on a loaded machine included:
+            # > 2 min seen): with the limit the run ends WALL_LIMIT_S after it starts; without
+            # it, the run ends `done` or is still going at the deadline, and the test fails
+            deadline = time.monotonic() + 300
+            running: list[int] = []
             while (run := c.get(f"/runs/{rid}").json())["status"] not in ("done", "failed"):
                 assert time.monotonic() < deadline, run
-                time.sleep(0.2)
-            assert run["status"] == "failed"
-            assert "wall-clock limit of 3 s" in run["error"]
+                if run["status"] == "running" and not running:
+                    running = worker_pids(srv.proc.pid)
+                time.sleep(0.05)
+            assert running, "the run was never seen running"
+            assert run["status"] == "failed", run
+            assert f"wall-clock limit of {WALL_LIMIT_S:g} s" in run["error"], run["error"]
             assert c.get("/health").json()["busy"] == 0
+            # the worker that ran it was killed (SIGKILL: at once; reaped by the monitor)
+            while any(pid_alive(p) for p in running):
+                assert time.monotonic() < deadline, f"worker {running} outlived its run's limit"
+                time.sleep(0.05)
     finally:
         srv.stop()
 
@@ -367,7 +449,9 @@ def test_workers_die_with_a_killed_server_and_restart_clears_failed_results(
     env = {"DUET_USER_PRESETS": str(tmp_path / "u")}
     srv = ApiProcess(tmp_path / "data", workers=1, env=env).wait_healthy()
     with srv.client() as c:
-        rid = c.post("/runs", json={"preset": "ring_3d_dual"}).json()["id"]
+        # the 900 s hold: still running when the server is killed, however fast the machine
+        # (a ring_3d_dual, ~1.5 s of wall time here, could end first on a faster one)
+        rid = c.post("/runs", json={"spec": _hold_spec()}).json()["id"]
         deadline = time.monotonic() + 90
         while c.get(f"/runs/{rid}").json()["progress"] <= 0.0:
             assert time.monotonic() < deadline

@@ -222,13 +222,27 @@ def test_the_workbench_runner_identifies_and_an_accepted_result_is_what_the_next
 
     preset = load("disc_single")
     runner = IdentificationRunner(speed=float("inf"))
-    seen: set[int] = set()
+    # every view the runner publishes, recorded as it is made: polling would see the poses one
+    # by one only if the (unpaced) routine were slow enough next to the poll
+    published: list[tuple[str, int]] = []
+    make_view = runner._make_view
+
+    def recorded(*args):
+        view = make_view(*args)
+        published.append((view.state, view.poses_done))
+        return view
+
+    runner._make_view = recorded
     for decision in ("reject", "accept"):
+        published.clear()
         runner.start(preset, None, ["cell.seed=3"])
         t0 = time.monotonic()
-        while runner.view().state == "running" and time.monotonic() - t0 < 60:
-            seen.add(runner.view().poses_done)
+        while runner.view().state == "running":
+            assert time.monotonic() - t0 < 300, "the identification hangs"  # a hang guard only
             time.sleep(0.01)
+        # progress was published while it ran: a running view after each pose
+        running = {n for state, n in published if state == "running"}
+        assert running >= set(range(len(ident.POSES_DEG) + 1)), running
         view = runner.view()
         assert view.state == "pending", view.message
         assert view.poses_done == view.poses_total == len(ident.POSES_DEG)
@@ -238,7 +252,6 @@ def test_the_workbench_runner_identifies_and_an_accepted_result_is_what_the_next
         assert runner.view().state == f"{decision}ed"
         if decision == "reject":
             assert ident.load_identification(s["cell"]) is None
-    assert len(seen) > 2  # progress was published while it ran
     seeded = preset.model_copy(update={"cell": preset.cell.model_copy(update={"seed": 3})})
     run = prepare(seeded)
     assert "accepted" in run.payload_source
