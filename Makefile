@@ -85,7 +85,7 @@ format: venv
 	$(BIN)/ruff check --fix .
 	$(BIN)/ruff format .
 
-bench: venv
+bench: venv ros2
 	@set -e; for f in benchmarks/bench_*.py; do \
 		echo "== $$f"; \
 		$(BIN)/python $$f; \

@@ -207,6 +207,16 @@ def _ros2_errors() -> tuple[type[Exception], ...]:
     return (CellFileError, Ros2CellError)
 
 
+def _link_lost(e: Exception) -> bool:
+    """A routine (calibration, identification) whose link to the robot broke: said, True."""
+    from server.cell.robot_cell import CellLinkLost
+
+    if isinstance(e, CellLinkLost):
+        print(f"error: link_lost: {e} (zero velocity published)", file=sys.stderr)
+        return True
+    return False
+
+
 def _write_ros2_record(cell, session, out: Path) -> None:
     """Beside a run over ROS 2: the telemetry at full precision (telemetry.npy, `COLUMNS` order)
     and the link's record (ros2.json), which `server.ros2.scoring` joins with the plant's truth."""
@@ -288,7 +298,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         cell = _ros2_cell(args)
         ok = calibrate(spec, out, accept=args.accept, out=sys.stdout, cell=cell)
     except Exception as e:
-        if args.cell != "ros2" or not isinstance(e, _ros2_errors()):
+        if args.cell != "ros2":
+            raise
+        if _link_lost(e):
+            return EXIT_NOT_COMPLETED
+        if not isinstance(e, _ros2_errors()):
             raise
         return _fail(str(e))
     finally:
@@ -311,7 +325,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
     except (PresetError, PayloadIdentificationError, ident.IdentificationError) as e:
         return _fail(str(e))
     except Exception as e:
-        if args.cell != "ros2" or not isinstance(e, _ros2_errors()):
+        if args.cell != "ros2":
+            raise
+        if _link_lost(e):
+            return EXIT_NOT_COMPLETED
+        if not isinstance(e, _ros2_errors()):
             raise
         return _fail(str(e))
     finally:
@@ -354,10 +372,25 @@ def cmd_plant(args: argparse.Namespace) -> int:
     from server.ros2.plant import serve_plant
 
     try:
-        preset, base = _load_with_overrides(args.preset, args.set or [])
         cfg = load_cell_file(args.cell_file)
+        if args.command_timeout_periods is None:
+            # lock-step: the client may think for a while (the simulated time stands still)
+            args.command_timeout_periods = 250 if args.realtime else 2500
         if args.command_timeout_periods < 1:
             raise CellFileError("--command-timeout-periods: at least 1")
+        preset = base = spec = None
+        if args.calibration:
+            from task_library.calibration import CalibrationSpec, validate_calibration
+            from task_library.overrides import apply_to_data
+
+            if args.preset:
+                raise CellFileError("--calibration serves the calibration cell: no PRESET")
+            data = apply_to_data(CalibrationSpec().model_dump(mode="json"), args.set or [])
+            spec = validate_calibration(data, source="calibration settings with --set overrides")
+        elif not args.preset:
+            raise CellFileError("duet plant needs a PRESET (or --calibration)")
+        else:
+            preset, base = _load_with_overrides(args.preset, args.set or [])
         return serve_plant(
             preset,
             cfg,
@@ -365,6 +398,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
             command_timeout_periods=args.command_timeout_periods,
             out_dir=Path(args.out) if args.out else None,
             base_dir=base,
+            calibration=spec,
         )
     except (PresetError, CellFileError, ValueError) as e:
         return _fail(str(e))
@@ -463,8 +497,15 @@ def build_parser() -> argparse.ArgumentParser:
         "plant",
         help="serve a preset's simulated cell over ROS 2 (ros2_control's topics), for --cell ros2",
     )
-    s.add_argument("preset", help="shipped or user preset name, or a path to a .toml file")
+    s.add_argument(
+        "preset", nargs="?", help="shipped or user preset name, or a path to a .toml file"
+    )
     s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a preset field")
+    s.add_argument(
+        "--calibration",
+        action="store_true",
+        help="serve the base calibration's cell (--set: its settings) for duet calibrate --cell ros2",
+    )
     s.add_argument(
         "--realtime",
         action="store_true",
@@ -475,10 +516,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--command-timeout-periods",
         type=int,
-        default=250,
+        default=None,
         metavar="N",
-        help="no command for N periods stops the arms (default 250: 1 s at 4 ms; lock-step: "
-        "N periods of wall time)",
+        help="no command for N periods stops the arms (realtime: counted, default 250; "
+        "lock-step: N periods of wall time, default 2500, 10 s at 4 ms)",
     )
     s.set_defaults(func=cmd_plant)
 

@@ -98,14 +98,22 @@ def config_dir(tmp_path_factory) -> Path:
     return d
 
 
-def _scenario(out: Path, config: Path, *args: str, timeout_s: float = 900.0) -> dict:
+def _start_scenario(out: Path, config: Path, *args: str) -> subprocess.Popen:
     argv = netns.wrap([sys.executable, "-m", "server.ros2.netns", *args, "--out", str(out)])
     env = netns.ros_environment()
     env["DUET_CONFIG_DIR"] = str(config)
-    proc = subprocess.run(argv, env=env, cwd=ROOT, timeout=timeout_s)
+    return subprocess.Popen(argv, env=env, cwd=ROOT)
+
+
+def _finish_scenario(proc: subprocess.Popen, out: Path, timeout_s: float = 900.0) -> dict:
+    rc = proc.wait(timeout=timeout_s)
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in out.glob("*.log"))
-    assert proc.returncode == 0, logs
+    assert rc == 0, logs
     return json.loads((out / "scenario.json").read_text())
+
+
+def _scenario(out: Path, config: Path, *args: str, timeout_s: float = 900.0) -> dict:
+    return _finish_scenario(_start_scenario(out, config, *args), out, timeout_s)
 
 
 def _in_process(preset_name: str, out: Path) -> dict:
@@ -126,8 +134,10 @@ def test_a_run_over_ros2_scores_as_the_in_process_run(
     from task_library.storage import load
 
     monkeypatch.setenv("DUET_CONFIG_DIR", str(config_dir))
+    # lock-stepped, the plant and the run take turns on one core: the in-process run meanwhile
+    proc = _start_scenario(tmp_path, config_dir, "pair", preset_name)
     ref = _in_process(preset_name, tmp_path / "in_process")
-    res = _scenario(tmp_path, config_dir, "pair", preset_name)
+    res = _finish_scenario(proc, tmp_path)
     assert res["udp_sockets"] == [], "DDS opened a UDP socket"
     run = json.loads((tmp_path / "run" / "metrics.json").read_text())
     plant = json.loads((tmp_path / "plant" / "plant.json").read_text())
@@ -200,3 +210,35 @@ def test_kill_9_of_the_run_the_plants_command_timeout_stops_the_arms(tmp_path, c
     rec = np.load(tmp_path / "plant" / "truth.npz")
     assert np.max(np.abs(rec["qd_rad_s"][-1])) < 1e-3
     assert np.all(rec["qd_cmd_held"][stop["period"] + 1 :] == 0.0)
+
+
+@needs_ros
+@pytest.mark.slow
+def test_a_calibration_over_ros2_recovers_the_offset_as_in_process(tmp_path, config_dir):
+    import io
+
+    from server.session.calibration_report import calibrate
+    from task_library.calibration import CalibrationSpec, validate_calibration
+    from task_library.overrides import apply_to_data
+
+    sets = [
+        "cell.part_arm_base_offset.xyz_mm=[3, 4, 0]",
+        "cell.part_arm_base_offset.rpy_deg=[0, 0, 1]",
+    ]
+    args = [f"--plant-arg=--set={s}" for s in sets] + [f"--run-arg=--set={s}" for s in sets]
+    proc = _start_scenario(tmp_path, config_dir, "pair", "calibration", *args)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DUET_CONFIG_DIR", str(config_dir))
+        data = apply_to_data(CalibrationSpec().model_dump(mode="json"), sets)
+        spec = validate_calibration(data, source="test")
+        assert calibrate(spec, tmp_path / "in_process", accept=False, out=io.StringIO())
+    ref = json.loads((tmp_path / "in_process" / "calibration.json").read_text())
+    res = _finish_scenario(proc, tmp_path)
+    assert res["run_rc"] == 0 and res["udp_sockets"] in ([], None)
+    got = json.loads((tmp_path / "run" / "calibration.json").read_text())
+    assert "translation_error_mm" not in got  # a cell over ROS 2 has no truth
+    # the same touches, the same fit: the offset recovered as in process
+    assert np.allclose(got["xyz_mm"], ref["xyz_mm"], atol=0.05), (got["xyz_mm"], ref["xyz_mm"])
+    assert np.allclose(got["rpy_deg"], ref["rpy_deg"], atol=0.005)
+    err_mm = np.linalg.norm(np.subtract(got["xyz_mm"], ref["true_xyz_mm"]))
+    assert err_mm <= max(2.0, ref["translation_error_mm"] + 0.05)

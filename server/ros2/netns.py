@@ -111,17 +111,23 @@ def project_root() -> Path:
 
 # --- scenarios, run inside the namespace (`python -m server.ros2.netns SCENARIO …`) ----------
 def _pair(a) -> dict:
-    """`duet plant` + `duet run --cell ros2`; optionally kill -9 of the run mid-way."""
+    """`duet plant` + `duet run --cell ros2` (preset `calibration`: `duet plant --calibration` +
+    `duet calibrate --cell ros2`); optionally kill -9 of the run mid-way."""
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     env, root = dict(os.environ), project_root()
-    plant_argv = [*DUET, "plant", a.preset, "--out", str(out / "plant"), *a.plant_arg]
+    if a.preset == "calibration":  # the base calibration's cell and `duet calibrate`
+        plant_argv = [*DUET, "plant", "--calibration"]
+        run_argv = [*DUET, "calibrate", "--cell", "ros2", "--out", str(out / "run")]
+    else:
+        plant_argv = [*DUET, "plant", a.preset]
+        run_argv = [*DUET, "run", a.preset, "--cell", "ros2", "--quiet", "--out", str(out / "run")]
+    plant_argv += ["--out", str(out / "plant"), *a.plant_arg]
     plant = Proc(plant_argv, out / "plant.log", env, root)
     res: dict = {"udp_sockets": None}
     try:
         if not plant.wait_for("serving", a.timeout):
             raise RuntimeError(f"the plant did not start:\n{plant.text()}")
-        run_argv = [*DUET, "run", a.preset, "--cell", "ros2", "--quiet", "--out", str(out / "run")]
         t0 = time.monotonic()
         run = Proc([*run_argv, *a.run_arg], out / "run.log", env, root)
         if plant.wait_for("period 1000 ", a.timeout):  # the run is under way: DDS is in use

@@ -46,31 +46,69 @@ REST_QD_RAD_S = 1e-3  # the arms count as at rest below this joint speed (every 
 IDLE_REPUBLISH_S = 0.1  # waiting in lock-step: the last state again (late joiners see one)
 
 
+def preset_cell(preset: Preset, base_dir: Path | None = None):
+    """The preset's realistic cell, reset to its start exactly as an in-process run starts
+    (`Session.begin`): (cell, the PreparedRun)."""
+    from server.session.setup import prepare
+
+    run = prepare(preset, base_dir=base_dir)
+    run.cell.reset(run.q_start)
+    return run.cell, run
+
+
+class _Start(Exception):
+    pass
+
+
+def calibration_plant_cell(spec):
+    """The calibration's simulated cell (the sphere in the part arm's gripper), reset to the
+    pose the routine starts from, exactly as an in-process calibration does."""
+    from server.session.calibration import CalibrationRoutine
+
+    routine = CalibrationRoutine(spec)
+    cell = routine.cell
+    start: list[np.ndarray] = []
+
+    def grab(q, **_kw):
+        start.append(np.array(q, dtype=float))
+        raise _Start
+
+    cell.reset = grab  # the routine computes its start pose, then resets the cell to it
+    try:
+        next(routine.events())
+    except _Start:
+        pass
+    del cell.reset
+    if not start:
+        raise ValueError("the calibration routine did not start")
+    cell.reset(start[0])
+    return cell
+
+
 class Plant:
     def __init__(
         self,
-        preset: Preset,
+        cell,
         cell_file: CellFile,
         *,
+        name: str,
+        run=None,
         realtime: bool = False,
-        command_timeout_periods: int = 250,
-        base_dir: Path | None = None,
+        command_timeout_periods: int = 2500,
         shuffle_seed: int = 0,
         log=print,
     ) -> None:
-        from server.session.setup import prepare
-
-        if abs(cell_file.control_period_ms - preset.cell.control_period_ms) > 1e-9:
+        """cell: a MujocoCell standing where the run starts; run: its PreparedRun (for the
+        truth figures) or None."""
+        if abs(cell_file.control_period_s - cell.control_period_s) > 1e-12:
             raise ValueError(
                 f"control_period_ms: the cell file says {cell_file.control_period_ms:g} ms, the "
-                f"preset's cell.control_period_ms is {preset.cell.control_period_ms} ms"
+                f"cell's period is {cell.control_period_s * 1e3:g} ms (cell.control_period_ms)"
             )
-        self.preset = preset
+        self.name = name
         self.log = log
-        self.run = prepare(preset, base_dir=base_dir)
-        self.cell = self.run.cell
-        # exactly as an in-process run starts (Session.begin): the cell reset to the start
-        self.cell.reset(self.run.q_start)
+        self.run = run
+        self.cell = cell
         if list(self.cell.joint_names) != list(cell_file.joint_names):
             # Duet's plant names its joints as MuJoCo does; the cell file maps them by name
             names = dict(zip(self.cell.joint_names, cell_file.joint_names, strict=True))
@@ -204,7 +242,7 @@ class Plant:
     def serve(self) -> None:
         self._publish()
         self.log(
-            f"plant {self.preset.name!r} serving ({'realtime' if self.realtime else 'lock-step'}, "
+            f"plant {self.name!r} serving ({'realtime' if self.realtime else 'lock-step'}, "
             f"period {self.period_s * 1e3:g} ms, command timeout {self.timeout_periods} periods)"
         )
         try:
@@ -288,7 +326,7 @@ class Plant:
     def summary(self) -> dict:
         rows = self.truth_rows()
         return {
-            "preset": self.preset.name,
+            "preset": self.name,
             "sync": "realtime" if self.realtime else "lockstep",
             "control_period_ms": self.period_s * 1e3,
             "periods_stepped": self.periods,
@@ -304,7 +342,11 @@ class Plant:
             "timeout_stops": self.timeout_stops,
             "collision": self.collision,
             "sim_time_s": float(rows[-1, 0] - rows[0, 0]) if len(rows) else 0.0,
-            "truth": plant_truth_figures(self.run, rows[:, 37:], rows[:, 0]),
+            "truth": (
+                plant_truth_figures(self.run, rows[:, 37:], rows[:, 0])
+                if self.run is not None
+                else None
+            ),
         }
 
     def write(self, out: Path) -> None:
@@ -322,23 +364,32 @@ class Plant:
 
 
 def serve_plant(
-    preset: Preset,
+    preset: Preset | None,
     cell_file: CellFile,
     *,
     realtime: bool,
     command_timeout_periods: int,
     out_dir: Path | None,
     base_dir: Path | None = None,
+    calibration=None,
 ) -> int:
+    """Serve the preset's cell, or with `calibration` (a CalibrationSpec) the calibration's."""
+
     def log(msg: str) -> None:
         print(f"[plant] {msg}", file=sys.stderr, flush=True)
 
+    if calibration is not None:
+        cell, run, name = calibration_plant_cell(calibration), None, "calibration"
+    else:
+        cell, run = preset_cell(preset, base_dir)
+        name = preset.name
     plant = Plant(
-        preset,
+        cell,
         cell_file,
+        name=name,
+        run=run,
         realtime=realtime,
         command_timeout_periods=command_timeout_periods,
-        base_dir=base_dir,
         log=log,
     )
     faulthandler.register(signal.SIGUSR1, all_threads=True)  # where it is, on demand
