@@ -1,4 +1,5 @@
-"""Older preset files, brought to the current schema version before they are validated.
+"""Older preset files, brought to the current schema version before they are validated, one
+version at a time.
 
 Version 1 → 2: one meaning of a task-frame pose. In version 1 the controller composed a move's
 `task_frame.pose` with the frame that ran before it: a tool-attached move continued from the
@@ -12,6 +13,13 @@ migrated file runs as before. A workpiece-attached pose is kept as written: its 
 depended on where the tool happened to be at run time, which no file can express, and the
 workbench that wrote such poses meant them in the workpiece frame — which is what version 2
 runs. Every change is reported as a note; nothing is changed silently.
+
+Version 2 → 3: the curvature-aware tracker by default. `tracking.curvature_model` defaulted to
+false (the integral feed-forward) and defaults to true in version 3. A tracking move (mode not
+`off`) of a version-2 file that does not state the key gets `curvature_model = true`, with a
+note naming the field (and saying so where it changes nothing: the model applies to one tracked
+axis on velocity with the feed-forward on); a file that states the key keeps it. Moves that do
+not track are left alone (the key does nothing there).
 
 Rotations are Rz·Ry·Rx fixed-axis roll-pitch-yaw in degrees, as the schema writes them
 (`scenes.rotations`).
@@ -79,16 +87,58 @@ def _v1_to_v2(data: dict[str, Any]) -> list[str]:
     return notes
 
 
+def _v2_to_v3(data: dict[str, Any]) -> list[str]:
+    notes: list[str] = []
+    for i, move in enumerate(data.get("moves") or []):
+        if not isinstance(move, dict):
+            continue  # validation will name it
+        tracking = move.get("tracking")
+        if not isinstance(tracking, dict) or tracking.get("mode", "off") == "off":
+            continue
+        if "curvature_model" in tracking:
+            continue  # stated: kept as written
+        move["tracking"] = {**tracking, "curvature_model": True}
+        name = move.get("name", f"#{i + 1}")
+        axes = tracking.get("axes", ["rz"])
+        why = []
+        if isinstance(axes, list) and len(axes) != 1:
+            why.append(f"it tracks {len(axes)} axes {axes}, the model one")
+        if tracking.get("mode") == "force":
+            why.append("it tracks on force alone, the model on velocity")
+        if tracking.get("feedforward") is False:
+            why.append("its feed-forward is off")
+        effect = (
+            f"no change in what runs ({'; '.join(why)}: the integral feed-forward as before)"
+            if why
+            else "the curvature-aware tracker instead of version 2's default, the integral "
+            "feed-forward (set it to false for that)"
+        )
+        notes.append(f"moves.{i}.tracking.curvature_model (move {name!r}): now true — {effect}")
+    return notes
+
+
+# version → (its step to the next, what the next version changed)
+_STEPS = {
+    1: (_v1_to_v2, "task-frame poses are now absolute"),
+    2: (_v2_to_v3, "tracking.curvature_model defaults to true"),
+}
+
+
 def migrate(data: dict[str, Any]) -> Migrated:
     """`data` (a parsed preset file) in the current schema version, with notes of what changed.
 
     Files already at the current version, and files whose version is not a known older one,
     come back unchanged (validation then names a bad version)."""
     version = data.get("schema_version") if isinstance(data, dict) else None
-    if version != 1 or isinstance(version, bool):
+    if version not in _STEPS or isinstance(version, bool):
         return Migrated(data, [])
     out = copy.deepcopy(data)
-    notes = _v1_to_v2(out)
+    notes: list[str] = []
+    while version in _STEPS:
+        step, what = _STEPS[version]
+        notes.append(f"schema_version: {version} → {version + 1} ({what})")
+        notes.extend(step(out))
+        version += 1
+    assert version == SCHEMA_VERSION
     out["schema_version"] = SCHEMA_VERSION
-    notes.insert(0, f"schema_version: 1 → {SCHEMA_VERSION} (task-frame poses are now absolute)")
     return Migrated(out, notes)

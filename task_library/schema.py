@@ -19,7 +19,9 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-SCHEMA_VERSION = 2  # 2: task-frame poses are absolute (task_library.migration reads 1)
+# 2: task-frame poses are absolute; 3: tracking.curvature_model defaults to true
+# (task_library.migration reads 1 and 2)
+SCHEMA_VERSION = 3
 
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
 TRANSLATIONS = ("x", "y", "z")
@@ -341,9 +343,17 @@ class TrackingSpec(_Spec):
         default=True, description="curvature feed-forward (integral of the tracking rate)"
     )
     curvature_model: bool = Field(
-        default=False,
+        default=True,
         description="feed-forward and speed look-ahead from a Kalman estimate of the contour's "
-        "curvature (one tracked axis; README: curvature-aware tracking) instead of the integral",
+        "curvature (README: curvature-aware tracking) instead of the integral of the error; the "
+        "default since schema version 3. It applies to a move tracking on velocity about one "
+        "axis (a contour turning about one axis, 2-D or round a part's axis: every shipped "
+        "tracking preset). With more than one tracked axis (3-D tracking), or tracking on force "
+        "alone, the feed-forward is the integral whatever this says, so the default for a 3-D "
+        "move is the integral: the filter estimates one heading along the path, [θ, κ, κ'] "
+        "about a fixed axis, while a frame tracking a space curve turns about two or three axes "
+        "at once (curvature and torsion), which one heading cannot represent; the integral "
+        "works per axis. false: the integral on every move",
     )
 
 
@@ -524,7 +534,7 @@ class RedundancySpec(_Spec):
 class Preset(_Spec):
     """One task: a file in the task library."""
 
-    schema_version: Literal[2] = SCHEMA_VERSION
+    schema_version: Literal[3] = SCHEMA_VERSION
     name: str = Field(pattern=NAME_PATTERN)
     description: str = Field(default="", max_length=4000)
     cell: CellSpec

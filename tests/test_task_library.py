@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import logging
 import math
 
 import pytest
 
+from task_library.migration import migrate
 from task_library.overrides import apply_overrides
-from task_library.schema import json_schema
+from task_library.schema import SCHEMA_VERSION, TrackingSpec, json_schema
 from task_library.storage import (
     PresetError,
     PresetReadOnlyError,
@@ -63,7 +65,7 @@ def test_invalid_moves_name_the_field_and_what_is_allowed(change, field, words):
 
 def test_unknown_top_level_field_and_version():
     d = _data()
-    d["schema_version"] = 3
+    d["schema_version"] = SCHEMA_VERSION + 1
     with pytest.raises(PresetError, match="schema_version"):
         validate(d)
 
@@ -117,3 +119,75 @@ def test_overrides_by_move_name_index_and_star():
 def test_json_schema_export_names_the_fields():
     s = json_schema()
     assert s["title"] == "Preset" and "moves" in s["properties"]
+
+
+V2_TRACKING = """
+schema_version = 2
+name = "my_wavy_disc"
+[cell]
+workpiece = "disc"
+holder = "table"
+[start]
+tool_in_workpiece = { xyz_mm = [-115.0, 0.0, 15.0], rpy_deg = [180.0, 0.0, 90.0] }
+[[moves]]
+name = "approach"
+directions = { y = { velocity_mm_s = 10.0 } }
+stop = { force_above_n = 5.0 }
+[[moves]]
+name = "track"
+directions = { x = { velocity_mm_s = 20.0 }, y = { force_n = 20.0 } }
+tracking = { mode = "velocity" }
+stop = { closed_loop = true }
+[[moves]]
+name = "stated"
+directions = { x = { velocity_mm_s = 20.0 }, y = { force_n = 20.0 } }
+tracking = { mode = "velocity", curvature_model = false }
+stop = { time_s = 1.0 }
+[[moves]]
+name = "space"
+directions = { x = { velocity_mm_s = 20.0 }, y = { force_n = 20.0 } }
+tracking = { mode = "velocity", axes = ["rx", "rz"] }
+stop = { time_s = 1.0 }
+"""
+
+
+def test_the_curvature_aware_tracker_is_the_default():
+    assert SCHEMA_VERSION == 3
+    assert TrackingSpec().curvature_model is True
+    # every shipped tracking move runs it (none of them says otherwise)
+    for e in list_presets():
+        for mv in load(e.name).moves:
+            if mv.tracking.mode != "off":
+                assert mv.tracking.curvature_model and len(mv.tracking.axes) == 1, (e.name, mv)
+
+
+def test_a_v2_file_migrates_to_the_curvature_model_with_a_note_per_field(caplog):
+    with caplog.at_level(logging.WARNING, logger="duet.presets"):
+        p = validate(parse_toml(V2_TRACKING), source="my_wavy_disc.toml")
+    assert p.schema_version == 3
+    cm = {mv.name: mv.tracking.curvature_model for mv in p.moves}
+    # not stated → true; stated → kept; the approach does not track (the v3 default, unused)
+    assert cm == {"approach": True, "track": True, "stated": False, "space": True}
+    notes = [r.getMessage() for r in caplog.records]
+    assert any("schema_version: 2 → 3" in n for n in notes), notes
+    track = [n for n in notes if "moves.1.tracking.curvature_model" in n]
+    assert len(track) == 1 and "'track'" in track[0] and "curvature-aware" in track[0], notes
+    # a 3-D move: the note says it changes nothing (the model tracks one axis)
+    space = [n for n in notes if "moves.3.tracking.curvature_model" in n]
+    assert len(space) == 1 and "no change in what runs" in space[0], notes
+    assert not any("moves.0." in n or "moves.2." in n for n in notes), notes
+    # the migration itself: only the moves that track and do not state the key change
+    data = parse_toml(V2_TRACKING)
+    out, _ = migrate(data)
+    assert "curvature_model" not in out["moves"][0].get("tracking", {})
+    assert out["moves"][2]["tracking"]["curvature_model"] is False
+    assert "curvature_model" not in data["moves"][1]["tracking"]  # the input is not modified
+
+
+def test_a_v1_file_migrates_through_v2_to_v3():
+    data = parse_toml(V2_TRACKING.replace("schema_version = 2", "schema_version = 1"))
+    out, notes = migrate(data)
+    assert out["schema_version"] == 3
+    assert notes[0].startswith("schema_version: 1 → 2")
+    assert any(n.startswith("schema_version: 2 → 3") for n in notes)
+    assert out["moves"][1]["tracking"]["curvature_model"] is True

@@ -123,6 +123,46 @@ def _deburr_figure(session: Session, out_dir: Path) -> Path | None:
     return png
 
 
+def _figures_table(session: Session, metrics: dict) -> str:
+    """The run's figures as a small HTML table: the tracking phase's (every tracking move's:
+    coverage, force error RMS true / measured, orientation error RMS / max) and deburring's."""
+    tr = metrics.get("tracking", {})
+    moves = [m.spec.name for m in session.run.moves if m.spec.tracking.mode != "off"]
+    rows: list[tuple[str, str]] = [("outcome", str(metrics.get("outcome")))]
+    if moves and tr.get("ticks"):
+        rows.append(("tracking moves", ", ".join(moves)))
+
+        def fig(key: str, fmt: str) -> str:
+            v = tr.get(key)
+            return "—" if v is None else fmt.format(v)
+
+        rows += [
+            ("coverage", fig("coverage", "{:.3f}")),
+            (
+                "force error RMS true / measured",
+                f"{fig('force_error_rms_n', '{:.2f}')} / "
+                f"{fig('measured_force_error_rms_n', '{:.2f}')} N of "
+                f"{fig('force_setpoint_n', '{:g}')} N",
+            ),
+            (
+                "orientation error RMS / max",
+                f"{fig('orientation_error_rms_deg', '{:.2f}')}° / "
+                f"{fig('orientation_error_max_deg', '{:.2f}')}°",
+            ),
+        ]
+    db = metrics.get("deburring")
+    if db:
+        for key, label in (
+            ("cutting_force_rms_error_n", "cutting-force error RMS [N]"),
+            ("residual_burr_max_mm", "residual burr max [mm]"),
+            ("residual_burr_rms_mm", "residual burr RMS [mm]"),
+        ):
+            if isinstance(db.get(key), int | float):
+                rows.append((label, f"{db[key]:.3f}"))
+    cells = "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>" for k, v in rows)
+    return f'<table class="figures">{cells}</table>'
+
+
 def write_report(session: Session, metrics: dict, out_dir: Path) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     fig = plt.figure(figsize=(13, 9))
@@ -146,8 +186,10 @@ def write_report(session: Session, metrics: dict, out_dir: Path) -> Path:
     )
     page = f"""<!doctype html><html><head><meta charset="utf-8">
 <title>Duet run — {html.escape(str(metrics.get("preset")))}</title>
-<style>body{{font-family:sans-serif;margin:2em}} pre{{background:#f4f4f4;padding:1em}}</style>
+<style>body{{font-family:sans-serif;margin:2em}} pre{{background:#f4f4f4;padding:1em}}
+table.figures th{{text-align:left;padding-right:1em}}</style>
 </head><body><h1>{html.escape(str(metrics.get("preset")))}: {html.escape(str(metrics.get("outcome")))}</h1>
+{_figures_table(session, metrics)}
 {imgs}
 <h2>metrics.json</h2><pre>{html.escape(json.dumps(metrics, indent=2))}</pre></body></html>"""
     path = out_dir / "report.html"

@@ -1,0 +1,139 @@
+"""Realistic-cell lock: the figures the README's preset table quotes, as measured, per preset.
+
+`data/preset_metrics_realistic.json` holds, for every preset in `task_library/presets/`, the
+figures of `duet run NAME` on the default cell — the realistic one (noisy, drifting, offset F/T
+sensor, unlisted payload identified before the run, compliance and servo model errors, mastering
+error; README: the realistic cell) — that the README's preset table quotes: the outcome and each
+move's, the tracking phase's coverage, force error RMS true / measured and max, orientation
+error RMS / max, the deburring figures, and the arms' figures the table names. README table =
+this lock = what a run measures: a change that moves one of them by more than `REL_TOL` fails
+here and must come with the re-recorded file, the README row and the reason.
+
+Re-record (after a change that moves the figures on purpose), from the repository root:
+
+    .venv/bin/python tests/test_preset_realistic.py            # every shipped preset
+    .venv/bin/python tests/test_preset_realistic.py disc_single  # some of them
+
+It runs each preset as this test does (in a throw-away `$DUET_CONFIG_DIR`: no stored base
+calibration or payload identification of the developer's) and rewrites its entry. The ideal-cell
+lock (`tests/test_preset_baselines.py`) is separate and locks every figure on the ideal cell.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if __name__ == "__main__":  # re-recording: the project's packages from this checkout
+    sys.path.insert(0, str(ROOT))
+
+from server.session.runner import run_preset  # noqa: E402
+from task_library.storage import load  # noqa: E402
+
+pytestmark = pytest.mark.slow
+
+DATA = Path(__file__).parent / "data" / "preset_metrics_realistic.json"
+PRESETS_DIR = ROOT / "task_library" / "presets"
+REL_TOL = 0.01
+ABS_TOL = 1e-6  # figures that are 0 (no residual burr) stay ~0
+
+# The figures the README's preset table quotes (dotted paths into metrics.json); a key a run
+# does not have (no tracking move, no deburring) is recorded as absent and must stay absent.
+KEYS = (
+    "outcome",
+    "tracking.coverage",
+    "tracking.force_error_rms_n",
+    "tracking.measured_force_error_rms_n",
+    "tracking.force_error_max_n",
+    "tracking.orientation_error_rms_deg",
+    "tracking.orientation_error_max_deg",
+    "deburring.cutting_force_rms_error_n",
+    "deburring.cutting_force_min_n",
+    "deburring.cutting_force_max_n",
+    "deburring.residual_burr_max_mm",
+    "deburring.residual_burr_rms_mm",
+    "deburring.feed_at_max_burr_m_s",
+    "deburring.feed_at_min_burr_m_s",
+    "arms.tool_arm.min_joint_margin",
+    "arms.part_arm.min_joint_margin",
+    "arms.tool_arm.min_manipulability",
+    "arms.part_arm.min_manipulability",
+    "arms.tool_arm.min_clearance_mm",
+    "arms.part_arm.min_clearance_mm",
+)
+
+
+def quoted(metrics: dict) -> dict:
+    """The figures of `KEYS` that `metrics` has, and each move's outcome."""
+    out: dict = {}
+    for key in KEYS:
+        v: object = metrics
+        for part in key.split("."):
+            v = v.get(part) if isinstance(v, dict) else None
+        if v is not None:
+            out[key] = v
+    out["moves"] = [f"{m['name']}: {m['outcome']}" for m in metrics["moves"]]
+    return out
+
+
+def differences(want: dict, have: dict) -> list[str]:
+    out = []
+    for key in sorted(set(want) | set(have)):
+        a, b = want.get(key, "<absent>"), have.get(key, "<absent>")
+        if isinstance(a, float) and isinstance(b, int | float) and not isinstance(b, bool):
+            if not math.isclose(b, a, rel_tol=REL_TOL, abs_tol=ABS_TOL):
+                out.append(f"{key}: {a} → {b} ({(b - a) / (abs(a) or 1):+.2%})")
+        elif a != b:
+            out.append(f"{key}: {a!r} → {b!r}")
+    return out
+
+
+def _recorded() -> dict:
+    return json.loads(DATA.read_text()) if DATA.is_file() else {}
+
+
+def test_the_lock_covers_every_shipped_preset():
+    assert sorted(_recorded()) == sorted(p.stem for p in PRESETS_DIR.glob("*.toml"))
+
+
+def test_the_comparison_sees_a_one_percent_change_and_a_lost_figure():
+    want = _recorded()["ring_3d_dual"]
+    moved = json.loads(json.dumps(want))
+    moved["tracking.orientation_error_max_deg"] *= 1.011
+    moved["outcome"] = "joint_limit"
+    del moved["tracking.coverage"]
+    assert len(differences(want, moved)) == 3
+    assert differences(want, json.loads(json.dumps(want))) == []
+
+
+@pytest.mark.parametrize("name", sorted(_recorded()))
+def test_realistic_cell_figures_match_the_lock(name):
+    metrics, _ = run_preset(load(name))  # the default cell: the realistic one
+    assert metrics["ground_truth"]
+    diffs = differences(_recorded()[name], quoted(metrics))
+    assert not diffs, f"{name} on the realistic cell moved beyond {REL_TOL:.0%}:\n" + "\n".join(
+        diffs
+    )
+
+
+def record(names: list[str]) -> None:
+    data = _recorded()
+    with tempfile.TemporaryDirectory() as config:
+        os.environ["DUET_CONFIG_DIR"] = config  # as the tests' conftest isolates every run
+        for name in names:
+            metrics, _ = run_preset(load(name))
+            data[name] = quoted(metrics)
+            print(name, json.dumps(data[name]), flush=True)
+    DATA.write_text(json.dumps(dict(sorted(data.items())), indent=1, sort_keys=True) + "\n")
+    print(f"wrote {DATA}")
+
+
+if __name__ == "__main__":
+    record(sys.argv[1:] or sorted(p.stem for p in PRESETS_DIR.glob("*.toml")))
