@@ -35,7 +35,7 @@ from server.sweep.cluster import cores
 from server.sweep.port import WorkbenchSweeps
 from server.sweep.service import SweepService
 from task_library.schema import Preset
-from task_library.storage import PresetError, load, locate
+from task_library.storage import PresetError, base_dir_of, live_results_dir, load, locate
 
 EXIT_OK, EXIT_INVALID = 0, 2
 DEFAULT_PRESETS = ("ring_3d_dual", "disc_single")  # the first that exists
@@ -107,9 +107,10 @@ def default_preset_name() -> str:
 
 
 def load_preset(name: str) -> tuple[Preset, Path | None]:
-    """A preset and the folder its relative mesh paths resolve against (as `duet run` does)."""
+    """A preset and the folder its relative mesh paths resolve against (its own folder for a
+    user preset or a file: a user preset names an uploaded mesh as `uploads/<file>`)."""
     path, source = locate(name)
-    return load(name), (path.parent if source == "path" else None)
+    return load(name), base_dir_of(path, source)
 
 
 def start_workbench(
@@ -131,7 +132,8 @@ def start_workbench(
 
     preset, base = load_preset(preset_name or default_preset_name())
     compile_hot_path()  # the kernels loaded now, not in the live loop at the operator's first Run
-    out_root = Path(out_root) if out_root is not None else Path("runs") / "live"
+    # under the user data folder, never the working directory (a checkout, under `make run`)
+    out_root = Path(out_root) if out_root is not None else live_results_dir()
     live = LiveSession(preset, base_dir=base, out_root=out_root, speed=speed, cell=cell)
     live.start()
     try:
@@ -139,7 +141,6 @@ def start_workbench(
             LiveSessionPort(live, base),
             host=host,
             port=port,
-            data_dir=out_root,
             verbose=verbose,
             calibration=CalibrationRunner(speed=speed),  # paced like the live session
             identification=IdentificationRunner(speed=speed),

@@ -1,7 +1,11 @@
 """Reading, validating and saving presets (TOML files).
 
 Shipped presets live in `task_library/presets/` and are read-only. User presets live in a user
-folder (`$DUET_USER_PRESETS`, default `~/.local/share/duet/presets`). A preset name is a plain
+folder (`$DUET_USER_PRESETS`, default `presets/` in the user data folder `$DUET_DATA_DIR`,
+default `~/.local/share/duet`). Meshes the operator uploads are kept next to them, in `uploads/`
+of the user preset folder, and a preset refers to one relative to its own folder
+(`uploads/<file>`); live runs write their results under the user data folder. Nothing is ever
+written into the working directory. A preset name is a plain
 identifier, so no name can escape that folder. Nothing is written unless it validates, and writing
 is atomic (temporary file in the same folder, then `os.replace`).
 """
@@ -51,8 +55,34 @@ class PresetReadOnlyError(PresetError):
     pass
 
 
+DATA_DIR_ENV = "DUET_DATA_DIR"
+UPLOADS = "uploads"  # the user preset folder's subfolder of uploaded meshes
+
+
+def data_dir() -> Path:
+    """The user's data folder: `$DUET_DATA_DIR`, default `~/.local/share/duet`."""
+    return Path(os.environ.get(DATA_DIR_ENV, Path.home() / ".local/share/duet"))
+
+
 def user_dir() -> Path:
-    return Path(os.environ.get("DUET_USER_PRESETS", Path.home() / ".local/share/duet/presets"))
+    return Path(os.environ.get("DUET_USER_PRESETS", data_dir() / "presets"))
+
+
+def uploads_dir() -> Path:
+    """Where uploaded meshes are kept: `uploads/` of the user preset folder, so that a user
+    preset names one as `uploads/<file>`, relative to its own folder."""
+    return user_dir() / UPLOADS
+
+
+def live_results_dir() -> Path:
+    """Where the workbench's live runs write their results (`live/` of the data folder)."""
+    return data_dir() / "live"
+
+
+def base_dir_of(path: Path, source: str) -> Path | None:
+    """The folder a located preset's relative mesh paths resolve against: its own folder for
+    a user preset or a file (None for a shipped preset: it names built-in parts only)."""
+    return Path(path).parent if source in ("user", "path") else None
 
 
 def check_name(name: str) -> str:

@@ -355,7 +355,7 @@ def test_bad_mesh_upload_is_refused_with_a_notification(bench: Bench, page) -> N
     upload(page, "notes.txt", b"hello")  # the file chooser filters types; a drop need not
     wait_until(page, lambda: "use one of .stl, .obj, .glb" in body_text(page), 10, "refusal")
     assert bench.wb.editor.preset == before
-    uploads = bench.tmp / "runs" / "uploads"
+    uploads = bench.user_dir / "uploads"
     kept = [p.name for p in uploads.glob("*")] if uploads.exists() else []
     assert not [n for n in kept if n.startswith(("broken", "notes"))], f"refused files kept: {kept}"
     seq = bench.live.snapshot().seq  # a new snapshot comes (30 Hz), however loaded the machine
@@ -470,14 +470,18 @@ def test_uploaded_mesh_becomes_the_workpiece(bench: Bench, page) -> None:
     )
     wait_until(
         page,
-        lambda: bench.wb.drawn_version > version and bench.wb.workpiece is not None,
+        lambda: (
+            bench.live.preset == bench.wb.editor.preset  # not a re-load of the last task
+            and bench.wb.drawn_version == bench.live.geometry()[0] > version
+            and bench.wb.workpiece is not None
+        ),
         30,
         "the new cell drawn",
     )
     drawn = bench.wb.workpiece.mesh
     np.testing.assert_allclose(drawn.bounds, box.bounds, atol=1e-6)  # the part shown is the file
     assert bench.live.preset.cell.workpiece == bench.wb.editor.preset.cell.workpiece
-    assert Path(bench.wb.editor.preset.cell.workpiece).is_file()
+    assert (bench.wb.editor.base_dir / bench.wb.editor.preset.cell.workpiece).is_file()
     wait_until(page, lambda: "block.stl:" in body_text(page), 10, "the import notification")
 
 
@@ -802,7 +806,7 @@ def _teach_run_check(
     path = bench.user_dir / f"{save_as}.toml"
     wait_until(page, path.is_file, 10, "the saved preset")
     headless_out = tmp / f"{save_as}-headless"
-    assert main(["run", save_as, "--out", str(headless_out), "--quiet"]) == 0
+    assert main(["run", str(path), "--out", str(headless_out), "--quiet"]) == 0
     h = json.loads((headless_out / "metrics.json").read_text())
     assert h["outcome"] == "completed"
     assert h["tracking"]["coverage"] == pytest.approx(tr["coverage"], abs=1e-3)

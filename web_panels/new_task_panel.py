@@ -26,6 +26,7 @@ from scenes.workpiece import Workpiece
 from scenes.workpieces import build_workpiece
 from task_library.proposal import ProposalError, propose_contour_task, taught_frame
 from task_library.schema import MESH_UNIT_M
+from task_library.storage import UPLOADS
 from web_panels.editor import PresetEditor
 from web_panels.guard import Guard
 from web_panels.number_field import NumberField
@@ -68,11 +69,15 @@ class NewTaskPanel:
         guard: Guard,
         editor: PresetEditor,
         session: SessionPort,
-        upload_dir: Path,
+        user_folder: Path,
         teach: Callable[[], TeachPanel],
     ) -> None:
+        """`user_folder`: the user preset folder; uploads are kept in its `uploads/` and the
+        proposed task names one as `uploads/<file>` relative to it (its base folder), so the
+        task saved as a user preset finds its mesh wherever that folder is."""
         self.guard, self.editor, self.session = guard, editor, session
-        self.upload_dir = upload_dir
+        self.user_folder = Path(user_folder)
+        self.upload_dir = self.user_folder / UPLOADS
         self._teach = teach
         self._mesh_path: Path | None = None
         self._display_names: dict[str, str] = {}  # stored path → the operator's file name
@@ -115,7 +120,7 @@ class NewTaskPanel:
                 self.part.value = cell.workpiece
             else:
                 self.part.value = UPLOADED
-                self._mesh_path = mesh_path(cell.workpiece, editor.base_dir)
+                self._mesh_path = mesh_path(cell.workpiece, editor.base_dir).resolve()
                 self.units.value = cell.mesh_unit
             self.holder.value = cell.holder
 
@@ -176,6 +181,22 @@ class NewTaskPanel:
         """The operator's file name for an upload (the stored one carries a content hash)."""
         return self._display_names.get(str(self._mesh_path), "the mesh") if mesh else wp.name
 
+    def _mesh_base(self) -> Path | None:
+        """The base folder of a task on the current mesh: the user folder for an upload; the
+        editor's own for a mesh a loaded preset names from elsewhere."""
+        path = self._mesh_path
+        if path is not None and path.parent == self.upload_dir.resolve():
+            return self.user_folder.resolve()
+        return self.editor.base_dir
+
+    def _mesh_reference(self, base: Path | None) -> str:
+        """`cell.workpiece` for the current mesh: relative to `base` when it lies below it."""
+        path = self._mesh_path
+        assert path is not None
+        if base is not None and path.is_relative_to(base.resolve()):
+            return path.relative_to(base.resolve()).as_posix()
+        return str(path)
+
     def _propose_default(self, client: Any) -> None:
         self._propose(self._workpiece(), None, client)
 
@@ -192,9 +213,10 @@ class NewTaskPanel:
         mesh = self.part.value == UPLOADED
         tool = self.editor.preset.cell.tool if not mesh else "stylus"
         tool = "stylus" if tool == "burr" else tool  # a contour task tracks with the stylus
+        base = self._mesh_base() if mesh else None
         proposal = propose_contour_task(
             name="taught_task" if not mesh else "taught_mesh_task",
-            workpiece=str(self._mesh_path) if mesh else wp.name,
+            workpiece=self._mesh_reference(base) if mesh else wp.name,
             mesh_unit=self.units.value if mesh else "m",
             holder=holder,
             tool=tool,
@@ -206,12 +228,12 @@ class NewTaskPanel:
             description=f"Contour round {self._display_name(mesh, wp)} ({holder}), taught by a click",
         )
         self.editor.replace(  # not saved: no file holds it yet (Undo brings the last task back)
-            proposal.preset, None, saved=False, what=f"new task at {where}",
+            proposal.preset, base, saved=False, what=f"new task at {where}",
             client_id=getattr(client, "client_id", None),
         )  # fmt: skip
         self.proposed_T_wp = C
         if self.session.snapshot().state in ("idle", "done"):
-            self.session.load(proposal.preset, None)
+            self.session.load(proposal.preset, base)
             ran = "Run it, or edit any move first."
         else:
             ran = "It runs at the next Run (a run is in progress)."

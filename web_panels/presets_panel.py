@@ -15,7 +15,14 @@ from typing import Any
 
 import viser
 
-from task_library.storage import list_presets, load, locate, save_user_preset, user_dir
+from task_library.storage import (
+    base_dir_of,
+    list_presets,
+    load,
+    locate,
+    save_user_preset,
+    user_dir,
+)
 from web_panels.editor import PresetEditor
 from web_panels.form import Form
 from web_panels.guard import Guard
@@ -126,7 +133,7 @@ class PresetsPanel:
     def _load(self, name: str, client: Any) -> None:
         path, source = locate(name)
         preset = load(name)
-        base = path.parent if source == "path" else None
+        base = base_dir_of(path, source)  # a user preset's uploads/ sit next to it
         self.editor.replace(
             preset, base, what=f"load {name}", client_id=getattr(client, "client_id", None)
         )

@@ -19,6 +19,7 @@ import numpy as np
 import viser
 
 from scenes.workpiece import Workpiece
+from task_library.storage import user_dir
 from web_panels import http_gate
 from web_panels.arms_panel import ArmsPanel
 from web_panels.burr_overlay import BurrOverlay
@@ -60,14 +61,15 @@ class Workbench:
         *,
         host: str = "127.0.0.1",
         port: int = 8080,
-        data_dir: Path = Path("runs"),
+        user_folder: Path | None = None,
         verbose: bool = False,
         calibration: CalibrationPort | None = None,
         token: str | None = None,
         sweeps: SweepPort | None = None,
         identification: IdentificationPort | None = None,
     ) -> None:
-        """`token`: every page and websocket request must carry it (see `http_gate`); without
+        """`user_folder`: the user preset folder, whose `uploads/` keeps uploaded meshes
+        (default `task_library.storage.user_dir()`). `token`: every page and websocket request must carry it (see `http_gate`); without
         one only this server's loopback names and same-origin websockets are answered."""
         self.session = session
         http_gate.register(port, http_gate.GatePolicy.for_bind(host, token))
@@ -83,7 +85,12 @@ class Workbench:
 
         self.scene = SceneView(server)
         self.new_task = NewTaskPanel(  # first: the entry point, at the top of the panel
-            server, self.guard, self.editor, session, data_dir / "uploads", lambda: self.teach
+            server,
+            self.guard,
+            self.editor,
+            session,
+            user_folder if user_folder is not None else user_dir(),
+            lambda: self.teach,
         )
         self.run = RunPanel(server, self.guard, self.editor, session)
         self.plots = PlotsPanel(server)
