@@ -230,22 +230,29 @@ def _write_ros2_record(cell, session, out: Path) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from server.session.runner import run_preset
-
-    cell = None
+    # the preset is read and validated before anything heavy is imported (MuJoCo, numba,
+    # pinocchio, trimesh: ~1.5 s): a bad name, file or override fails in a fraction of that
     try:
         preset, base = _load_with_overrides(args.preset, args.set or [])
-        out = Path(args.out) if args.out else Path("runs") / preset.name
+    except PresetError as e:
+        return _fail(str(e))
+    from server.session.runner import run_preset, write_metrics, write_rest
+
+    cell = None
+    out = Path(args.out) if args.out else Path("runs") / preset.name
+    try:
         cell = _ros2_cell(args, preset.cell.control_period_ms)
         metrics, session = run_preset(
             preset,
-            out,
+            None,
             base_dir=base,
             progress=None if args.quiet else _progress_bar(preset.name),
             cell=cell,
+            identify=args.identify,
         )
         if cell is not None:
             cell.close()  # zeros published and acknowledged: every command counted
+            out.mkdir(parents=True, exist_ok=True)
             _write_ros2_record(cell, session, out)
     except PresetError as e:
         return _fail(str(e))
@@ -256,12 +263,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     finally:
         if cell is not None:
             cell.close()  # zeros published, the node gone
+    # metrics first and the result said; the telemetry file and the report after it
+    write_metrics(metrics, out)
     for note in session.run.notes:  # e.g. which part-arm base pose the controller used
         print(note)
     print(_summary(metrics))
     if metrics["moves"]:
         last = metrics["moves"][-1]
         print(f"last move {last['name']!r}: {last['outcome']} ({metrics.get('reason', '')})")
+    sys.stdout.flush()
+    write_rest(session, metrics, out)
     print(f"wrote {out}/metrics.json, telemetry.csv, report.html")
     return EXIT_OK if metrics["completed"] else EXIT_NOT_COMPLETED
 
@@ -457,6 +468,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="output folder (default runs/PRESET)")
     s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a preset field")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument(
+        "--identify",
+        action="store_true",
+        help="identify the payload before this run even when one is stored for this cell and "
+        "tool (and store the new one for later runs)",
+    )
     _add_cell_arguments(s)
     s.set_defaults(func=cmd_run)
 

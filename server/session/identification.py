@@ -7,12 +7,22 @@ controller's own kinematics on the measured joint angles, as on a real cell. An 
 stored per cell and tool (`payload_identification.json` next to the base calibration) and from
 then on every run of that cell uses it for gravity compensation and tare.
 
+A simulated cell with no accepted identification is identified before its first run, and that
+result is stored too (`payload_before_runs.json`, beside it), per cell and tool *and* everything
+the identification's outcome depends on (`run_payload_key`: the cell's settings, the workpiece's
+geometry, the controller's layout, the sources of the routine and the plant, the MuJoCo and
+pinocchio versions), so that a later `duet run` of the same cell reuses it instead of repeating
+the routine: the routine is deterministic per seed, so the reused payload is bit for bit the one
+a fresh identification would give, and so are the run's figures. `duet run --identify` redoes it.
+
 `plant_payload` reads the plant's payload from the MuJoCo model, for tests and the report only;
 on a cell that is no simulator (a robot) the result has no truth to compare with.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -47,6 +57,7 @@ _MOVE_VMAX_RAD_S = 2.0
 _SETTLE_S = 0.25  # the compliance rings at ~15 Hz with ζ = 0.7: settled well within this
 _AVERAGE_S = 0.2
 FILE_NAME = "payload_identification.json"
+RUN_FILE_NAME = "payload_before_runs.json"  # the identifications made before runs, reused
 
 
 class IdentificationError(RuntimeError):
@@ -305,3 +316,95 @@ def stored_payload(cell: CellSpec) -> tuple[tuple[float, np.ndarray], str] | Non
         return None
     com = np.array(stored["com_in_sensor_mm"], dtype=float) / 1000.0
     return (float(stored["mass_kg"]), com), f"identification accepted {stored['accepted_at']}"
+
+
+# --- the identifications made before runs (simulated cells), reused by later runs ----------------
+_SOURCES_FINGERPRINT: str | None = None
+
+
+def _sources_fingerprint() -> str:
+    """A hash of the sources the routine's outcome depends on: this module and every project
+    module it imports, transitively (the plant, the scene, the fit, the controller's model)."""
+    global _SOURCES_FINGERPRINT
+    if _SOURCES_FINGERPRINT is None:
+        from server.kernel_cache import project_imports, project_modules
+
+        root = Path(__file__).resolve().parents[2]
+        modules = project_modules(root)
+        todo, seen = [Path(__file__).resolve()], set()
+        while todo:
+            path = todo.pop()
+            if path not in seen:
+                seen.add(path)
+                todo += sorted(project_imports(root, path, modules) - seen)
+        h = hashlib.sha1()
+        for path in sorted(seen):
+            h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+        _SOURCES_FINGERPRINT = h.hexdigest()[:16]
+    return _SOURCES_FINGERPRINT
+
+
+def _workpiece_fingerprint(workpiece: Workpiece) -> str:
+    """The part's geometry as the plant collides with it (and its name and parameters)."""
+    h = hashlib.sha1(workpiece.name.encode())
+    h.update(json.dumps(workpiece.params, sort_keys=True, default=str).encode())
+    for piece in workpiece.collision_pieces:
+        h.update(np.ascontiguousarray(piece.vertices, dtype=np.float64).tobytes())
+        h.update(np.ascontiguousarray(piece.faces, dtype=np.int64).tobytes())
+    return h.hexdigest()[:16]
+
+
+def run_payload_key(preset: Preset, workpiece: Workpiece) -> str:
+    """The key of a payload identified before a run: the cell and tool (`store_key`), then a
+    hash of all that the routine's result depends on — the preset's whole `cell` settings
+    (seed, model errors, sensor, servo), the workpiece's geometry, the controller's layout (a
+    stored base calibration), the routine's and the plant's sources and the MuJoCo and
+    pinocchio versions. Any change to one of them is a different key: identified afresh."""
+    import pinocchio
+
+    from server.session.installation import controller_layout
+
+    layout, _ = controller_layout(preset.cell)
+    h = hashlib.sha1(json.dumps(preset.cell.model_dump(mode="json"), sort_keys=True).encode())
+    h.update(_workpiece_fingerprint(workpiece).encode())
+    for base in (layout.tool_arm_base, layout.part_arm_base):
+        h.update(np.ascontiguousarray(base.matrix(), dtype=np.float64).tobytes())
+    h.update(f"{_sources_fingerprint()} mujoco {mujoco.__version__}".encode())
+    h.update(f" pinocchio {pinocchio.__version__}".encode())
+    return f"{store_key(preset)}#{h.hexdigest()[:16]}"
+
+
+def run_store_path() -> Path:
+    return config_dir() / RUN_FILE_NAME
+
+
+def load_run_payload(
+    key: str, path: Path | None = None
+) -> tuple[tuple[float, np.ndarray], str] | None:
+    """(mass, centre of mass in the sensor frame) identified before an earlier run under `key`
+    (`run_payload_key`), exactly as it was identified, and when; None when there is none.
+    Raises IdentificationError when the file or the entry cannot be read."""
+    path = path or run_store_path()
+    entry = read_cells(path, IdentificationError, "identification")["cells"].get(key)
+    if entry is None:
+        return None
+    try:
+        com = np.array([float(x) for x in entry["com_in_sensor_m"]], dtype=np.float64)
+        if com.shape != (3,):
+            raise ValueError("com_in_sensor_m must hold 3 numbers")
+        return (float(entry["mass_kg"]), com), str(entry["identified_at"])
+    except (ValueError, KeyError, TypeError) as e:
+        raise IdentificationError(f"{path}: identification of {key!r} is invalid ({e})") from None
+
+
+def save_run_payload(key: str, result: IdentificationResult, path: Path | None = None) -> None:
+    """Store (replace) the payload identified before a run under `key`: mass and centre of
+    mass at full precision (JSON floats round-trip exactly), plus the fit for people."""
+    e = result.estimate
+    entry = {
+        "mass_kg": float(e.mass_kg),
+        "com_in_sensor_m": [float(x) for x in e.com_in_sensor_m],
+        "identified_at": datetime.now(UTC).isoformat(timespec="seconds"),
+        "fit": result.to_json(),
+    }
+    write_cell(path or run_store_path(), key, entry, IdentificationError, "identification")

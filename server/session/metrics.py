@@ -123,18 +123,38 @@ def tracking_mask(session: Session) -> np.ndarray:
     return out
 
 
+def nearest_points(P: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per point of X (n, 3): the index of the nearest point of P (m, 3) and the distance to it,
+    exactly as the brute force `argmin(norm(X[:, None] - P[None], axis=2), axis=1)` gives them
+    (the first of equal distances, the same floating-point distance) at a k-d tree's cost: the
+    tree proposes every point of P within its nearest distance (plus a margin far above
+    rounding), and the brute force's formula chooses among those. 8 800 points against a
+    2 000-point seam: ~0.5 s brute force, ~0.03 s so."""
+    from scipy.spatial import cKDTree
+
+    n = len(X)
+    if n == 0:
+        return np.zeros(0, dtype=int), np.zeros(0)
+    tree = cKDTree(P)
+    d_tree, _ = tree.query(X)
+    lists = tree.query_ball_point(X, r=d_tree * (1.0 + 1e-9) + 1e-12)
+    counts = np.array([len(c) for c in lists])
+    cand = np.concatenate([np.sort(np.asarray(c, dtype=np.intp)) for c in lists])
+    owner = np.repeat(np.arange(n), counts)
+    d = np.linalg.norm(X[owner] - P[cand], axis=1)  # the brute force's own formula
+    # the first (lowest index) of the smallest distances per point: sort by (owner, d), stable
+    order = np.lexsort((d, owner))
+    first = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    best = order[first]
+    return cand[best], d[best]
+
+
 def seam_coverage(seam: Seam, pts_wp: np.ndarray, tip_radius_m: float) -> tuple[float, np.ndarray]:
     """Fraction of the seam's arc length passed in contact, and the nearest seam index per point."""
     if len(pts_wp) == 0:
         return 0.0, np.zeros(0, dtype=int)
     P = seam.points_m
-    # nearest seam point per tool position (chunked to bound memory)
-    idx = np.empty(len(pts_wp), dtype=int)
-    dist = np.empty(len(pts_wp))
-    for s in range(0, len(pts_wp), 2048):
-        d = np.linalg.norm(pts_wp[s : s + 2048, None, :] - P[None, :, :], axis=2)
-        idx[s : s + 2048] = np.argmin(d, axis=1)
-        dist[s : s + 2048] = d[np.arange(len(d)), idx[s : s + 2048]]
+    idx, dist = nearest_points(P, pts_wp)
     near = dist < tip_radius_m + 0.004
     visited = np.zeros(len(P), dtype=bool)
     visited[idx[near]] = True

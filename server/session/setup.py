@@ -6,7 +6,6 @@ an unreachable start pose is not an error but a run outcome (`unreachable`).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -157,17 +156,21 @@ def check_taught_path(preset: Preset, workpiece: Workpiece) -> None:
         )
 
 
-_IDENTIFIED: dict[str, tuple[float, np.ndarray]] = {}  # per process: one identification per cell
+_IDENTIFIED: dict[str, tuple[float, np.ndarray]] = {}  # per process: one identification per key
 
 
-def controller_payload(preset: Preset, cell: RobotCell) -> tuple[tuple[float, np.ndarray], str]:
+def controller_payload(
+    preset: Preset, cell: RobotCell, *, identify: bool = False
+) -> tuple[tuple[float, np.ndarray], str]:
     """The payload the controller compensates, and where it comes from.
 
     ideal cell: the plant's own (the controller knows it exactly; a cell that is no simulator
     has no plant to read: the catalogue's); `payload_model = nominal`: the tool's catalogue
     data; `identified`: the accepted identification stored for this cell, or, when none is
-    stored, one identification before the run — on this cell's settings in a simulator of its
-    own, or on the cell itself when it is a robot (its wrist turns through the poses)."""
+    stored, one identification before the run — on the cell itself when it is a robot (its
+    wrist turns through the poses), or on this cell's settings in a simulator of its own,
+    stored (`identification.run_payload_key`) and reused by later runs of the same cell in
+    this process and others. `identify`: identify anew all the same (and store the result)."""
     from server.session import identification as ident
 
     c = preset.cell
@@ -176,27 +179,48 @@ def controller_payload(preset: Preset, cell: RobotCell) -> tuple[tuple[float, np
         return ident.plant_payload(cell), "plant (ideal cell)"
     if c.payload_model == "nominal" or c.ideal:
         return ident.catalogue_payload(preset), "tool catalogue (no identification)"
-    stored = ident.stored_payload(c)
+    stored = None if identify else ident.stored_payload(c)
     if stored is not None:
         return stored
     if not simulated:
         res = ident.identify(preset, cell=cell)
         return (res.estimate.mass_kg, res.estimate.com_in_sensor_m), (
-            "identified on the cell before the run (none stored for it)"
+            "identified on the cell before the run" + ("" if identify else " (none stored for it)")
         )
-    key = ident.store_key(preset)
-    cache = key + json.dumps(c.model_dump(mode="json"), sort_keys=True)
-    if cache not in _IDENTIFIED:
-        res = ident.identify(preset, workpiece=cell.config.workpiece)
-        _IDENTIFIED[cache] = (res.estimate.mass_kg, res.estimate.com_in_sensor_m)
-    return _IDENTIFIED[cache], "identified before the run (none stored for this cell)"
+    key = ident.run_payload_key(preset, cell.config.workpiece)
+    if not identify:
+        if key in _IDENTIFIED:
+            return _IDENTIFIED[key], "identified before an earlier run of this cell in this process"
+        try:
+            found = ident.load_run_payload(key)
+        except ident.IdentificationError:
+            found = None  # unreadable: identified again (and the file left as it is)
+        if found is not None:
+            _IDENTIFIED[key] = found[0]
+            return found[0], (
+                f"identified before an earlier run of this cell ({found[1]}, "
+                f"{ident.run_store_path()}; duet run --identify redoes it)"
+            )
+    res = ident.identify(preset, workpiece=cell.config.workpiece)
+    _IDENTIFIED[key] = (res.estimate.mass_kg, res.estimate.com_in_sensor_m)
+    note = "identified before the run" + ("" if identify else " (none stored for this cell)")
+    try:
+        ident.save_run_payload(key, res)
+    except (ident.IdentificationError, OSError) as e:
+        note += f"; not stored: {e}"
+    return _IDENTIFIED[key], note
 
 
 def prepare(
-    preset: Preset, *, base_dir: Path | None = None, cell: RobotCell | None = None
+    preset: Preset,
+    *,
+    base_dir: Path | None = None,
+    cell: RobotCell | None = None,
+    identify: bool = False,
 ) -> PreparedRun:
     """Everything a run needs. `cell`: a cell of the caller's (a robot's driver) instead of the
-    preset's simulated one; the controller's model is built from the preset either way."""
+    preset's simulated one; the controller's model is built from the preset either way.
+    `identify`: the payload identified anew (`controller_payload`)."""
     workpiece = resolve_workpiece(preset, base_dir)
     check_start_clear(preset, workpiece)
     config = cell_config(preset, workpiece)
@@ -204,7 +228,7 @@ def prepare(
         cell = MujocoCell(config)
     _, layout_note = controller_layout(preset.cell)
     kin = controller_model(preset, config)
-    payload, source = controller_payload(preset, cell)
+    payload, source = controller_payload(preset, cell, identify=identify)
     c = preset.cell
     controller = TaskController(
         kin,

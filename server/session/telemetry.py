@@ -179,11 +179,13 @@ class Telemetry:
         for k, w in COLUMNS.items():
             header += [k] if w == 1 else [f"{k}_{i}" for i in range(w)]
         data = self._data[: self.n]
+        # each row formatted in one `%` operation: the same text as csv.writer of
+        # f"{x:.6g}" per value (and its \r\n line ends), in less than half the time
+        row = ",".join(["%.6g"] * data.shape[1]) + "\r\n"
         with open(path, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(header)
-            for r in data:
-                w.writerow([f"{x:.6g}" for x in r])
+            csv.writer(f).writerow(header)
+            for s in range(0, len(data), 4096):
+                f.write("".join([row % tuple(r) for r in data[s : s + 4096].tolist()]))
 
 
 def tool_points_in_workpiece(tel: Telemetry, mask: np.ndarray) -> np.ndarray:
