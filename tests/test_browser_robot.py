@@ -16,9 +16,9 @@ import pytest
 from browser_helpers import body_text, chromium, click_button, free_port, open_workbench, wait_until
 from measured_cell import MeasuredOnlyCell
 
+from server.cell.joint_move import SAFE_SPEED_RAD_S
 from server.cell.mujoco_cell import MujocoCell
 from server.serve import start_workbench
-from server.session.joint_move import SAFE_SPEED_RAD_S
 from server.session.setup import cell_config, resolve_workpiece
 from task_library.overrides import apply_overrides
 from task_library.storage import load, save_user_preset

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from measured_cell import MeasuredOnlyCell
 
+from server.cell.joint_move import SAFE_SPEED_RAD_S
 from server.cell.mujoco_cell import MujocoCell
-from server.session.joint_move import SAFE_SPEED_RAD_S
 from server.session.live import LiveSession, MoveToStart, Run
 from server.session.setup import cell_config, resolve_workpiece
 from task_library.overrides import apply_overrides

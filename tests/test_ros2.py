@@ -242,3 +242,22 @@ def test_a_calibration_over_ros2_recovers_the_offset_as_in_process(tmp_path, con
     assert np.allclose(got["rpy_deg"], ref["rpy_deg"], atol=0.005)
     err_mm = np.linalg.norm(np.subtract(got["xyz_mm"], ref["true_xyz_mm"]))
     assert err_mm <= max(2.0, ref["translation_error_mm"] + 0.05)
+
+
+@needs_ros
+@pytest.mark.slow
+def test_the_workbenchs_robot_streams_at_rest_and_names_a_silent_driver(tmp_path, config_dir):
+    """A Ros2Cell held as `duet serve --cell ros2` holds it, on a realtime plant: its reading
+    follows the joint states with nothing commanded, it reports no problem, its reset (the
+    joint move to a task's start) goes 2° at no more than the safe 10°/s and arrives; once the
+    plant is stopped, `problems()` names the silent topics."""
+    res = _scenario(tmp_path, config_dir, "idle", "disc_single")
+    assert res["label"].startswith("ROS 2 · ")
+    assert res["streamed_s"] > 0.1, res  # 0.5 s of wall time on the plant's clock
+    assert res["problems_live"] == []
+    assert res["reset_max_command_deg_s"] <= 10.0 + 1e-9, res
+    assert res["reset_error_deg"] <= 0.05 + 1e-9, res
+    assert res["udp_sockets"] == [], "DDS opened a UDP socket"
+    silent = res["problems_after_plant_stopped"]
+    assert any("/joint_states" in p and "no joint state" in p for p in silent), silent
+    assert any("wrench" in p for p in silent), silent

@@ -224,12 +224,72 @@ def _short(a) -> dict:
     return res
 
 
+def _idle(a) -> dict:
+    """A realtime plant and a Ros2Cell in this process, as `duet serve --cell ros2` holds it:
+    the joint states stream before any command, `problems()` is empty, `reset` moves the arms
+    2° at the safe speed; then the plant stops and `problems()` names the silence."""
+    ros_env.ensure(reexec=False)
+    import numpy as np
+
+    from server.ros2.cell_file import DEFAULT_CELL_FILE, load_cell_file
+    from server.ros2.ros2_cell import IDLE_SILENCE_S, Ros2Cell
+
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    realtime = out / "realtime.toml"
+    text = DEFAULT_CELL_FILE.read_text(encoding="utf-8")
+    # realtime, and readings as old as 1 s still fresh: two Python processes on a shared,
+    # loaded test machine keep no 8 ms deadline (the link's own checks are tested in lock-step)
+    text = text.replace('sync = "lockstep"', 'sync = "realtime"', 1)
+    text = text.replace("stale_periods = 2.0", "stale_periods = 250.0", 1)
+    realtime.write_text(text, "utf-8")
+    plant_argv = [*DUET, "plant", a.preset, "--realtime", "--cell-file", str(realtime)]
+    plant = Proc([*plant_argv, *a.plant_arg], out / "plant.log", dict(os.environ), project_root())
+    res: dict = {}
+    cell = None
+    try:
+        if not plant.wait_for("serving", a.timeout):
+            raise RuntimeError(f"the plant did not start:\n{plant.text()}")
+        cell = Ros2Cell(load_cell_file(realtime))
+        res["label"] = cell.label
+        first = cell.read()
+        time.sleep(0.5)
+        second = cell.read()
+        res["streamed_s"] = second.time_s - first.time_s  # nothing commanded meanwhile
+        res["problems_live"] = cell.problems()
+        commanded: list[float] = []
+        cycle = cell.cycle
+
+        def recorded(qd):
+            commanded.append(float(np.max(np.abs(qd))))
+            cycle(qd)
+
+        cell.cycle = recorded
+        target = second.q_rad.copy()
+        target[0] += np.deg2rad(2.0)  # the tool arm's A1
+        t0 = time.monotonic()
+        cell.reset(target)
+        res["reset_wall_s"] = time.monotonic() - t0
+        res["reset_max_command_deg_s"] = float(np.rad2deg(max(commanded)))
+        res["reset_error_deg"] = float(np.rad2deg(np.max(np.abs(cell.read().q_rad - target))))
+        res["udp_sockets"] = udp_sockets()
+        res["plant_rc"] = plant.interrupt()
+        time.sleep(IDLE_SILENCE_S + 0.5)
+        res["problems_after_plant_stopped"] = cell.problems()
+    finally:
+        if cell is not None:
+            cell.close()
+        if "plant_rc" not in res:
+            res["plant_rc"] = plant.interrupt()
+    return res
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
     import json
 
     p = argparse.ArgumentParser(prog="python -m server.ros2.netns")
-    p.add_argument("scenario", choices=["pair", "short"])
+    p.add_argument("scenario", choices=["pair", "short", "idle"])
     p.add_argument("preset")
     p.add_argument("--out", required=True)
     p.add_argument("--plant-arg", action="append", default=[])
@@ -238,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout", type=float, default=600.0)
     p.add_argument("--after-short-s", type=float, default=1.5)
     a = p.parse_args(argv)
-    res = _pair(a) if a.scenario == "pair" else _short(a)
+    res = {"pair": _pair, "short": _short, "idle": _idle}[a.scenario](a)
     (Path(a.out) / "scenario.json").write_text(json.dumps(res, indent=2), encoding="utf-8")
     return 0
 

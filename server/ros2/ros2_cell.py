@@ -32,8 +32,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from scenes.arms import DEFAULT_LAYOUT
+from server.cell.joint_move import JointMove
 from server.cell.robot_cell import CellLinkLost, CellReading, RobotCell
 from server.ros2.cell_file import CellFile
+
+# a driver that publishes nothing for this long is taken for stopped (the workbench's check
+# before Run): ros2_control's broadcasters publish every period, Duet's lock-stepped plant
+# repeats its last state every 0.1 s while no command comes
+IDLE_SILENCE_S = 1.0
 
 QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -179,6 +185,9 @@ class Ros2Cell(RobotCell):
         self._t0_ns = 0
         self._stamp_ns = -1  # the stamp of the sample the loop has now
         self._reading: CellReading | None = None
+        # at rest (nothing commanded since the last stop): `read` takes the newest sample, as
+        # the workbench shows the robot before any run; while commanding, one per `step`
+        self._idle = True
         if connect:
             self.connect()
 
@@ -325,6 +334,43 @@ class Ros2Cell(RobotCell):
             self.round_trips_s.append(arrived - self._sent_s)
             self._take_sample()
 
+    def _refresh(self) -> None:
+        """At rest: the newest joint states and wrench as the reading, if complete and sound."""
+        with self._cond:
+            if any(t.error or t.count == 0 for t in self._topics.values()) or self._wrench_error:
+                return
+            js = self._newest_stamp()
+            if js > self._stamp_ns and self._wrench_stamp_ns >= js:
+                self._take_sample()
+
+    @property
+    def label(self) -> str:
+        """How the workbench names this cell."""
+        c = self.config
+        return f"ROS 2 · {c.description or c.node_name} ({c.sync}, {c.control_period_ms:g} ms)"
+
+    def problems(self) -> list[str]:
+        """What stops a run now: the link lost, joint names or the wrench's frame refused, or
+        joint states / wrench not received for `IDLE_SILENCE_S` (or two periods, if longer)."""
+        if self._lost:
+            return [f"link lost: {self._lost}"]
+        out: list[str] = []
+        limit = max(self._stale_s, IDLE_SILENCE_S)
+        with self._cond:
+            now = time.monotonic()
+            for t in self._topics.values():
+                if t.error:
+                    out.append(t.error)
+                elif now - t.arrival_s > limit:
+                    out.append(f"{t.topic}: no joint state for {now - t.arrival_s:.1f} s")
+            if self._wrench_error:
+                out.append(self._wrench_error)
+            elif now - self._wrench_arrival_s > limit:
+                out.append(
+                    f"{self.config.wrench.topic}: no wrench for {now - self._wrench_arrival_s:.1f} s"
+                )
+        return out
+
     def round_trip_stats(self) -> dict[str, float | int]:
         """Median and p99 of `round_trips_s` [ms] (lock-step: command out, its period back)."""
         rt = np.array(self.round_trips_s) * 1e3
@@ -341,6 +387,8 @@ class Ros2Cell(RobotCell):
     def read(self) -> CellReading:
         if self._lost:
             raise CellLinkLost(self._lost)
+        if self._idle:
+            self._refresh()
         r = self._reading
         return CellReading(r.time_s, r.q_rad.copy(), r.qd_rad_s.copy(), r.wrench_sensor.copy())
 
@@ -370,6 +418,9 @@ class Ros2Cell(RobotCell):
         if qd.shape != (12,) or not np.all(np.isfinite(qd)):
             self.stop()
             raise ValueError(f"joint velocity command must be 12 finite values, got {qd!r}")
+        if self._idle:  # the first command after a rest: from the newest reading
+            self._refresh()
+            self._idle = False
         self._sent_s = time.monotonic()
         self._publish(np.clip(qd, -self._vmax, self._vmax))
 
@@ -379,7 +430,9 @@ class Ros2Cell(RobotCell):
         self._wait_next()
 
     def stop(self) -> None:
-        """Publish zeros on every arm's controller now (never raises)."""
+        """Publish zeros on every arm's controller now (never raises). The cell is then at rest:
+        `read` follows the joint states as they stream until the next command."""
+        self._idle = True
         if self._closed or not self._context.ok():
             return
         try:
@@ -410,37 +463,28 @@ class Ros2Cell(RobotCell):
 
     def reset(self, q_rad: np.ndarray) -> None:
         """The arms to q at rest: nothing when they stand within `reset.tolerance_deg` of it,
-        else a quintic joint move (no joint faster than `reset.max_speed_deg_s`) with a little
-        position feedback, then `reset.settle_s` at rest."""
+        else the workbench's joint move (`JointMove`: quintic, no joint faster than
+        `reset.max_speed_deg_s` or its limit), then `reset.settle_s` at rest."""
         target = np.asarray(q_rad, dtype=float)
         r = self.config.reset
-        tol = np.deg2rad(r.tolerance_deg)
         q0 = self.read().q_rad
-        if np.max(np.abs(q0 - target)) <= tol:
+        if np.max(np.abs(q0 - target)) <= np.deg2rad(r.tolerance_deg):
             return
-        vmax = np.minimum(np.deg2rad(r.max_speed_deg_s), self._vmax)
-        dq = target - q0
-        # quintic: peak speed 15/8 · |Δq| / T
-        T = max(float(np.max(1.875 * np.abs(dq) / vmax)), 4 * self.control_period_s)
-        dt = self.control_period_s
+        speed = min(np.deg2rad(r.max_speed_deg_s), float(np.min(self._vmax)))
+        move = JointMove(q0, target, max_speed_rad_s=speed)
         t0 = self.read().time_s
-        gain = 2.0  # 1/s: drift of velocity control pulled back onto the reference
         while True:
             now = self.read()
-            s = min(1.0, (now.time_s - t0) / T)
-            blend = 10 * s**3 - 15 * s**4 + 6 * s**5
-            dblend = (30 * s**2 - 60 * s**3 + 30 * s**4) / T
-            q_ref = q0 + blend * dq
-            err = q_ref - now.q_rad
-            if s >= 1.0 and np.max(np.abs(err)) <= 0.2 * tol:
+            t = now.time_s - t0
+            if move.arrived(t, now.q_rad):
                 break
-            if now.time_s - t0 > T + 10.0:
+            if t > move.duration_s + 10.0:
+                off = np.rad2deg(np.max(np.abs(target - now.q_rad)))
                 self.stop()
                 raise CellLinkLost(
                     f"reset: the arms did not reach the start within 10 s of the move's end "
-                    f"(off by {np.rad2deg(np.max(np.abs(err))):.2f}°)"
+                    f"(off by {off:.2f}°)"
                 )
-            qd = np.clip(dblend * dq + gain * err, -vmax, vmax)
-            self.cycle(qd)
-        for _ in range(max(1, round(r.settle_s / dt))):
+            self.cycle(move.velocity(t, now.q_rad))
+        for _ in range(max(1, round(r.settle_s / self.control_period_s))):
             self.cycle(np.zeros(12))

@@ -35,10 +35,10 @@ import numpy as np
 
 from server.cell.clearance import arm_clearances
 from server.cell.geometry import GeomInfo
+from server.cell.joint_move import SAFE_SPEED_RAD_S, JointMove, farthest_joint
 from server.cell.mujoco_cell import MujocoCell
 from server.cell.robot_cell import RobotCell
 from server.session.jog import jog, loaded_tool_in_workpiece
-from server.session.joint_move import SAFE_SPEED_RAD_S, JointMove, farthest_joint
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
 from server.session.pacing import Pacer
