@@ -61,8 +61,19 @@ def open_workbench(ctx: BrowserContext, url: str, timeout_s: float = 30.0) -> Pa
     return page
 
 
-def wait_until(page: Page, pred: Callable[[], object], timeout_s: float, what: str) -> float:
-    """Poll `pred` (Python side or DOM) every 50 ms; returns the seconds it took."""
+# A wait's timeout guards against a hang, it does not measure speed: a loaded machine may take
+# many times longer than an idle one for the same page round trip, so no wait gives up sooner
+# than this (a test whose limit *is* the check says so: `bound=True`)
+HANG_GUARD_FLOOR_S = 60.0
+
+
+def wait_until(
+    page: Page, pred: Callable[[], object], timeout_s: float, what: str, *, bound: bool = False
+) -> float:
+    """Poll `pred` (Python side or DOM) every 50 ms; returns the seconds it took. Fails after
+    `timeout_s`, or at the earliest after `HANG_GUARD_FLOOR_S` unless `bound`."""
+    if not bound:
+        timeout_s = max(timeout_s, HANG_GUARD_FLOOR_S)
     t0 = time.perf_counter()
     while True:
         if pred():

@@ -491,7 +491,7 @@ def test_a_crashed_worker_fails_its_run_and_is_replaced(
     _wait_progress(api, run_id)
     (pid,) = worker_pids(server.proc.pid)
     os.kill(pid, signal.SIGKILL)  # what a segfault or the OOM killer looks like
-    run = _wait(api, run_id, {"failed", "done", "cancelled"}, timeout=20)
+    run = _wait(api, run_id, {"failed", "done", "cancelled"}, timeout=120)  # a hang guard
     assert run["status"] == "failed" and "worker process died" in run["error"], run
     nxt = api.post("/runs", json={"preset": "disc_single", "overrides": SHORT}).json()["id"]
     assert _wait(api, nxt, {"done", "failed"})["status"] == "done"

@@ -242,7 +242,9 @@ def test_a_slow_client_is_cut_off_and_others_are_served(real: ApiProcess) -> Non
         for i in range(int(deadline_s * 3)):  # bounded: at most 30 s
             try:
                 s.sendall(request[i : i + 1] if i < len(request) else b"a")
-                with real.client(timeout=2) as c:  # meanwhile, everyone else is served
+                # meanwhile, everyone else is served: well inside the slow request's 10 s, which a
+                # server blocked by it would take
+                with real.client(timeout=5) as c:
                     assert c.get("/health").status_code == 200
             except (BrokenPipeError, ConnectionResetError):
                 closed = True

@@ -317,6 +317,7 @@ def test_second_browser_sees_edits_within_1s(bench: Bench, browser, page) -> Non
             bound,
             f"the edit in the second browser (bound {bound:.1f} s; the selection took "
             f"{reference:.2f} s)",
+            bound=True,
         )
         print(f"edit visible in the second browser after {took * 1000:.0f} ms")
     finally:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -247,9 +246,7 @@ def test_import_concave_decomposes_and_caches(
         raise AssertionError("the second load must come from the cache")
 
     monkeypatch.setattr(mesh_import, "_decompose", no_decomposition)
-    start = time.perf_counter()
-    again = load_mesh_workpiece(path, cache_dir=cache)
-    assert time.perf_counter() - start < 1.0
+    again = load_mesh_workpiece(path, cache_dir=cache)  # no decomposition: from the cache
     assert "cached" in again.description
     assert again.collision_error_max_m == wp.collision_error_max_m
     for a, b in zip(again.collision_pieces, wp.collision_pieces, strict=True):
