@@ -20,7 +20,9 @@ import numpy as np
 
 from server.session.deburr_metrics import deburring_phase, deburring_samples
 from server.session.loop import Session
-from server.session.metrics import tool_points, tracking_mask
+from server.session.metrics import nearest_points, tool_points, tracking_mask
+
+_PNG = {"compress_level": 1}  # zlib's fastest: a larger file, a fraction of the encoding time
 
 
 def _force_plot(session: Session, ax) -> None:
@@ -49,8 +51,7 @@ def _orientation_plot(session: Session, ax) -> None:
         ax.text(0.5, 0.5, "no seam / no tracking phase", ha="center", transform=ax.transAxes)
         return
     pts = tool_points(session, mask)
-    d = np.linalg.norm(pts[:, None, :] - seam.points_m[None, ::4, :], axis=2)
-    idx = np.argmin(d, axis=1) * 4
+    idx = nearest_points(seam.points_m[::4], pts)[0] * 4  # the brute force's very indices
     s = seam.arc_length_m[idx] * 1000
     ax.plot(
         s, np.rad2deg(tel["tracking_angle_error_rad"][mask]), ".", ms=1, label="measured α [deg]"
@@ -116,9 +117,9 @@ def _deburr_figure(session: Session, out_dir: Path) -> Path | None:
     ax_f.legend(fontsize=7, loc="upper right")
     ax_feed.set_xlabel("along the edge [mm]")
     ax_feed.set_title("Feed and cutting force along the edge")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.06, right=0.94, bottom=0.09, top=0.94, hspace=0.25)
     png = out_dir / "deburring.png"
-    fig.savefig(png, dpi=90)
+    fig.savefig(png, dpi=90, pil_kwargs=_PNG)
     plt.close(fig)
     return png
 
@@ -171,9 +172,11 @@ def write_report(session: Session, metrics: dict, out_dir: Path) -> Path:
     _margin_plot(session, fig.add_subplot(2, 2, 3))
     _path_plot(session, fig)
     fig.suptitle(f"{metrics.get('preset')} — outcome: {metrics.get('outcome')}")
-    fig.tight_layout()
+    # fixed margins (room for the twin axis' label on the right): tight_layout measured every
+    # tick label's extent, 0.3-0.5 s of a report that takes ~0.55 s
+    fig.subplots_adjust(left=0.06, right=0.94, bottom=0.06, top=0.92, wspace=0.3, hspace=0.3)
     png = out_dir / "report.png"
-    fig.savefig(png, dpi=90)
+    fig.savefig(png, dpi=90, pil_kwargs=_PNG)
     plt.close(fig)
     images = [png]
     deburr_png = _deburr_figure(session, out_dir)
