@@ -9,6 +9,7 @@ folder, none in the working directory. Every wait is a hang guard only.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tomllib
@@ -19,11 +20,15 @@ import numpy as np
 import pytest
 import trimesh
 from browser_helpers import (
+    body_text,
     choose,
     chromium,
     click_button,
     free_port,
     open_workbench,
+    screenshot_rgb,
+    set_number,
+    set_panel_minimized,
     text_box,
     upload,
     wait_until,
@@ -36,6 +41,7 @@ from task_library.storage import load, save_user_preset
 pytestmark = pytest.mark.browser
 
 SPEED = 4.0
+ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
 QUICK = "disc_quick"  # disc_single over half the rim (~17 s simulated)
 QUICK_OVERRIDES = [
     f"name={QUICK}",
@@ -186,3 +192,109 @@ def test_uploads_and_results_land_in_the_user_folder_and_presets_name_uploads_re
         "workpiece" not in p for p in bench.live.snapshot().problems
     ), bench.live.snapshot().problems
     assert os.listdir(bench.cwd) == [], f"written into the working directory: {_files(bench.cwd)}"
+
+
+# --- item 3: a new task starts clean -----------------------------------------------------------
+def _nodes(bench: Bench) -> set[str]:
+    """The scene's node names as the server holds them (what any new page is sent)."""
+    return set(bench.wb.server.scene._handle_from_node_name)
+
+
+def _newest_client(bench: Bench):
+    clients = bench.wb.server.get_clients()
+    return clients[max(clients)]
+
+
+def _left_from_the_last_task(page, bench: Bench, part: str) -> list[str]:
+    """What of an earlier task still shows after the part changed to `part`."""
+    wb, left = bench.wb, []
+    if wb.teach.placed_T_wp is not None or wb.teach.gizmo is not None:
+        left.append("the click (task frame gizmo)")
+    if "Task frame in workpiece" in body_text(page):
+        left.append("the click's text in Teach")
+    if wb.run.last_metrics is not None or wb.run.metrics.content:
+        left.append(f"the last run's figures: {wb.run.metrics.content!r}")
+    if not page.get_by_role("button", name="Download report", exact=True).is_disabled():
+        left.append("Download report enabled")
+    buf = list(wb.plots._buf)
+    if len(buf) > 1 or any(p.visible for p in wb.plots.forces):
+        left.append(f"plots with {len(buf)} samples")
+    if np.any(wb.overlays.trace.points != 0):
+        left.append("the last run's tool path")
+    if text_box(page, "Save as").input_value() != f"taught_{part}":
+        left.append(f"Save as {text_box(page, 'Save as').input_value()!r}")
+    preset_box = page.get_by_label("Preset", exact=True)
+    if preset_box.input_value() != "(new task, not saved)":
+        left.append(f"Preset shows {preset_box.input_value()!r}")
+    status = wb.new_task.status.content
+    if part not in status:
+        left.append(f"the proposal text names another part: {status!r}")
+    return left
+
+
+def test_a_new_part_starts_a_clean_task_three_times_in_one_page(bench: Bench, browser, page):
+    load_preset(page, bench, QUICK)
+    wait_until(page, lambda: _drawn(bench), 30, "the disc drawn")
+    page.wait_for_timeout(500)  # the pusher's rebuild is done (its overlays too)
+    start_nodes = _nodes(bench)
+    m = _run_to_the_end(page, bench)  # figures, a report, plots and a tool path to leave behind
+    assert m["outcome"] == "completed"
+    wait_until(page, lambda: bench.wb.run.last_metrics is not None, 10, "the run's figures")
+    assert np.any(bench.wb.overlays.trace.points != 0) and len(bench.wb.plots._buf) > 5
+
+    _, stl = _block_stl()
+    for k, (part, act) in enumerate(
+        (
+            ("star", lambda: choose(page, "Part", "star")),
+            ("block", lambda: (choose(page, "Mesh units", "m"), upload(page, "block.stl", stl))),
+            ("disc", lambda: choose(page, "Part", "disc")),
+        )
+    ):
+        # an operator's click on the part first (typed in Teach: the frame is placed)
+        text_box(page, "frame xyz [mm]").wait_for()
+        set_number(page, "frame xyz [mm]", "-100, 0, 15" if k != 1 else "-60, 0, 15")
+        wait_until(page, lambda: bench.wb.teach.placed_T_wp is not None, 10, "the typed frame")
+        version = bench.live.geometry()[0]
+        act()
+        wait_until(
+            page,
+            lambda v=version: bench.live.geometry()[0] > v and _drawn(bench),
+            120,
+            f"the task on {part} drawn",
+        )
+        with contextlib.suppress(AssertionError):  # the pusher clears at its next rebuild
+            wait_until(
+                page, lambda p=part: not _left_from_the_last_task(page, bench, p), 10, "clean"
+            )
+        left = _left_from_the_last_task(page, bench, part)
+        assert not left, f"after the change to {part}, still there: {left}"
+    assert bench.wb.editor.preset.cell.workpiece == "disc"
+    page.wait_for_timeout(500)
+    assert _nodes(bench) == start_nodes, (
+        f"left over: {sorted(_nodes(bench) - start_nodes)}; "
+        f"missing: {sorted(start_nodes - _nodes(bench))}"
+    )
+    # what this page draws after three parts is what a fresh page draws (no stale pieces)
+    old_id = max(bench.wb.server.get_clients())
+    fresh = open_workbench(browser, bench.wb.url)
+    try:
+        shots = []
+        for p in (page, fresh):
+            set_panel_minimized(p, True)
+        clients = bench.wb.server.get_clients()
+        snap = bench.live.snapshot()
+        part_at = np.asarray(snap.body_poses[snap.body_names.index("workpiece")][:3])
+        for cid in (old_id, max(clients)):  # both look at the part from the same place
+            c = clients[cid]
+            with c.atomic():
+                c.camera.position = tuple(part_at + np.array([-0.35, -0.55, 0.45]))
+                c.camera.look_at = tuple(part_at)  # after the position: viser moves look_at
+        for name, p in (("old", page), ("fresh", fresh)):
+            p.wait_for_timeout(1500)
+            shots.append(screenshot_rgb(p, ARTIFACTS / f"new_task_clean_{name}.png"))
+        differs = np.abs(shots[0] - shots[1]).max(axis=2) > 0.1
+        differs[:230, :290] = False  # toasts (per page: the old one has the run's)
+        differs[:60, 290:] = False  # the folded panel's bar and its tooltip
+        assert differs.mean() < 0.002, f"{differs.mean():.2%} of the 3-D view differs"
+    finally:
+        fresh.close()

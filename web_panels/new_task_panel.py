@@ -62,6 +62,13 @@ def side_touch(wp: Workpiece, holder: str) -> np.ndarray | None:
     return None if T is None else taught_frame(T[:3, 3], T[:3, 2])
 
 
+def task_name(part: str) -> str:
+    """The proposed task's preset name (what Save as offers): `taught_<part>` in the characters
+    a preset name allows (an uploaded file's name without its extension)."""
+    stem = re.sub(r"[^A-Za-z0-9_-]", "_", Path(part).stem)[:50].strip("_-") or "part"
+    return f"taught_{stem}"
+
+
 class NewTaskPanel:
     def __init__(
         self,
@@ -82,6 +89,7 @@ class NewTaskPanel:
         self._mesh_path: Path | None = None
         self._display_names: dict[str, str] = {}  # stored path → the operator's file name
         self.proposed_T_wp: np.ndarray | None = None  # the taught frame of the last proposal
+        self._proposed: Any = None  # the preset of the last proposal (its text describes it)
         gui = server.gui
         with gui.add_folder("New task"):
             self.intro = gui.add_markdown(
@@ -113,8 +121,14 @@ class NewTaskPanel:
         editor.subscribe(self._follow_editor)
 
     def _follow_editor(self, editor: PresetEditor) -> None:
-        """A loaded preset shows its part and holder here (no proposal: nothing is changed)."""
+        """A loaded preset shows its part and holder here (no proposal: nothing is changed);
+        the last proposal's text goes with the task it describes (a new task starts clean)."""
         cell = editor.preset.cell
+        note = editor.last_edit
+        loaded = note is not None and note.what.startswith("load ")
+        if self._proposed is not None and (editor.preset.cell != self._proposed.cell or loaded):
+            self._proposed, self.proposed_T_wp = None, None
+            self.status.content = ""
         with self.guard.quiet():
             if cell.workpiece in WORKPIECES:
                 self.part.value = cell.workpiece
@@ -215,7 +229,7 @@ class NewTaskPanel:
         tool = "stylus" if tool == "burr" else tool  # a contour task tracks with the stylus
         base = self._mesh_base() if mesh else None
         proposal = propose_contour_task(
-            name="taught_task" if not mesh else "taught_mesh_task",
+            name=task_name(self._display_name(mesh, wp)),
             workpiece=self._mesh_reference(base) if mesh else wp.name,
             mesh_unit=self.units.value if mesh else "m",
             holder=holder,
@@ -227,11 +241,12 @@ class NewTaskPanel:
             speed_mm_s=self.speed.value,
             description=f"Contour round {self._display_name(mesh, wp)} ({holder}), taught by a click",
         )
+        self._proposed = proposal.preset  # before the editor's listeners see it
         self.editor.replace(  # not saved: no file holds it yet (Undo brings the last task back)
             proposal.preset, base, saved=False, what=f"new task at {where}",
             client_id=getattr(client, "client_id", None),
         )  # fmt: skip
-        self.proposed_T_wp = C
+        self.proposed_T_wp, self._proposed = C, proposal.preset
         if self.session.snapshot().state in ("idle", "done"):
             self.session.load(proposal.preset, base)
             ran = "Run it, or edit any move first."

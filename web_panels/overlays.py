@@ -106,6 +106,7 @@ class Overlays:
             "/overlay/trace", np.zeros((1, 2, 3)), (40, 200, 60), thickness=0.002
         )
         self.seam: Any = None
+        self._traced = False  # the tool path shows points
         self._mode_key: tuple = ()
         self._visible = True
         self._last_fast: np.ndarray | None = None
@@ -127,10 +128,16 @@ class Overlays:
             handle.visible = visible
 
     def clear_workpiece(self) -> None:
-        """Before the scene's bodies are rebuilt: the seam hangs under the workpiece frame."""
+        """Before the scene's bodies are rebuilt: the seam hangs under the workpiece frame, and
+        the last task's tool path does not belong to the next one."""
         if self.seam is not None:
             self.seam.remove()
             self.seam = None
+        self.clear_trace()
+
+    def clear_trace(self) -> None:
+        self.trace.points = np.zeros((1, 2, 3))
+        self._traced = False
 
     def rebuild(self, workpiece: Workpiece | None) -> None:
         self.clear_workpiece()
@@ -186,7 +193,11 @@ class Overlays:
                     label.position = tuple(PUSH_LEN_M * 1.25 * shown[a][0])
                     label.text = shown[a][1]
         pts = snap.trace_world_m
-        if len(pts) >= 2 and self.show_trace.value:
+        if len(pts) < 2:
+            if self._traced:  # a reset or a new run: the path so far is gone
+                self.clear_trace()
+        elif self.show_trace.value:
+            self._traced = True
             step = max(1, len(pts) // TRACE_MAX_POINTS)
             pts, err = pts[::step], snap.trace_force_error_n[::step]
             self.trace.points = np.stack([pts[:-1], pts[1:]], axis=1)

@@ -87,6 +87,19 @@ class PlotsPanel:
         """The plot of the largest force setpoint's axis (the first force plot if none)."""
         return self.forces[self._main_axis if self._main_axis is not None else 0]
 
+    def clear(self) -> None:
+        """A new task was loaded: no curve of the last one stays."""
+        self._buf.clear()
+        self._seen = self._shown = (False,) * 6
+        self._main_axis = None
+        empty = np.zeros(1)
+        for plot in self.forces:
+            plot.visible = False
+            plot.data = (empty, empty, empty)
+        self.none_forced.visible = True
+        self.speed.data = (empty, empty)
+        self.tracking.data = (empty, empty)
+
     def update(self, snap: Snapshot) -> None:
         t = float(snap.sim_time_s)
         if self._buf and t < self._buf[-1][T]:  # a new run started

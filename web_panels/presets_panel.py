@@ -28,6 +28,13 @@ from web_panels.form import Form
 from web_panels.guard import Guard
 from web_panels.session_port import SessionPort
 
+NEW_TASK = "(new task, not saved)"  # the Preset dropdown while the editor holds no file's task
+
+
+def save_as_name(preset_name: str, from_file: bool) -> str:
+    """What Save as offers: a copy's name for a task a file holds, else the task's own name."""
+    return f"{preset_name}_copy"[:64] if from_file else preset_name
+
 
 def preset_names() -> tuple[str, ...]:
     return tuple(dict.fromkeys(e.name for e in list_presets()))  # shipped first, no duplicates
@@ -56,11 +63,13 @@ class PresetsPanel:
             self.load = gui.add_button("Load into editor", icon=viser.Icon.FOLDER_OPEN)
             self.load.on_click(guard.wrap(self._on_load, "load preset"))
             self.description = form.bind_preset(gui.add_text("Description", ""), ("description",))
-            self.save_name = gui.add_text("Save as", f"{editor.preset.name}_copy")
+            self.save_name = gui.add_text("Save as", save_as_name(editor.preset.name, True))
             self.save = gui.add_button("Save user preset", icon=viser.Icon.DEVICE_FLOPPY)
             self.save.on_click(guard.wrap(self._on_save, "save preset"))
         self.modal: Any = None  # the open confirmation (tests)
+        self._named: tuple[str, bool] = (editor.preset.name, True)  # (name, a file holds it)
         editor.subscribe(lambda _e: self.show_state())
+        editor.subscribe(self._follow_name)
         server.on_client_connect(lambda _c: self.show_state())
         server.on_client_disconnect(lambda _c: self.show_state())
         self.show_state()
@@ -80,6 +89,24 @@ class PresetsPanel:
             at = time.strftime("%H:%M:%S", time.localtime(note.time_s))
             who += f" · last change: {note.what} by {by} at {at}"
         self.presence.content = who
+
+    def _follow_name(self, editor: PresetEditor) -> None:
+        """A new task (another preset loaded, a proposal) renames what this panel offers: the
+        Preset dropdown shows the task's file, or that no file holds it; Save as its name."""
+        name, from_file = editor.preset.name, not editor.dirty
+        if (name, from_file) == self._named or (not from_file and name == self._named[0]):
+            return  # an edit of the same task keeps what the operator may have typed
+        self._named = (name, from_file)
+        names = preset_names()
+        with self.guard.quiet():
+            if from_file and name in names:
+                if tuple(self.choice.options) != names:
+                    self.choice.options = names
+                self.choice.value = name
+            else:
+                self.choice.options = (NEW_TASK, *names)
+                self.choice.value = NEW_TASK
+            self.save_name.value = save_as_name(name, from_file)
 
     def _confirm(self, client: Any, title: str, text: str, ok: str, then: Callable[[], None]):
         """Ask `client` in a modal; `then` runs on `ok` (guarded), nothing happens on Cancel."""
@@ -112,12 +139,16 @@ class PresetsPanel:
 
     def _refresh_names(self) -> None:
         names = preset_names()
+        if self.choice.value == NEW_TASK:
+            names = (NEW_TASK, *names)
         if names and tuple(self.choice.options) != names:
             self.choice.options = names
 
     def _on_load(self, event: Any) -> None:
         self._refresh_names()
         name = self.choice.value
+        if name == NEW_TASK:
+            raise ValueError("choose the preset to load in the Preset list")
         if self.editor.dirty:
             self._confirm(
                 event.client,

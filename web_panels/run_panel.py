@@ -125,6 +125,12 @@ class RunPanel:
             f"{path.parent.name}-{path.name}", path.read_bytes(), save_immediately=True
         )
 
+    def clear(self) -> None:
+        """A new task was loaded: the last run's figures and report are not this task's."""
+        self._last_report, self.last_metrics = None, None
+        self.metrics.content = ""
+        self.report.disabled = True
+
     def _request_check(self) -> None:
         """Check the editor's preset once it has stood for CHECK_AFTER_S unloaded (a load or a
         proposal loads it at once and is checked then; the check's IK shares the CPU and the

@@ -204,7 +204,11 @@ class Workbench:
         except Exception as e:  # draw MuJoCo's pieces instead, and say why
             log.warning("workpiece for display: %s", e)
             wp = None
+        # a new cell is a new task: nothing of the last one stays (click, figures, report, plots,
+        # tool path, overlays on the part)
         self.teach.clear()
+        self.run.clear()
+        self.plots.clear()
         self.overlays.clear_workpiece()
         self.burr.clear()
         self.collision.clear()
