@@ -1,13 +1,27 @@
-"""Sweep throughput: variants per minute on a loopback Dask LocalCluster of 1 and of 2 workers.
+"""Sweep throughput: variants per minute on 1 and 2 local workers and on a two-worker Dask cluster.
 
 The same sweep (`duet sweep`'s planner and executor, each variant a `run_preset` writing its
-metrics, telemetry and report) runs on a fresh cluster of each size. Each worker first imports
-the simulation (a warm-up task per worker), so the figure is the steady rate, not the start-up;
-the cluster start-up and warm-up are printed beside it. The ratio is the speed-up of the second
-worker: near 2 on an idle 2-core machine, less when other processes share the cores.
+metrics, telemetry and report, as `duet sweep` does) runs on
 
-Run: `.venv/bin/python benchmarks/bench_sweep.py [--variants N] [--preset NAME]` (default 8
-variants of disc_single tracking 60 mm of the rim). Takes about a minute here.
+- a fresh loopback `LocalCluster` of 1 worker, then of 2 (`duet sweep --workers N`);
+- a two-worker Dask cluster started here on loopback as separate processes — `dask scheduler`
+  on 127.0.0.1 and `dask worker --nworkers 2` — reached by its address (`duet sweep --address`).
+
+Each worker first loads the compiled kernels and prepares the sweep's cell once (a warm-up task
+per worker: `compile_hot_path`, then the preset's run prepared, which builds its workpiece and
+identifies its payload), so the figure is the steady rate, not the start-up; the start-up and
+warm-up are printed beside it. The default axis varies the tracking gain, which leaves the cell
+as it is: every variant of a worker reuses that worker's loaded kernels, its workpiece and the
+payload identified for the cell (stored per cell in the sweep's `$DUET_CONFIG_DIR`, a
+throw-away folder here, shared by the workers). `--axis cell.friction=0.05:0.3:N` varies the
+cell instead (a cell and an identification per variant).
+
+The ratio is the speed-up of the second worker: near 2 on an idle 2-core machine, less when
+other processes share the cores — the load average is printed before and after each sweep:
+quote it with the figures.
+
+Run: `.venv/bin/python benchmarks/bench_sweep.py [--variants N] [--preset NAME] [--axis A]`
+(default 12 variants of disc_single tracking 60 mm of the rim). About two minutes here.
 """
 
 from __future__ import annotations
@@ -15,8 +29,14 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import shutil
+import signal
+import socket
+import subprocess
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from server.sweep.cluster import open_client
@@ -29,43 +49,143 @@ SETS = [
     "moves.track.stop.distance_mm=60",
     "moves.retract.stop.distance_mm=5",
 ]
+BIN = Path(__file__).resolve().parents[1] / ".venv" / "bin"
 
 
-def _warm() -> int:
-    import server.session.runner  # noqa: F401  (MuJoCo, pinocchio, trimesh, matplotlib)
+def _warm(preset: str, sets: list[str]) -> int:
+    """On a worker: the kernels loaded, the preset's cell prepared (workpiece, identification)."""
+    from server.session.setup import prepare
+    from server.session.warmup import compile_hot_path
+    from task_library.overrides import apply_overrides
+    from task_library.storage import load
 
+    compile_hot_path()
+    prepare(apply_overrides(load(preset), sets))
     return os.getpid()
 
 
-def rate(preset: str, n_variants: int, workers: int) -> tuple[float, float, float]:
-    """(variants per minute, cluster start-up + warm-up [s], sweep wall time [s])."""
-    plan = make_plan(preset, parse_axes([f"cell.friction=0.05:0.3:{n_variants}"]), base_sets=SETS)
+def _load() -> str:
+    one, five, _ = os.getloadavg()
+    return f"load {one:.2f}/{five:.2f} (1/5 min)"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextmanager
+def dask_cluster_on_loopback(workers: int) -> Iterator[str]:
+    """`dask scheduler` and `dask worker --nworkers N` (one thread each) on 127.0.0.1, as one
+    would start them by hand; yields the scheduler's address; ends the processes it started."""
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    procs = [
+        subprocess.Popen(
+            [
+                str(BIN / "dask"),
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--dashboard-address",
+                "127.0.0.1:0",
+            ],
+            start_new_session=True,
+            **quiet,
+        ),
+        subprocess.Popen(
+            [
+                str(BIN / "dask"),
+                "worker",
+                address,
+                "--nworkers",
+                str(workers),
+                "--nthreads",
+                "1",
+                "--host",
+                "127.0.0.1",
+                "--no-dashboard",
+            ],
+            start_new_session=True,
+            **quiet,
+        ),
+    ]
+    try:
+        yield address
+    finally:
+        for p in reversed(procs):  # the workers first, then the scheduler
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+
+
+def rate(preset: str, axis: str, workers: int, *, address: str | None = None) -> dict[str, float]:
+    """Variants per minute, the start-up + warm-up and the sweep's wall time [s]."""
+    plan = make_plan(preset, parse_axes([axis]), base_sets=SETS)
+    n = len(plan.variants)
     t0 = time.perf_counter()
-    with open_client(workers=workers) as client:
-        client.wait_for_workers(workers)
-        client.run(_warm)
+    with open_client(workers=None if address else workers, address=address) as client:
+        client.wait_for_workers(workers, timeout=120)
+        pids = client.run(_warm, preset, SETS)
+        assert len(set(pids.values())) == workers, pids
         t1 = time.perf_counter()
         with tempfile.TemporaryDirectory() as d:
             rows, ran = run_sweep(client, plan, Path(d))
         t2 = time.perf_counter()
-    assert ran == n_variants and all(r.get("outcome") != "error" for r in rows), rows
-    return n_variants / (t2 - t1) * 60.0, t1 - t0, t2 - t1
+    assert ran == n and all(r.get("outcome") != "error" for r in rows), rows
+    per_worker = {}
+    for r in rows:
+        per_worker[r["worker"]] = per_worker.get(r["worker"], 0) + 1
+    return {
+        "per_min": n / (t2 - t1) * 60.0,
+        "start_s": t1 - t0,
+        "wall_s": t2 - t1,
+        "spread": " ".join(str(c) for c in sorted(per_worker.values(), reverse=True)),
+    }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--variants", type=int, default=8)
+    ap.add_argument("--variants", type=int, default=12)
     ap.add_argument("--preset", default="disc_single")
+    ap.add_argument("--axis", default=None, help="default: moves.track.tracking.gain_per_s")
     a = ap.parse_args()
-    print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
-          f"{a.variants} variants of {a.preset} ({', '.join(SETS)})")  # fmt: skip
+    axis = a.axis or f"moves.track.tracking.gain_per_s=6:10:{a.variants}"
+    if shutil.which(str(BIN / "dask")) is None:
+        raise SystemExit(f"{BIN / 'dask'} missing: pip install 'dask[distributed]'")
+    config = tempfile.mkdtemp(prefix="duet_bench_sweep_")  # the workers inherit it
+    os.environ["DUET_CONFIG_DIR"] = config
+    print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; {a.preset}, "
+          f"{axis} ({', '.join(SETS)}); {_load()}")  # fmt: skip
     results = {}
-    for w in (1, 2):
-        per_min, start, wall = rate(a.preset, a.variants, w)
-        results[w] = per_min
-        print(f"{w} worker{'s' if w > 1 else ' '}: {per_min:6.1f} variants/min "
-              f"(sweep {wall:5.1f} s; cluster start + warm-up {start:4.1f} s)")  # fmt: skip
-    print(f"ratio 2 workers / 1 worker: {results[2] / results[1]:.2f}")
+    cases = [("1 local worker", 1, False), ("2 local workers", 2, False),
+             ("2-worker Dask cluster, loopback", 2, True)]  # fmt: skip
+    for label, w, external in cases:
+        before = _load()
+        if external:
+            with dask_cluster_on_loopback(w) as address:
+                r = rate(a.preset, axis, w, address=address)
+        else:
+            r = rate(a.preset, axis, w)
+        results[label] = r["per_min"]
+        print(f"{label:<33}{r['per_min']:6.1f} variants/min (sweep {r['wall_s']:5.1f} s, "
+              f"variants per worker {r['spread']}; start + warm-up {r['start_s']:4.1f} s; "
+              f"{before} → {_load()})")  # fmt: skip
+    one = results["1 local worker"]
+    print(
+        f"ratio 2 local workers / 1: {results['2 local workers'] / one:.2f}; "
+        f"2-worker Dask cluster / 1: {results['2-worker Dask cluster, loopback'] / one:.2f}"
+    )
+    shutil.rmtree(config, ignore_errors=True)
 
 
 if __name__ == "__main__":
