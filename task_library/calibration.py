@@ -67,6 +67,11 @@ class TouchSpec(_Spec):
     approach_speed_mm_s: Annotated[float, Field(gt=0, le=100)] = 30.0
     contact_force_n: Annotated[float, Field(gt=0, le=50)] = 3.0
     hold_force_n: Annotated[float, Field(gt=0, le=50)] = 5.0
+    second_hold_force_n: Annotated[float, Field(gt=0, le=50)] | None = Field(
+        default=10.0,
+        description="a second hold at this force (planned touches): the change of deflection "
+        "between the two holds gives the tool's compliance; none: the model's compliance",
+    )
     hold_s: Annotated[float, Field(gt=0, le=5)] = 0.3
     measure_s: Annotated[float, Field(gt=0, le=5)] = 0.1
     back_off_mm: Annotated[float, Field(gt=0, le=50)] = 5.0
@@ -76,6 +81,44 @@ class TouchSpec(_Spec):
         if self.measure_s > self.hold_s:
             raise ValueError("measure_s must not exceed hold_s")
         return self
+
+
+class SearchSpec(_Spec):
+    """The coarse search that finds the sphere before the planned touches: how far the part
+    arm's base may stand from its nominal (or last calibrated) pose. Poses whose sphere may be
+    further than `direct_below_mm` from its prediction are searched (probes that widen until
+    they hit, a centre from three hits); the others are touched at once."""
+
+    prior_mm: Annotated[float, Field(ge=0, le=50)] = Field(
+        default=10.0, description="the base's position may be off by up to this"
+    )
+    prior_deg: Annotated[float, Field(ge=0, le=5)] = Field(
+        default=2.0, description="the base's orientation may be off by up to this (any axis)"
+    )
+    margin_mm: Annotated[float, Field(ge=0, le=20)] = Field(
+        default=3.0, description="added to every bound (encoder zeros, the sphere's mounting)"
+    )
+    direct_below_mm: Annotated[float, Field(ge=0, le=20)] = Field(
+        default=5.0, description="a sphere predicted this well is touched without a search"
+    )
+
+
+class UncertaintySpec(_Spec):
+    """What the fit does not estimate, by size (the robot's and the artifact's data sheet): it is
+    propagated through the fit into the reported bound, beside the touches' own scatter."""
+
+    encoder_zero_deg: Annotated[float, Field(ge=0, le=1)] = Field(
+        default=0.01, description="RMS error of each joint's zero (mastering)"
+    )
+    sphere_radius_mm: Annotated[float, Field(ge=0, le=1)] = Field(
+        default=0.02, description="the sphere's radius may be off by up to this"
+    )
+    tolerance_mm: Annotated[float, Field(gt=0, le=50)] = Field(
+        default=1.0,
+        description="a two-arm task's tolerance on the base pose: a calibration whose 95 % bound "
+        "exceeds it (or tolerance_deg) is flagged before Accept",
+    )
+    tolerance_deg: Annotated[float, Field(gt=0, le=5)] = 0.1
 
 
 class CalibrationSpec(_Spec):
@@ -98,6 +141,8 @@ class CalibrationSpec(_Spec):
         "sphere positions are needed; fewer end with an error)",
     )
     touches: TouchSpec = Field(default_factory=TouchSpec)
+    search: SearchSpec = Field(default_factory=SearchSpec)
+    uncertainty: UncertaintySpec = Field(default_factory=UncertaintySpec)
     park_tool_point_mm: tuple[float, float, float] = Field(
         default=(800.0, 0.0, 1250.0),
         description="where the stylus waits (tool-arm base frame, pointing +x) while the part "

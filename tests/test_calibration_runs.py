@@ -81,15 +81,23 @@ def test_recovers_the_offset_base_within_1_5_mm_and_0_1_deg(calibrated):
     # about as much as the catalogue's 0.12 kg)
     assert dt_mm < 1.5 and dr_deg < 0.1, (dt_mm, dr_deg)
     assert result.residual_rms_mm < 0.5 and result.acceptable
-    # it says how sure it is, and the truth lies within that
-    u = result.fit.uncertainty
-    assert dt_mm < 4 * np.linalg.norm(u.translation_std_m) * 1000
-    assert np.radians(dr_deg) < 4 * np.linalg.norm(u.rotation_std_rad)
-    touches = [e for e in events if isinstance(e, TouchEvent)]
+    # it says how sure it is (the touches' scatter and the sources it does not estimate), and
+    # the truth lies within that
+    bound_mm, bound_deg = result.bound_95
+    assert dt_mm <= bound_mm and dr_deg <= bound_deg, (dt_mm, dr_deg, result.bound_95)
+    tf = result.touch_fit
+    # the compliance (5 N/mm modelled, 5.5 real) and the payload (catalogue 0.6 kg, real 0.72)
+    # are measured by the touches
+    assert abs(tf.compliance_n_mm - 5.5) < 0.15 and abs(tf.payload_kg - 0.72) < 0.02
+    touches = [e for e in events if isinstance(e, TouchEvent) and not e.search]
+    probes = [e for e in events if isinstance(e, TouchEvent) and e.search]
     poses = [e for e in events if isinstance(e, PoseEvent)]
     n_poses = len(routine.spec.poses_deg)
     assert len(poses) == n_poses and len(touches) == n_poses * routine.spec.touches.per_pose
     assert all(t.contact and 3.0 < t.contact_force_n < 8.0 for t in touches)
+    # the first poses were found by the coarse search (the prior is 5 mm / 1° off): 3 hits each
+    assert {p.pose_index for p in probes} == {0, 1, 2}
+    assert all(sum(p.contact for p in probes if p.pose_index == k) == 3 for k in range(3))
     assert events[-1].kind == "result" and not routine.cell.warnings()
 
 
@@ -159,6 +167,30 @@ def test_a_joint_move_straight_to_a_touch_collides_and_stops_the_routine(monkeyp
     assert routine.result is None
 
 
+@pytest.mark.parametrize("seed", [3, 11])
+def test_finds_the_sphere_from_a_first_guess_10_mm_and_2_deg_off(seed):
+    """A base set up by tape measure: off by 10 mm and 2° (random axes). The coarse search
+    widens its probes until they hit, fits a first centre from three hits, the planned touches
+    follow; nothing collides on the way (the cell stops on any unplanned contact)."""
+    spec = _spec(
+        f"cell.seed={seed}",
+        "cell.part_arm_base_offset.random_mm=10",
+        "cell.part_arm_base_offset.random_deg=2",
+        f"cell.part_arm_base_offset.random_seed={seed}",
+    )
+    routine = CalibrationRoutine(spec)
+    prior = routine._part_base_T(routine.prior_layout)
+    events = list(routine.events())
+    result = routine.result
+    dt0, dr0 = pose_error(prior, result.T_true)
+    assert dt0 > 0.009 and np.degrees(dr0) > 1.99  # really that far off
+    probes = [e for e in events if isinstance(e, TouchEvent) and e.search]
+    assert sum(p.contact for p in probes if p.pose_index == 0) == 3
+    dt_mm, dr_deg = result.error_vs_truth
+    assert dt_mm < 1.5 and dr_deg < 0.1, (dt_mm, dr_deg)
+    assert routine.cell.collision() is None and not routine.cell.warnings()
+
+
 def _store_before(key: str) -> bytes:
     T = DEFAULT_LAYOUT.part_arm_base.matrix()  # tool-arm base at the origin: T_toolbase_partbase
     T[2, 3] += 0.001
@@ -167,14 +199,20 @@ def _store_before(key: str) -> bytes:
 
 
 def test_a_touch_without_contact_fails_clearly_and_keeps_the_previous_calibration(tmp_path):
-    spec = _spec("cell.part_arm_base_offset.xyz_mm=[0.0, 80.0, 0.0]")  # the sphere is elsewhere
+    # the sphere is 200 mm from its place: beyond the search's prior (10 mm / 2°: 65 mm here)
+    spec = _spec("cell.part_arm_base_offset.xyz_mm=[0.0, 200.0, 0.0]")
     before = _store_before(cell_key(spec.cell))
     routine = CalibrationRoutine(spec)
     seen = []
-    with pytest.raises(TouchMissedError, match="pose 1, touch 1: no contact within 45 mm"):
+    with pytest.raises(
+        TouchMissedError,
+        match=r"pose 1: the coarse search found no sphere within 65 mm .* \(\d+ probes\): check "
+        r"that the sphere is in the part arm's gripper .* search.prior_mm / search.prior_deg",
+    ):
         for ev in routine.events():
             seen.append(ev)
-    assert len(seen) == 1 and not seen[0].contact  # the operator saw the missed touch
+    assert len(seen) >= 10 and not any(e.contact for e in seen)  # the operator saw the probes
+    assert all(e.search for e in seen) and routine.cell.collision() is None
     assert routine.result is None
     assert store_path().read_bytes() == before
 

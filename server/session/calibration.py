@@ -53,7 +53,6 @@ from server.control.base_calibration import (
     DegenerateCalibrationError,
     RigidFit,
     check_correspondences,
-    fit_rigid_transform,
     fit_sphere_centre,
     kabsch,
     pose_error,
@@ -63,6 +62,7 @@ from server.control.ik import solve_point_axis_ik
 from server.control.kinematics import DualArmModel
 from server.control.task_controller import CompiledMove, TaskController
 from server.control.wrench import GRAVITY_WORLD
+from server.session.calibration_fit import TouchFit, fit_touches
 from server.session.calibration_store import StoredCalibration, cell_key, save_calibration
 from server.session.identification import catalogue_payload, stored_payload
 from server.session.installation import controller_layout, true_layout
@@ -118,6 +118,19 @@ _WAYPOINT_RAD = math.radians(2.0)
 _MAX_WAYPOINT_STEP_RAD = 0.3  # a larger joint step between waypoints is a change of posture
 # |sin A5| below this is close to the wrist singularity (the controller damps below ~3°)
 _MIN_SIN_A5 = math.sin(math.radians(5.0))
+# The coarse search (`_search`): a probe's line stays this far on the sphere's side of the largest
+# ζ the centre may have (the holder's face is 20 mm behind the centre, the ball 5 mm in radius:
+# 5 mm to spare, less the turn of the probe's direction from the prior's rotation error)
+_PROBE_SAFE_M = 0.006
+# the probes beside a hit may come this near (1 mm to spare in the worst case: the rows leave a
+# hit's line at most 6 mm above the largest ζ; an edge hit needs a line below it)
+_PROBE_SAFE_NEAR_M = 0.010
+_PROBE_HIT_MARGIN_M = 0.002  # a line within ρ − this of the centre surely touches
+_PROBE_ETA_HALF_M = 0.015  # probes of a row are twice this apart across
+_PROBE_OVERRUN_M = 0.005  # probes run this far past the bound
+_PROBE_STEP_M = 0.010  # the second and third hits beside the first (then half that)
+_PROBE_NEIGHBOURS = ((1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 0), (-1, 1), (-1, -1))
+_MIN_HIT_SPREAD_M = 0.002  # three hits' points this far off their line
 # the stylus points forward and 20° down at the park pose: level, the wrist would be near A5 = 0
 _PARK_DIRECTION = np.array([math.cos(math.radians(20.0)), 0.0, -math.sin(math.radians(20.0))])
 
@@ -131,7 +144,20 @@ class TouchEvent:
     ball_centre_tool_base_m: np.ndarray | None  # (3,) measured, None without contact
     contact_force_n: float  # mean magnitude over the measuring window
     sim_time_s: float
+    search: bool = False  # a probe of the coarse search (locates the sphere; not in the fit)
     kind: Literal["touch"] = "touch"
+
+
+@dataclass(frozen=True)
+class TouchRecord:
+    """What the joint fit keeps of a touch: the hold's mean joint angles and contact force."""
+
+    pose_index: int
+    q_rad: np.ndarray  # (holds, 12) measured (encoders), mean of each hold's window
+    force_world_n: np.ndarray  # (holds, 3) the tool's force on the sphere, world frame
+    search: bool
+    tare_raw: np.ndarray  # (6,) the raw F/T reading in free air before the approach
+    tare_R_world_sensor: np.ndarray  # (3, 3) the sensor's orientation then
 
 
 @dataclass(frozen=True)
@@ -162,6 +188,8 @@ class CalibrationResult:
     points: list[CalibrationPoint]
     max_residual_rms_mm: float
     T_true: np.ndarray | None = None  # simulation only: the true base pose, for the report
+    touch_fit: TouchFit | None = None  # compliance, payload, the error sources and the bound
+    tolerance: tuple[float, float] = (1.0, 0.1)  # a two-arm task's [mm], [deg]
     status: Literal["pending", "accepted", "rejected"] = "pending"
     stored: StoredCalibration | None = field(default=None, repr=False)
 
@@ -176,6 +204,30 @@ class CalibrationResult:
     @property
     def acceptable(self) -> bool:
         return self.residual_rms_mm <= self.max_residual_rms_mm
+
+    @property
+    def bound_95(self) -> tuple[float, float]:
+        """(translation [mm], rotation [deg]): the base pose's error lies within these with 95 %
+        probability (the fit's scatter and the sources it does not estimate)."""
+        if self.touch_fit is None:
+            u = self.fit.uncertainty
+            return (
+                2.8 * float(np.linalg.norm(u.translation_std_m)) * 1000.0,
+                math.degrees(2.8 * float(np.linalg.norm(u.rotation_std_rad))),
+            )
+        return self.touch_fit.bound_translation_mm, self.touch_fit.bound_rotation_deg
+
+    @property
+    def beyond_tolerance(self) -> str | None:
+        """Why the bound exceeds a two-arm task's tolerance, None when it does not."""
+        bt, br = self.bound_95
+        tt, tr = self.tolerance
+        if bt <= tt and br <= tr:
+            return None
+        return (
+            f"the 95 % bound {bt:.2f} mm / {br:.3f}° exceeds the two-arm tolerance {tt:g} mm / "
+            f"{tr:g}° (uncertainty.tolerance_mm / tolerance_deg): a two-arm task may miss it"
+        )
 
     @property
     def error_vs_truth(self) -> tuple[float, float] | None:
@@ -234,6 +286,12 @@ class CalibrationResult:
             "acceptable": self.acceptable,
             "status": self.status,
         }
+        bt, br = self.bound_95
+        out["bound_95"] = {"translation_mm": bt, "rotation_deg": br}
+        out["tolerance"] = {"translation_mm": self.tolerance[0], "rotation_deg": self.tolerance[1]}
+        out["beyond_tolerance"] = self.beyond_tolerance
+        if self.touch_fit is not None:
+            out.update({k: v for k, v in self.touch_fit.summary().items() if k != "bound_95"})
         err = self.error_vs_truth
         if err is not None:
             out["translation_error_mm"], out["rotation_error_deg"] = err
@@ -278,6 +336,49 @@ def touch_directions(d0: np.ndarray, n: int, cone_rad: float) -> list[np.ndarray
     for az in azimuths:
         lateral = math.cos(az) * side + math.sin(az) * down
         out.append(math.cos(cone_rad) * d0 + math.sin(cone_rad) * lateral)
+    return out
+
+
+def _spread_m(hits) -> float:
+    """The smallest height of the triangle of the first three hits' points (0: on a line)."""
+    pts = np.array([h[2] for h in hits])
+    best = 0.0
+    for a, b, c in ((0, 1, 2),) if len(pts) == 3 else _triples(len(pts)):
+        ab, ac, bc = pts[b] - pts[a], pts[c] - pts[a], pts[c] - pts[b]
+        area2 = float(np.linalg.norm(np.cross(ab, ac)))
+        longest = max(float(np.linalg.norm(v)) for v in (ab, ac, bc))
+        best = max(best, area2 / max(longest, 1e-12))
+    return best
+
+
+def _triples(n: int):
+    return [(a, b, c) for a in range(n) for b in range(a + 1, n) for c in range(b + 1, n)]
+
+
+def _sphere_candidates(x: np.ndarray, rho: float) -> list[np.ndarray]:
+    """Centres of spheres of radius `rho` through the points (least squares from both mirror
+    solutions of the best-spread three): one or two."""
+    best = max(_triples(len(x)), key=lambda t: _spread_m([(0, 0, x[i]) for i in t]))
+    a, b, c = x[list(best)]
+    ab, ac = b - a, c - a
+    n = np.cross(ab, ac)
+    nn = float(n @ n)
+    m = a + (np.cross(n, ab) * float(ac @ ac) + np.cross(ac, n) * float(ab @ ab)) / (2.0 * nn)
+    h = math.sqrt(max(rho**2 - float((m - a) @ (m - a)), 0.0))
+    n = n / math.sqrt(nn)
+    out = []
+    for c0 in (m + h * n, m - h * n):
+        c = c0.copy()
+        for _ in range(20):  # Gauss-Newton on all the points
+            d = x - c
+            dist = np.linalg.norm(d, axis=1)
+            J = -d / dist[:, None]
+            step = np.linalg.lstsq(J, -(dist - rho), rcond=None)[0]
+            c += step
+            if np.linalg.norm(step) < 1e-10:
+                break
+        if not any(np.linalg.norm(c - o) < 1e-4 for o in out):
+            out.append(c)
     return out
 
 
@@ -342,6 +443,7 @@ class CalibrationRoutine(CellRoutine):
         self.cell_key = cell_key(c)
         self.result: CalibrationResult | None = None
         self.points: list[CalibrationPoint] = []
+        self.touch_records: list[TouchRecord] = []
         self._A = self.kin.arms["tool_arm"].cols
         self._B = self.kin.arms["part_arm"].cols
         T_w_tb = self.prior_layout.tool_arm_base.matrix()
@@ -581,12 +683,26 @@ class CalibrationRoutine(CellRoutine):
         r_contact = self.radius_m + self.tool.tip_radius_m
         start_tb = centre_pred_tb - d * (r_contact + standoff_m)
         self._transfer(centre_pred_tb, d, start_tb, d0, what)
+        travel_mm = (standoff_m * 1000.0) + t.max_travel_mm
+        miss = (
+            f"{what}: no contact within {travel_mm:.0f} mm of travel: the sphere is not "
+            "where the model predicts (check the artifact, the pose, or the nominal base "
+            "pose)"
+        )
+        return self._guarded_touch(pose_index, touch_index, d, travel_mm, what, miss)
+
+    def _guarded_touch(
+        self, pose_index: int, touch_index: int, d: np.ndarray, travel_mm: float, what: str,
+        miss: str, *, search: bool = False,
+    ) -> TouchEvent:  # fmt: skip
+        """From where the stylus stands (pointing along `d`): tare in free air, approach along
+        the stylus until contact or `travel_mm`, hold the contact force, measure, back off."""
+        t = self.spec.touches
         self._hold(_SETTLE_S)
         ctl = self._controller()
         raw, q = self._mean_wrench(_TARE_S)  # free air: averaged, so the bias carries no noise
         ctl.tare(raw, q)
         gains = GainsSpec(compliance_n_mm=self.spec.cell.compliance_n_mm, force_gain_per_s=10.0)
-        travel_mm = (standoff_m * 1000.0) + t.max_travel_mm
         approach = MoveSpec(
             name="approach",
             directions=DirectionsSpec(z=TranslationDirection(velocity_mm_s=t.approach_speed_mm_s)),
@@ -601,6 +717,18 @@ class CalibrationRoutine(CellRoutine):
             gains=gains,
             max_duration_s=t.hold_s + 1.0,
         )
+        holds = [hold]
+        if t.second_hold_force_n is not None and not search:
+            holds.append(
+                hold.model_copy(
+                    update={
+                        "name": "hold_2",
+                        "directions": DirectionsSpec(
+                            z=TranslationDirection(force_n=t.second_hold_force_n)
+                        ),
+                    }
+                )
+            )
         back = MoveSpec(
             name="back_off",
             directions=DirectionsSpec(z=TranslationDirection(velocity_mm_s=-t.approach_speed_mm_s)),
@@ -609,46 +737,73 @@ class CalibrationRoutine(CellRoutine):
             max_duration_s=5.0,
         )
         n = max(1, round(t.measure_s / self.dt))
+        n_holds = len(holds)
+        force = 0.0
         for _attempt in range(_APPROACH_ATTEMPTS):
-            samples: list[tuple[np.ndarray, np.ndarray]] = []  # the hold's (q, raw wrench)
-            checked: list[bool] = []  # the hold's contact was checked
+            # each hold's (q, raw wrench) per period; the approach's last period in the first
+            samples: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in holds]
+            checked: list[bool] = []  # the first hold's contact was checked
 
             def watch(session: Session, samples=samples, checked=checked) -> str | None:
-                ended = len(session.state.moves)  # 1: in the hold, 2: backing off
-                if ended == 1:
-                    if not samples:  # the approach has just ended: on contact?
-                        end = ctl.last_report
-                        if not end.contact or end.force_n < t.contact_force_n:
-                            return "no contact"
-                    r = self.cell.read()
-                    samples.append((r.q_rad, r.wrench_sensor))
-                elif ended == 2 and not checked:  # the hold has just ended: was it in contact?
+                ended = len(session.state.moves)  # 1..n_holds: in a hold, then backing off
+                if ended == 1 and not samples[0]:  # the approach has just ended: on contact?
+                    end = ctl.last_report
+                    if not end.contact or end.force_n < t.contact_force_n:
+                        return "no contact"
+                if ended == 2 and not checked:  # the first hold has just ended: in contact?
                     checked.append(True)
-                    if self._mean_contact(ctl, samples[-n:])[1] < _STEADY_FRACTION * t.hold_force_n:
+                    held = self._mean_contact(ctl, samples[0][-n:])[1]
+                    if held < _STEADY_FRACTION * t.hold_force_n:
                         return "no steady contact"
+                if 1 <= ended <= n_holds:
+                    r = self.cell.read()
+                    samples[ended - 1].append((r.q_rad, r.wrench_sensor))
                 return None
 
-            session = self._controller_moves(ctl, [approach, hold, back], watch)
+            session = self._controller_moves(ctl, [approach, *holds, back], watch)
             if session.state.reason == "no contact":
-                self._miss = (
-                    f"{what}: no contact within {travel_mm:.0f} mm of travel: the sphere is not "
-                    "where the model predicts (check the artifact, the pose, or the nominal base "
-                    "pose)"
-                )
+                self._miss = miss
                 return TouchEvent(
-                    pose_index, touch_index, d, False, None, 0.0, self.cell.read().time_s
-                )
+                    pose_index, touch_index, d, False, None, 0.0, self.cell.read().time_s,
+                    search=search,
+                )  # fmt: skip
             # the first sample is the approach's last period: the hold's are the rest
-            centre, force = self._mean_contact(ctl, samples[1:][-n:])
+            windows = [samples[0][1:][-n:], *(w[-n:] for w in samples[1:])]
+            centre, force = self._mean_contact(ctl, windows[0])
             if session.state.outcome == "completed":
+                self._record_touch(ctl, windows, pose_index, search, raw, q)
                 return TouchEvent(
-                    pose_index, touch_index, d, True, centre, force, self.cell.read().time_s
-                )
+                    pose_index, touch_index, d, True, centre, force, self.cell.read().time_s,
+                    search=search,
+                )  # fmt: skip
             # the approach stopped on a spike of sensor noise in free air (seen at 0.5 N RMS:
             # 3.1 N against a 3 N threshold): not a contact to measure; approach on from here
         raise CalibrationError(
             f"{what}: no steady contact force after {_APPROACH_ATTEMPTS} approaches "
             f"(the hold measured {force:.2f} N of {t.hold_force_n} N)"
+        )
+
+    def _record_touch(
+        self, ctl: TaskController, windows: list[list[tuple[np.ndarray, np.ndarray]]],
+        pose: int, search: bool, tare_raw: np.ndarray, tare_q: np.ndarray,
+    ) -> None:  # fmt: skip
+        """Keep what the fit needs of a touch: each hold's mean joint angles and mean contact
+        force (world frame), and the free-air reading it was tared with, from what a real cell
+        measures."""
+        qs, fs = [], []
+        for window in windows:
+            qw, fw = [], []
+            for q_s, w_s in window:
+                self.kin.update(q_s)
+                R_w_s = self.kin.rotation("tool_arm/ft_site")
+                fw.append(R_w_s @ ctl.estimator.contact_wrench(w_s, R_w_s)[:3])
+                qw.append(q_s)
+            qs.append(np.mean(qw, axis=0))
+            fs.append(np.mean(fw, axis=0))
+        self.kin.update(tare_q)
+        R_tare = self.kin.rotation("tool_arm/ft_site").copy()
+        self.touch_records.append(
+            TouchRecord(pose, np.array(qs), np.array(fs), search, np.asarray(tare_raw), R_tare)
         )
 
     def _mean_contact(
@@ -706,6 +861,183 @@ class CalibrationRoutine(CellRoutine):
             p = np.mean([ai - R @ bi for ai, bi in zip(a, b, strict=True)], axis=0)
         return R, p
 
+    # --- the coarse search: where is the sphere, before the planned touches? ------------------
+    def _prediction_bound_m(self, b_k: np.ndarray, b_known: list[np.ndarray]) -> float:
+        """How far the sphere may be from its prediction (`_estimate`): the prior's bound
+        (`search.prior_mm`, `search.prior_deg`) on the part arm's base, moved to the sphere;
+        once one point is known, the prior's rotation bound on the way from the known points'
+        mean; from three points on (Kabsch) only the margin."""
+        s = self.spec.search
+        chord = 2.0 * math.sin(math.radians(s.prior_deg) / 2.0)
+        margin = s.margin_mm / 1000.0
+        if not b_known:
+            return s.prior_mm / 1000.0 + chord * float(np.linalg.norm(b_k)) + margin
+        if len(b_known) >= 3 and spread_off_line_m(np.array(b_known)) > 0.02:
+            return margin
+        return chord * float(np.linalg.norm(b_k - np.mean(b_known, axis=0))) + margin
+
+    def _probe_frame(
+        self, z_holder_tb: np.ndarray, c_pred: np.ndarray, bound_m: float, what: str
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(p, e_zeta, e_eta): the probes run along p, square to the holder's axis e_zeta, so a
+        probe that passes the sphere keeps its distance from the holder's face all the way;
+        downwards if the tool arm reaches it, else sideways or upwards."""
+        z = z_holder_tb / np.linalg.norm(z_holder_tb)
+        down = np.array([0.0, 0.0, -1.0]) - z * (-z[2])
+        down /= np.linalg.norm(down)
+        side = np.cross(down, z)
+        rho = self.radius_m + self.tool.tip_radius_m
+        reach = bound_m + rho + _SAFE_CLEARANCE_M
+        q = self.cell.read().q_rad
+        for p in (down, side, -side, -down):
+            try:
+                for point in (c_pred - p * (reach + _APPROACH_EXTRA_M), c_pred + p * bound_m):
+                    q = self._tool_ik(point, p, q, what)
+            except CalibrationError:
+                continue
+            return p, z, np.cross(p, z)
+        raise CalibrationError(
+            f"{what}: the tool arm cannot reach the probes of the coarse search from above, "
+            "the side or below: present the sphere nearer the tool arm (poses_deg)"
+        )
+
+    def _probe_path(self, start_tb: np.ndarray, p: np.ndarray, plane_tb: np.ndarray, what: str):
+        """To the start of a probe along `p`: from near the sphere back along the stylus to the
+        probes' start plane (through `plane_tb`, square to p), across it, then to the start;
+        from further away by a joint move to a point on the probe's line further out."""
+        q_now = self.cell.read().q_rad
+        pos, d_now = self._stylus_tb(q_now)
+        if float(d_now @ p) < math.cos(math.radians(5.0)):  # not from a probe: from afar
+            far = start_tb - p * _APPROACH_EXTRA_M
+            q_far = self._tool_ik(far, p, q_now, f"{what}: approach")
+            q_far[self._B] = q_now[self._B]
+            self._joint_move(q_far, f"{what}: approach")
+            pts = self._line(far, start_tb)
+            self._joint_path(self._waypoints(pts, [p] * len(pts), q_far, what), f"{what}: approach")
+            return
+        up = pos - p * float((pos - plane_tb) @ p)  # on the start plane, above the ball
+        pts = []
+        if float((pos - plane_tb) @ p) > 1e-4:
+            pts += self._line(pos, up)
+        pts += self._line(up, start_tb)
+        self._joint_path(self._waypoints(pts, [p] * len(pts), q_now, what), f"{what}: probe")
+
+    def _search(
+        self, k: int, c_pred: np.ndarray, z_holder_tb: np.ndarray, bound_m: float
+    ) -> Iterator[TouchEvent]:
+        """Find the sphere within `bound_m` of `c_pred` (tool-base frame) with probes that
+        widen until they hit; returns the centre from three hits (`return` of the generator).
+
+        The probes run along p, square to the holder's axis ζ (pointing from the holder to the
+        sphere). A probe at (ζ, η) from the prediction, over the whole depth of the bound,
+        touches the sphere if its line passes within ρ of the centre; its ball never comes
+        nearer the holder's face than `_HOLDER_CLEARANCE_M` while its ζ is at least the
+        largest ζ the centre may have minus `_PROBE_SAFE_M`. So rows of probes start at that
+        ζ, spread across η; a row that misses everywhere moves the centre's largest ζ down,
+        and the next row follows it."""
+        what = f"pose {k + 1}"
+        self.doing = f"{what}: coarse search"
+        p, e_z, e_e = self._probe_frame(z_holder_tb, c_pred, bound_m, f"{what}, coarse search")
+        rho = self.radius_m + self.tool.tip_radius_m
+        rho_hit = rho - _PROBE_HIT_MARGIN_M  # a line this near the centre surely touches
+        spacing = 2.0 * _PROBE_ETA_HALF_M
+        w = math.sqrt(rho_hit**2 - _PROBE_ETA_HALF_M**2)  # half-width of a row's sure band
+        n_eta = math.ceil(max(0.0, bound_m - _PROBE_ETA_HALF_M) / spacing)
+        etas = [0.0] + [s * i * spacing for i in range(1, n_eta + 1) for s in (1.0, -1.0)]
+        depth_start = -(bound_m + rho + _SAFE_CLEARANCE_M)
+        plane = c_pred + p * depth_start
+        travel_mm = (bound_m + _PROBE_OVERRUN_M - depth_start) * 1000.0
+        zeta_hi = bound_m  # the largest ζ the centre may have (relative to the prediction)
+        hits: list[tuple[float, float, np.ndarray]] = []
+        j = 0
+
+        def probe(zeta: float, eta: float):
+            nonlocal j
+            start = plane + zeta * e_z + eta * e_e
+            tag = f"{what}, probe {j + 1}"
+            self.doing = tag
+            self._probe_path(start, p, plane, tag)
+            miss = (
+                f"{tag}: no contact within {travel_mm:.0f} mm of travel"  # not raised: searched on
+            )
+            ev = self._guarded_touch(k, j, p, travel_mm, tag, miss, search=True)
+            j += 1
+            return ev
+
+        while not hits:
+            zeta = zeta_hi - _PROBE_SAFE_M
+            if zeta < -bound_m - rho_hit:
+                break
+            for eta in etas:
+                ev = yield from self._yield_probe(probe, zeta, eta)
+                if ev.contact:
+                    hits.append((zeta, eta, ev.ball_centre_tool_base_m))
+                    break
+            else:
+                zeta_hi = zeta - w
+        if not hits:
+            raise TouchMissedError(
+                f"{what}: the coarse search found no sphere within {bound_m * 1000:.0f} mm of "
+                f"where the model predicts it ({j} probes): check that the sphere is in the part "
+                "arm's gripper and that the part arm's base stands within search.prior_mm / "
+                "search.prior_deg of its nominal pose (raise them if not)"
+            )
+        # more hits beside the nearest one (the earliest contact along p), on the safe side,
+        # until three whose points are not on one line
+        tried = {(round(h[0], 6), round(h[1], 6)) for h in hits}
+        for step in (_PROBE_STEP_M / 2.0, _PROBE_STEP_M / 4.0):
+            for dz, de in _PROBE_NEIGHBOURS:
+                if len(hits) >= 3 and _spread_m(hits) > _MIN_HIT_SPREAD_M:
+                    break
+                best = min(hits, key=lambda h: float(h[2] @ p))
+                # no nearer the holder than is sure to be safe
+                zeta = max(best[0] + dz * step, zeta_hi - _PROBE_SAFE_NEAR_M)
+                eta = best[1] + de * step
+                key = (round(zeta, 6), round(eta, 6))
+                if key in tried:
+                    continue
+                tried.add(key)
+                ev = yield from self._yield_probe(probe, zeta, eta)
+                if ev.contact:
+                    hits.append((zeta, eta, ev.ball_centre_tool_base_m))
+        if len(hits) < 3 or _spread_m(hits) <= _MIN_HIT_SPREAD_M:
+            raise TouchMissedError(
+                f"{what}: the coarse search touched the sphere {len(hits)} time(s) in {j} probes, "
+                "3 not on one line are needed for a first fit: check the sphere's radius "
+                "(sphere_radius_mm) and that nothing else is in the gripper"
+            )
+        pts = np.array([h[2] for h in hits])
+        # the centre lies beyond the contacts along p, and no higher in ζ than the rows allow
+        cands = [
+            c
+            for c in _sphere_candidates(pts, rho)
+            if np.all((c - pts) @ p > -0.3 * rho)  # a hit at the edge slides a little past it
+            and float((c - c_pred) @ e_z) <= zeta_hi + _PROBE_HIT_MARGIN_M
+        ]
+        if not cands:
+            raise TouchMissedError(
+                f"{what}: the coarse search's hits fit no sphere of radius {rho * 1000:.1f} mm "
+                "(ball and sphere): check sphere_radius_mm and the tool's tip"
+            )
+        if len(cands) == 2:  # mirror images: one more probe through the upper one decides
+            upper = max(cands, key=lambda c: float((c - c_pred) @ e_z))
+            zeta = float((upper - c_pred) @ e_z)
+            eta = float((upper - c_pred) @ e_e)
+            if zeta >= zeta_hi - _PROBE_SAFE_NEAR_M:
+                ev = yield from self._yield_probe(probe, zeta, eta)
+                if ev.contact:
+                    pts = np.vstack([pts, ev.ball_centre_tool_base_m])
+            cands.sort(key=lambda c: float(np.sum((np.linalg.norm(pts - c, axis=1) - rho) ** 2)))
+        centre = cands[0]
+        self._last_centre_tb = centre
+        return centre
+
+    @staticmethod
+    def _yield_probe(probe, zeta: float, eta: float):
+        ev = probe(zeta, eta)
+        yield ev
+        return ev
+
     def events(self) -> Iterator[Event]:
         spec = self.spec
         poses = [np.deg2rad(p) for p in spec.poses_deg]
@@ -725,13 +1057,9 @@ class CalibrationRoutine(CellRoutine):
         a_pts: list[np.ndarray] = []
         b_pts: list[np.ndarray] = []
         cone = math.radians(spec.touches.cone_deg)
+        rho = self.radius_m + self.tool.tip_radius_m
         for k, qp in enumerate(poses):
-            q_now = self.cell.read().q_rad
             R, p = self._estimate(a_pts, b_pts)
-            q_model = q_now.copy()
-            q_model[self._B] = qp
-            b_k, z_k = self._sphere_in_part_base(q_model)
-            c_pred = R @ b_k + p
             if k > 0:  # back away, then let the part arm present the next pose
                 self._park(f"pose {k}")
                 q_goal = self.cell.read().q_rad.copy()
@@ -741,8 +1069,12 @@ class CalibrationRoutine(CellRoutine):
             q_meas = self.cell.read().q_rad
             b_k, z_k = self._sphere_in_part_base(q_meas)  # measured joints, not the commanded
             c_pred, d0 = R @ b_k + p, self._central_direction(R @ z_k)
+            bound = self._prediction_bound_m(b_k, b_pts)
+            searched = bound > spec.search.direct_below_mm / 1000.0
+            if searched:
+                c_pred = yield from self._search(k, c_pred, R @ z_k, bound)
             standoff = (
-                spec.touches.first_standoff_mm if k == 0 else spec.touches.standoff_mm
+                spec.touches.standoff_mm if searched or k > 0 else spec.touches.first_standoff_mm
             ) / 1000.0
             touched: list[np.ndarray] = []
             for j, d in enumerate(touch_directions(d0, spec.touches.per_pose, cone)):
@@ -753,29 +1085,36 @@ class CalibrationRoutine(CellRoutine):
                 touched.append(ev.ball_centre_tool_base_m)
                 if j == 0 and k == 0:
                     # the central touch fixes the depth: aim the others at the corrected centre
-                    c_pred = ev.ball_centre_tool_base_m + d0 * (
-                        self.radius_m + self.tool.tip_radius_m
-                    )
-            fit = fit_sphere_centre(
-                np.array(touched), self.radius_m + self.tool.tip_radius_m, c_pred
-            )
+                    c_pred = ev.ball_centre_tool_base_m + d0 * rho
+            fit = fit_sphere_centre(np.array(touched), rho, c_pred)
             a_pts.append(fit.centre_m)
             self._last_centre_tb = fit.centre_m
             b_pts.append(b_k)
             self.points.append(CalibrationPoint(k, fit.centre_m, b_k, fit.rms_m * 1000.0, 0.0))
             yield PoseEvent(k, fit.centre_m, b_k, fit.rms_m * 1000.0, len(touched))
         self._park("finish")
-        fit = fit_rigid_transform(np.array(a_pts), np.array(b_pts))
+        check_correspondences(np.array(a_pts), np.array(b_pts))
+        u = spec.uncertainty
+        tf = fit_touches(
+            self.kin, self._T_tb_w, np.linalg.inv(self.prior_layout.part_arm_base.matrix()),
+            self.touch_records, rho=rho, compliance_n_m=self._k_c, payload=self.payload,
+            encoder_zero_rad=math.radians(u.encoder_zero_deg),
+            radius_tol_m=u.sphere_radius_mm / 1000.0,
+        )  # fmt: skip
+        fit = tf.fit
         self.points = [
             CalibrationPoint(
-                p.pose_index, p.centre_tool_base_m, p.centre_part_base_m, p.sphere_fit_rms_mm,
-                float(r * 1000.0),
+                p.pose_index, a, b, rms, float(r * 1000.0),
             )
-            for p, r in zip(self.points, fit.residuals_m, strict=True)
+            for p, a, b, rms, r in zip(
+                self.points, tf.centres_tb_m, tf.centres_pb_m, tf.sphere_rms_mm, fit.residuals_m,
+                strict=True,
+            )
         ]  # fmt: skip
         self.result = CalibrationResult(
             self.cell_key, fit, self.points, spec.max_residual_rms_mm,
             T_true=self._part_base_T(self._true_layout) if self._simulated else None,
+            touch_fit=tf, tolerance=(u.tolerance_mm, u.tolerance_deg),
         )  # fmt: skip
         yield ResultEvent(self.result)
 

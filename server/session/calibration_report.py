@@ -51,6 +51,35 @@ def describe(result: CalibrationResult) -> list[str]:
         + ", ".join(f"{v:.4f}" for v in u["rotation_std_deg"])
         + "°"
     )
+    bt, br = result.bound_95
+    lines.append(
+        f"95 % bound: {bt:.3f} mm, {br:.4f}° (the touches' scatter and the error sources the fit "
+        "does not estimate)"
+    )
+    if "estimated" in s:
+        e = s["estimated"]
+        lines.append(
+            f"estimated: compliance {e['compliance_n_mm']:.3f} ± {e['compliance_std_n_mm']:.3f} "
+            f"N/mm (two hold forces), payload {e['payload_kg']:.4f} ± {e['payload_std_kg']:.4f} kg "
+            "(free-air readings)"
+        )
+        top = sorted(s["sources"], key=lambda x: -x["translation_1sigma_mm"])[:4]
+        lines.append(
+            "largest sources (1σ): "
+            + ", ".join(
+                f"{x['name']} {x['translation_1sigma_mm']:.3f} mm / {x['rotation_1sigma_deg']:.4f}°"
+                for x in top
+            )
+        )
+        ez = s["encoder_zeros"]
+        lines.append(
+            f"encoder zeros: not estimated ({ez['not_estimable']} of 12 directions below "
+            f"{ez['observable_above']:g}× the touches' noise, singular values "
+            + ", ".join(f"{v:.2g}" for v in ez["singular_values"][:4])
+            + ", …); propagated into the bound"
+        )
+    if result.beyond_tolerance:
+        lines.append(f"FLAGGED: {result.beyond_tolerance}")
     if "translation_error_mm" in s:
         lines.append(
             f"against the simulated truth: {s['translation_error_mm']:.3f} mm, "
@@ -70,6 +99,7 @@ def _touch_record(ev: TouchEvent) -> dict[str, Any]:
         else (ev.ball_centre_tool_base_m * 1000.0).tolist(),
         "contact_force_n": ev.contact_force_n,
         "sim_time_s": ev.sim_time_s,
+        "search": ev.search,
     }
 
 
@@ -100,6 +130,14 @@ def calibrate(
             if isinstance(ev, TouchEvent):
                 touches.append(_touch_record(ev))
             elif isinstance(ev, PoseEvent) and not quiet:
+                probes = [t for t in touches if t["search"] and t["pose_index"] == ev.pose_index]
+                if probes:
+                    hits = sum(t["contact"] for t in probes)
+                    print(
+                        f"pose {ev.pose_index + 1}: coarse search: {len(probes)} probes, "
+                        f"{hits} hits",
+                        file=out,
+                    )
                 print(
                     f"pose {ev.pose_index + 1}: sphere centre {_mm(ev.centre_tool_base_m)} mm "
                     f"from {ev.touches} touches (fit RMS {ev.sphere_fit_rms_mm:.4f} mm)",

@@ -1,0 +1,285 @@
+"""The base calibration's fit from its touches, with what biases it estimated and the rest bounded.
+
+From each planned touch the routine keeps (`TouchRecord`) the mean joint angles and contact force
+of its two holds (at two forces) and the free-air F/T reading it was tared with. From these:
+
+1. the tool's compliance: between the two holds the ball stays on the sphere while the force
+   changes, so the arm moves by ΔF / K_c (rigid kinematics): c = 1/K_c = Δp·ΔF / |ΔF|², the
+   median over the touches (the model's 10 % error, measured, biased the centres by 0.14 mm);
+2. the payload's mass: the tare readings at the touches' different orientations are
+   bias + m · (the weight's reading per kg): least squares for bias and m (a tool 120 g heavier
+   than its catalogue sags the compliance 0.2 mm, the same at every touch: in the base pose);
+3. each pose's sphere centre from the ball centres p_rigid(q) + (m g − F) c, then the rigid
+   transform (Kabsch, `fit_rigid_transform`).
+
+What the touches cannot estimate is propagated (`bound`): each source the fit does not estimate,
+at its stated size (`UncertaintySpec`: the encoder zeros, the sphere's radius), and the estimated
+ones at their standard errors, moved through the same fit by finite differences; the touches'
+scatter by the rigid fit's first-order covariance. The 95 % bound is the 95 % quantile of the
+translation's and the rotation's norm under that Gaussian.
+
+The encoder zeros' observability is reported by the singular values of the residuals' response
+to each joint's zero (at its stated size, after the base pose has absorbed what it can), against
+the touches' noise: a direction with a singular value below `OBSERVABLE_SV` is not estimable from
+these poses and is never estimated (here all are: the poses move the joints by ±10°, so a joint
+zero acts almost as a shift of the whole base pose).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from server.control.base_calibration import (
+    RigidFit,
+    _log_rotation,
+    fit_rigid_transform,
+    fit_sphere_centre,
+)
+from server.control.kinematics import DualArmModel
+from server.control.wrench import GRAVITY_WORLD, ContactWrenchEstimator
+
+OBSERVABLE_SV = 3.0  # a direction whose effect is this many times the touches' noise is observable
+_BOUND_SAMPLES = 20000
+
+
+@dataclass(frozen=True)
+class Source:
+    name: str
+    sigma: float  # in the parameter's unit
+    unit: str
+    estimated: bool
+    translation_mm: float  # 1σ effect on the base pose's translation (norm)
+    rotation_deg: float  # 1σ effect on its rotation (norm)
+
+
+@dataclass
+class TouchFit:
+    fit: RigidFit
+    centres_tb_m: np.ndarray  # (n, 3) per pose
+    centres_pb_m: np.ndarray  # (n, 3)
+    sphere_rms_mm: list[float]
+    compliance_n_mm: float  # estimated (or the model's)
+    compliance_std_n_mm: float
+    payload_kg: float  # estimated (or the compensated one)
+    payload_std_kg: float
+    sources: list[Source] = field(default_factory=list)
+    cov_translation_m2: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    cov_rotation_rad2: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    bound_translation_mm: float = math.nan
+    bound_rotation_deg: float = math.nan
+    encoder_singular_values: list[float] = field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "bound_95": {
+                "translation_mm": self.bound_translation_mm,
+                "rotation_deg": self.bound_rotation_deg,
+            },
+            "estimated": {
+                "compliance_n_mm": self.compliance_n_mm,
+                "compliance_std_n_mm": self.compliance_std_n_mm,
+                "payload_kg": self.payload_kg,
+                "payload_std_kg": self.payload_std_kg,
+            },
+            "sources": [
+                {
+                    "name": s.name,
+                    "sigma": s.sigma,
+                    "unit": s.unit,
+                    "estimated": s.estimated,
+                    "translation_1sigma_mm": s.translation_mm,
+                    "rotation_1sigma_deg": s.rotation_deg,
+                }
+                for s in self.sources
+            ],
+            "encoder_zeros": {
+                "singular_values": self.encoder_singular_values,
+                "observable_above": OBSERVABLE_SV,
+                "estimated": [],
+                "not_estimable": sum(v < OBSERVABLE_SV for v in self.encoder_singular_values),
+                "observable_not_estimated": sum(
+                    v >= OBSERVABLE_SV for v in self.encoder_singular_values
+                ),
+            },
+        }
+
+
+class _Model:
+    """Ball centres and sphere centres from the records, for given model parameters."""
+
+    def __init__(self, kin: DualArmModel, T_tb_w: np.ndarray, T_pb_w: np.ndarray, records):
+        self.kin, self.T_tb_w, self.T_pb_w = kin, T_tb_w, T_pb_w
+        self.records = [r for r in records if not r.search and len(r.q_rad) >= 1]
+        self.poses = sorted({r.pose_index for r in self.records})
+
+    def _tool_point(self, q: np.ndarray) -> np.ndarray:
+        self.kin.update(q)
+        return (self.T_tb_w @ np.append(self.kin.position("tool_arm/tool_point"), 1.0))[:3]
+
+    def _sphere(self, q: np.ndarray) -> np.ndarray:
+        T = self.T_pb_w @ self.kin.forward(q, "workpiece")
+        return T[:3, 3].copy()
+
+    def solve(
+        self, dq: np.ndarray, c_m_n: float, mass_kg: float, rho: float
+    ) -> tuple[RigidFit, np.ndarray, np.ndarray, list[float]]:
+        R_tb_w = self.T_tb_w[:3, :3]
+        a, b, rms = [], [], []
+        for k in self.poses:
+            recs = [r for r in self.records if r.pose_index == k]
+            pts = []
+            for r in recs:
+                centres = [
+                    self._tool_point(q + dq) + R_tb_w @ ((mass_kg * GRAVITY_WORLD - f) * c_m_n)
+                    for q, f in zip(r.q_rad, r.force_world_n, strict=True)
+                ]
+                pts.append(np.mean(centres, axis=0))
+            pts = np.array(pts)
+            guess = pts.mean(axis=0) + rho * _mean_direction(recs, self)
+            sf = fit_sphere_centre(pts, rho, guess)
+            a.append(sf.centre_m)
+            rms.append(sf.rms_m * 1000.0)
+            q_pose = np.mean([r.q_rad[0] for r in recs], axis=0)
+            b.append(self._sphere(q_pose + dq))
+        a, b = np.array(a), np.array(b)
+        return fit_rigid_transform(a, b), a, b, rms
+
+
+def _mean_direction(recs, model: _Model) -> np.ndarray:
+    """The mean stylus direction of the touches (tool-base frame): the centre lies beyond."""
+    ds = []
+    for r in recs:
+        model.kin.update(r.q_rad[0])
+        T = model.T_tb_w @ model.kin.forward(r.q_rad[0], "tool_arm/tool_point")
+        ds.append(T[:3, 2])
+    d = np.mean(ds, axis=0)
+    return d / np.linalg.norm(d)
+
+
+def estimate_compliance(model: _Model, c_model: float) -> tuple[float, float]:
+    """(1/K_c [m/N], its standard error) from the touches with two holds; the model's figure
+    with a zero error when there are none."""
+    cs = []
+    for r in model.records:
+        if len(r.q_rad) < 2:
+            continue
+        dp = model._tool_point(r.q_rad[1]) - model._tool_point(r.q_rad[0])
+        df = model.T_tb_w[:3, :3] @ (r.force_world_n[1] - r.force_world_n[0])
+        if float(df @ df) < 1.0:  # less than 1 N between the holds
+            continue
+        cs.append(float(dp @ df) / float(df @ df))
+    if len(cs) < 3:
+        return c_model, 0.0
+    cs = np.array(cs)
+    med = float(np.median(cs))
+    mad = float(np.median(np.abs(cs - med))) * 1.4826
+    return med, 1.2533 * mad / math.sqrt(len(cs))
+
+
+def estimate_payload(records, com_m: np.ndarray, m_model: float) -> tuple[float, float]:
+    """(mass [kg], standard error) from the tare readings: raw force = bias + m · G(R)."""
+    est = ContactWrenchEstimator(1.0, com_m)
+    rows, rhs = [], []
+    for r in records:
+        G = est.gravity_reading(r.tare_R_world_sensor)[:3]
+        for i in range(3):
+            row = np.zeros(4)
+            row[i] = 1.0
+            row[3] = G[i]
+            rows.append(row)
+            rhs.append(r.tare_raw[i])
+    if len(records) < 4:
+        return m_model, 0.0
+    A, y = np.array(rows), np.array(rhs)
+    x, *_ = np.linalg.lstsq(A, y, rcond=None)
+    res = y - A @ x
+    dof = max(1, len(y) - 4)
+    s2 = float(res @ res) / dof
+    cov = s2 * np.linalg.inv(A.T @ A)
+    return float(x[3]), float(math.sqrt(cov[3, 3]))
+
+
+def _pose_delta(f0: RigidFit, f1: RigidFit) -> tuple[np.ndarray, np.ndarray]:
+    return f1.p - f0.p, _log_rotation(f1.R @ f0.R.T)
+
+
+def _bound(cov: np.ndarray) -> float:
+    rng = np.random.default_rng(0)
+    L = np.linalg.cholesky(cov + 1e-30 * np.eye(3))
+    x = rng.standard_normal((_BOUND_SAMPLES, 3)) @ L.T
+    return float(np.quantile(np.linalg.norm(x, axis=1), 0.95))
+
+
+def fit_touches(
+    kin: DualArmModel,
+    T_tb_w: np.ndarray,
+    T_pb_w: np.ndarray,
+    records,
+    *,
+    rho: float,
+    compliance_n_m: float,
+    payload: tuple[float, np.ndarray],
+    encoder_zero_rad: float,
+    radius_tol_m: float,
+) -> TouchFit:
+    """The fit described in the module docstring."""
+    model = _Model(kin, T_tb_w, T_pb_w, records)
+    c0 = 1.0 / compliance_n_m
+    c, c_std = estimate_compliance(model, c0)
+    m, m_std = estimate_payload(records, payload[1], payload[0])
+    dq0 = np.zeros(12)
+    fit, a, b, rms = model.solve(dq0, c, m, rho)
+    srcs: list[tuple[str, float, str, bool, np.ndarray, np.ndarray]] = []
+
+    def effect(name, sigma, unit, estimated, dq=dq0, dc=0.0, dm=0.0, drho=0.0):
+        if sigma == 0.0:
+            srcs.append((name, sigma, unit, estimated, np.zeros(3), np.zeros(3)))
+            return
+        f1, *_ = model.solve(dq, c + dc, m + dm, rho + drho)
+        dt, dr = _pose_delta(fit, f1)
+        srcs.append((name, sigma, unit, estimated, dt, dr))
+
+    names = [f"tool_arm A{i + 1}" for i in range(6)] + [f"part_arm A{i + 1}" for i in range(6)]
+    resid0 = (a - (b @ fit.R.T + fit.p)).ravel()
+    cols = []
+    for j in range(12):
+        dq = dq0.copy()
+        dq[j] = encoder_zero_rad
+        if encoder_zero_rad > 0:
+            f1, a1, b1, _ = model.solve(dq, c, m, rho)
+            dt, dr = _pose_delta(fit, f1)
+            srcs.append((f"encoder zero {names[j]}", math.degrees(encoder_zero_rad), "deg",
+                         False, dt, dr))  # fmt: skip
+            cols.append((a1 - (b1 @ f1.R.T + f1.p)).ravel() - resid0)
+    effect("sphere radius", radius_tol_m / math.sqrt(3.0) * 1000.0, "mm", False,
+           drho=radius_tol_m / math.sqrt(3.0))  # fmt: skip
+    effect("compliance (estimated)", c_std * 1000.0, "mm/N", True, dc=c_std)
+    effect("payload mass (estimated)", m_std, "kg", True, dm=m_std)
+    u = fit.uncertainty
+    cov_t = np.diag(u.translation_std_m**2)
+    cov_r = np.diag(u.rotation_std_rad**2)
+    sources = [
+        Source("touch scatter (fit)", u.point_noise_m * 1000.0, "mm", True,
+               float(np.linalg.norm(u.translation_std_m)) * 1000.0,
+               math.degrees(float(np.linalg.norm(u.rotation_std_rad)))),
+    ]  # fmt: skip
+    for name, sigma, unit, est, dt, dr in srcs:
+        cov_t += np.outer(dt, dt)
+        cov_r += np.outer(dr, dr)
+        sources.append(Source(name, sigma, unit, est, float(np.linalg.norm(dt)) * 1000.0,
+                              math.degrees(float(np.linalg.norm(dr)))))  # fmt: skip
+    sv: list[float] = []
+    if cols:
+        noise = max(u.point_noise_m, 2e-6)
+        sv = [float(x) for x in np.linalg.svd(np.array(cols).T / noise, compute_uv=False)]
+    out = TouchFit(
+        fit, a, b, rms, 1.0 / c / 1000.0, c_std / c**2 / 1000.0, m, m_std, sources, cov_t, cov_r
+    )
+    out.bound_translation_mm = _bound(cov_t) * 1000.0
+    out.bound_rotation_deg = math.degrees(_bound(cov_r))
+    out.encoder_singular_values = sv
+    return out
