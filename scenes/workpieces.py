@@ -17,9 +17,14 @@ from __future__ import annotations
 import contextvars
 import dataclasses
 import functools
+import hashlib
 import inspect
+import json
 import math
+import os
+import tempfile
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -191,6 +196,42 @@ def measure_collision_error(
     return float(max(dist.max(), proud.max(initial=0.0))), float(np.median(dist))
 
 
+def collision_error_cache_dir() -> Path:
+    return Path.home() / ".cache" / "duet" / "collision_error"
+
+
+def _cached_collision_error(
+    mesh: trimesh.Trimesh, pieces: Sequence[trimesh.Trimesh]
+) -> tuple[float, float]:
+    """`measure_collision_error` of a generated part, kept on disk by what it is a function of:
+    the true mesh and the pieces (vertices and faces), the sampling (its defaults), this
+    module's source and the trimesh and numpy versions. Its ~0.2-0.5 s were most of a built-in
+    part's build, and so of every `duet run`'s set-up; the figures come back exactly (JSON
+    floats round-trip). A cache that cannot be read or written is measured again."""
+    h = hashlib.sha1(Path(__file__).read_bytes())
+    h.update(f"trimesh {trimesh.__version__} numpy {np.__version__}".encode())
+    for m in (mesh, *pieces):
+        h.update(np.ascontiguousarray(m.vertices, dtype=np.float64).tobytes())
+        h.update(np.ascontiguousarray(m.faces, dtype=np.int64).tobytes())
+        h.update(b"|")
+    path = collision_error_cache_dir() / f"{h.hexdigest()[:24]}.json"
+    try:
+        got = json.loads(path.read_text(encoding="utf-8"))
+        return float(got["max_m"]), float(got["median_m"])
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    err_max, err_median = measure_collision_error(mesh, pieces)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".", suffix=".tmp", dir=path.parent)
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump({"max_m": err_max, "median_m": err_median}, f)
+        os.replace(tmp, path)
+    except OSError:
+        pass  # measured, not kept
+    return err_max, err_median
+
+
 # ---------------------------------------------------------------------------------------------
 # Construction helpers
 # ---------------------------------------------------------------------------------------------
@@ -313,7 +354,7 @@ def _exact_workpiece(
 ) -> Workpiece:
     if not mesh.is_watertight:  # a generator bug, not a user error
         raise AssertionError(f"{name}: generated mesh is not watertight")
-    err_max, err_median = measure_collision_error(mesh, pieces)
+    err_max, err_median = _cached_collision_error(mesh, pieces)
     return Workpiece(
         name=name,
         mesh=mesh,

@@ -49,15 +49,16 @@ def compile_hot_path() -> float:
 
 def freeze_long_lived() -> None:
     """Leave every object alive now — the libraries, the loaded kernels, the process's set-up —
-    out of the cyclic garbage collector's passes from now on (`gc.freeze`, after one last
-    collection), once per process. They live as long as the process anyway, and a full pass
-    over them stops a control loop for ~80 ms here (~170 000 objects), several times a run: 20
-    periods of a live cell, and ~3 % of a headless run's time. Objects made later are collected
-    as before (and what refcounting frees is freed whether frozen or not)."""
+    out of the cyclic garbage collector's passes from now on (`gc.freeze`), once per process.
+    They live as long as the process anyway, and a full pass over them stops a control loop for
+    ~80 ms here (~170 000 objects), several times a run: 20 periods of a live cell, and ~3 % of
+    a headless run's time. Objects made later are collected as before (and what refcounting
+    frees is freed whether frozen or not). No last collection before it: measured before a
+    `duet run`, it found 7 unreachable objects among 170 000 and took 0.13-0.2 s of the run's
+    process, and frozen garbage is only memory."""
     global _frozen
     if _frozen:
         return
-    gc.collect()
     gc.freeze()
     _frozen = True
 
