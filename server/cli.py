@@ -173,7 +173,10 @@ def _summary(m: dict) -> str:
     if "force_error_rms_n" in tr:
         parts.append(f"force RMS {tr['force_error_rms_n']:.2f} N")
     if "orientation_error_rms_deg" in tr:
-        parts.append(f"orientation RMS {tr['orientation_error_rms_deg']:.2f}°")
+        parts.append(
+            f"orientation RMS / max {tr['orientation_error_rms_deg']:.2f}° / "
+            f"{tr['orientation_error_max_deg']:.2f}°"
+        )
     return ", ".join(parts)
 
 

@@ -11,8 +11,9 @@ here and must come with the re-recorded file, the README row and the reason.
 
 Re-record (after a change that moves the figures on purpose), from the repository root:
 
-    .venv/bin/python tests/test_preset_realistic.py            # every shipped preset
+    .venv/bin/python tests/test_preset_realistic.py            # every entry
     .venv/bin/python tests/test_preset_realistic.py disc_single  # some of them
+    .venv/bin/python tests/test_preset_realistic.py ring_3d_dual~catalogue_payload
 
 It runs each preset as this test does (in a throw-away `$DUET_CONFIG_DIR`: no stored base
 calibration or payload identification of the developer's) and rewrites its entry. The ideal-cell
@@ -35,6 +36,7 @@ if __name__ == "__main__":  # re-recording: the project's packages from this che
     sys.path.insert(0, str(ROOT))
 
 from server.session.runner import run_preset  # noqa: E402
+from task_library.overrides import apply_overrides  # noqa: E402
 from task_library.storage import load  # noqa: E402
 
 pytestmark = pytest.mark.slow
@@ -70,6 +72,28 @@ KEYS = (
 )
 
 
+# The comparisons the README's preset table quotes beside a preset's own figures: an entry
+# "PRESET~what" is PRESET run with these overrides (on the same realistic cell).
+VARIANTS: dict[str, tuple[str, list[str]]] = {
+    "ring_3d_feedforward~no_feedforward": (
+        "ring_3d_feedforward",
+        ["redundancy.part_motion.feedforward_to_tool=false"],
+    ),
+    "singularity_demo~no_wrist_objective": ("singularity_demo", ["redundancy.objectives.wrist=0"]),
+    "ring_3d_dual~catalogue_payload": ("ring_3d_dual", ["cell.payload_model=nominal"]),
+}
+
+
+def entry_preset(entry: str):
+    """The preset an entry of the lock runs: a shipped one, or a variant's overrides on one."""
+    name, sets = VARIANTS.get(entry, (entry, []))
+    return apply_overrides(load(name), sets) if sets else load(name)
+
+
+def entries() -> list[str]:
+    return sorted([p.stem for p in PRESETS_DIR.glob("*.toml")] + list(VARIANTS))
+
+
 def quoted(metrics: dict) -> dict:
     """The figures of `KEYS` that `metrics` has, and each move's outcome."""
     out: dict = {}
@@ -99,8 +123,8 @@ def _recorded() -> dict:
     return json.loads(DATA.read_text()) if DATA.is_file() else {}
 
 
-def test_the_lock_covers_every_shipped_preset():
-    assert sorted(_recorded()) == sorted(p.stem for p in PRESETS_DIR.glob("*.toml"))
+def test_the_lock_covers_every_shipped_preset_and_variant():
+    assert sorted(_recorded()) == entries()
 
 
 def test_the_comparison_sees_a_one_percent_change_and_a_lost_figure():
@@ -115,7 +139,7 @@ def test_the_comparison_sees_a_one_percent_change_and_a_lost_figure():
 
 @pytest.mark.parametrize("name", sorted(_recorded()))
 def test_realistic_cell_figures_match_the_lock(name):
-    metrics, _ = run_preset(load(name))  # the default cell: the realistic one
+    metrics, _ = run_preset(entry_preset(name))  # the default cell: the realistic one
     assert metrics["ground_truth"]
     diffs = differences(_recorded()[name], quoted(metrics))
     assert not diffs, f"{name} on the realistic cell moved beyond {REL_TOL:.0%}:\n" + "\n".join(
@@ -128,7 +152,7 @@ def record(names: list[str]) -> None:
     with tempfile.TemporaryDirectory() as config:
         os.environ["DUET_CONFIG_DIR"] = config  # as the tests' conftest isolates every run
         for name in names:
-            metrics, _ = run_preset(load(name))
+            metrics, _ = run_preset(entry_preset(name))
             data[name] = quoted(metrics)
             print(name, json.dumps(data[name]), flush=True)
     DATA.write_text(json.dumps(dict(sorted(data.items())), indent=1, sort_keys=True) + "\n")
@@ -136,4 +160,4 @@ def record(names: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    record(sys.argv[1:] or sorted(p.stem for p in PRESETS_DIR.glob("*.toml")))
+    record(sys.argv[1:] or entries())

@@ -154,11 +154,18 @@ stop = { time_s = 1.0 }
 def test_the_curvature_aware_tracker_is_the_default():
     assert SCHEMA_VERSION == 3
     assert TrackingSpec().curvature_model is True
-    # every shipped tracking move runs it (none of them says otherwise)
+    # every shipped tracking move runs it but those whose file states false, and says why
+    integral = set()
     for e in list_presets():
+        text = e.path.read_text(encoding="utf-8")
         for mv in load(e.name).moves:
-            if mv.tracking.mode != "off":
-                assert mv.tracking.curvature_model and len(mv.tracking.axes) == 1, (e.name, mv)
+            if mv.tracking.mode == "off":
+                continue
+            assert len(mv.tracking.axes) == 1, (e.name, mv.name)
+            if not mv.tracking.curvature_model:
+                assert "curvature_model = false" in text and "Not the curvature-aware" in text
+                integral.add(e.name)
+    assert integral == {"ring_3d_feedforward", "deburr_dual", "deburr_constant_feed"}
 
 
 def test_a_v2_file_migrates_to_the_curvature_model_with_a_note_per_field(caplog):

@@ -39,9 +39,14 @@ def _run(tmp_path: Path, preset: str, *sets: str) -> tuple[int, dict]:
         ("polygon_single", (), 10.0),
     ],
 )
-def test_tracks_the_whole_rim(tmp_path, preset, sets, orientation_max_deg):
+def test_tracks_the_whole_rim(tmp_path, capsys, preset, sets, orientation_max_deg):
     code, m = _run(tmp_path, preset, *sets)
     t = m["tracking"]
+    # the summary line and the report's table quote the orientation error, RMS and max
+    ori = f"{t['orientation_error_rms_deg']:.2f}° / {t['orientation_error_max_deg']:.2f}°"
+    assert f"orientation RMS / max {ori}" in capsys.readouterr().out
+    report = (tmp_path / "out" / "report.html").read_text()
+    assert '<table class="figures">' in report and f"<td>{ori}</td>" in report
     assert code == 0 and m["outcome"] == "completed", m["reason"]
     assert t["coverage"] >= 0.99
     assert t["force_error_rms_n"] <= 0.05 * F_SET
@@ -83,7 +88,10 @@ HARSH = ("cell.sensor.scale=3", "cell.friction=0.2", "cell.servo_delay_samples=2
 @pytest.mark.parametrize(
     ("preset", "compliance_n_mm", "limit", "min_coverage"),
     [
-        ("ring_3d_dual", 2.5, 0.05, 0.98),
+        # the curvature-aware tracker trades force for orientation when the compliance model is
+        # at half the plant's: force error RMS 7.6 % (measured here; 2.6 % with the integral
+        # feed-forward), orientation error max 5.2° (12.1° with the integral)
+        ("ring_3d_dual", 2.5, 0.08, 0.98),
         ("ring_3d_dual", 7.5, 0.05, 0.98),
         # the part arm turns the part on its own (open loop) for a set time; measured here:
         # coverage 0.987 on the default cell, 0.941 in this harsh case (force error 2.6 %)
@@ -219,8 +227,9 @@ def test_an_unreachable_start_is_a_named_outcome_not_a_crash(tmp_path):
 
 
 def test_the_contact_point_estimate_is_the_plants_ball_centre_but_for_the_weights_sag():
-    """The tracker's contact point (tool point − F / K_c, the deflection low-passed) against the
-    plant's ball centre, on the ideal cell in steady tracking of `ring_3d_dual`: they differ by
+    """The integral feed-forward's contact point (tool point − F / K_c, the deflection
+    low-passed) against the plant's ball centre, on the ideal cell in steady tracking of
+    `ring_3d_dual` with the integral tracker: they differ by
     the payload's sag on the compliance, m·g/K_c, which the estimate leaves out
     (`tracking.ContactPointFilter` says why), and by nothing else."""
     from server.session.loop import Session
@@ -228,7 +237,8 @@ def test_the_contact_point_estimate_is_the_plants_ball_centre_but_for_the_weight
     from task_library.overrides import apply_overrides
     from task_library.storage import load
 
-    s = Session(prepare(apply_overrides(load("ring_3d_dual"), ["cell.ideal=true"])))
+    sets = ["cell.ideal=true", "moves.track.tracking.curvature_model=false"]  # the integral's
+    s = Session(prepare(apply_overrides(load("ring_3d_dual"), sets)))
     ctl, cell = s.run.controller, s.run.cell
     mass = ctl.estimator.mass_kg
     s.begin()

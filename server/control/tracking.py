@@ -41,16 +41,12 @@ _EYE = np.eye(3)
 # The speed override looks this far ahead (time at the present speed) for the curvature to come:
 # about its own time constant, the time it needs to slow the move down.
 OVERRIDE_LOOKAHEAD_S = 0.2
-# The first chord after a (re)start is this fraction of the move's: a chord's direction noise
-# √2·σ_p/c (σ_p: the contact point's jitter, 0.02 mm) equals the turn κ·c it misses at
-# c = √(√2·σ_p·r) — 1 mm for r = 35 mm, a third of the 3 mm chord.
-FIRST_CHORD_FRACTION = 1.0 / 3.0
 
 
 # FrameTracker's constants (`_cfg`) and scalar state (`_st`), by index, for the compiled update
-_K, _KI, _CHORD2, _FIRST_CHORD2, _MIN_FORCE, _MAX_RATE, _LEAD, _POINT_LAG = range(8)
-_ON_VELOCITY, _ON_FORCE, _CURV_AXIS, _TANGENT = range(8, 12)
-_TIME, _HAD_FULL_CHORD, _HAS_P_LAST, _HEADING, _HAS_BASIS = range(5)
+_K, _KI, _CHORD2, _MIN_FORCE, _MAX_RATE, _LEAD, _POINT_LAG = range(7)
+_ON_VELOCITY, _ON_FORCE, _CURV_AXIS, _TANGENT = range(7, 11)
+_TIME, _UNUSED, _HAS_P_LAST, _HEADING, _HAS_BASIS = range(5)  # _UNUSED: free slot
 ANGLE_ERROR, _RATE_DEMAND, _RATE_AHEAD, _TRAIL_HEAD, _TRAIL_COUNT = range(5, 10)
 ARRAYS_STATE = 4  # `FrameTracker.arrays[ARRAYS_STATE]`: the state vector (ANGLE_ERROR, …)
 _TRAIL_ROWS = 256  # (t, x, y, z) rows of the chord's trail; doubled when full (standing still)
@@ -85,15 +81,15 @@ class FrameTracker:
         use = curvature_model and feedforward and on_velocity and len(axes) == 1
         self.curv_axis = axes[0] if use else None
         self.curvature = CurvatureEstimator(chord_m) if self.curv_axis is not None else None
-        # Until the first full chord the curvature filter takes a shorter one
-        # (`FIRST_CHORD_FRACTION`), weighted by its noise: blind, the frame would miss the
-        # contour's whole turn κ·c over the first chord. The integral feed-forward has no such
-        # weighting and waits for the full chord (a short one, measured: `deburr_constant_feed`
-        # orientation error max 1.1 → 6.3° at its feed of a few mm/s).
-        first = FIRST_CHORD_FRACTION * chord_m if self.curvature is not None else chord_m
+        # No turn before the first full chord after a (re)start, with either feed-forward: the
+        # start of a contact holds the ball settling into it (the force rising, the 30 ms
+        # deflection filter catching up), whose path is not the contour's; a shorter first
+        # chord fed that to the curvature filter as a heading (measured, a third of the chord:
+        # orientation error max 10.5° on disc_single's ideal cell in the move's first 0.1 s,
+        # 2.2° with the full chord; saddle_dual 13.4 → 6.1°, ring_3d_dual 9.7 → 2.9°).
         self._cfg = np.array([
             gain_per_s, gain_per_s * gain_per_s / 4.0 if feedforward else 0.0, chord_m * chord_m,
-            first * first, min_force_n, max_rate_rad_s, lead_s, 0.0, float(on_velocity),
+            min_force_n, max_rate_rad_s, lead_s, 0.0, float(on_velocity),
             float(on_force), -1.0 if self.curv_axis is None else float(self.curv_axis),
             float(tangent_axis),
         ])  # fmt: skip
@@ -177,7 +173,7 @@ class FrameTracker:
 
 @numba.njit(cache=True)
 def _reset_trail(cfg, st, cx, cP, cflags):
-    st[_TRAIL_HEAD] = st[_TRAIL_COUNT] = st[_HAD_FULL_CHORD] = st[_HAS_P_LAST] = 0.0
+    st[_TRAIL_HEAD] = st[_TRAIL_COUNT] = st[_HAS_P_LAST] = 0.0
     if cfg[_CURV_AXIS] >= 0:
         curvature_reset(cx, cP, cflags)
 
@@ -244,8 +240,6 @@ def _tracker_update(
         cx_, cy_, cz_ = px - trail[head, 1], py - trail[head, 2], pz - trail[head, 3]
         n2 = cx_ * cx_ + cy_ * cy_ + cz_ * cz_
         if n2 >= chord2:
-            st[_HAD_FULL_CHORD] = 1.0
-        if n2 >= chord2 or (st[_HAD_FULL_CHORD] == 0.0 and n2 >= cfg[_FIRST_CHORD2]):
             inv = 1.0 / math.sqrt(n2)
             u = np.empty(3)
             for i in range(3):  # the chord in task axes: Rᵀ c
