@@ -307,6 +307,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     except PresetError as e:
         return _fail(str(e))
     out = Path(args.out) if args.out else Path("runs") / "calibration"
+    if args.points:  # the manual path: marks jogged to by both arms' tips, no cell needed
+        from server.session.calibration_report import calibrate_points
+
+        ok = calibrate_points(spec, Path(args.points), out, accept=args.accept, out=sys.stdout)
+        return EXIT_OK if ok else EXIT_NOT_COMPLETED
     cell = None
     try:
         cell = _ros2_cell(args)
@@ -500,6 +505,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="output folder for calibration.json (default runs/calibration)")
     s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a setting")
     s.add_argument("--accept", action="store_true", help="save it: later runs of this cell use it")
+    s.add_argument(
+        "--points",
+        metavar="FILE",
+        help="the manual path: a CSV (12 joint angles [deg] per mark: tool arm A1..A6, part arm "
+        "A1..A6) or TOML ([[point]] tool_arm_deg, part_arm_deg) of marks both tips were jogged to",
+    )
     _add_cell_arguments(s)
     s.set_defaults(func=cmd_calibrate)
 

@@ -119,6 +119,11 @@ class UncertaintySpec(_Spec):
         "exceeds it (or tolerance_deg) is flagged before Accept",
     )
     tolerance_deg: Annotated[float, Field(gt=0, le=5)] = 0.1
+    tip_tolerance_mm: Annotated[float, Field(gt=0, le=20)] = Field(
+        default=0.5,
+        description="manual points (duet calibrate --points): how well a jogged tip is placed "
+        "on its mark; a mark further than this off the fit is refused",
+    )
 
 
 class CalibrationSpec(_Spec):

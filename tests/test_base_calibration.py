@@ -219,3 +219,132 @@ def test_calibration_settings_validate_like_a_preset():
         validate_calibration({"cell": {"workpiece": "ring_3d", "holder": "part_arm"}})
     with pytest.raises(PresetError, match="measure_s"):
         validate_calibration({"touches": {"hold_s": 0.1, "measure_s": 0.2}})
+
+
+# --- the manual path: marks jogged to by both arms' tips --------------------------------------
+
+
+def _jogged_marks(spec: CalibrationSpec, n: int = 4) -> np.ndarray:
+    """What an operator would read off the pendants: each arm's tip on the same marks (the
+    sphere's places at the first n poses), on the true cell, through the plant's encoder zeros."""
+    from scenes.arms import TOOLS
+    from server.control.ik import solve_point_axis_ik
+    from server.control.kinematics import DualArmModel
+    from server.session.plant_config import pose_from_spec, servo_options
+
+    c = spec.cell
+    kin = DualArmModel(
+        layout=true_layout(c), tool=TOOLS[c.tool], holder="part_arm",
+        workpiece_in_holder=pose_from_spec(c.workpiece_pose),
+    )  # fmt: skip
+    A, B = kin.arms["tool_arm"].cols, kin.arms["part_arm"].cols
+    offsets = np.array(servo_options(c).joint_offset_rad)
+    rows = []
+    for qp in spec.poses_deg[:n]:
+        q = kin.home()
+        q[B] = np.deg2rad(qp)
+        mark = kin.forward(q, "workpiece")[:3, 3]
+        seed = q.copy()
+        seed[A] = np.deg2rad([0.0, -30.0, 40.0, 0.0, 30.0, 0.0])
+        res = solve_point_axis_ik(
+            kin, "tool_arm/tool_point", mark, np.array([0.8, 0.0, -0.6]), seed
+        )
+        assert res.converged
+        reading = res.q + offsets  # the encoders read the true angle plus their zero error
+        rows.append(np.rad2deg(np.concatenate([reading[A], reading[B]])))
+    return np.array(rows)
+
+
+OFFSET_SETS = {
+    "cell": {
+        "workpiece": "calibration_sphere",
+        "holder": "part_arm",
+        "workpiece_pose": {"xyz_mm": [0, 0, 20]},
+        "part_arm_base_offset": {"random_mm": 10, "random_deg": 2, "random_seed": 4},
+    }
+}
+
+
+def test_manual_points_recover_the_offset_within_their_bound(tmp_path):
+    from server.session.calibration import calibrate_from_points
+
+    spec = validate_calibration(OFFSET_SETS)
+    result = calibrate_from_points(spec, _jogged_marks(spec, 4))
+    dt_mm, dr_deg = result.error_vs_truth
+    bt, br = result.bound_95
+    assert dt_mm <= bt and dr_deg <= br, (dt_mm, dr_deg, bt, br)
+    assert dt_mm < 1.5 and result.acceptable  # from 10 mm / 2° off
+    stored = result.accept()
+    np.testing.assert_allclose(stored.T_toolbase_partbase, result.fit.T)
+
+
+def test_manual_points_are_refused_with_the_reason(tmp_path):
+    from server.session.calibration import calibrate_from_points
+
+    spec = validate_calibration(OFFSET_SETS)
+    marks = _jogged_marks(spec, 4)
+    with pytest.raises(DegenerateCalibrationError, match="2 common point"):
+        calibrate_from_points(spec, marks[:2])
+    with pytest.raises(DegenerateCalibrationError, match="collinear"):
+        calibrate_from_points(spec, np.array([marks[0]] * 3))
+    bad = marks.copy()
+    bad[2, 1] += 0.3  # the tool arm's A2 read 0.3° off at mark 3 (a tip not on its mark)
+    with pytest.raises(CalibrationError, match=r"mark \d is .* mm off the fit .* jog both tips"):
+        calibrate_from_points(spec, bad)
+
+
+def test_points_file_csv_and_toml(tmp_path):
+    from server.session.calibration_fit import read_points_file
+
+    spec = validate_calibration(OFFSET_SETS)
+    marks = _jogged_marks(spec, 3)
+    csv = tmp_path / "marks.csv"
+    csv.write_text(
+        "# jogged marks\ntool A1,A2,A3,A4,A5,A6,part A1,A2,A3,A4,A5,A6\n"
+        + "\n".join(",".join(f"{v:.6f}" for v in row) for row in marks)
+        + "\n",
+        encoding="utf-8",
+    )
+    np.testing.assert_allclose(read_points_file(csv), marks, atol=1e-6)
+    toml = tmp_path / "marks.toml"
+    toml.write_text(
+        "".join(
+            f"[[point]]\ntool_arm_deg = {r[:6].tolist()}\npart_arm_deg = {r[6:].tolist()}\n"
+            for r in marks
+        ),
+        encoding="utf-8",
+    )
+    np.testing.assert_allclose(read_points_file(toml), marks, atol=1e-9)
+    short = tmp_path / "short.csv"
+    short.write_text("1,2,3\n", encoding="utf-8")
+    with pytest.raises(ValueError, match="12 expected"):
+        read_points_file(short)
+
+
+def test_cli_points_file_fits_accepts_and_refuses(tmp_path, capsys):
+    from server.cli import main
+
+    spec = validate_calibration(OFFSET_SETS)
+    marks = _jogged_marks(spec, 4)
+    good = tmp_path / "marks.csv"
+    good.write_text("\n".join(",".join(f"{v:.6f}" for v in r) for r in marks), encoding="utf-8")
+    sets = [
+        "--set", "cell.part_arm_base_offset.random_mm=10",
+        "--set", "cell.part_arm_base_offset.random_deg=2",
+        "--set", "cell.part_arm_base_offset.random_seed=4",
+    ]  # fmt: skip
+    argv = ["calibrate", "--points", str(good), "--out", str(tmp_path / "a"), "--accept", *sets]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "4 marks" in out and "95 % bound" in out and "accepted" in out
+    record = json.loads((tmp_path / "a" / "calibration.json").read_text())
+    assert record["status"] == "accepted"
+    assert record["translation_error_mm"] <= record["bound_95"]["translation_mm"]
+    before = store_path().read_bytes()
+    few = tmp_path / "few.csv"
+    few.write_text("\n".join(",".join(f"{v:.6f}" for v in r) for r in marks[:2]), encoding="utf-8")
+    argv = ["calibrate", "--points", str(few), "--out", str(tmp_path / "b"), "--accept", *sets]
+    assert main(argv) == 1
+    out = capsys.readouterr().out
+    assert "2 common point(s): at least 3" in out and "the previous calibration is kept" in out
+    assert store_path().read_bytes() == before

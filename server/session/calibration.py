@@ -62,7 +62,7 @@ from server.control.ik import solve_point_axis_ik
 from server.control.kinematics import DualArmModel
 from server.control.task_controller import CompiledMove, TaskController
 from server.control.wrench import GRAVITY_WORLD
-from server.session.calibration_fit import TouchFit, fit_touches
+from server.session.calibration_fit import TouchFit, fit_points, fit_touches
 from server.session.calibration_store import StoredCalibration, cell_key, save_calibration
 from server.session.identification import catalogue_payload, stored_payload
 from server.session.installation import controller_layout, true_layout
@@ -1124,6 +1124,39 @@ class CalibrationRoutine(CellRoutine):
                 on_event(ev)
         assert self.result is not None
         return self.result
+
+
+def calibrate_from_points(spec: CalibrationSpec, q_deg: np.ndarray) -> CalibrationResult:
+    """The manual path: marks jogged to by each arm's tip (rows of 12 joint angles [deg]: tool
+    arm A1..A6 and part arm A1..A6 at the same mark) give the same fit, bound, Accept and Reject
+    as the touches (`calibration_fit.fit_points`: refusals for fewer than 3 marks, collinear
+    marks, a residual beyond `uncertainty.tip_tolerance_mm`). The part arm's tip is its
+    workpiece point (`cell.workpiece_pose` in the gripper)."""
+    c = spec.cell
+    prior, _ = controller_layout(c)
+    kin = DualArmModel(
+        layout=prior, tool=TOOLS[c.tool], holder="part_arm",
+        workpiece_in_holder=pose_from_spec(c.workpiece_pose),
+    )  # fmt: skip
+    u = spec.uncertainty
+    T_tb_w = np.linalg.inv(prior.tool_arm_base.matrix())
+    tf = fit_points(
+        kin, T_tb_w, np.linalg.inv(prior.part_arm_base.matrix()), q_deg,
+        tip_tolerance_m=u.tip_tolerance_mm / 1000.0,
+        encoder_zero_rad=math.radians(u.encoder_zero_deg),
+    )  # fmt: skip
+    fit = tf.fit
+    points = [
+        CalibrationPoint(i, a, b, 0.0, float(r * 1000.0))
+        for i, (a, b, r) in enumerate(
+            zip(tf.centres_tb_m, tf.centres_pb_m, fit.residuals_m, strict=True)
+        )
+    ]
+    T_true = T_tb_w @ true_layout(c).part_arm_base.matrix()
+    return CalibrationResult(
+        cell_key(c), fit, points, max(spec.max_residual_rms_mm, u.tip_tolerance_mm),
+        T_true=T_true, touch_fit=tf, tolerance=(u.tolerance_mm, u.tolerance_deg),
+    )  # fmt: skip
 
 
 def run_calibration(

@@ -283,3 +283,131 @@ def fit_touches(
     out.bound_rotation_deg = math.degrees(_bound(cov_r))
     out.encoder_singular_values = sv
     return out
+
+
+# --- the manual path: marks jogged to by each arm's tip ---------------------------------------
+
+
+def read_points_file(path) -> np.ndarray:
+    """(n, 12) joint angles [deg] from a CSV (one mark per row: tool_arm A1..A6, part_arm
+    A1..A6; a header row and `#` comments allowed) or a TOML file (`[[point]]` tables with
+    `tool_arm_deg` and `part_arm_deg`). Raises ValueError naming the file and row."""
+    from pathlib import Path
+
+    path = Path(path)
+    text = path.read_text(encoding="utf-8")
+    rows: list[list[float]] = []
+    if path.suffix.lower() == ".toml":
+        import tomllib
+
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise ValueError(f"{path}: not valid TOML ({e})") from None
+        for i, pt in enumerate(data.get("point", [])):
+            try:
+                t, p = list(map(float, pt["tool_arm_deg"])), list(map(float, pt["part_arm_deg"]))
+            except (KeyError, TypeError, ValueError):
+                raise ValueError(
+                    f"{path}: point {i + 1} needs tool_arm_deg and part_arm_deg (6 numbers each)"
+                ) from None
+            if len(t) != 6 or len(p) != 6:
+                raise ValueError(f"{path}: point {i + 1}: 6 joint angles per arm")
+            rows.append(t + p)
+    else:
+        for n, line in enumerate(text.splitlines(), start=1):
+            line = line.split("#", 1)[0].strip()
+            if not line:
+                continue
+            cells = [c.strip() for c in line.split(",")]
+            try:
+                vals = [float(c) for c in cells]
+            except ValueError:
+                if not rows:
+                    continue  # a header
+                raise ValueError(f"{path}: line {n}: not 12 numbers") from None
+            if len(vals) != 12:
+                raise ValueError(
+                    f"{path}: line {n}: {len(vals)} values, 12 expected (tool_arm A1..A6, "
+                    "part_arm A1..A6 [deg])"
+                )
+            rows.append(vals)
+    out = np.array(rows, dtype=float).reshape(-1, 12)
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"{path}: joint angles must be finite numbers")
+    return out
+
+
+def fit_points(
+    kin: DualArmModel,
+    T_tb_w: np.ndarray,
+    T_pb_w: np.ndarray,
+    q_deg: np.ndarray,
+    *,
+    tip_tolerance_m: float,
+    encoder_zero_rad: float,
+) -> TouchFit:
+    """The base pose from marks jogged to by both arms' tips (rows: the 12 joint angles [deg]):
+    the tool arm's tool point and the part arm's workpiece point in their base frames, Kabsch,
+    the same bound (the tips' placing scatter from the residuals, at least a third of the
+    tolerance, and the encoder zeros propagated). Fewer than 3 marks, collinear marks
+    (DegenerateCalibrationError) or a residual beyond the tolerance (CalibrationError) are
+    refused with the reason."""
+    from server.control.base_calibration import CalibrationError, check_correspondences
+
+    q_all = np.deg2rad(np.asarray(q_deg, dtype=float).reshape(-1, 12))
+    A = kin.arms["tool_arm"].cols
+    B = kin.arms["part_arm"].cols
+
+    def points(dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a, b = [], []
+        for q in q_all:
+            q12 = np.zeros(12)
+            q12[A], q12[B] = q[:6], q[6:]
+            q12 = q12 + dq
+            kin.update(q12)
+            a.append((T_tb_w @ np.append(kin.position("tool_arm/tool_point"), 1.0))[:3])
+            b.append((T_pb_w @ kin.forward(q12, "workpiece"))[:3, 3])
+        return np.array(a), np.array(b)
+
+    a, b = points(np.zeros(12))
+    check_correspondences(a, b)
+    fit = fit_rigid_transform(a, b)
+    worst = float(fit.residuals_m.max())
+    if worst > tip_tolerance_m:
+        k = int(np.argmax(fit.residuals_m))
+        raise CalibrationError(
+            f"mark {k + 1} is {worst * 1000:.2f} mm off the fit (the tips' tolerance "
+            f"{tip_tolerance_m * 1000:.2f} mm): jog both tips to that mark again"
+        )
+    u = fit.uncertainty
+    # the residuals see the placing scatter, but with few marks they may be lucky: at least a
+    # third of the tolerance per coordinate
+    scale = max(1.0, (tip_tolerance_m / 3.0) / max(u.point_noise_m, 1e-12))
+    cov_t = np.diag((u.translation_std_m * scale) ** 2)
+    cov_r = np.diag((u.rotation_std_rad * scale) ** 2)
+    sources = [
+        Source("tip placing (fit)", u.point_noise_m * scale * 1000.0, "mm", True,
+               float(np.linalg.norm(u.translation_std_m * scale)) * 1000.0,
+               math.degrees(float(np.linalg.norm(u.rotation_std_rad * scale)))),
+    ]  # fmt: skip
+    names = [f"tool_arm A{i + 1}" for i in range(6)] + [f"part_arm A{i + 1}" for i in range(6)]
+    for j in range(12):
+        if encoder_zero_rad <= 0:
+            break
+        dq = np.zeros(12)
+        idx = (list(range(A.start, A.stop)) + list(range(B.start, B.stop)))[j]
+        dq[idx] = encoder_zero_rad
+        a1, b1 = points(dq)
+        f1 = fit_rigid_transform(a1, b1)
+        dt, dr = _pose_delta(fit, f1)
+        cov_t += np.outer(dt, dt)
+        cov_r += np.outer(dr, dr)
+        sources.append(Source(f"encoder zero {names[j]}", math.degrees(encoder_zero_rad), "deg",
+                              False, float(np.linalg.norm(dt)) * 1000.0,
+                              math.degrees(float(np.linalg.norm(dr)))))  # fmt: skip
+    out = TouchFit(fit, a, b, [0.0] * len(a), math.nan, math.nan, math.nan, math.nan, sources,
+                   cov_t, cov_r)  # fmt: skip
+    out.bound_translation_mm = _bound(cov_t) * 1000.0
+    out.bound_rotation_deg = math.degrees(_bound(cov_r))
+    return out

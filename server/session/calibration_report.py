@@ -16,6 +16,7 @@ from server.session.calibration import (
     CalibrationRoutine,
     PoseEvent,
     TouchEvent,
+    calibrate_from_points,
 )
 from task_library.calibration import CalibrationSpec
 
@@ -162,6 +163,44 @@ def calibrate(
         record.update(status="failed", error=str(e))
     record["touches"] = touches
     record["sim_time_s"] = routine.cell.read().time_s
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "calibration.json"
+    path.write_text(json.dumps(_finite(record), indent=2), encoding="utf-8")
+    print(f"wrote {path}", file=out)
+    return ok
+
+
+def calibrate_points(
+    spec: CalibrationSpec, points_file: Path, out_dir: Path, *, accept: bool, out: TextIO
+) -> bool:
+    """`duet calibrate --points FILE`: the manual path (marks jogged to by both arms' tips);
+    the same printout, calibration.json, Accept and refusals as the touch routine."""
+    from server.session.calibration_fit import read_points_file
+
+    record: dict[str, Any] = {"points_file": str(points_file)}
+    ok = False
+    try:
+        try:
+            q_deg = read_points_file(points_file)
+        except (OSError, ValueError) as e:
+            raise CalibrationError(str(e)) from None
+        result = calibrate_from_points(spec, q_deg)
+        print(f"{len(q_deg)} marks from {points_file}", file=out)
+        for line in describe(result):
+            print(line, file=out)
+        if accept:
+            try:
+                stored = result.accept()
+                print(f"accepted: saved for {result.cell_key} ({stored.accepted_at})", file=out)
+            except CalibrationError as e:
+                print(f"error: {e}", file=out)
+        else:
+            print("not saved: pass --accept to use this calibration from now on", file=out)
+        record.update(result.summary())
+        ok = result.status == "accepted" or not accept
+    except CalibrationError as e:
+        print(f"error: calibration refused: {e}; the previous calibration is kept", file=out)
+        record.update(status="failed", error=str(e))
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "calibration.json"
     path.write_text(json.dumps(_finite(record), indent=2), encoding="utf-8")
