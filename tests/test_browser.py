@@ -332,8 +332,10 @@ def test_invalid_edits_are_refused_with_a_message(bench: Bench, page) -> None:
     name = text_box(page, "Name")
     name.fill("bad name!")
     name.press("Enter")
-    wait_until(page, lambda: "moves.name failed" in body_text(page), 5, "the refusal")
-    assert "moves.0.name" in body_text(page)  # the message names the field
+    wait_until(page, lambda: "Name failed" in body_text(page), 5, "the refusal")
+    # the message names the field as the operator sees it (issue 28 item 8), not its path
+    assert "Name (move approach):" in body_text(page)
+    assert "moves.0.name" not in body_text(page)
     wait_until(page, lambda: name.input_value() == "approach", 5, "the valid name back")
     assert bench.wb.editor.preset == before
 
@@ -898,7 +900,7 @@ def test_number_fields_commit_whole_strings_and_refuse_bad_ones(bench: Bench, pa
     # 1000 where k_f ≤ 100: refused whole (it used to store 1 on the way), 8 kept
     set_number(page, "force gain k_f [1/s]", "1000")
     wait_until(page, lambda: "less than or equal to 100" in body_text(page), 5, "the refusal")
-    assert "moves.1.gains.force_gain_per_s" in body_text(page)  # names the field
+    assert "force gain k_f [1/s] (move track):" in body_text(page)  # names the field
     assert track().gains.force_gain_per_s == 8.0
     wait_until(page, lambda: text_box(page, "force gain k_f [1/s]").input_value() == "8.0", 5, "8")
     # half-typed: refused, nothing stored
@@ -912,7 +914,10 @@ def test_number_fields_commit_whole_strings_and_refuse_bad_ones(bench: Bench, pa
     set_number(page, "max duration [s]", "1e9")
     wait_until(
         page,
-        lambda: "moves.1.max_duration_s: Input should be less than or equal to" in body_text(page),
+        lambda: (
+            "max duration [s] (move track): Input should be less than or equal to"
+            in body_text(page)
+        ),
         5,
         "the refusal",
     )

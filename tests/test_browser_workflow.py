@@ -298,3 +298,46 @@ def test_a_new_part_starts_a_clean_task_three_times_in_one_page(bench: Bench, br
         assert differs.mean() < 0.002, f"{differs.mean():.2%} of the 3-D view differs"
     finally:
         fresh.close()
+
+
+# --- item 8: slips caught ----------------------------------------------------------------------
+def _toasts(page) -> str:
+    return " | ".join(page.locator(".mantine-Notification-root").all_inner_texts())
+
+
+def test_slips_are_caught_and_said_in_the_operators_words(bench: Bench, page) -> None:
+    load_preset(page, bench, QUICK)
+    # an empty number field says so, and keeps the value it had
+    speed = bench.wb.new_task.speed.value
+    set_number(page, "speed [mm/s]", "")
+    wait_until(page, lambda: "the field is empty" in _toasts(page), 10, "the empty field's note")
+    assert "speed [mm/s]: the field is empty" in _toasts(page)
+    assert bench.wb.new_task.speed.value == speed
+    wait_until(
+        page, lambda: text_box(page, "speed [mm/s]").input_value() != "", 5, "the value back"
+    )
+    # a refusal by the schema names the label the operator sees, not the schema path
+    before = bench.wb.editor.preset
+    set_number(page, "gain [1/s]", "-1")
+    wait_until(page, lambda: "gain [1/s] (move " in _toasts(page), 10, "the gain's refusal")
+    toasts = _toasts(page)
+    assert "tracking.gain_per_s" not in toasts and "moves." not in toasts, toasts
+    assert bench.wb.editor.preset == before
+    # a proposal and a mesh split show progress while they work, then what they did
+    n = len(bench.wb.guard.progress_log)
+    choose(page, "Part", "star")
+    wait_until(page, lambda: _drawn(bench) and bench.wb.workpiece.name == "star", 60, "star")
+    _, stl = _block_stl()
+    choose(page, "Mesh units", "m")
+    upload(page, "block.stl", stl)
+    wait_until(page, lambda: "block.stl:" in _toasts(page), 60, "the import's outcome")
+    wait_until(page, lambda: "Proposed on block.stl" in _toasts(page), 60, "the proposal")
+    log = bench.wb.guard.progress_log[n:]
+    titles = [(t, loading) for t, _b, loading in log]
+    assert ("New task", True) in titles and ("Mesh", True) in titles, log
+    mesh_start = titles.index(("Mesh", True))
+    assert any(t == "Mesh" and not loading for t, loading in titles[mesh_start:]), log
+    assert any("splitting it into convex pieces" in b for _t, b, _l in log), log
+    # toasts render their Markdown: no literal ** or ` anywhere on the page
+    text = body_text(page)
+    assert "**" not in text and "`" not in text, [ln for ln in text.splitlines() if "*" in ln]

@@ -60,6 +60,13 @@ class DirectionPanel:
         def label(h: Any, p: Preset, i: int) -> None:
             h.label = f"{axis} [{ks[mode_of(p, i, axis)][1]}]"
 
-        form.bind(mode, lambda p, i: mode_of(p, i, axis), write_mode, f"{axis} mode")
-        form.bind(value, lambda p, i: value_of(p, i, axis), write_value, f"{axis} setpoint", label)
+        form.bind(mode, lambda p, i: mode_of(p, i, axis), write_mode, f"{axis} mode", per_move=True)
+        form.bind(
+            value,
+            lambda p, i: value_of(p, i, axis),
+            write_value,
+            f"{axis} setpoint",
+            label,
+            per_move=True,
+        )
         self.modes[axis], self.values[axis] = mode, value

@@ -10,6 +10,7 @@ valid state in every browser.
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -58,6 +59,15 @@ def zero_as_none(v: Any) -> float | None:
     return None if float(v) == 0.0 else float(v)
 
 
+FIELD_PATH = re.compile(r"^[\w.()\-]+: ")  # a problem line's 'moves.1.gains.force_per_s: '
+
+
+def refusal(e: PresetError, label: str) -> PresetError:
+    """A refused edit as the operator reads it: the field's label, not its schema path."""
+    lines = e.problems or [str(e)]
+    return PresetError(f"{label}: " + "; ".join(FIELD_PATH.sub("", p, count=1) for p in lines))
+
+
 class Form:
     def __init__(self, editor: PresetEditor, guard: Guard) -> None:
         self.editor = editor
@@ -72,7 +82,10 @@ class Form:
         write: Write | None,
         what: str,
         decorate: Decorate | None = None,
+        per_move: bool = False,
     ) -> Any:
+        """`what`: the field's schema path (logged); refusals name the widget's label (and the
+        move, for a field of the selected move: `per_move`)."""
         self._bindings.append(Binding(handle, read, decorate))
         if write is not None:
 
@@ -88,13 +101,19 @@ class Form:
                             what=f"{getattr(handle, 'label', what)} = {value}",
                             client_id=getattr(client, "client_id", None),
                         )
-                    except PresetError:
+                    except PresetError as e:
                         self.editor.refresh()  # put the last valid value back
-                        raise
+                        raise refusal(e, self._label(handle, what, per_move)) from None
 
-            handle.on_update(self.guard.wrap(changed, what))
+            handle.on_update(self.guard.wrap(changed, getattr(handle, "label", what)))
         self._refresh_one(self._bindings[-1], self.editor.preset, self.editor.selected)
         return handle
+
+    def _label(self, handle: Any, what: str, per_move: bool) -> str:
+        label = str(getattr(handle, "label", "") or what)
+        if per_move:
+            label += f" (move {self.editor.preset.moves[self.editor.selected].name})"
+        return label
 
     def bind_preset(
         self,
@@ -129,6 +148,7 @@ class Form:
             lambda p, i: to_widget(get_path(p.moves[i], path)),
             write,
             "moves." + ".".join(path),
+            per_move=True,
         )
 
     def refresh(self) -> None:

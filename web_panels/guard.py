@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import logging
+import re
 import threading
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -24,6 +25,49 @@ import viser
 from task_library.storage import PresetError
 
 log = logging.getLogger("duet.web")
+
+
+def plain(markdown: str) -> str:
+    """A toast's text: viser shows notification bodies as plain text, so the Markdown the
+    panels write (**bold**, `code`, *emphasis*, [text](link)) is rendered to what it means."""
+    s = re.sub(r"\[([^\]]+)\]\([^)]*\)", r"\1", markdown)
+    s = re.sub(r"\*\*(.+?)\*\*|__(.+?)__", lambda m: m.group(1) or m.group(2), s)
+    s = re.sub(r"`([^`]*)`", r"\1", s)
+    s = re.sub(r"(?<![\w*])\*(?!\s)([^*]+?)(?<!\s)\*(?![\w*])", r"\1", s)
+    return s
+
+
+class Progress:
+    """A notification that shows work under way (a spinner, no close timer) until `done` or
+    `failed` turns it into the outcome."""
+
+    def __init__(self, handles: list[Any], log_: list[tuple[str, str, bool]]) -> None:
+        self._handles, self._log = handles, log_
+        self.finished = False
+
+    def _set(self, title: str, body: str, *, color: str | None, seconds: float) -> None:
+        self.finished = True
+        self._log.append((plain(title), plain(body), False))
+        for h in self._handles:
+            try:
+                h.title, h.body, h.loading, h.color = plain(title), plain(body), False, color
+                h.auto_close_seconds = seconds
+            except Exception:  # a client that just left
+                log.debug("progress update failed")
+
+    def done(self, title: str, body: str, *, seconds: float = 8.0) -> None:
+        self._set(title, body, color=None, seconds=seconds)
+
+    def failed(self, title: str, body: str) -> None:
+        self._set(title, body, color="red", seconds=15.0)
+
+    def close(self) -> None:
+        """Take the spinner away (the failure is reported in a toast of its own)."""
+        self.finished = True
+        self._log.append(("", "", False))
+        for h in self._handles:
+            with contextlib.suppress(Exception):
+                h.remove()
 
 
 def _message(e: BaseException) -> str:
@@ -38,6 +82,8 @@ class Guard:
         self._local = threading.local()
         self._drafts: dict[int, Any] = {}  # id → number field with a typed, uncommitted value
         self._drafts_lock = threading.Lock()
+        # every progress notification shown: (title, body, loading), in order (tests read it)
+        self.progress_log: list[tuple[str, str, bool]] = []
 
     # --- typed but not yet committed numbers (web_panels.number_field) ----------------------
     def add_draft(self, field: Any) -> None:
@@ -76,13 +122,55 @@ class Guard:
         color: str | None = None,
         seconds: float | None = 8.0,
     ) -> None:
-        """Notify one client, or every connected client when `client` is None."""
+        """Notify one client, or every connected client when `client` is None (Markdown in
+        `title` and `body` is rendered: viser shows them as plain text)."""
+        self._show(title, body, client=client, color=color, seconds=seconds, loading=False)
+
+    def _show(
+        self,
+        title: str,
+        body: str,
+        *,
+        client: viser.ClientHandle | None,
+        color: str | None,
+        seconds: float | None,
+        loading: bool,
+    ) -> list[Any]:
         clients = [client] if client is not None else list(self.server.get_clients().values())
+        handles = []
         for c in clients:
             try:
-                c.add_notification(title, body, color=color, auto_close_seconds=seconds)
+                handles.append(
+                    c.add_notification(
+                        plain(title),
+                        plain(body),
+                        color=color,
+                        auto_close_seconds=seconds,
+                        loading=loading,
+                        with_close_button=not loading,
+                    )
+                )
             except Exception:  # a client that just left must not break the others
                 log.debug("notification to client %s failed", getattr(c, "client_id", "?"))
+        return handles
+
+    @contextlib.contextmanager
+    def progress(
+        self, title: str, body: str, *, client: viser.ClientHandle | None = None
+    ) -> Iterator[Progress]:
+        """Show `body` with a spinner while the block runs. The block calls `done` (or
+        `failed`) on what it gets; an exception closes it and propagates (the wrapping callback
+        reports it in a toast of its own); a block that says nothing closes it as done."""
+        self.progress_log.append((plain(title), plain(body), True))
+        p = Progress(self._show(title, body, client=client, color=None, seconds=None,
+                                loading=True), self.progress_log)  # fmt: skip
+        try:
+            yield p
+        except BaseException:
+            p.close()
+            raise
+        if not p.finished:  # still loading: the block said nothing
+            p.done(title, f"{body} done")
 
     def report(self, e: BaseException, client: viser.ClientHandle | None, what: str) -> None:
         log.warning("%s failed: %s", what, _message(e), exc_info=not isinstance(e, PresetError))

@@ -164,18 +164,23 @@ class NewTaskPanel:
         path = (self.upload_dir / f"{stem}-{digest}{suffix}").resolve()
         path.write_bytes(f.content)
         unit = self.units.value
-        self.guard.notify("Mesh", f"Importing {f.name} ({unit})…", client=event.client, seconds=4.0)
-        try:
-            wp = load_mesh_workpiece(path, scale=MESH_UNIT_M[unit])  # validates, decomposes
-        except Exception:
-            path.unlink(missing_ok=True)
-            raise
+        with self.guard.progress(
+            "Mesh",
+            f"Importing {f.name} ({unit}): checking it and splitting it into convex pieces for "
+            "the collision model…",
+            client=event.client,
+        ) as progress:
+            try:
+                wp = load_mesh_workpiece(path, scale=MESH_UNIT_M[unit])  # validates, decomposes
+            except Exception:
+                path.unlink(missing_ok=True)
+                raise
+            progress.done("Mesh", f"{f.name}: {wp.description}")
         self._mesh_path = path
         self._display_names[str(path)] = f.name
         with self.guard.quiet():
             self.part.value = UPLOADED
         self._propose(wp, None, event.client)
-        self.guard.notify("Mesh", f"{f.name}: {wp.description}", client=event.client)
 
     def _on_propose(self, event: Any) -> None:
         T = self._teach().placed_T_wp
@@ -215,6 +220,15 @@ class NewTaskPanel:
         self._propose(self._workpiece(), None, client)
 
     def _propose(self, wp: Workpiece, T_click: np.ndarray | None, client: Any) -> None:
+        what = self._display_name(self.part.value == UPLOADED, wp)
+        with self.guard.progress(
+            "New task", f"Proposing a task on **{what}**…", client=client
+        ) as progress:
+            ran = self._proposal(wp, T_click, client)
+            progress.done("New task", ran, seconds=6.0)
+
+    def _proposal(self, wp: Workpiece, T_click: np.ndarray | None, client: Any) -> str:
+        """Propose, load and describe the task; returns what the toast says."""
         holder = self.holder.value
         if T_click is None:
             C = side_touch(wp, holder)
@@ -258,4 +272,4 @@ class NewTaskPanel:
             f"Proposed: contour round **{name}** on the {holder.replace('_', ' ')}, touching at "
             f"{where} ({x:.1f}, {y:.1f}, {z:.1f}) mm — approach, track, retract. {ran}"
         )
-        self.guard.notify("New task", f"proposed at {where}. {ran}", client=client, seconds=5.0)
+        return f"Proposed on **{name}** at {where}. {ran}"

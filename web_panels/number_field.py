@@ -49,6 +49,8 @@ def parse_number(
     """The whole of `text` as a finite number within [lo, hi], or NumberInputError."""
     s = str(text).strip().replace("\u2212", "-")  # a typographic minus pasted from a document
     allowed = _allowed(lo, hi, integer)
+    if not s:
+        raise NumberInputError(f"{label}: the field is empty — type a number; {allowed}")
     try:
         v = float(s)
     except ValueError:

@@ -137,6 +137,7 @@ class Overlays:
 
     def clear_trace(self) -> None:
         self.trace.points = np.zeros((1, 2, 3))
+        self.trace.colors = np.zeros((1, 2, 3), np.uint8)  # as many as the points
         self._traced = False
 
     def rebuild(self, workpiece: Workpiece | None) -> None:
