@@ -31,7 +31,8 @@ processes held the cores; `cpu/ph` (the run's CPU time per period over the physi
 does not.
 
 Last, **the whole run end to end**: `duet run PRESET` in a fresh process, timed from before the
-process is started to its result line (printed once metrics.json is written) and to its exit,
+process is started to the loop's first period, to its result line (printed once metrics.json
+is written) and to its exit,
 beside the loop's own wall time (`metrics.json` `wall_time_s`), on a warm install: the kernels
 compiled, and the payload identified by a first, untimed run into the same throw-away
 `$DUET_CONFIG_DIR` (as a second `duet run` of a cell finds it). `END_TO_END_RUNS` timed runs,
@@ -183,24 +184,43 @@ def bench(name: str, plain_model: mujoco.MjModel) -> dict[str, float]:
     }
 
 
+# `duet run` as its console script runs it (`server.cli.main`), with one line added: the wall
+# clock when the loop's first period begins (`Session.begin`), printed for the benchmark
+_DUET_RUN = r"""
+import sys, time
+from server.session import loop
+begin = loop.Session.begin
+def first_period(self):
+    print("FIRST_PERIOD", time.time(), flush=True)
+    begin(self)
+loop.Session.begin = first_period
+from server.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
 def end_to_end(name: str, config_dir: Path, out: Path) -> dict[str, float]:
-    """`duet run NAME` in a fresh process: seconds to its result line (metrics.json written just
-    before it) and to its exit, and the loop's own wall time from its metrics.json."""
+    """`duet run NAME` in a fresh process: seconds to its first period, to its result line
+    (metrics.json written just before it) and to its exit, and the loop's own wall time from
+    its metrics.json."""
     env = {**os.environ, "DUET_CONFIG_DIR": str(config_dir), "PYTHONUNBUFFERED": "1"}
-    cmd = [str(REPO / ".venv" / "bin" / "duet"), "run", name, "--quiet", "--out", str(out)]
-    t0 = time.perf_counter()
+    cmd = [sys.executable, "-c", _DUET_RUN, "run", name, "--quiet", "--out", str(out)]
+    start, t0 = time.time(), time.perf_counter()
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, text=True)
-    to_metrics = None
+    to_first = to_metrics = None
     assert proc.stdout is not None
     for line in proc.stdout:
-        if to_metrics is None and line.startswith("outcome "):
+        if line.startswith("FIRST_PERIOD "):
+            to_first = float(line.split()[1]) - start
+        elif to_metrics is None and line.startswith("outcome "):
             to_metrics = time.perf_counter() - t0
     proc.wait()
     to_exit = time.perf_counter() - t0
-    if proc.returncode not in (0, 1) or to_metrics is None:
-        raise RuntimeError(f"{' '.join(cmd)} failed with exit code {proc.returncode}")
-    loop = json.loads((out / "metrics.json").read_text())["wall_time_s"]
-    return {"to_metrics_s": to_metrics, "to_exit_s": to_exit, "loop_s": loop}
+    if proc.returncode not in (0, 1) or to_metrics is None or to_first is None:
+        raise RuntimeError(f"duet run {name} failed with exit code {proc.returncode}")
+    loop_s = json.loads((out / "metrics.json").read_text())["wall_time_s"]
+    return {"to_first_s": to_first, "to_metrics_s": to_metrics, "to_exit_s": to_exit,
+            "loop_s": loop_s}  # fmt: skip
 
 
 def _load() -> str:
@@ -247,7 +267,7 @@ def main(argv: list[str]) -> None:
         print(f"\nwhole run end to end (`duet run PRESET`, fresh process, warm install; median "
               f"of {END_TO_END_RUNS} after an untimed run that stores the identification)")  # fmt: skip
         print(
-            f"{'preset':<14}{'to metrics':>11}{'to exit':>9}{'loop':>7}"
+            f"{'preset':<14}{'1st period':>11}{'to metrics':>11}{'to exit':>9}{'loop':>7}"
             f"{'metrics/loop':>13}{'exit/loop':>10}"
         )
         with tempfile.TemporaryDirectory(prefix="duet_bench_") as tmp:
@@ -257,12 +277,14 @@ def main(argv: list[str]) -> None:
                 runs = [end_to_end(name, cfg, out) for _ in range(END_TO_END_RUNS)]
                 med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
                 print(
-                    f"{name:<14}{med['to_metrics_s']:>10.2f}s{med['to_exit_s']:>8.2f}s"
+                    f"{name:<14}{med['to_first_s']:>10.2f}s"
+                    f"{med['to_metrics_s']:>10.2f}s{med['to_exit_s']:>8.2f}s"
                     f"{med['loop_s']:>6.2f}s{med['to_metrics_s'] / med['loop_s']:>13.2f}"
                     f"{med['to_exit_s'] / med['loop_s']:>10.2f}"
                 )
-        print("to metrics: process start to its result line (metrics.json written); to exit: "
-              "the telemetry file and the report too; loop: the run's own wall time")  # fmt: skip
+        print("1st period: process start to the loop's first period; to metrics: to its result "
+              "line (metrics.json written); to exit: the telemetry file and the report too; "
+              "loop: the run's own wall time (metrics.json)")  # fmt: skip
     print(_load())
 
 
