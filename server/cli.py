@@ -281,13 +281,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from server.session.compare import compare_presets
-
-    try:
+    try:  # both presets validated before the simulation is imported (as `duet run`)
         a, base_a = _load_with_overrides(args.a, (args.set or []) + (args.set_a or []))
         b, base_b = _load_with_overrides(args.b, (args.set or []) + (args.set_b or []))
     except PresetError as e:
         return _fail(str(e))
+    from server.session.compare import compare_presets
+
     out = Path(args.out) if args.out else Path("runs") / f"compare_{a.name}_vs_{b.name}"
     result = compare_presets(a, b, out, base_dirs=(base_a, base_b))
     for name, m in result.items():
@@ -333,12 +333,15 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 def cmd_identify(args: argparse.Namespace) -> int:
     import json
 
+    try:  # the preset validated before the simulation is imported (as `duet run`)
+        preset, base = _load_with_overrides(args.preset, args.set or [])
+    except PresetError as e:
+        return _fail(str(e))
     from server.control.payload import PayloadIdentificationError
     from server.session import identification as ident
 
     cell = None
     try:
-        preset, base = _load_with_overrides(args.preset, args.set or [])
         cell = _ros2_cell(args, preset.cell.control_period_ms)
         res = ident.identify(preset, base_dir=base, cell=cell)
     except (PresetError, PayloadIdentificationError, ident.IdentificationError) as e:

@@ -67,6 +67,20 @@ def test_a_bad_preset_fails_before_anything_heavy_is_imported(tmp_path, kind):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["compare", "disc_single", "no_such_preset"],
+        ["compare", "disc_single", "ring_3d_dual", "--set-b", "cell.seed=x"],
+        ["identify", "no_such_preset"],
+    ],
+)
+def test_compare_and_identify_fail_on_a_bad_preset_before_anything_heavy(tmp_path, argv):
+    out, err = _probe([*argv, "--out", str(tmp_path / "out")], tmp_path)
+    assert out["code"] == 2 and err.startswith("error: ")
+    assert out["heavy"] == [], f"imported before failing: {out['heavy']}"
+
+
 def test_nearest_points_are_exactly_the_brute_forces(rng):
     from server.session.metrics import nearest_points
 
