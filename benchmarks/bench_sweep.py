@@ -32,6 +32,7 @@ import platform
 import shutil
 import signal
 import socket
+import statistics
 import subprocess
 import tempfile
 import time
@@ -53,7 +54,9 @@ BIN = Path(__file__).resolve().parents[1] / ".venv" / "bin"
 
 
 def _warm(preset: str, sets: list[str]) -> int:
-    """On a worker: the kernels loaded, the preset's cell prepared (workpiece, identification)."""
+    """On a worker: the kernels loaded, the preset's cell prepared (workpiece, identification),
+    the report's plotting library imported."""
+    import server.session.report  # noqa: F401  (matplotlib: every variant writes a report)
     from server.session.setup import prepare
     from server.session.warmup import compile_hot_path
     from task_library.overrides import apply_overrides
@@ -146,6 +149,8 @@ def rate(preset: str, axis: str, workers: int, *, address: str | None = None) ->
     for r in rows:
         per_worker[r["worker"]] = per_worker.get(r["worker"], 0) + 1
     return {
+        "variant_s": statistics.median(r["elapsed_s"] for r in rows),
+        "loop_s": statistics.median(r["wall_time_s"] for r in rows),
         "per_min": n / (t2 - t1) * 60.0,
         "start_s": t1 - t0,
         "wall_s": t2 - t1,
@@ -178,7 +183,8 @@ def main() -> None:
             r = rate(a.preset, axis, w)
         results[label] = r["per_min"]
         print(f"{label:<33}{r['per_min']:6.1f} variants/min (sweep {r['wall_s']:5.1f} s, "
-              f"variants per worker {r['spread']}; start + warm-up {r['start_s']:4.1f} s; "
+              f"variants per worker {r['spread']}; a variant {r['variant_s']:.2f} s on its "
+              f"worker, its loop {r['loop_s']:.2f} s; start + warm-up {r['start_s']:4.1f} s; "
               f"{before} → {_load()})")  # fmt: skip
     one = results["1 local worker"]
     print(

@@ -167,3 +167,27 @@ def test_a_built_in_parts_collision_error_is_kept_on_disk_exactly(tmp_path, monk
     assert W._cached_collision_error(wp.mesh, wp.collision_pieces) == fresh  # exact
     files[0].write_text("{not json", encoding="utf-8")  # a torn or foreign file: measured again
     assert W._cached_collision_error(wp.mesh, wp.collision_pieces) == fresh
+
+
+@pytest.mark.slow
+def test_a_sweep_worker_identifies_a_cell_once_for_the_variants_that_share_it(monkeypatch):
+    """`run_variant` (what a Dask worker runs per variant): variants that differ in a move's
+    gain share the cell and its identification; a variant of another cell is identified."""
+    from server.session import identification as ident
+    from server.session import setup
+    from server.sweep.task import run_variant
+    from task_library.storage import load
+
+    calls = []
+    real = ident.identify
+    monkeypatch.setattr(ident, "identify", lambda *a, **k: calls.append(1) or real(*a, **k))
+    monkeypatch.setattr(setup, "_IDENTIFIED", {})
+    data = load("disc_single").model_dump(mode="json")
+    short = ["moves.track.stop.closed_loop=false", "moves.track.stop.distance_mm=10",
+             "moves.retract.stop.distance_mm=2"]  # fmt: skip
+    gains = [[*short, f"moves.track.tracking.gain_per_s={g}"] for g in (6.0, 8.0, 10.0)]
+    rows = [run_variant(data, sets, base_dir=None, out_dir=None) for sets in gains]
+    assert all(r["outcome"] == "completed" for r in rows), rows
+    assert calls == [1]
+    run_variant(data, [*short, "cell.friction=0.2"], base_dir=None, out_dir=None)
+    assert calls == [1, 1]
