@@ -849,7 +849,9 @@ def test_teach_contour_tasks_by_clicks_and_run_them(bench: Bench, page) -> None:
     choose(page, "Move", "2. track")
     set_number(page, "z [N]", "20")
     wait_until(page, lambda: "pulls the tool away" in body_text(page), 20, "the flagged sign")
-    assert "moves.1.directions.z.force_n" in body_text(page) and "use -20 N" in body_text(page)
+    # named as the operator sees it (issue 28 items 2 and 8), also under the field itself
+    assert "z [N] (move track):" in body_text(page) and "use -20 N" in body_text(page)
+    assert "pulls the tool away" in bench.wb.directions.values["z"].note
     click_button(page, "Run")
     wait_until(page, lambda: "not started" in body_text(page), 10, "Run refused")
     page.wait_for_timeout(300)

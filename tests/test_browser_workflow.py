@@ -341,3 +341,47 @@ def test_slips_are_caught_and_said_in_the_operators_words(bench: Bench, page) ->
     # toasts render their Markdown: no literal ** or ` anywhere on the page
     text = body_text(page)
     assert "**" not in text and "`" not in text, [ln for ln in text.splitlines() if "*" in ln]
+
+
+# --- item 2: refusals and problems stay, next to their fields ---------------------------------
+def test_refusals_and_problems_stay_next_to_their_fields_until_their_cause_changes(
+    bench: Bench, page
+) -> None:
+    wb = bench.wb
+    load_preset(page, bench, QUICK)
+    choose(page, "Move", "2. track")
+    y = wb.directions.values["y"]
+    # a typed value refused: the refusal stays under the field until a value is accepted
+    gain = next(h for h in wb.form._fields.values() if getattr(h, "label", "") == "gain [1/s]")
+    set_number(page, "gain [1/s]", "-1")
+    wait_until(page, lambda: "gain [1/s] (move track):" in gain.note, 10, "the note under gain")
+    assert "greater than 0" in gain.note and "tracking.gain_per_s" not in gain.note
+    # a problem of the check before Run: in the Run panel in the operator's words, under its field
+    set_number(page, "y [N]", "-20")  # pulls the tool off the disc's rim
+    wait_until(page, lambda: "pulls the tool away" in body_text(page), 30, "the flagged sign")
+    assert "y [N] (move track):" in wb.run.check.content, wb.run.check.content
+    assert "moves.1.directions" not in body_text(page)
+    wait_until(page, lambda: "pulls the tool away" in y.note, 10, "the note under y [N]")
+    assert "gain [1/s] (move track):" in gain.note  # still: its cause has not changed
+    # Run refused: the refusal stays in the Run panel, and the panel never says ✓
+    click_button(page, "Run")
+    wait_until(page, lambda: wb.run.refused is not None, 20, "Run refused")
+    wait_until(page, lambda: "Run refused:" in body_text(page), 10, "the refusal shown")
+    assert "y [N] (move track)" in wb.run.refusal.content, wb.run.refusal.content
+    click_button(page, "Reset")  # another command succeeds: the session forgets its last error
+    wait_until(page, lambda: bench.live.snapshot().last_error is None, 10, "the error cleared")
+    page.wait_for_timeout(1000)  # the panel's next few refreshes (5 Hz)
+    assert "Run refused:" in wb.run.refusal.content and "✓" not in wb.run.check.content
+    assert "pulls the tool away" in y.note
+    # the cause changes: the sign fixed, the gain accepted — every note goes, Run runs
+    set_number(page, "y [N]", "20")
+    set_number(page, "gain [1/s]", "4")
+    wait_until(page, lambda: wb.editor.preset.moves[1].tracking.gain_per_s == 4.0, 10, "gain 4")
+    wait_until(page, lambda: not gain.note, 10, "the gain's note gone")
+    wait_until(page, lambda: "✓ checked" in wb.run.check.content, 30, "the edited task checked")
+    wait_until(page, lambda: not y.note, 10, "the note under y [N] gone")
+    click_button(page, "Run")
+    wait_until(page, lambda: bench.live.snapshot().state == "running", 30, "the run")
+    wait_until(page, lambda: not wb.run.refusal.content, 10, "the refusal gone")
+    click_button(page, "Stop")
+    wait_until(page, lambda: bench.live.snapshot().state in ("idle", "done"), 30, "stopped")

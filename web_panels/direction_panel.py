@@ -68,5 +68,6 @@ class DirectionPanel:
             f"{axis} setpoint",
             label,
             per_move=True,
+            path=f"moves.directions.{axis}",
         )
         self.modes[axis], self.values[axis] = mode, value

@@ -60,6 +60,9 @@ def zero_as_none(v: Any) -> float | None:
 
 
 FIELD_PATH = re.compile(r"^[\w.()\-]+: ")  # a problem line's 'moves.1.gains.force_per_s: '
+# a schema path inside a message: moves.1.limits.max_force_n, start.tool_in_workpiece, cell.x
+SCHEMA_PATH = re.compile(r"\b(?:moves\.\d+|start|cell|redundancy)(?:\.[A-Za-z_]\w*)+")
+MOVE_PATH = re.compile(r"^moves\.(\d+)\.(.+)$")
 
 
 def refusal(e: PresetError, label: str) -> PresetError:
@@ -73,6 +76,8 @@ class Form:
         self.editor = editor
         self.guard = guard
         self._bindings: list[Binding] = []
+        # schema path (a move's without its index: moves.gains.force_gain_per_s) → its widget
+        self._fields: dict[str, Any] = {}
         editor.subscribe(lambda _e: self.refresh())
 
     def bind(
@@ -83,10 +88,14 @@ class Form:
         what: str,
         decorate: Decorate | None = None,
         per_move: bool = False,
+        path: str | None = None,
     ) -> Any:
         """`what`: the field's schema path (logged); refusals name the widget's label (and the
-        move, for a field of the selected move: `per_move`)."""
+        move, for a field of the selected move: `per_move`). `path`: the schema path the widget
+        edits (a move's without its index), for naming problems by the widget's label."""
         self._bindings.append(Binding(handle, read, decorate))
+        if path is not None:
+            self._fields[path] = handle
         if write is not None:
 
             def changed(event: Any) -> None:
@@ -103,7 +112,12 @@ class Form:
                         )
                     except PresetError as e:
                         self.editor.refresh()  # put the last valid value back
-                        raise refusal(e, self._label(handle, what, per_move)) from None
+                        err = refusal(e, self._label(handle, what, per_move))
+                        if hasattr(handle, "refuse"):  # and say why under the field
+                            handle.refuse(str(err))
+                        raise err from None
+                    if hasattr(handle, "refuse"):
+                        handle.refuse("")
 
             handle.on_update(self.guard.wrap(changed, getattr(handle, "label", what)))
         self._refresh_one(self._bindings[-1], self.editor.preset, self.editor.selected)
@@ -128,7 +142,8 @@ class Form:
         def write(d: dict[str, Any], _i: int, v: Any) -> None:
             set_path(d, path, from_widget(v))
 
-        return self.bind(handle, lambda p, _i: to_widget(get_path(p, path)), write, ".".join(path))
+        key = ".".join(path)
+        return self.bind(handle, lambda p, _i: to_widget(get_path(p, path)), write, key, path=key)
 
     def bind_move(
         self,
@@ -149,7 +164,57 @@ class Form:
             write,
             "moves." + ".".join(path),
             per_move=True,
+            path="moves." + ".".join(path),
         )
+
+    # --- problems in the operator's words, next to their fields ------------------------------
+    def _widgets_for(self, path: str) -> tuple[list[Any], int | None]:
+        """The widgets that edit schema `path` (or a part of it) and the move index it names."""
+        m = MOVE_PATH.match(path)
+        index, key = (int(m[1]), "moves." + m[2]) if m else (None, path)
+        best = max(
+            (k for k in self._fields if key == k or key.startswith(k + ".")), key=len, default=None
+        )
+        if best is not None:
+            return [self._fields[best]], index
+        return [h for k, h in self._fields.items() if k.startswith(key + ".")], index
+
+    def label_for(self, path: str) -> str:
+        """`path` as the operator sees it: the label(s) of the widget(s) that edit it, and the
+        move's name; the path itself when no widget edits it."""
+        handles, index = self._widgets_for(path)
+        labels = [str(getattr(h, "label", "")) for h in handles if getattr(h, "label", "")]
+        if not labels:
+            return path
+        moves = self.editor.preset.moves
+        where = f" (move {moves[index].name})" if index is not None and index < len(moves) else ""
+        return " / ".join(labels) + where
+
+    def in_words(self, problem: str) -> str:
+        """A problem line with every schema path in it named by its label."""
+        return SCHEMA_PATH.sub(lambda m: self.label_for(m[0]), problem)
+
+    def show_problems(self, problems: Sequence[str]) -> None:
+        """Put each problem under the widget it names (fields with a `problem` note), and take
+        the notes of the fields no problem names any more away. A move's field shows the
+        problems of the selected move only."""
+        notes: dict[int, tuple[Any, list[str]]] = {}
+        for h in self._fields.values():
+            if hasattr(h, "problem"):
+                notes[id(h)] = (h, [])
+        selected = self.editor.selected
+        for p in problems:
+            m = FIELD_PATH.match(p)
+            if m is None:
+                continue
+            handles, index = self._widgets_for(m[0][:-2])
+            if index is not None and index != selected:
+                continue
+            for h in handles:
+                if id(h) in notes:
+                    notes[id(h)][1].append(self.in_words(FIELD_PATH.sub("", p, count=1)))
+        for h, lines in notes.values():
+            h.problem = "; ".join(lines)
 
     def refresh(self) -> None:
         with self.editor.lock:

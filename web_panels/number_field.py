@@ -119,8 +119,47 @@ class NumberField:
         self._form = gui.add_form(None)
         with self._form:
             self._text = gui.add_text(label, self._format(self._value), hint=hint)
+            # what is wrong with this field, under it: the last refusal of a typed value (until
+            # a value is accepted) and the check before Run's problems naming it (`problem`)
+            self._note = gui.add_markdown("", visible=False)
+        self._refused = ""
+        self._problem = ""
         self._text.on_update(self._on_draft)  # not guarded: a draft must not flush itself
         self._form.on_submit(guard.wrap(self._on_submit, label))
+
+    # --- notes under the field ---------------------------------------------------------------
+    @property
+    def note(self) -> str:
+        """What the field's note says now ('' when it is hidden)."""
+        return self._note.content if self._note.visible else ""
+
+    @property
+    def problem(self) -> str:
+        return self._problem
+
+    @problem.setter
+    def problem(self, text: str) -> None:
+        """The check before Run's problem with this field ('' when none)."""
+        if text != self._problem:
+            self._problem = text
+            self._show_note()
+
+    def refuse(self, text: str) -> None:
+        """Say under the field why its typed value was refused ('' once one is accepted)."""
+        self._set_refused(text)
+
+    def _set_refused(self, text: str) -> None:
+        if text != self._refused:
+            self._refused = text
+            self._show_note()
+
+    def _show_note(self) -> None:
+        lines = [f"⚠ {t}" for t in (self._refused, self._problem) if t]
+        text = "  \n".join(lines)
+        if self._note.content != text:
+            self._note.content = text
+        if self._note.visible != bool(lines):
+            self._note.visible = bool(lines)
 
     # --- the handle interface --------------------------------------------------------------
     # --- what the field holds (a subclass may hold something else, e.g. three numbers) ----
@@ -213,22 +252,25 @@ class NumberField:
                 return
             try:
                 v = self._parse(text)
-            except NumberInputError:
+            except NumberInputError as e:
                 with self.guard.quiet():
                     self._text.value = self._format(self._value)
+                self._set_refused(str(e))
                 raise
             old = self._value
             self._value = v
+        self._set_refused("")  # parsed: the last refusal no longer stands (unless the edit's)
         event = Commit(self, self._client)
         try:
             for fn in self._callbacks:
                 fn(event)
-        except Exception:
+        except Exception as e:
             with self._lock:
                 if self._value == v:  # nobody refreshed it meanwhile: put the old value back
                     self._value = old
                     with self.guard.quiet():
                         self._text.value = self._format(old)
+            self._set_refused(str(e))
             raise
 
 

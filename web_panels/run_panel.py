@@ -15,6 +15,7 @@ import viser
 
 from server.session.views import Snapshot
 from web_panels.editor import PresetEditor
+from web_panels.form import Form
 from web_panels.guard import Guard
 from web_panels.number_field import NumberField
 from web_panels.session_port import SessionPort
@@ -22,6 +23,8 @@ from web_panels.session_port import SessionPort
 BUTTONS = ("Run", "Pause", "Stop", "Reset", "Step")
 CHECK_AFTER_S = 0.5
 OUTCOME_COLOR = {"completed": "green", "aborted": "yellow"}
+# commands whose refusal is a refusal to move: it stays in the panel until its cause changes
+REFUSED_COMMANDS = ("Run: ", "StepOnce: ", "MoveToStart: ")
 
 
 def key_numbers(m: dict[str, Any]) -> list[tuple[str, str]]:
@@ -58,13 +61,22 @@ def metrics_markdown(m: dict[str, Any], report: str | None) -> str:
 
 class RunPanel:
     def __init__(
-        self, server: viser.ViserServer, guard: Guard, editor: PresetEditor, session: SessionPort
+        self,
+        server: viser.ViserServer,
+        guard: Guard,
+        editor: PresetEditor,
+        session: SessionPort,
+        form: Form | None = None,
     ) -> None:
-        self.guard, self.editor, self.session = guard, editor, session
+        """`form`: names the fields in problems by their labels and puts each problem under
+        its field (without one, problems keep their schema paths)."""
+        self.guard, self.editor, self.session, self.form = guard, editor, session, form
         gui = server.gui
         with gui.add_folder("Run"):
             self.buttons = gui.add_button_group("Control", BUTTONS)
             self.buttons.on_click(guard.wrap(self._on_button, "run control"))
+            # why Run was refused, next to it, until the task changes or a run starts
+            self.refusal = gui.add_markdown("")
             self.step_ticks = NumberField(
                 gui, guard, "step ticks", 1, lo=1, hi=10_000, integer=True
             )
@@ -86,6 +98,8 @@ class RunPanel:
         self._check_requested: Any = None
         self._edited_at: float | None = None
         self._edited_preset: Any = None
+        self.refused: tuple[Any, str] | None = None  # (the task refused, why) while it stands
+        self._problems_shown: tuple[str, ...] | None = None
 
     def _sync_preset(self) -> None:
         if (
@@ -125,6 +139,30 @@ class RunPanel:
             f"{path.parent.name}-{path.name}", path.read_bytes(), save_immediately=True
         )
 
+    def _words(self, text: str) -> str:
+        return self.form.in_words(text) if self.form is not None else text
+
+    def _follow_refusal(self, snap: Snapshot) -> None:
+        """A refusal to move stays until its cause changes: another task loaded, or a run
+        starting (an edit in the editor is checked below, and Run loads it first)."""
+        if snap.last_error and snap.last_error != self._last_error:
+            for prefix in REFUSED_COMMANDS:
+                if snap.last_error.startswith(prefix):
+                    why = snap.last_error.removeprefix(prefix).removeprefix("not started — ")
+                    self.refused = (self.session.preset, why)
+        if self.refused is not None and (
+            self.refused[0] != self.session.preset or snap.state in ("running", "paused")
+        ):
+            self.refused = None
+        if self.refused is None:
+            text = ""
+        else:
+            text = f"**✗ Run refused:** {self._words(self.refused[1])}"
+            if self.editor.preset != self.refused[0]:
+                text += " *(the task as it was loaded; the edits since are checked below)*"
+        if self.refusal.content != text:
+            self.refusal.content = text
+
     def clear(self) -> None:
         """A new task was loaded: the last run's figures and report are not this task's."""
         self._last_report, self.last_metrics = None, None
@@ -154,10 +192,16 @@ class RunPanel:
             found = snap.checked[1]
         else:
             found = None
+        if found is not None and found != self._problems_shown and self.form is not None:
+            self._problems_shown = found
+            self.form.show_problems(found)  # each under its field too
         if found is None:
             text = "checking the edited task…"
         elif found:
-            text = "**Before Run, change:**\n" + "\n".join(f"- {p}" for p in found)
+            text = "**Before Run, change:**\n" + "\n".join(f"- {self._words(p)}" for p in found)
+        elif self.refused is not None and self.refused[0] == preset:
+            # never ✓ while Run refuses this very task: the refusal above says why
+            text = "**✗ not ready:** Run refused this task (the reason above)"
         else:
             text = "✓ checked: start reachable, clear of the part, forces within limits"
         if text != self.check.content:
@@ -200,6 +244,7 @@ class RunPanel:
             )
         )
         self._show_robot(snap)
+        self._follow_refusal(snap)
         self._request_check()
         self._show_check(snap)
         if snap.last_error and snap.last_error != self._last_error:

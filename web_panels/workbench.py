@@ -92,7 +92,7 @@ class Workbench:
             user_folder if user_folder is not None else user_dir(),
             lambda: self.teach,
         )
-        self.run = RunPanel(server, self.guard, self.editor, session)
+        self.run = RunPanel(server, self.guard, self.editor, session, self.form)
         self.plots = PlotsPanel(server)
         self.presets = PresetsPanel(server, self.guard, self.editor, self.form, session)
         self.moves = MovesPanel(server, self.guard, self.editor, self.form)

@@ -11,7 +11,8 @@ Each problem is one line naming the field to change and how. Checked:
 The pull-away check looks at the moves up to and including the first tracking move, with the task
 frame as it stands at the start pose (tracking turns it after that). The surface normal is that of
 the part's true mesh at the point nearest to the frame's origin (workpiece frame). Clearance of
-the start pose is checked when the task is prepared (`setup.check_start_clear`).
+the start pose is checked when the task is prepared (`setup.check_start_clear`); the collision
+model's error on the taught path as Run checks it (`setup.check_taught_path`).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from server.session.installation import controller_layout
 from server.session.setup import (
     PreparedRun,
     check_start_clear,
+    check_taught_path,
     pose_from_spec,
     resolve_workpiece,
     start_configuration,
@@ -121,4 +123,8 @@ def problems(preset: Preset, workpiece: Workpiece, reachable: bool, why: str) ->
                     )
         if move.tracking.mode != "off":
             pull_check = False
+    try:  # Run refuses it: the check says so first (the panel never says ✓ while Run refuses)
+        check_taught_path(preset, workpiece)
+    except PresetError as e:
+        problems.append(str(e))
     return tuple(problems)
