@@ -57,7 +57,8 @@ def main() -> int:
         plant = json.loads((out / "plant" / "plant.json").read_text())
     rt = link["round_trip"]
     print(f"bench_ros2: {preset_name}, {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} cores")  # fmt: skip
+          f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} (1 min) at the "
+          "start: the round trip waits for both processes to get a core")  # fmt: skip
     print(
         f"  round trip per period over ROS 2 (lock-step, {rt['periods']} periods): median "
         f"{rt['median_ms']:.2f} ms, p99 {rt['p99_ms']:.2f} ms, max {rt['max_ms']:.1f} ms"
