@@ -214,13 +214,14 @@ def end_to_end(name: str, config_dir: Path, out: Path) -> dict[str, float]:
             to_first = float(line.split()[1]) - start
         elif to_metrics is None and line.startswith("outcome "):
             to_metrics = time.perf_counter() - t0
-    proc.wait()
+    _, status, usage = os.wait4(proc.pid, 0)  # the child's own CPU time, too
     to_exit = time.perf_counter() - t0
+    proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode not in (0, 1) or to_metrics is None or to_first is None:
         raise RuntimeError(f"duet run {name} failed with exit code {proc.returncode}")
     loop_s = json.loads((out / "metrics.json").read_text())["wall_time_s"]
     return {"to_first_s": to_first, "to_metrics_s": to_metrics, "to_exit_s": to_exit,
-            "loop_s": loop_s}  # fmt: skip
+            "loop_s": loop_s, "cpu_s": usage.ru_utime + usage.ru_stime}  # fmt: skip
 
 
 def _load() -> str:
@@ -268,7 +269,7 @@ def main(argv: list[str]) -> None:
               f"of {END_TO_END_RUNS} after an untimed run that stores the identification)")  # fmt: skip
         print(
             f"{'preset':<14}{'1st period':>11}{'to metrics':>11}{'to exit':>9}{'loop':>7}"
-            f"{'metrics/loop':>13}{'exit/loop':>10}"
+            f"{'metrics/loop':>13}{'exit/loop':>10}{'CPU to exit':>12}"
         )
         with tempfile.TemporaryDirectory(prefix="duet_bench_") as tmp:
             for name in names:
@@ -280,11 +281,12 @@ def main(argv: list[str]) -> None:
                     f"{name:<14}{med['to_first_s']:>10.2f}s"
                     f"{med['to_metrics_s']:>10.2f}s{med['to_exit_s']:>8.2f}s"
                     f"{med['loop_s']:>6.2f}s{med['to_metrics_s'] / med['loop_s']:>13.2f}"
-                    f"{med['to_exit_s'] / med['loop_s']:>10.2f}"
+                    f"{med['to_exit_s'] / med['loop_s']:>10.2f}{med['cpu_s']:>11.2f}s"
                 )
         print("1st period: process start to the loop's first period; to metrics: to its result "
               "line (metrics.json written); to exit: the telemetry file and the report too; "
-              "loop: the run's own wall time (metrics.json)")  # fmt: skip
+              "loop: the run's own wall time (metrics.json); CPU to exit: the process's CPU time "
+              "(user + system), which other tenants of the cores do not inflate")  # fmt: skip
     print(_load())
 
 
