@@ -28,7 +28,7 @@ from scenes.extrusion import (
     signed_area,
 )
 from scenes.families import min_radius_m
-from scenes.mesh_import import load_mesh_workpiece, seam_file
+from scenes.mesh_import import DecompositionWork, load_mesh_workpiece, seam_file
 from scenes.workpieces import build_workpiece, measure_collision_error
 from server.control.curvature import CurvatureEstimator
 from server.control.stall import HOLD_S, StallDetector
@@ -109,11 +109,11 @@ def _sloped_star_stl(tmp_path: Path) -> Path:
 
 @pytest.mark.slow  # a closed-loop run or a decomposition
 def test_run_refused_where_the_collision_error_on_its_path_exceeds_the_bound(tmp_path):
-    """A non-extrusion whose decomposition overran its budget collides as its convex hull,
-    which bridges the star's valleys: the run is refused before it starts, with the number."""
+    """A non-extrusion taken as its convex hull (`decomposition_max_hulls = 1`), which bridges
+    the star's valleys: the run is refused before it starts, with the number."""
     d = generality_preset(Case("star", 0, 20.0))
     d["cell"]["workpiece"] = str(_sloped_star_stl(tmp_path))
-    d["cell"]["workpiece_params"] = {"decomposition_budget_s": 0.01}
+    d["cell"]["workpiece_params"] = {"decomposition_max_hulls": 1}
     preset = Preset.model_validate(d)
     prepare(preset)  # the part loads (and can be looked at) ...
     with pytest.raises(PresetError) as err:  # ... but the run does not start
@@ -136,8 +136,8 @@ def test_unknown_mesh_parameter_names_the_field(tmp_path):
 
 @pytest.mark.slow  # a closed-loop run or a decomposition
 def test_collision_error_map_shows_where_the_hull_bridges(tmp_path):
-    hull_only = load_mesh_workpiece(
-        _sloped_star_stl(tmp_path), time_budget_s=0.01, cache_dir=tmp_path / "c"
+    hull_only = load_mesh_workpiece(  # the convex hull, asked for by the work (one hull)
+        _sloped_star_stl(tmp_path), work=DecompositionWork(max_hulls=1), cache_dir=tmp_path / "c"
     )
     emap = collision_error_map(hull_only)
     assert emap.max_m > 2.5e-3 and np.median(emap.error_m) < 1e-4  # valleys only
