@@ -385,3 +385,76 @@ def test_refusals_and_problems_stay_next_to_their_fields_until_their_cause_chang
     wait_until(page, lambda: not wb.run.refusal.content, 10, "the refusal gone")
     click_button(page, "Stop")
     wait_until(page, lambda: bench.live.snapshot().state in ("idle", "done"), 30, "stopped")
+
+
+# --- item 4: figures that mean what they say ---------------------------------------------------
+def test_run_summary_quotes_the_tracking_move_and_the_live_panel_its_figures(
+    bench: Bench, page
+) -> None:
+    wb = bench.wb
+    load_preset(page, bench, QUICK)
+    click_button(page, "Run")
+    wait_until(page, lambda: bench.live.snapshot().move_name == "track", 60, "the track move")
+    wait_until(page, lambda: len(wb.run.live_figures.orientation) >= 5, 60, "live samples")
+    live = wb.run.live.content
+    assert "orientation error RMS" in live and "max" in live, live
+    assert all(0.0 <= a < 90.0 for a in wb.run.live_figures.orientation)
+    wait_until(
+        page,
+        lambda: (s := bench.live.snapshot()).state == "done" and s.metrics is not None,
+        120,
+        "the run's end",
+    )
+    m = bench.live.snapshot().metrics
+    wait_until(page, lambda: wb.run.last_metrics is m, 10, "the figures shown")
+    track = next(mv for mv in m["moves"] if mv["name"] == "track")
+    retract = m["moves"][-1]
+    assert retract["name"] == "retract" and retract["reason"] != track["reason"]
+    wait_until(page, lambda: "Run completed" in _toasts(page), 10, "the summary toast")
+    toast = next(t for t in page.locator(".mantine-Notification-root").all_inner_texts()
+                 if "Run completed" in t)  # fmt: skip
+    assert f"track completed ({track['reason']})" in toast, toast
+    assert retract["reason"] not in toast, toast
+    tr = m["tracking"]
+    assert f"coverage {tr['coverage']:.3f}" in toast
+    assert f"max {tr['orientation_error_max_deg']:.2f}°" in toast
+    text = body_text(page)
+    assert f"orientation error max: {tr['orientation_error_max_deg']:.2f}°" in text
+    assert "orientation error RMS" in wb.run.live.content  # the live line stays after the run
+    report = Path(bench.live.snapshot().report_path).read_text()
+    assert "<details><summary>metrics.json" in report  # the raw figures behind a fold
+
+    # deburring: the live panel shows the burr left where the cutter passed and the cutting
+    # force's error while it cuts
+    load_preset(page, bench, "deburr_dual")
+    click_button(page, "Run")
+    wait_until(page, lambda: bench.live.snapshot().move_name == "deburr", 60, "the deburr move")
+    wait_until(
+        page,
+        lambda: len(wb.run.live_figures.cutting) >= 5 and wb.run.live_figures.burr_left_mm,
+        120,
+        "live deburring figures",
+    )
+    live = wb.run.live.content
+    assert "residual burr where cut, max" in live and "cutting-force error RMS" in live, live
+    plant = bench.live._loaded.session.run.cell.process.burr
+    assert wb.run.live_figures.burr_left_mm <= 1000.0 * plant.initial_m.max()
+    click_button(page, "Stop")
+    wait_until(page, lambda: bench.live.snapshot().state == "done", 60, "the controlled stop")
+
+
+def test_the_report_draws_the_path_at_equal_scales() -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    from server.session.report import set_equal_aspect
+
+    fig = plt.figure()
+    ax = fig.add_subplot(projection="3d")
+    pts = np.array([[0.0, 0.0, 9.66], [100.0, 40.0, 9.80]])  # a flat path: z spans 0.14 mm
+    set_equal_aspect(ax, pts)
+    spans = [np.ptp(lim) for lim in (ax.get_xlim(), ax.get_ylim(), ax.get_zlim())]
+    np.testing.assert_allclose(spans, 100.0)
+    plt.close(fig)

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import viser
 
 from server.session.views import Snapshot
@@ -36,17 +37,104 @@ def key_numbers(m: dict[str, Any]) -> list[tuple[str, str]]:
         ("force_error_rms_n", "force error RMS", "{:.2f} N"),
         ("force_error_max_n", "force error max", "{:.2f} N"),
         ("orientation_error_rms_deg", "orientation error RMS", "{:.2f}°"),
+        ("orientation_error_max_deg", "orientation error max", "{:.2f}°"),
         ("speed_mean_m_s", "mean speed", "{:.1f} mm/s"),
     ):
         if tr.get(key) is not None:
             scale = 1000.0 if key.endswith("_m_s") else 1.0  # the operator reads mm/s
             rows.append((label, fmt.format(tr[key] * scale)))
+    db = m.get("deburring") or {}
+    for key, label, fmt in (
+        ("residual_burr_passed_max_mm", "residual burr where cut, max", "{:.3f} mm"),
+        ("residual_burr_passed_rms_mm", "residual burr where cut, RMS", "{:.3f} mm"),
+        ("cutting_force_rms_error_n", "cutting-force error RMS", "{:.2f} N"),
+        ("cutting_force_max_error_n", "cutting-force error max", "{:.2f} N"),
+    ):
+        if db.get(key) is not None:
+            rows.append((label, fmt.format(db[key])))
     for arm in ("tool_arm", "part_arm"):
         if arm in arms:
             a = arms[arm]
             rows.append((f"{arm} min margin", f"{a['min_joint_margin']:.3f}"))
             rows.append((f"{arm} motion share", f"{a['motion_share']:.3f}"))
     return rows
+
+
+def tracking_move(m: dict[str, Any], preset: Any) -> dict[str, Any] | None:
+    """The run's entry in metrics.json `moves` for the task's tracking move (the first move
+    that tracks; the longest one when none does): what the task is about, not its retract."""
+    moves = m.get("moves") or []
+    if not moves:
+        return None
+    tracking = [mv.name for mv in getattr(preset, "moves", ()) if mv.tracking.mode != "off"]
+    for mv in moves:
+        if mv["name"] in tracking:
+            return mv
+    return max(moves, key=lambda mv: float(mv.get("duration_s") or 0.0))
+
+
+def run_summary(m: dict[str, Any], preset: Any) -> str:
+    """The toast when a run ends: its outcome, the tracking move's and the task's figures."""
+    outcome = str(m.get("outcome"))
+    parts = [f"{m.get('preset', '')}: {outcome}"]
+    mv = tracking_move(m, preset)
+    if mv is not None:
+        parts.append(f"{mv['name']} {mv['outcome']} ({mv.get('reason') or 'no reason given'})")
+    if outcome != "completed" and m.get("reason"):
+        parts.append(f"stopped: {m['reason']}")
+    tr, db = m.get("tracking", {}), m.get("deburring") or {}
+    figures = []
+    if tr.get("coverage") is not None:
+        figures.append(f"coverage {tr['coverage']:.3f}")
+    if tr.get("force_error_rms_n") is not None:
+        figures.append(f"force error RMS {tr['force_error_rms_n']:.2f} N")
+    if tr.get("orientation_error_rms_deg") is not None:
+        figures.append(
+            f"orientation error RMS {tr['orientation_error_rms_deg']:.2f}° / max "
+            f"{tr['orientation_error_max_deg']:.2f}°"
+        )
+    if db.get("residual_burr_passed_max_mm") is not None:
+        figures.append(f"residual burr where cut ≤ {db['residual_burr_passed_max_mm']:.3f} mm")
+    if db.get("cutting_force_rms_error_n") is not None:
+        figures.append(f"cutting-force error RMS {db['cutting_force_rms_error_n']:.2f} N")
+    return " — ".join(parts) + (". " + ", ".join(figures) if figures else "")
+
+
+class LiveFigures:
+    """RMS and max of the live figures over the snapshots the panel sees during one run, and
+    the burr left where the cutter has passed (from the live burr map)."""
+
+    def __init__(self) -> None:
+        self.orientation: list[float] = []
+        self.cutting: list[float] = []
+        self.burr_left_mm: float | None = None
+
+    def add(self, snap: Snapshot) -> None:
+        if snap.orientation_error_deg is not None:
+            self.orientation.append(float(snap.orientation_error_deg))
+        if snap.cutting_force_error_n is not None:
+            self.cutting.append(float(snap.cutting_force_error_n))
+        b = snap.burr
+        if b is not None and len(b.height_m):
+            cut = (b.initial_m > 0.0) & (b.height_m < b.initial_m - 1e-6)
+            if cut.any():
+                self.burr_left_mm = float(b.height_m[cut].max() * 1000.0)
+
+    def markdown(self) -> str:
+        def rms_max(v: list[float]) -> tuple[float, float]:
+            a = np.abs(np.asarray(v))
+            return float(np.sqrt(np.mean(a**2))), float(a.max())
+
+        rows = []
+        if self.orientation:
+            rms, mx = rms_max(self.orientation)
+            rows.append(f"orientation error RMS **{rms:.2f}°** · max **{mx:.2f}°**")
+        if self.burr_left_mm is not None:
+            rows.append(f"residual burr where cut, max **{self.burr_left_mm:.3f} mm**")
+        if self.cutting:
+            rms, mx = rms_max(self.cutting)
+            rows.append(f"cutting-force error RMS **{rms:.2f} N** · max **{mx:.2f} N**")
+        return ("live: " + " · ".join(rows)) if rows else ""
 
 
 def metrics_markdown(m: dict[str, Any], report: str | None) -> str:
@@ -88,6 +176,7 @@ class RunPanel:
             self.robot = gui.add_markdown("")
             self.status = gui.add_markdown("idle")
             self.check = gui.add_markdown("")  # the check before Run (the session's)
+            self.live = gui.add_markdown("")  # the live figures of the run going on
             self.metrics = gui.add_markdown("")
             self.report = gui.add_button("Download report", disabled=True, icon=viser.Icon.DOWNLOAD)
             self.report.on_click(guard.wrap(self._on_report, "report download"))
@@ -100,6 +189,7 @@ class RunPanel:
         self._edited_preset: Any = None
         self.refused: tuple[Any, str] | None = None  # (the task refused, why) while it stands
         self._problems_shown: tuple[str, ...] | None = None
+        self.live_figures = LiveFigures()
 
     def _sync_preset(self) -> None:
         if (
@@ -163,10 +253,22 @@ class RunPanel:
         if self.refusal.content != text:
             self.refusal.content = text
 
+    def _show_live(self, snap: Snapshot) -> None:
+        """The live figures while a run goes (kept after it ends, until the next one)."""
+        if snap.state in ("running", "paused"):
+            if self._last_state not in ("running", "paused"):
+                self.live_figures = LiveFigures()  # a new run
+            self.live_figures.add(snap)
+            text = self.live_figures.markdown()
+            if text != self.live.content:
+                self.live.content = text
+
     def clear(self) -> None:
         """A new task was loaded: the last run's figures and report are not this task's."""
         self._last_report, self.last_metrics = None, None
         self.metrics.content = ""
+        self.live_figures = LiveFigures()
+        self.live.content = ""
         self.report.disabled = True
 
     def _request_check(self) -> None:
@@ -245,6 +347,7 @@ class RunPanel:
         )
         self._show_robot(snap)
         self._follow_refusal(snap)
+        self._show_live(snap)
         self._request_check()
         self._show_check(snap)
         if snap.last_error and snap.last_error != self._last_error:
@@ -262,7 +365,7 @@ class RunPanel:
             outcome = str(snap.metrics.get("outcome"))
             self.guard.notify(
                 f"Run {outcome}",
-                f"{snap.preset_name}: {outcome} — {snap.metrics.get('reason', '')}",
+                run_summary(snap.metrics, self.session.preset),
                 color=OUTCOME_COLOR.get(outcome, "red"),
                 seconds=30.0,  # the outcome stays in the Run panel; the toast need not
             )

@@ -38,6 +38,7 @@ from server.cell.geometry import GeomInfo
 from server.cell.joint_move import SAFE_SPEED_RAD_S, JointMove, farthest_joint
 from server.cell.mujoco_cell import MujocoCell
 from server.cell.robot_cell import RobotCell
+from server.session import live_figures
 from server.session.jog import jog, loaded_tool_in_workpiece
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
@@ -47,6 +48,7 @@ from server.session.runner import write_results
 from server.session.setup import cell_config, check_taught_path, prepare
 from server.session.views import BurrView, Snapshot, State
 from task_library.schema import Preset
+from task_library.storage import live_results_dir
 
 log = logging.getLogger("duet.live")
 
@@ -127,7 +129,7 @@ class LiveSession:
                  speed: float = 1.0, cell: RobotCell | None = None) -> None:  # fmt: skip
         """`cell`: a robot's cell that every preset loaded runs on (None: each preset's own
         simulated cell)."""
-        self.out_root = Path(out_root) if out_root else Path("runs") / "live"
+        self.out_root = Path(out_root) if out_root else live_results_dir()
         self.speed = speed
         self._robot = cell if cell is not None and not cell.simulated else None
         self._given_cell = cell
@@ -532,10 +534,27 @@ class LiveSession:
             robot="" if self._robot is None else robot_label(self._robot),
             robot_problems=() if self._robot is None else tuple(self._robot.problems()),
             robot_moving=self._joint_move is not None,
+            **self._live_figures(tel, i, move),
         )
         for a in (snap.body_poses, snap.T_world_task, snap.joint_margins, snap.trace_world_m):
             a.setflags(write=False)
         return snap
+
+
+    def _live_figures(self, tel: Any, i: int, move: Any) -> dict[str, float | None]:
+        if self._state not in ("running", "paused"):
+            return {}
+        s = self._loaded.session
+        try:
+            return {
+                "orientation_error_deg": live_figures.orientation_error_deg(
+                    s.run, tel, i, move, s.has_truth
+                ),
+                "cutting_force_error_n": live_figures.cutting_force_error_n(tel, i, move),
+            }
+        except Exception:  # a figure for display must never stop the snapshots
+            log.exception("live figures failed")
+            return {}
 
 
 def robot_label(cell: RobotCell) -> str:

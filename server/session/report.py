@@ -84,11 +84,27 @@ def _path_plot(session: Session, fig) -> None:
     source = "sim" if session.has_truth else "measured"
     ax.plot(pts[:, 0], pts[:, 1], pts[:, 2], lw=0.8, label=f"tool point ({source})")
     seam = session.run.workpiece.seam
+    shown = [pts]
     if seam is not None:
         s = seam.points_m * 1000
         ax.plot(s[:, 0], s[:, 1], s[:, 2], "k", lw=0.6, alpha=0.6, label="seam")
-    ax.set_title("Path in the workpiece frame [mm]")
+        shown.append(s)
+    set_equal_aspect(ax, np.concatenate(shown))
+    ax.set_title("Path in the workpiece frame [mm] (equal scales)")
     ax.legend(fontsize=7)
+
+
+def set_equal_aspect(ax, pts: np.ndarray) -> None:
+    """One scale on all three axes (a 0.1 mm wobble in z must not fill the plot as if it were
+    the size of the part): a cube round the points' extent."""
+    if not len(pts):
+        return
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre, half = 0.5 * (lo + hi), 0.5 * max(float(np.max(hi - lo)), 1e-3)
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1.0, 1.0, 1.0))
 
 
 def _deburr_figure(session: Session, out_dir: Path) -> Path | None:
@@ -194,7 +210,8 @@ table.figures th{{text-align:left;padding-right:1em}}</style>
 </head><body><h1>{html.escape(str(metrics.get("preset")))}: {html.escape(str(metrics.get("outcome")))}</h1>
 {_figures_table(session, metrics)}
 {imgs}
-<h2>metrics.json</h2><pre>{html.escape(json.dumps(metrics, indent=2))}</pre></body></html>"""
+<details><summary>metrics.json (every figure of the run)</summary>
+<pre>{html.escape(json.dumps(metrics, indent=2))}</pre></details></body></html>"""
     path = out_dir / "report.html"
     path.write_text(page, encoding="utf-8")
     return path

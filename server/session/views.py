@@ -78,6 +78,9 @@ class Snapshot:
     robot: str = ""
     robot_problems: tuple[str, ...] = ()
     robot_moving: bool = False  # the joint move to the task's start the operator asked for
+    # live figures of the latest period (server.session.live_figures; None: not applicable now)
+    orientation_error_deg: float | None = None  # task normal vs the seam's, tracking in contact
+    cutting_force_error_n: float | None = None  # force resisting the feed − its setpoint
 
 
 @dataclass(frozen=True)
