@@ -191,3 +191,22 @@ def test_a_sweep_worker_identifies_a_cell_once_for_the_variants_that_share_it(mo
     assert calls == [1]
     run_variant(data, [*short, "cell.friction=0.2"], base_dir=None, out_dir=None)
     assert calls == [1, 1]
+
+
+def test_the_store_of_identifications_before_runs_keeps_the_latest_cells(tmp_path, monkeypatch):
+    from server.control.payload import PayloadEstimate
+    from server.session import identification as ident
+
+    monkeypatch.setattr(ident, "RUN_STORE_KEEP", 3)
+    z = np.zeros(3)
+    est = PayloadEstimate(0.7, np.array([0.001, -0.002, 0.0512345678901234]), np.zeros(6),
+                          0.001, z, np.zeros(6), 0.0, 0.0, np.zeros((1, 6)), 1.0)  # fmt: skip
+    res = ident.IdentificationResult(est, ((0.0, 0.0, 0.0),), None, None)
+    path = tmp_path / "store.json"
+    for k in "abcd":
+        ident.save_run_payload(f"cell/stylus#{k}", res, path)
+    ident.save_run_payload("cell/stylus#b", res, path)  # written again: the latest
+    assert ident.load_run_payload("cell/stylus#a", path) is None  # the oldest, dropped
+    assert list(json.loads(path.read_text())["cells"]) == [f"cell/stylus#{k}" for k in "cdb"]
+    (mass, com), _ = ident.load_run_payload("cell/stylus#b", path)
+    assert mass == 0.7 and np.array_equal(com, est.com_in_sensor_m)  # exact

@@ -58,6 +58,7 @@ _SETTLE_S = 0.25  # the compliance rings at ~15 Hz with ζ = 0.7: settled well w
 _AVERAGE_S = 0.2
 FILE_NAME = "payload_identification.json"
 RUN_FILE_NAME = "payload_before_runs.json"  # the identifications made before runs, reused
+RUN_STORE_KEEP = 64  # cells whose identification is kept (a sweep of the cell adds one each)
 
 
 class IdentificationError(RuntimeError):
@@ -407,4 +408,7 @@ def save_run_payload(key: str, result: IdentificationResult, path: Path | None =
         "identified_at": datetime.now(UTC).isoformat(timespec="seconds"),
         "fit": result.to_json(),
     }
-    write_cell(path or run_store_path(), key, entry, IdentificationError, "identification")
+    write_cell(
+        path or run_store_path(), key, entry, IdentificationError, "identification",
+        keep=RUN_STORE_KEEP,
+    )  # fmt: skip

@@ -38,11 +38,23 @@ def read_cells(path: Path, error: type[Exception], what: str) -> dict[str, Any]:
 
 
 def write_cell(
-    path: Path, key: str, entry: dict[str, Any], error: type[Exception], what: str
+    path: Path,
+    key: str,
+    entry: dict[str, Any],
+    error: type[Exception],
+    what: str,
+    *,
+    keep: int | None = None,
 ) -> None:
-    """Store (replace) the entry of `key`, keeping the others; atomic."""
+    """Store (replace) the entry of `key`, keeping the others; atomic. `keep`: at most this many
+    entries, the ones written last (the file's order is the order of writing)."""
     data = read_cells(path, error, what)  # a corrupt file is reported, not overwritten
-    data["cells"][key] = entry
+    cells = data["cells"]
+    cells.pop(key, None)
+    cells[key] = entry
+    if keep is not None:
+        for old in list(cells)[: max(0, len(cells) - keep)]:
+            del cells[old]
     text = json.dumps(data, indent=2)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
