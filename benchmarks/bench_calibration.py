@@ -3,8 +3,10 @@
 Each row runs the whole routine (`duet calibrate`'s: MuJoCo touches through the control loop) on
 the realistic cell with every error source off but the row's own, over the seeds given (the
 seed draws the encoder zeros, the sensor's noise and the random base offset). It prints the
-translation and rotation error against the simulated truth (median, max over the seeds), and
-how often the truth lay within the reported 95 % bound. The last row is the default realistic
+translation and rotation error against the simulated truth (median, max over the seeds), the
+translation error against the truth as both arms' A1 encoder zeros let any calibration see it
+(each A1 turns all its arm measures about its base's z axis: unobservable), the reported 95 %
+bound, and how often the truth lay within it. The last row is the default realistic
 cell with a random base offset of up to 10 mm / 2°: what `duet calibrate` meets on a cell set up
 by tape measure.
 
@@ -85,11 +87,13 @@ def run_one(row: str, seed: int) -> dict:
     dt_mm, dr_deg = result.error_vs_truth
     s = result.summary()
     bound = s.get("bound_95", {})
+    seen = s.get("error_vs_truth_seen", {})
     return {
         "row": row,
         "seed": seed,
         "dt_mm": dt_mm,
         "dr_deg": dr_deg,
+        "seen_mm": seen.get("translation_mm", math.nan),
         "bound_mm": bound.get("translation_mm", math.nan),
         "bound_deg": bound.get("rotation_deg", math.nan),
     }
@@ -130,7 +134,7 @@ def main() -> None:
     print(f"seeds {seeds[0]}..{seeds[-1]} ({len(seeds)}); error against the simulated truth")
     head = (
         f"{'source':<11} {'what':<40} {'translation mm':>16} {'rotation deg':>16} "
-        f"{'in 95% bound':>12} {'failed':>6}"
+        f"{'w/o A1 zeros mm':>16} {'bound mm':>14} {'in 95% bound':>12} {'failed':>6}"
     )
     print(head)
     print("-" * len(head))
@@ -144,11 +148,16 @@ def main() -> None:
             if math.isfinite(x["bound_mm"])
         ]
         inside = f"{sum(held)}/{len(held)}" if held else "-"
+        seen = [x["seen_mm"] for x in ok if math.isfinite(x["seen_mm"])]
+        bound = [x["bound_mm"] for x in ok if math.isfinite(x["bound_mm"])]
         print(
-            f"{r:<11} {ROWS[r]:<40} {_fmt(dt, 3):>16} {_fmt(dr, 4):>16} {inside:>12} "
-            f"{len(results[r]) - len(ok):>6}"
+            f"{r:<11} {ROWS[r]:<40} {_fmt(dt, 3):>16} {_fmt(dr, 4):>16} {_fmt(seen, 3):>16} "
+            f"{_fmt(bound, 2):>14} {inside:>12} {len(results[r]) - len(ok):>6}"
         )
-    print("(median / max over the seeds)")
+    print(
+        "(median / max over the seeds; 'w/o A1 zeros': against the truth turned by both arms' "
+        "A1 encoder zeros, which no calibration can observe)"
+    )
     for r in rows:
         for x in sorted(results[r], key=lambda x: x["seed"]):
             if "error" in x:

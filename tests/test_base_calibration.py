@@ -348,3 +348,71 @@ def test_cli_points_file_fits_accepts_and_refuses(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "2 common point(s): at least 3" in out and "the previous calibration is kept" in out
     assert store_path().read_bytes() == before
+
+
+# --- what the bound does to a two-arm task ------------------------------------------------------
+
+
+def test_the_bound_carried_into_a_two_arm_task():
+    import math
+
+    from server.session.calibration_effect import task_effect, task_effects
+    from task_library.storage import load
+
+    preset = load("ring_3d_dual")
+    eff = task_effect(preset, 0.5, 0.04)
+    # the track move: 20 mm/s along x, k_f and K_c from its gains, 20 N the largest setpoint
+    track = next(m for m in preset.moves if m.name == "track")
+    v_n = 20.0 * math.sin(math.radians(0.04))
+    assert eff.speed_mm_s == 20.0 and eff.force_setpoint_n == 20.0
+    assert eff.normal_velocity_mm_s == pytest.approx(v_n)
+    k_c, k_f = track.gains.compliance_n_mm, track.gains.force_gain_per_s
+    assert eff.force_error_n == pytest.approx(k_c * v_n / k_f)
+    # without the covariance: the worst alignment, the rotation's lever from the part arm's base
+    assert 1.5 < eff.lever_m < 2.0
+    assert eff.frame_translation_mm == pytest.approx(0.5 + math.radians(0.04) * eff.lever_m * 1e3)
+    assert task_effect(load("disc_single"), 0.5, 0.04) is None  # single arm: no effect
+    names = {e.preset for e in task_effects(0.5, 0.04)}
+    assert {"ring_3d_dual", "ring_3d_feedforward", "saddle_dual"} <= names
+    assert "disc_single" not in names
+
+
+def test_the_check_before_run_shows_the_calibrations_effect_and_stops_a_poor_one():
+    from server.session.precheck import calibration_note
+    from task_library.storage import load
+
+    preset = load("ring_3d_dual")
+    assert calibration_note(preset) == (None, False)  # nothing accepted for this cell
+    T = DEFAULT_LAYOUT.part_arm_base.matrix()
+    save_calibration(cell_key(preset.cell), T, {"bound_95": {"translation_mm": 0.6,
+                                                            "rotation_deg": 0.04}})  # fmt: skip
+    note, too_much = calibration_note(preset)
+    assert not too_much and "0.040°" in note and "force error of about 0.009 N" in note
+    assert "20 N setpoint" in note
+    save_calibration(cell_key(preset.cell), T, {"bound_95": {"translation_mm": 5.0,
+                                                            "rotation_deg": 10.0}})  # fmt: skip
+    note, too_much = calibration_note(preset)
+    assert too_much and "calibrate again" in note
+    single = load("disc_single")
+    assert calibration_note(single) == (None, False)
+
+
+def test_the_panel_shows_the_bound_the_flag_and_the_task_effect():
+    from web_panels.calibration_panel import result_markdown
+
+    s = {
+        "uncertainty": {"translation_std_mm": [0.1] * 3, "rotation_std_deg": [0.002] * 3},
+        "xyz_mm": [1900.0, 0.0, 0.0], "rpy_deg": [0.0, 0.0, 180.0],
+        "residual_rms_mm": 0.02, "residual_max_mm": 0.03, "acceptable": True, "points": [],
+        "bound_95": {"translation_mm": 1.2, "rotation_deg": 0.05},
+        "beyond_tolerance": "the 95 % bound 1.20 mm / 0.050° exceeds the two-arm tolerance",
+        "estimated": {"compliance_n_mm": 5.45, "payload_kg": 0.72},
+        "task_effect": [{"preset": "ring_3d_dual", "frame_translation_mm": 0.4,
+                         "frame_rotation_deg": 0.05, "speed_mm_s": 20.0,
+                         "normal_velocity_mm_s": 0.017, "force_error_n": 0.011,
+                         "force_setpoint_n": 20.0}],
+    }  # fmt: skip
+    md = result_markdown(s)
+    assert "95 % bound: **1.20 mm**, **0.050°**" in md
+    assert "flagged before Accept" in md and "5.450 N/mm" in md
+    assert "| ring_3d_dual | 0.40 | 0.050 | 20 | 0.017 | 0.011 | 20 |" in md

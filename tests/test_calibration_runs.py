@@ -264,3 +264,28 @@ def test_cli_writes_the_figures_and_saves_only_when_accepted(tmp_path, capsys):
     assert load_calibration("duet_cell") is None  # not accepted: nothing stored
     with pytest.raises(PresetError, match="per_pose"):
         validate_calibration({"touches": {"per_pose": 2}})
+
+
+def test_the_95_percent_bound_holds_over_seeds_with_random_offsets():
+    """The reported bound (the touches' scatter, the estimated compliance and payload at their
+    errors, the encoder zeros and the sphere's radius at their stated sizes, propagated through
+    the fit) holds the true error in ≥ 95 % of calibrations; checked here on 5 seeds (the
+    benchmark runs 20: `benchmarks/bench_calibration.py`), random offsets up to 10 mm / 2°."""
+    inside = []
+    for seed in range(5):
+        spec = _spec(
+            f"cell.seed={seed}",
+            "cell.part_arm_base_offset.random_mm=10",
+            "cell.part_arm_base_offset.random_deg=2",
+            f"cell.part_arm_base_offset.random_seed={seed}",
+        )
+        routine = CalibrationRoutine(spec)
+        for _ in routine.events():
+            pass
+        result = routine.result
+        dt_mm, dr_deg = result.error_vs_truth
+        bt, br = result.bound_95
+        inside.append(dt_mm <= bt and dr_deg <= br)
+        # a two-arm task's default tolerance (1 mm / 0.1°) is flagged when the bound exceeds it
+        assert (result.beyond_tolerance is None) == (bt <= 1.0 and br <= 0.1)
+    assert sum(inside) >= 4, inside

@@ -4,7 +4,9 @@ The routine runs on its own thread and its own simulated cell (`CalibrationPort`
 only starts it and draws its views. While a calibration runs or waits for a decision, the 3-D
 view shows the calibration cell (the part arm holding the sphere) instead of the live cell
 (`routine_cell`), with every contact point (red) and fitted sphere centre (green). The result shows the transform, the residual per sphere
-pose, its 1σ uncertainty and the error against the simulated truth.
+pose, its 1σ uncertainty, the 95 % bound (flagged when it exceeds a two-arm task's tolerance,
+before Accept), the estimated compliance and payload, the error against the simulated truth, and
+the bound carried into each two-arm preset's task frame and force.
 """
 
 from __future__ import annotations
@@ -45,6 +47,20 @@ def result_markdown(s: dict[str, Any]) -> str:
         f"1σ: translation {_vec(u['translation_std_mm'])} mm, "
         f"rotation {_vec(u['rotation_std_deg'], '{:.4f}')}°  ",
     ]
+    b = s.get("bound_95")
+    if b:
+        lines.append(
+            f"95 % bound: **{b['translation_mm']:.2f} mm**, **{b['rotation_deg']:.3f}°** "
+            "(touch scatter and the sources the fit does not estimate)  "
+        )
+    if s.get("beyond_tolerance"):
+        lines.append(f"⚠ **flagged before Accept:** {s['beyond_tolerance']}  ")
+    e = s.get("estimated") or {}
+    if isinstance(e.get("compliance_n_mm"), float):
+        lines.append(
+            f"estimated: compliance {e['compliance_n_mm']:.3f} N/mm, payload "
+            f"{e['payload_kg']:.4f} kg  "
+        )
     if "translation_error_mm" in s:
         lines.append(
             f"error vs truth: **{s['translation_error_mm']:.3f} mm**, "
@@ -55,6 +71,22 @@ def result_markdown(s: dict[str, Any]) -> str:
         f"| {p['pose_index'] + 1} | {p['residual_mm']:.4f} | {p['sphere_fit_rms_mm']:.4f} |"
         for p in s["points"]
     ]
+    effects = s.get("task_effect") or []
+    if effects:
+        lines += [
+            "",
+            "**effect on the two-arm tasks** (95 % bound at the task frame)",
+            "",
+            "| preset | frame [mm] | frame [°] | v [mm/s] | v·sin δθ [mm/s] | force error [N] "
+            "| setpoint [N] |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {x['preset']} | {x['frame_translation_mm']:.2f} | {x['frame_rotation_deg']:.3f} "
+            f"| {x['speed_mm_s']:g} | {x['normal_velocity_mm_s']:.3f} | {x['force_error_n']:.3f} "
+            f"| {x['force_setpoint_n']:g} |"
+            for x in effects
+        ]
     return "\n".join(lines)
 
 

@@ -122,12 +122,14 @@ _MIN_SIN_A5 = math.sin(math.radians(5.0))
 # ζ the centre may have (the holder's face is 20 mm behind the centre, the ball 5 mm in radius:
 # 5 mm to spare, less the turn of the probe's direction from the prior's rotation error)
 _PROBE_SAFE_M = 0.006
+_ARM_TRAVEL_SLACK_M = 0.003  # an approach's arm may travel this much past its distance stop
 # the probes beside a hit may come this near (1 mm to spare in the worst case: the rows leave a
 # hit's line at most 6 mm above the largest ζ; an edge hit needs a line below it)
 _PROBE_SAFE_NEAR_M = 0.010
 _PROBE_HIT_MARGIN_M = 0.002  # a line within ρ − this of the centre surely touches
 _PROBE_ETA_HALF_M = 0.015  # probes of a row are twice this apart across
 _PROBE_OVERRUN_M = 0.005  # probes run this far past the bound
+_PROBE_BODY_CLEARANCE_M = 0.010  # ... unless the tool body would come nearer the sphere
 _PROBE_STEP_M = 0.010  # the second and third hits beside the first (then half that)
 _PROBE_NEIGHBOURS = ((1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 0), (-1, 1), (-1, -1))
 _MIN_HIT_SPREAD_M = 0.002  # three hits' points this far off their line
@@ -188,10 +190,12 @@ class CalibrationResult:
     points: list[CalibrationPoint]
     max_residual_rms_mm: float
     T_true: np.ndarray | None = None  # simulation only: the true base pose, for the report
+    T_seen: np.ndarray | None = None  # simulation only: the truth through the A1 zeros
     touch_fit: TouchFit | None = None  # compliance, payload, the error sources and the bound
     tolerance: tuple[float, float] = (1.0, 0.1)  # a two-arm task's [mm], [deg]
     status: Literal["pending", "accepted", "rejected"] = "pending"
     stored: StoredCalibration | None = field(default=None, repr=False)
+    _task_effect: list[dict[str, Any]] | None = field(default=None, repr=False)
 
     @property
     def T_toolbase_partbase(self) -> np.ndarray:
@@ -216,6 +220,17 @@ class CalibrationResult:
                 math.degrees(2.8 * float(np.linalg.norm(u.rotation_std_rad))),
             )
         return self.touch_fit.bound_translation_mm, self.touch_fit.bound_rotation_deg
+
+    def task_effect(self) -> list[dict[str, Any]]:
+        """The bound carried into each shipped two-arm preset's task frame and force
+        (`calibration_effect`), computed once."""
+        if self._task_effect is None:
+            from server.session.calibration_effect import task_effects
+
+            bt, br = self.bound_95
+            at = self.touch_fit.translation_bound_at if self.touch_fit is not None else None
+            self._task_effect = [e.as_dict() for e in task_effects(bt, br, at)]
+        return self._task_effect
 
     @property
     def beyond_tolerance(self) -> str | None:
@@ -292,6 +307,11 @@ class CalibrationResult:
         out["beyond_tolerance"] = self.beyond_tolerance
         if self.touch_fit is not None:
             out.update({k: v for k, v in self.touch_fit.summary().items() if k != "bound_95"})
+            out["task_effect"] = self.task_effect()
+        if self.T_seen is not None:
+            dt, dr = pose_error(self.fit.T, self.T_seen)
+            out["error_vs_truth_seen"] = {"translation_mm": dt * 1000.0,
+                                          "rotation_deg": math.degrees(dr)}  # fmt: skip
         err = self.error_vs_truth
         if err is not None:
             out["translation_error_mm"], out["rotation_error_deg"] = err
@@ -337,6 +357,13 @@ def touch_directions(d0: np.ndarray, n: int, cone_rad: float) -> list[np.ndarray
         lateral = math.cos(az) * side + math.sin(az) * down
         out.append(math.cos(cone_rad) * d0 + math.sin(cone_rad) * lateral)
     return out
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    T = np.eye(4)
+    c, s = math.cos(angle), math.sin(angle)
+    T[:2, :2] = [[c, -s], [s, c]]
+    return T
 
 
 def _spread_m(hits) -> float:
@@ -738,6 +765,11 @@ class CalibrationRoutine(CellRoutine):
         )
         n = max(1, round(t.measure_s / self.dt))
         n_holds = len(holds)
+        # the approach's own distance stop counts the measured tool point, which a contact that
+        # only grazes the sphere holds back while the arm runs on: the arm's own travel (rigid
+        # kinematics of the measured joints) ends it too, as a miss
+        p0, _ = self._stylus_tb(self.cell.read().q_rad)
+        max_travel_m = travel_mm / 1000.0 + _ARM_TRAVEL_SLACK_M
         force = 0.0
         for _attempt in range(_APPROACH_ATTEMPTS):
             # each hold's (q, raw wrench) per period; the approach's last period in the first
@@ -746,6 +778,11 @@ class CalibrationRoutine(CellRoutine):
 
             def watch(session: Session, samples=samples, checked=checked) -> str | None:
                 ended = len(session.state.moves)  # 1..n_holds: in a hold, then backing off
+                if ended == 0:
+                    p_arm, _ = self._stylus_tb(self.cell.read().q_rad)
+                    if float((p_arm - p0) @ d) > max_travel_m:
+                        return "no contact"
+                    return None
                 if ended == 1 and not samples[0]:  # the approach has just ended: on contact?
                     end = ctl.last_report
                     if not end.contact or end.force_n < t.contact_force_n:
@@ -946,7 +983,15 @@ class CalibrationRoutine(CellRoutine):
         etas = [0.0] + [s * i * spacing for i in range(1, n_eta + 1) for s in (1.0, -1.0)]
         depth_start = -(bound_m + rho + _SAFE_CLEARANCE_M)
         plane = c_pred + p * depth_start
-        travel_mm = (bound_m + _PROBE_OVERRUN_M - depth_start) * 1000.0
+        # the probe ends at most this far past the prediction: beyond the bound (a line near
+        # the edge of a sphere that deep touches late), but with the tool body behind the ball
+        # (the compliance carrier, 40 mm round, `tool_length_m` back) still clear of the top of
+        # a sphere as high as the bound allows
+        depth_end = min(
+            bound_m + _PROBE_OVERRUN_M,
+            self.tool.tool_length_m - bound_m - self.radius_m - _PROBE_BODY_CLEARANCE_M,
+        )
+        travel_mm = (depth_end - depth_start) * 1000.0
         zeta_hi = bound_m  # the largest ζ the centre may have (relative to the prediction)
         hits: list[tuple[float, float, np.ndarray]] = []
         j = 0
@@ -1038,6 +1083,21 @@ class CalibrationRoutine(CellRoutine):
         yield ev
         return ev
 
+    def _truth_seen(self) -> np.ndarray:
+        """Simulation only: the true base pose as the encoders' A1 zeros let any calibration see
+        it. Each arm's A1 turns about its base's z axis, so an A1 zero error δ turns everything
+        that arm measures by δ about that axis: the touches find Rz(δ_tool) T Rz(−δ_part),
+        whatever the poses, and every later run sees the cell through the same zeros."""
+        offsets = np.asarray(self.spec_servo_offsets(), dtype=float)
+        T = self._part_base_T(self._true_layout)
+        if offsets.size != 12:
+            return T
+        d_tool, d_part = offsets[self._A.start], offsets[self._B.start]
+        return _rot_z(d_tool) @ T @ _rot_z(-d_part)
+
+    def spec_servo_offsets(self) -> tuple[float, ...]:
+        return servo_options(self.spec.cell).joint_offset_rad
+
     def events(self) -> Iterator[Event]:
         spec = self.spec
         poses = [np.deg2rad(p) for p in spec.poses_deg]
@@ -1114,6 +1174,7 @@ class CalibrationRoutine(CellRoutine):
         self.result = CalibrationResult(
             self.cell_key, fit, self.points, spec.max_residual_rms_mm,
             T_true=self._part_base_T(self._true_layout) if self._simulated else None,
+            T_seen=self._truth_seen() if self._simulated else None,
             touch_fit=tf, tolerance=(u.tolerance_mm, u.tolerance_deg),
         )  # fmt: skip
         yield ResultEvent(self.result)

@@ -72,6 +72,26 @@ class TouchFit:
     bound_translation_mm: float = math.nan
     bound_rotation_deg: float = math.nan
     encoder_singular_values: list[float] = field(default_factory=list)
+    encoder_zeros_deg: list[float] = field(default_factory=lambda: [0.0] * 12)  # estimated
+    # for a bound anywhere (`translation_bound_at`): each source's 1σ change of the base pose
+    # [dp; dθ] and the touches' scatter (per-coordinate σ, points, their centroid, rotation cov)
+    source_vectors: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+    scatter: tuple[float, int, np.ndarray, np.ndarray] | None = None
+
+    def translation_bound_at(self, x_tb_m: np.ndarray) -> float:
+        """95 % bound [mm] of where a point fixed to the part arm's base lands, for the point
+        at `x_tb_m` (tool-base frame): near the calibration's spheres the rotation's lever is
+        short, at the part arm's base it is the base's own bound."""
+        x = np.asarray(x_tb_m, dtype=float)
+        cov = np.zeros((3, 3))
+        for v in self.source_vectors:
+            d = v[:3] + np.cross(v[3:], x - self.fit.p)
+            cov += np.outer(d, d)
+        if self.scatter is not None:
+            sigma, n, centroid, cov_rot = self.scatter
+            L = _skew(x - centroid)
+            cov += sigma**2 / n * np.eye(3) + L @ cov_rot @ L.T
+        return _bound(cov) * 1000.0
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -99,11 +119,11 @@ class TouchFit:
             "encoder_zeros": {
                 "singular_values": self.encoder_singular_values,
                 "observable_above": OBSERVABLE_SV,
-                "estimated": [],
-                "not_estimable": sum(v < OBSERVABLE_SV for v in self.encoder_singular_values),
-                "observable_not_estimated": sum(
+                "estimated_directions": sum(
                     v >= OBSERVABLE_SV for v in self.encoder_singular_values
                 ),
+                "not_estimable": sum(v < OBSERVABLE_SV for v in self.encoder_singular_values),
+                "estimate_deg": self.encoder_zeros_deg,
             },
         }
 
@@ -111,9 +131,9 @@ class TouchFit:
 class _Model:
     """Ball centres and sphere centres from the records, for given model parameters."""
 
-    def __init__(self, kin: DualArmModel, T_tb_w: np.ndarray, T_pb_w: np.ndarray, records):
+    def __init__(self, kin: DualArmModel, T_tb_w, T_pb_w, records, include_search=False):
         self.kin, self.T_tb_w, self.T_pb_w = kin, T_tb_w, T_pb_w
-        self.records = [r for r in records if not r.search and len(r.q_rad) >= 1]
+        self.records = [r for r in records if (include_search or not r.search)]
         self.poses = sorted({r.pose_index for r in self.records})
 
     def _tool_point(self, q: np.ndarray) -> np.ndarray:
@@ -207,6 +227,18 @@ def _pose_delta(f0: RigidFit, f1: RigidFit) -> tuple[np.ndarray, np.ndarray]:
     return f1.p - f0.p, _log_rotation(f1.R @ f0.R.T)
 
 
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _scatter(fit: RigidFit, a: np.ndarray, b: np.ndarray, scale: float = 1.0):
+    """(σ, n, centroid, rotation covariance) of the rigid fit's first-order scatter."""
+    sigma = fit.uncertainty.point_noise_m * scale
+    bc = (b - b.mean(axis=0)) @ fit.R.T
+    info = sum(_skew(v).T @ _skew(v) for v in bc)
+    return sigma, len(a), a.mean(axis=0), sigma**2 * np.linalg.inv(info)
+
+
 def _bound(cov: np.ndarray) -> float:
     rng = np.random.default_rng(0)
     L = np.linalg.cholesky(cov + 1e-30 * np.eye(3))
@@ -244,17 +276,47 @@ def fit_touches(
         srcs.append((name, sigma, unit, estimated, dt, dr))
 
     names = [f"tool_arm A{i + 1}" for i in range(6)] + [f"part_arm A{i + 1}" for i in range(6)]
-    resid0 = (a - (b @ fit.R.T + fit.p)).ravel()
-    cols = []
-    for j in range(12):
-        dq = dq0.copy()
-        dq[j] = encoder_zero_rad
-        if encoder_zero_rad > 0:
+    sv: list[float] = []
+    dq_est = dq0.copy()
+    shrink = np.ones(12)  # per right-singular direction: the share of σ left after the fit
+    V = np.eye(12)
+    G = np.zeros((6, 12))  # the base pose's response to each joint zero at its stated size
+    if encoder_zero_rad > 0:
+        # the residuals' response to each joint's zero (the base pose refitted each time)
+        resid0 = (a - (b @ fit.R.T + fit.p)).ravel()
+        cols = []
+        for j in range(12):
+            dq = dq0.copy()
+            dq[j] = encoder_zero_rad
             f1, a1, b1, _ = model.solve(dq, c, m, rho)
-            dt, dr = _pose_delta(fit, f1)
-            srcs.append((f"encoder zero {names[j]}", math.degrees(encoder_zero_rad), "deg",
-                         False, dt, dr))  # fmt: skip
             cols.append((a1 - (b1 @ f1.R.T + f1.p)).ravel() - resid0)
+        noise = max(fit.uncertainty.point_noise_m, 2e-6)
+        U, S, Vt = np.linalg.svd(np.array(cols).T / noise, full_matrices=False)
+        sv = [float(x) for x in S]
+        V = Vt.T
+        # estimate the observable directions only (truncated SVD, in units of the stated size)
+        x = np.zeros(12)
+        for k_, s_ in enumerate(S):
+            if s_ >= OBSERVABLE_SV:
+                x[k_] = float(U[:, k_] @ (-resid0 / noise)) / s_
+                shrink[k_] = 1.0 / s_
+        if np.any(x):
+            dq_est = encoder_zero_rad * (V @ x)
+            fit, a, b, rms = model.solve(dq_est, c, m, rho)
+        for j in range(12):
+            dq = dq_est.copy()
+            dq[j] += encoder_zero_rad
+            f1, *_ = model.solve(dq, c, m, rho)
+            dt, dr = _pose_delta(fit, f1)
+            G[:, j] = np.concatenate([dt, dr])
+    # the joint zeros' share: along each singular direction, what the fit left of its size
+    Gd = G @ V * shrink  # (6, 12): the base pose's response per direction, at its σ left
+    for k_ in range(12 if encoder_zero_rad > 0 else 0):
+        est = shrink[k_] < 1.0
+        dt, dr = Gd[:3, k_], Gd[3:, k_]
+        main = int(np.argmax(np.abs(V[:, k_])))
+        srcs.append((f"encoder zeros, direction {k_ + 1} (mostly {names[main]})",
+                     math.degrees(encoder_zero_rad) * shrink[k_], "deg", est, dt, dr))  # fmt: skip
     effect("sphere radius", radius_tol_m / math.sqrt(3.0) * 1000.0, "mm", False,
            drho=radius_tol_m / math.sqrt(3.0))  # fmt: skip
     effect("compliance (estimated)", c_std * 1000.0, "mm/N", True, dc=c_std)
@@ -272,16 +334,15 @@ def fit_touches(
         cov_r += np.outer(dr, dr)
         sources.append(Source(name, sigma, unit, est, float(np.linalg.norm(dt)) * 1000.0,
                               math.degrees(float(np.linalg.norm(dr)))))  # fmt: skip
-    sv: list[float] = []
-    if cols:
-        noise = max(u.point_noise_m, 2e-6)
-        sv = [float(x) for x in np.linalg.svd(np.array(cols).T / noise, compute_uv=False)]
     out = TouchFit(
         fit, a, b, rms, 1.0 / c / 1000.0, c_std / c**2 / 1000.0, m, m_std, sources, cov_t, cov_r
     )
     out.bound_translation_mm = _bound(cov_t) * 1000.0
     out.bound_rotation_deg = math.degrees(_bound(cov_r))
+    out.source_vectors = np.array([np.concatenate([x[4], x[5]]) for x in srcs]).reshape(-1, 6)
+    out.scatter = _scatter(fit, a, b)
     out.encoder_singular_values = sv
+    out.encoder_zeros_deg = np.rad2deg(dq_est).tolist()
     return out
 
 
@@ -392,6 +453,7 @@ def fit_points(
                math.degrees(float(np.linalg.norm(u.rotation_std_rad * scale)))),
     ]  # fmt: skip
     names = [f"tool_arm A{i + 1}" for i in range(6)] + [f"part_arm A{i + 1}" for i in range(6)]
+    vectors = []
     for j in range(12):
         if encoder_zero_rad <= 0:
             break
@@ -401,6 +463,7 @@ def fit_points(
         a1, b1 = points(dq)
         f1 = fit_rigid_transform(a1, b1)
         dt, dr = _pose_delta(fit, f1)
+        vectors.append(np.concatenate([dt, dr]))
         cov_t += np.outer(dt, dt)
         cov_r += np.outer(dr, dr)
         sources.append(Source(f"encoder zero {names[j]}", math.degrees(encoder_zero_rad), "deg",
@@ -410,4 +473,6 @@ def fit_points(
                    cov_t, cov_r)  # fmt: skip
     out.bound_translation_mm = _bound(cov_t) * 1000.0
     out.bound_rotation_deg = math.degrees(_bound(cov_r))
+    out.source_vectors = np.array(vectors).reshape(-1, 6)
+    out.scatter = _scatter(fit, a, b, scale)
     return out

@@ -57,13 +57,14 @@ def describe(result: CalibrationResult) -> list[str]:
         f"95 % bound: {bt:.3f} mm, {br:.4f}° (the touches' scatter and the error sources the fit "
         "does not estimate)"
     )
-    if "estimated" in s:
-        e = s["estimated"]
+    e = s.get("estimated") or {}
+    if e.get("compliance_n_mm") is not None and math.isfinite(e["compliance_n_mm"]):
         lines.append(
             f"estimated: compliance {e['compliance_n_mm']:.3f} ± {e['compliance_std_n_mm']:.3f} "
             f"N/mm (two hold forces), payload {e['payload_kg']:.4f} ± {e['payload_std_kg']:.4f} kg "
             "(free-air readings)"
         )
+    if s.get("sources"):
         top = sorted(s["sources"], key=lambda x: -x["translation_1sigma_mm"])[:4]
         lines.append(
             "largest sources (1σ): "
@@ -72,15 +73,27 @@ def describe(result: CalibrationResult) -> list[str]:
                 for x in top
             )
         )
-        ez = s["encoder_zeros"]
+    ez = s.get("encoder_zeros") or {}
+    if ez.get("singular_values"):
         lines.append(
-            f"encoder zeros: not estimated ({ez['not_estimable']} of 12 directions below "
-            f"{ez['observable_above']:g}× the touches' noise, singular values "
-            + ", ".join(f"{v:.2g}" for v in ez["singular_values"][:4])
-            + ", …); propagated into the bound"
+            f"encoder zeros: {ez['estimated_directions']} of 12 directions estimated, "
+            f"{ez['not_estimable']} not estimable (singular value below {ez['observable_above']:g}"
+            "× the touches' noise: "
+            + ", ".join(f"{v:.2g}" for v in ez["singular_values"])
+            + "); what is left propagated into the bound"
         )
     if result.beyond_tolerance:
         lines.append(f"FLAGGED: {result.beyond_tolerance}")
+    effects = s.get("task_effect") or []
+    if effects:
+        lines.append("effect on the two-arm presets (95 % bound at the task frame, at its speed):")
+        lines += [
+            f"  {e['preset']}: frame {e['frame_translation_mm']:.2f} mm / "
+            f"{e['frame_rotation_deg']:.3f}°, spurious normal velocity "
+            f"{e['normal_velocity_mm_s']:.3f} mm/s at {e['speed_mm_s']:g} mm/s → force error "
+            f"≈ {e['force_error_n']:.3f} N (setpoint {e['force_setpoint_n']:g} N)"
+            for e in effects
+        ]
     if "translation_error_mm" in s:
         lines.append(
             f"against the simulated truth: {s['translation_error_mm']:.3f} mm, "

@@ -48,6 +48,50 @@ def _frame_in_workpiece(move: MoveSpec, T_wp_tool: np.ndarray) -> tuple[np.ndarr
     return T_wp_tool[:3, :3] @ R, T_wp_tool[:3, :3] @ p + T_wp_tool[:3, 3]
 
 
+# a calibration whose bound gives a spurious force error above this share of the task's force
+# setpoint stops Run (below it, `calibration_note` only says what it costs)
+_CALIBRATION_FORCE_SHARE = 0.1
+
+
+def calibration_note(preset: Preset) -> tuple[str | None, bool]:
+    """(what the accepted base calibration's 95 % bound does to this two-arm task, too much?):
+    the frame's bound and the spurious normal force at the task's speed (`calibration_effect`,
+    the worst alignment of the errors); (None, False) for a single-arm task or no calibration."""
+    from server.session.calibration_effect import task_effect
+    from server.session.calibration_store import (
+        CalibrationStoreError,
+        cell_key,
+        load_calibration,
+    )
+
+    if preset.cell.part_arm_base_model != "calibrated" or preset.redundancy.mode == "single":
+        return None, False
+    try:
+        stored = load_calibration(cell_key(preset.cell))
+    except CalibrationStoreError:
+        return None, False
+    bound = (stored.details or {}).get("bound_95") if stored is not None else None
+    if not bound:
+        return None, False
+    eff = task_effect(preset, float(bound["translation_mm"]), float(bound["rotation_deg"]))
+    if eff is None:
+        return None, False
+    too_much = eff.force_error_n > _CALIBRATION_FORCE_SHARE * eff.force_setpoint_n
+    note = (
+        f"cell.part_arm_base_model: the base calibration's 95 % bound puts the task frame "
+        f"within {eff.frame_translation_mm:.2f} mm / {eff.frame_rotation_deg:.3f}°: at "
+        f"{eff.speed_mm_s:g} mm/s a spurious normal velocity of {eff.normal_velocity_mm_s:.3f} "
+        f"mm/s, a force error of about {eff.force_error_n:.3f} N beside the "
+        f"{eff.force_setpoint_n:g} N setpoint"
+    )
+    if too_much:
+        note += (
+            f" — more than {_CALIBRATION_FORCE_SHARE:.0%} of it: calibrate again (duet "
+            "calibrate) or slow the task down"
+        )
+    return note, too_much
+
+
 def precheck(run: PreparedRun) -> tuple[str, ...]:
     """The problems of a prepared run (the live session checks what it loads)."""
     return problems(run.preset, run.workpiece, run.reachable, run.unreachable_reason)
@@ -76,6 +120,9 @@ def problems(preset: Preset, workpiece: Workpiece, reachable: bool, why: str) ->
     import trimesh
 
     problems: list[str] = []
+    note, too_much = calibration_note(preset)
+    if too_much and note is not None:
+        problems.append(note)
     if not reachable:
         problems.append(
             f"start.tool_in_workpiece: {why} — move the start pose towards "
