@@ -458,3 +458,64 @@ def test_the_report_draws_the_path_at_equal_scales() -> None:
     spans = [np.ptp(lim) for lim in (ax.get_xlim(), ax.get_ylim(), ax.get_zlim())]
     np.testing.assert_allclose(spans, 100.0)
     plt.close(fig)
+
+
+# --- item 5: the contact in view ---------------------------------------------------------------
+def test_the_contact_in_view_follow_see_through_and_arrows_outside_the_part(bench: Bench, page):
+    from browser_helpers import open_folder
+
+    from web_panels.picking import pose_matrix
+    from web_panels.scene_view import SEE_THROUGH_OPACITY
+
+    wb = bench.wb
+    load_preset(page, bench, "ring_3d_dual")  # the part arm holds the part up to the tool arm
+    wait_until(page, lambda: _drawn(bench), 60, "the cell drawn")
+    assert wb.scene.opacities() and not any(wb.scene.opacities().values())
+    open_folder(page, "View")
+    page.get_by_label("Follow the contact", exact=True).check()
+    wait_until(page, lambda: wb.overlays.follow.value, 10, "following on")
+    click_button(page, "Run")
+    wait_until(page, lambda: bench.live.snapshot().move_name == "track", 120, "the track move")
+    wait_until(
+        page,
+        lambda: all(o == SEE_THROUGH_OPACITY for o in wb.scene.opacities().values()),
+        10,
+        "the part arm see-through",
+    )
+    client = _newest_client(bench)
+
+    def aimed() -> bool:  # the browser's own camera (it reports it back) looks at the contact
+        target = bench.live.snapshot().T_world_task[:3, 3]
+        return float(np.linalg.norm(np.asarray(client.camera.look_at) - target)) < 0.01
+
+    wait_until(page, aimed, 30, "the camera on the contact")
+    wait_until(
+        page,
+        lambda: float(np.linalg.norm(bench.live.snapshot().wrench_task[:3])) > 5.0,
+        30,
+        "a contact force",
+    )
+    page.wait_for_timeout(500)  # the slow overlays' next refresh
+    snap = bench.live.snapshot()
+    T_wt = snap.T_world_task
+    T_world_wp = pose_matrix(snap.body_poses[snap.body_names.index("workpiece")])
+    mesh = wb.workpiece.mesh
+
+    def depth_in_part(p_task: np.ndarray) -> float:
+        """Signed distance of a point in task axes from the part's surface (+: inside)."""
+        p_world = T_wt[:3, :3] @ p_task + T_wt[:3, 3]
+        p_wp = np.linalg.inv(T_world_wp) @ np.append(p_world, 1.0)
+        return float(trimesh.proximity.signed_distance(mesh, p_wp[None, :3])[0])
+
+    push = np.asarray(wb.overlays.push.points)
+    assert wb.overlays.pushes and np.allclose(push[:, 1], 0.0)  # each ends at the contact
+    assert all(depth_in_part(a) < 0.0 for a in push[:, 0]), "a push arrow starts in the part"
+    force = np.asarray(wb.overlays.force.points)
+    assert np.allclose(force[0, 1], 0.0) and depth_in_part(force[0, 0]) < 0.0
+    assert wb.overlays.force_label.visible and "measured" in wb.overlays.force_label.text
+    click_button(page, "Stop")
+    wait_until(page, lambda: bench.live.snapshot().state == "done", 60, "the controlled stop")
+    wait_until(
+        page, lambda: not any(wb.scene.opacities().values()), 10, "the part arm opaque again"
+    )
+    page.get_by_label("Follow the contact", exact=True).uncheck()

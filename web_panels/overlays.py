@@ -5,8 +5,12 @@ The task frame shows its axes with each translational axis labelled by its contr
 arrow in the direction the tool pushes on the part (the setpoint's sign along its axis: setpoints
 are the force the tool exerts on the part), labelled with the setpoint — so a sign that would pull
 the tool off the surface shows as an arrow pointing out of it (the check before Run flags it
-too). The measured force is an arrow from the task origin, the recent tool path coloured by force error (green 0 N → red ≥ ERR_RED_N), and
-the ground-truth seam of built-in workpieces (toggle; it is never an input to the controller).
+too). Both the push arrows and the measured force's arrow (the force the tool exerts on the part,
+labelled with its size) end at the task origin and start outside the part, so that they are not
+hidden inside it. The recent tool path is coloured by force error (green 0 N → red ≥ ERR_RED_N),
+and the ground-truth seam of built-in workpieces is drawn (toggle; it is never an input to the
+controller). "Follow the contact" keeps each browser's camera aimed at the task origin (its
+distance and direction kept) while a run is live.
 """
 
 from __future__ import annotations
@@ -46,6 +50,15 @@ def push_arrows(force_mask: np.ndarray, setpoint: np.ndarray) -> list[tuple[str,
     return out
 
 
+FORCE_LABEL_MIN_N = 0.5  # below this there is no contact force worth a label
+
+
+def force_arrow(f_task: np.ndarray) -> np.ndarray:
+    """(1, 2, 3) the measured force's arrow in task axes: the force the tool exerts on the part,
+    drawn ending at the task origin (the contact) and starting outside the part."""
+    return np.array([[-np.asarray(f_task, float) * FORCE_SCALE_M_PER_N, np.zeros(3)]])
+
+
 def error_colors(err_n: np.ndarray) -> np.ndarray:
     """(n,) force error → (n, 3) uint8, green → red."""
     t = np.clip(np.abs(err_n) / ERR_RED_N, 0.0, 1.0)[:, None]
@@ -62,6 +75,9 @@ class Overlays:
             self.show_seam = gui.add_checkbox("Seam (ground truth)", True)
             self.show_trace = gui.add_checkbox("Tool path", True)
             self.show_force = gui.add_checkbox("Force arrow", True)
+            self.follow = gui.add_checkbox(
+                "Follow the contact", False, hint="while a run is live, aim the camera at it"
+            )
             self.show_burr = gui.add_checkbox(f"Burr map (height ×{BURR_SCALE:g})", True)
             self.show_collision = gui.add_checkbox("Collision error map", False)
             self.collision_summary = gui.add_markdown("Collision error: no part")
@@ -88,6 +104,9 @@ class Overlays:
             head_length=0.012,
             visible=False,
         )
+        self.force_label = scene.add_label(
+            "/overlay/task/force_label", "", font_screen_scale=0.5, visible=False
+        )
         self.push_labels = [
             scene.add_label(f"/overlay/task/push_{a}", "", font_screen_scale=0.5, visible=False)
             for a in AXES
@@ -113,6 +132,7 @@ class Overlays:
         self.show_seam.on_update(lambda _e: self._set_visible(self.seam, self.show_seam.value))
         self.show_trace.on_update(lambda _e: self._set_visible(self.trace, self.show_trace.value))
         self.show_force.on_update(lambda _e: self._set_visible(self.force, self.show_force.value))
+        self._follow_offsets: dict[int, np.ndarray] = {}  # client → camera offset from the contact
 
     def set_visible(self, visible: bool) -> None:
         """Show or hide the task frame (force arrow and labels with it) and the tool path."""
@@ -165,7 +185,27 @@ class Overlays:
         self._last_fast = state
         self.task.position = T[:3, 3]
         self.task.wxyz = wxyz(T[:3, :3])
-        self.force.points = np.array([[np.zeros(3), f * FORCE_SCALE_M_PER_N]])
+        self.force.points = force_arrow(f)
+
+    def follow_contact(self, snap: Snapshot) -> None:
+        """Aim every browser's camera at the task origin while a run is live, keeping the
+        camera's offset from it as it was when following began (a few Hz: one camera message
+        per browser)."""
+        if not self.follow.value or snap.state not in ("running", "paused"):
+            self._follow_offsets.clear()
+            return
+        target = np.asarray(snap.T_world_task[:3, 3], float)
+        for cid, client in self.server.get_clients().items():
+            cam = client.camera
+            offset = self._follow_offsets.get(cid)
+            if offset is None:
+                offset = np.asarray(cam.position, float) - np.asarray(cam.look_at, float)
+                if np.linalg.norm(offset) < 1e-6:
+                    continue
+                self._follow_offsets[cid] = offset
+            with client.atomic():
+                cam.position = tuple(target + offset)
+                cam.look_at = tuple(target)  # after the position: viser moves look_at with it
 
     def update_slow(self, snap: Snapshot) -> None:
         """Axis labels (when the move changes) and the tool path (a few Hz)."""
@@ -182,17 +222,23 @@ class Overlays:
             ]
             self.force_axes.points = np.array(ends) if ends else np.zeros((1, 2, 3))
             self.pushes = push_arrows(snap.force_mask, snap.setpoint)
-            if self.pushes:
+            if self.pushes:  # from outside the part to the contact
                 self.push.points = np.array(
-                    [[np.zeros(3), PUSH_LEN_M * d] for _, d, _ in self.pushes]
+                    [[-PUSH_LEN_M * d, np.zeros(3)] for _, d, _ in self.pushes]
                 )
             self.push.visible = bool(self.pushes)
             shown = {a: (d, text) for a, d, text in self.pushes}
             for a, label in zip(AXES, self.push_labels, strict=True):
                 label.visible = a in shown
                 if a in shown:
-                    label.position = tuple(PUSH_LEN_M * 1.25 * shown[a][0])
+                    label.position = tuple(-PUSH_LEN_M * 1.25 * shown[a][0])
                     label.text = shown[a][1]
+        f = np.asarray(snap.wrench_task[:3], float)
+        size = float(np.linalg.norm(f))
+        self.force_label.visible = size >= FORCE_LABEL_MIN_N and self.show_force.value
+        if self.force_label.visible:
+            self.force_label.position = tuple(force_arrow(f)[0, 0] * 1.15)
+            self.force_label.text = f"measured {size:.1f} N"
         pts = snap.trace_world_m
         if len(pts) < 2:
             if self._traced:  # a reset or a new run: the path so far is gone

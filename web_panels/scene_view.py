@@ -23,6 +23,10 @@ log = logging.getLogger("duet.web")
 
 WORKPIECE_BODY = "workpiece"
 POSE_EPS = 1e-7  # below this a body did not move: do not resend it
+# while a run is live, the part arm (links, flange, gripper) is drawn see-through: held up to
+# the tool arm it stands between the fitted view and the contact for the whole run
+SEE_THROUGH_PREFIX = "part_arm/"
+SEE_THROUGH_OPACITY = 0.3
 
 
 def node(body: str, root: str = "/cell") -> str:
@@ -75,6 +79,8 @@ class SceneView:
         self.visible = True
         self._frames: dict[str, viser.FrameHandle] = {}
         self._children: list[Any] = []
+        self._see_through: list[tuple[Any, float | None]] = []  # (mesh, its own opacity)
+        self.see_through = False
         self._last: dict[str, np.ndarray] = {}
         self.workpiece_mesh: Any = None
         self.frames_pushed = 0  # updates that moved at least one body (benchmarks read it)
@@ -109,19 +115,23 @@ class SceneView:
                 if mesh is None:
                     log.info("geom %s: kind %s is not drawn", g.name, g.kind)
                     continue
-            self._children.append(
-                scene.add_mesh_simple(
-                    f"{node(g.body, self.root)}/g{k}",
-                    mesh.vertices,
-                    mesh.faces,
-                    color=_rgb(g.rgba),
-                    opacity=float(g.rgba[3]) if g.rgba[3] < 1 else None,
-                    wxyz=g.quat_wxyz,
-                    position=g.pos,
-                    cast_shadow=False,
-                    receive_shadow=False,
-                )
+            opacity = float(g.rgba[3]) if g.rgba[3] < 1 else None
+            h = scene.add_mesh_simple(
+                f"{node(g.body, self.root)}/g{k}",
+                mesh.vertices,
+                mesh.faces,
+                color=_rgb(g.rgba),
+                opacity=SEE_THROUGH_OPACITY
+                if self.see_through and g.body.startswith(SEE_THROUGH_PREFIX)
+                else opacity,
+                wxyz=g.quat_wxyz,
+                position=g.pos,
+                cast_shadow=False,
+                receive_shadow=False,
             )
+            self._children.append(h)
+            if g.body.startswith(SEE_THROUGH_PREFIX):
+                self._see_through.append((h, opacity))
         self.workpiece_mesh = None
         if workpiece is not None and WORKPIECE_BODY in self._frames:
             h = scene.add_mesh_simple(
@@ -155,12 +165,25 @@ class SceneView:
         for f in self._frames.values():
             f.visible = visible
 
+    def set_see_through(self, on: bool) -> None:
+        """Draw the part arm see-through (a live run) or as it is."""
+        if on == self.see_through:
+            return
+        self.see_through = on
+        for h, opacity in self._see_through:
+            h.opacity = SEE_THROUGH_OPACITY if on else opacity
+
+    def opacities(self) -> dict[str, float | None]:
+        """Node name → opacity of the meshes that go see-through (tests)."""
+        return {h.name: h.opacity for h, _ in self._see_through}
+
     def clear(self) -> None:
         for h in reversed(self._children):
             h.remove()
         for f in self._frames.values():
             f.remove()
         self._children, self._frames, self._last = [], {}, {}
+        self._see_through = []
 
     def update(self, snap: Snapshot) -> None:
         """Move the body frames; call inside `server.atomic()` so a frame lands in one piece."""

@@ -257,6 +257,11 @@ class Workbench:
                     self.plots.update(snap)
                     self.arms.update(snap)
                     self.overlays.update_slow(snap)
+                    self.overlays.follow_contact(snap)
+                    live = snap.state in ("running", "paused")
+                    held = self.session.preset.cell.holder == "part_arm"
+                    with self.server.atomic():
+                        self.scene.set_see_through(live and held)
                     self.burr.update(snap)
                     for p, v in views:
                         p.update_slow(v)
