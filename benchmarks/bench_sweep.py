@@ -20,8 +20,13 @@ The ratio is the speed-up of the second worker: near 2 on an idle 2-core machine
 other processes share the cores — the load average is printed before and after each sweep:
 quote it with the figures.
 
-Run: `.venv/bin/python benchmarks/bench_sweep.py [--variants N] [--preset NAME] [--axis A]`
-(default 12 variants of disc_single tracking 60 mm of the rim). About two minutes here.
+A variant's time on its worker is printed beside its loop's: with each run's files written
+(metrics, telemetry, report, as `duet sweep` does by default) the report's plots are most of
+it; `--no-run-files` measures the table-only sweep (`duet sweep --no-run-files`).
+
+Run: `.venv/bin/python benchmarks/bench_sweep.py [--variants N] [--preset NAME] [--axis A]
+[--no-run-files]` (default 12 variants of disc_single tracking 60 mm of the rim). About two
+minutes here.
 """
 
 from __future__ import annotations
@@ -131,7 +136,9 @@ def dask_cluster_on_loopback(workers: int) -> Iterator[str]:
                 p.wait()
 
 
-def rate(preset: str, axis: str, workers: int, *, address: str | None = None) -> dict[str, float]:
+def rate(
+    preset: str, axis: str, workers: int, *, address: str | None = None, write_runs: bool = True
+) -> dict[str, float]:
     """Variants per minute, the start-up + warm-up and the sweep's wall time [s]."""
     plan = make_plan(preset, parse_axes([axis]), base_sets=SETS)
     n = len(plan.variants)
@@ -142,7 +149,7 @@ def rate(preset: str, axis: str, workers: int, *, address: str | None = None) ->
         assert len(set(pids.values())) == workers, pids
         t1 = time.perf_counter()
         with tempfile.TemporaryDirectory() as d:
-            rows, ran = run_sweep(client, plan, Path(d))
+            rows, ran = run_sweep(client, plan, Path(d), write_runs=write_runs)
         t2 = time.perf_counter()
     assert ran == n and all(r.get("outcome") != "error" for r in rows), rows
     per_worker = {}
@@ -163,14 +170,18 @@ def main() -> None:
     ap.add_argument("--variants", type=int, default=12)
     ap.add_argument("--preset", default="disc_single")
     ap.add_argument("--axis", default=None, help="default: moves.track.tracking.gain_per_s")
+    ap.add_argument("--no-run-files", action="store_true",
+                    help="as duet sweep --no-run-files: the table only, no run's metrics, "
+                    "telemetry and report")  # fmt: skip
     a = ap.parse_args()
     axis = a.axis or f"moves.track.tracking.gain_per_s=6:10:{a.variants}"
     if shutil.which(str(BIN / "dask")) is None:
         raise SystemExit(f"{BIN / 'dask'} missing: pip install 'dask[distributed]'")
     config = tempfile.mkdtemp(prefix="duet_bench_sweep_")  # the workers inherit it
     os.environ["DUET_CONFIG_DIR"] = config
+    files = "the table only (--no-run-files)" if a.no_run_files else "each run's files written"
     print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; {a.preset}, "
-          f"{axis} ({', '.join(SETS)}); {_load()}")  # fmt: skip
+          f"{axis} ({', '.join(SETS)}); {files}; {_load()}")  # fmt: skip
     results = {}
     cases = [("1 local worker", 1, False), ("2 local workers", 2, False),
              ("2-worker Dask cluster, loopback", 2, True)]  # fmt: skip
@@ -178,9 +189,9 @@ def main() -> None:
         before = _load()
         if external:
             with dask_cluster_on_loopback(w) as address:
-                r = rate(a.preset, axis, w, address=address)
+                r = rate(a.preset, axis, w, address=address, write_runs=not a.no_run_files)
         else:
-            r = rate(a.preset, axis, w)
+            r = rate(a.preset, axis, w, write_runs=not a.no_run_files)
         results[label] = r["per_min"]
         print(f"{label:<33}{r['per_min']:6.1f} variants/min (sweep {r['wall_s']:5.1f} s, "
               f"variants per worker {r['spread']}; a variant {r['variant_s']:.2f} s on its "
