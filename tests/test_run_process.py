@@ -90,11 +90,13 @@ def test_nearest_points_are_exactly_the_brute_forces(rng):
     X = P[rng.integers(0, len(P), 3000)] * 1.02 + rng.normal(scale=2e-4, size=(3000, 3))
     X[:7] = 0.0  # the centre: hundreds of seam points at almost the same distance
     X[7:9] = P[:2]  # on a seam point (distance 0)
-    d = np.linalg.norm(X[:, None, :] - P[None, :, :], axis=2)
+    X[9, 0], X[10, 1], X[11, 2] = np.nan, np.inf, -np.inf  # not finite: as the brute force
+    with np.errstate(invalid="ignore"):
+        d = np.linalg.norm(X[:, None, :] - P[None, :, :], axis=2)
+        idx, dist = nearest_points(P, X)
     want = np.argmin(d, axis=1)
-    idx, dist = nearest_points(P, X)
     np.testing.assert_array_equal(idx, want)
-    np.testing.assert_array_equal(dist, d[np.arange(len(X)), want])
+    np.testing.assert_array_equal(dist, d[np.arange(len(X)), want])  # NaN where NaN
     assert nearest_points(P, np.zeros((0, 3)))[0].shape == (0,)
 
 

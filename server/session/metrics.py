@@ -135,6 +135,14 @@ def nearest_points(P: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray
     n = len(X)
     if n == 0:
         return np.zeros(0, dtype=int), np.zeros(0)
+    finite = np.isfinite(X).all(axis=1)
+    if not finite.all():  # the tree takes finite points only: the rest by the brute force
+        idx, dist = np.empty(n, dtype=int), np.empty(n)
+        idx[finite], dist[finite] = nearest_points(P, X[finite])
+        d = np.linalg.norm(X[~finite][:, None, :] - P[None, :, :], axis=2)
+        idx[~finite] = np.argmin(d, axis=1)
+        dist[~finite] = d[np.arange(len(d)), idx[~finite]]
+        return idx, dist
     tree = cKDTree(P)
     d_tree, _ = tree.query(X)
     lists = tree.query_ball_point(X, r=d_tree * (1.0 + 1e-9) + 1e-12)
