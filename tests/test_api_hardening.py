@@ -27,6 +27,7 @@ from server.api.app import Retention, create_app
 from server.api.options import MIN_TOKEN_CHARS, TokenError, resolve_token
 from server.api.store import RunStore
 from server.api.testing import REPO, ApiProcess, pid_alive, worker_pids
+from server.session import telemetry
 from task_library.storage import load
 
 pytestmark = pytest.mark.usefixtures("user_presets")  # each test: its own user presets
@@ -315,8 +316,8 @@ def test_ipv6_loopback_host_works(tmp_path: Path) -> None:
 def test_an_oversize_run_fails_under_the_memory_limit_and_health_stays_fast(
     tmp_path: Path,
 ) -> None:
-    """A worker capped 70 MB above what its imports and compiled kernels take fails its run with
-    the reason; the API answers /health as fast all the while as it did before the run (in
+    """A worker capped 70 MB above what its imports and compiled kernels take fails a run that
+    needs more with the reason; the API answers /health as fast all the while as it did before the run (in
     well under 100 ms on an idle machine), and the next run gets a fresh worker."""
     srv = ApiProcess(
         tmp_path / "data",
@@ -334,9 +335,14 @@ def test_an_oversize_run_fails_under_the_memory_limit_and_health_stays_fast(
                 idle.append(time.perf_counter() - t0)
                 time.sleep(0.05)
             idle_p95 = statistics.quantiles(idle, n=20)[-1]
-            # the finest saddle the bounds allow: its collision hulls alone need > 100 MB
-            big = ["cell.workpiece_params.segments=1024", "cell.workpiece_params.sectors=256"]
-            rid = c.post("/runs", json={"preset": "saddle_dual", "overrides": big}).json()["id"]
+            # a run that needs more than the cap by construction: the 900 s hold's telemetry
+            # (WIDTH floats a row) doubles its in-memory array up to its 64 MB budget, and the
+            # step from 32 768 to 65 536 rows holds both arrays at once (~90 MB) — whatever the
+            # rest of the run takes (a stored payload identification, the cell's caches)
+            assert 32_768 * (1 + 2) * telemetry.ROW_BYTES > 70 * 2**20
+            assert 65_536 * telemetry.ROW_BYTES <= telemetry.MEMORY_BUDGET_BYTES
+            assert HOLD_S / 0.004 > 65_536
+            rid = c.post("/runs", json={"spec": _hold_spec()}).json()["id"]
             # sampled from the post on: the worker's start (imports, kernels: seconds) included,
             # so there are samples however fast the run then fails
             latencies = []

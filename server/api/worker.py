@@ -14,6 +14,7 @@ The job carries the preset exactly as it was read (the TOML table or the request
 from __future__ import annotations
 
 import ctypes
+import errno
 import math
 import os
 import re
@@ -101,7 +102,8 @@ _ABS_PATH = re.compile(r"(?<![\w.])/(?:[^\s'\"/]+/)+([^\s'\"/]*)")
 def user_message(e: BaseException, memory_mb: int | None = None) -> str:
     """One line for the user: the error's kind and first line, server paths cut to file names
     (the traceback goes to the server's log, not to the client)."""
-    if isinstance(e, MemoryError):
+    if isinstance(e, MemoryError) or (isinstance(e, OSError) and e.errno == errno.ENOMEM):
+        # ENOMEM: an allocation outside Python's (a memory map, a thread's stack) under the cap
         limit = f" of {memory_mb} MB" if memory_mb else ""
         return f"the run ran out of memory (the worker's limit{limit}); make the task smaller"
     first = (str(e).strip().splitlines() or [""])[0]
@@ -158,7 +160,8 @@ def _run(job: Job, conn: Connection, memory_mb: int | None = None) -> None:
     except Exception as e:  # any failure of a run is reported to the server, never raised
         print(f"run {job.run_id} failed:\n{traceback.format_exc()}", file=sys.stderr, flush=True)
         conn.send(("failed", job.run_id, user_message(e, memory_mb)))
-        if isinstance(e, MemoryError):
+        if isinstance(e, MemoryError) or (isinstance(e, OSError) and e.errno == errno.ENOMEM):
+            # ENOMEM: an allocation outside Python's (a memory map, a thread's stack) under the cap
             os._exit(4)  # a fresh process for the next run: this one's heap may be in pieces
     else:
         conn.send(("done", job.run_id, metrics))
@@ -168,7 +171,10 @@ def worker_main(conn: Connection, parent_pid: int, memory_mb: int | None = None)
     # Ctrl-C in a terminal reaches the whole process group; the server decides when we stop.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _exit_with_parent(parent_pid)
-    import server.session.runner  # noqa: F401  (MuJoCo, pinocchio, matplotlib: once, up front)
+    # MuJoCo, pinocchio and matplotlib once, up front: before the memory cap, which the mapping
+    # of their libraries would overrun (duet run imports matplotlib only for the report)
+    import server.session.report
+    import server.session.runner  # noqa: F401
     from server.session.warmup import compile_hot_path
 
     # the compiled kernels loaded (or compiled) before the limit: LLVM cannot load code into an
