@@ -519,3 +519,23 @@ def test_the_contact_in_view_follow_see_through_and_arrows_outside_the_part(benc
         page, lambda: not any(wb.scene.opacities().values()), 10, "the part arm opaque again"
     )
     page.get_by_label("Follow the contact", exact=True).uncheck()
+
+
+def test_the_burr_map_reads_from_the_fitted_view(bench: Bench, page) -> None:
+    from browser_helpers import open_folder
+
+    load_preset(page, bench, "deburr_dual")
+    wait_until(page, lambda: _drawn(bench) and bench.wb.burr.handle is not None, 60, "burr map")
+    open_folder(page, "View")
+    click_button(page, "Fit part")
+    set_panel_minimized(page, True)
+    page.wait_for_timeout(2000)  # the camera's move and a few frames
+    rgb = screenshot_rgb(page, ARTIFACTS / "burr_map_fitted.png")
+    set_panel_minimized(page, False)
+    r, g, b = (rgb[..., k] * 255.0 for k in range(3))
+    # the uncut burr's red as the bars render (blended: ~235, 130, 110), not the orange arm's
+    red = (r > 180) & (r - g > 70) & (np.abs(g - b) < 45)
+    red[:230, :290] = False  # toasts
+    red[340:, :70] = False  # the axes gizmo's red x
+    print(f"burr map: {int(red.sum())} pixels of the burr's red in the fitted view")
+    assert red.sum() >= 300, f"only {int(red.sum())} burr pixels in the fitted view"

@@ -17,6 +17,7 @@ from server.session.views import BurrView, Snapshot
 from web_panels.scene_view import WORKPIECE_BODY, node
 
 BURR_SCALE = 10.0  # bars are 10× the burr height: a 2 mm burr shows as 20 mm
+BAR_PX = 4.0  # bars this many pixels wide at any distance: readable from the fitted view
 MAX_BARS = 140  # every update resends all bars; 2 mm apart on a 280 mm edge they read as bars
 CLEAN_M = 1e-5  # below this a stretch counts as burr-free
 LEFT_RGB, CUT_RGB = np.array([230, 40, 30]), np.array([40, 190, 70])
@@ -76,7 +77,8 @@ class BurrOverlay:
                 f"{node(WORKPIECE_BODY)}/burr",
                 segments,
                 colors,
-                thickness=0.001,
+                thickness=BAR_PX,
+                thickness_units="screen",
                 visible=self.show.value,
             )
         else:

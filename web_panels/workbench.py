@@ -35,6 +35,7 @@ from web_panels.move_settings_panel import MoveSettingsPanel
 from web_panels.moves_panel import MovesPanel
 from web_panels.new_task_panel import NewTaskPanel
 from web_panels.overlays import Overlays
+from web_panels.picking import pose_matrix
 from web_panels.plots_panel import PlotsPanel
 from web_panels.presets_panel import PresetsPanel
 from web_panels.redundancy_panel import RedundancyPanel
@@ -52,6 +53,24 @@ SLOW_HZ = 5.0
 # Initial view: from the front, aimed between the part and the arms so both arms are in view.
 CAMERA_LOOK_OFFSET = np.array([0.0, 0.45, 0.25])
 CAMERA_OFFSET = np.array([-0.4, -3.2, 1.5])
+
+
+def fit_direction(snap: Any, T_w_wp: np.ndarray) -> np.ndarray:
+    """From where Fit part looks (unit vector, part → camera): from the front; on a part with a
+    burr map, from above the side its burred edge faces (its mean outward normal, raised 60°: the
+    bars stand out from the edge across the view), so they read from the fitted view."""
+    front = CAMERA_OFFSET / np.linalg.norm(CAMERA_OFFSET)
+    burr = getattr(snap, "burr", None)
+    if burr is None or not len(burr.normals):
+        return front
+    R = pose_matrix(T_w_wp)[:3, :3]
+    n = R @ np.mean(burr.normals[burr.initial_m > 0.0], axis=0)
+    n[2] = 0.0
+    if np.linalg.norm(n) < 0.3:  # an edge all round the part: no one side faces the burr
+        return front
+    n /= np.linalg.norm(n)
+    d = np.cos(np.radians(60.0)) * n + np.array([0.0, 0.0, np.sin(np.radians(60.0))])
+    return d / np.linalg.norm(d)
 
 
 class Workbench:
@@ -176,7 +195,7 @@ class Workbench:
             lo, hi = self._workpiece.mesh.bounds
             centre = T_w_wp[:3] + 0.5 * (lo + hi)  # the part's axes are near the world's
             radius = 0.5 * float(np.linalg.norm(hi - lo))
-            direction = CAMERA_OFFSET / np.linalg.norm(CAMERA_OFFSET)
+            direction = fit_direction(snap, T_w_wp)
             position = centre + direction * max(0.3, 4.0 * radius)
         else:
             centre = T_w_wp[:3] + CAMERA_LOOK_OFFSET
