@@ -90,7 +90,7 @@ class PoseSpec(_Spec):
 
 
 class CuttingSpec(_Spec):
-    """The burr cutter's process (README: deburring). The spindle runs whenever the tool is the
+    """The burr cutter's process (docs/deburring.md). The spindle runs whenever the tool is the
     burr cutter; the cutting force is u · (burr section) · feed / (ω · r), r the cutter radius, its
     thrust k_n times that, and the burr carries the cutter until it is cut: the cutter removes at
     most ω·r/(k_n·u) m³ per second per newton it presses with (server/cell/cutting.py)."""
@@ -325,7 +325,7 @@ class TrackingSpec(_Spec):
 
     on `velocity`: the tangent from the measured tool velocity (robust to friction);
     on `force`: the normal from the measured contact force; `both`: both.
-    The gain is K_tr [1/s]; keep it about 0.5–1× the force gain (README: tuning from the physics).
+    The gain is K_tr [1/s]; keep it about 0.5–1× the force gain (docs/tuning.md).
     """
 
     mode: Literal["off", "velocity", "force", "both"] = "off"
@@ -345,9 +345,10 @@ class TrackingSpec(_Spec):
     curvature_model: bool = Field(
         default=True,
         description="feed-forward and speed look-ahead from a Kalman estimate of the contour's "
-        "curvature (README: curvature-aware tracking) instead of the integral of the error; the "
-        "default since schema version 3. It applies to a move tracking on velocity about one "
-        "axis (a contour turning about one axis, 2-D or round a part's axis: every shipped "
+        "curvature (docs/tracking.md: curvature-aware tracking) instead of the integral of the "
+        "error; the default since schema version 3. It applies to a move tracking on velocity "
+        "about one axis (a contour turning about one axis, 2-D or round a part's axis: every "
+        "shipped "
         "tracking preset). With more than one tracked axis (3-D tracking), or tracking on force "
         "alone, the feed-forward is the integral whatever this says, so the default for a 3-D "
         "move is the integral: the filter estimates one heading along the path, [θ, κ, κ'] "

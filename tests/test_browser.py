@@ -56,7 +56,7 @@ QUICK_OVERRIDES = [
     "moves.track.stop.closed_loop=false",
     "moves.track.stop.angle_deg=180",
 ]
-OFFSET_CELL = [  # the part arm's base 5 mm / 1° off its drawing pose (README: duet calibrate)
+OFFSET_CELL = [  # the part arm's base 5 mm / 1° off its drawing pose (docs/calibration.md)
     "cell.part_arm_base_offset.xyz_mm=[3.0, 4.0, 0.0]",
     "cell.part_arm_base_offset.rpy_deg=[0.0, 0.0, 1.0]",
 ]

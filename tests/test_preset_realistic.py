@@ -3,7 +3,7 @@
 `data/preset_metrics_realistic.json` holds, for every preset in `task_library/presets/`, the
 figures of `duet run NAME` on the default cell — the realistic one (noisy, drifting, offset F/T
 sensor, unlisted payload identified before the run, compliance and servo model errors, mastering
-error; README: the realistic cell) — that the README's preset table quotes: the outcome and each
+error; docs/realistic-cell.md) — that the README's preset table quotes: the outcome and each
 move's, the tracking phase's coverage, force error RMS true / measured and max, orientation
 error RMS / max, the deburring figures, and the arms' figures the table names. README table =
 this lock = what a run measures: a change that moves one of them by more than `REL_TOL` fails
