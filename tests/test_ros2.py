@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -105,6 +106,18 @@ def _start_scenario(out: Path, config: Path, *args: str) -> subprocess.Popen:
     return subprocess.Popen(argv, env=env, cwd=ROOT)
 
 
+def _stop_scenario(proc: subprocess.Popen) -> None:
+    """A scenario left running by a failed test: ended with its plant and run, so that no
+    process of it publishes into the next test."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)  # the harness interrupts its plant and run on the way
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+
+
 def _finish_scenario(proc: subprocess.Popen, out: Path, timeout_s: float = 900.0) -> dict:
     rc = proc.wait(timeout=timeout_s)
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in out.glob("*.log"))
@@ -136,8 +149,11 @@ def test_a_run_over_ros2_scores_as_the_in_process_run(
     monkeypatch.setenv("DUET_CONFIG_DIR", str(config_dir))
     # lock-stepped, the plant and the run take turns on one core: the in-process run meanwhile
     proc = _start_scenario(tmp_path, config_dir, "pair", preset_name)
-    ref = _in_process(preset_name, tmp_path / "in_process")
-    res = _finish_scenario(proc, tmp_path)
+    try:
+        ref = _in_process(preset_name, tmp_path / "in_process")
+        res = _finish_scenario(proc, tmp_path)
+    finally:
+        _stop_scenario(proc)
     assert res["udp_sockets"] == [], "DDS opened a UDP socket"
     run = json.loads((tmp_path / "run" / "metrics.json").read_text())
     plant = json.loads((tmp_path / "plant" / "plant.json").read_text())
@@ -227,13 +243,16 @@ def test_a_calibration_over_ros2_recovers_the_offset_as_in_process(tmp_path, con
     ]
     args = [f"--plant-arg=--set={s}" for s in sets] + [f"--run-arg=--set={s}" for s in sets]
     proc = _start_scenario(tmp_path, config_dir, "pair", "calibration", *args)
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("DUET_CONFIG_DIR", str(config_dir))
-        data = apply_to_data(CalibrationSpec().model_dump(mode="json"), sets)
-        spec = validate_calibration(data, source="test")
-        assert calibrate(spec, tmp_path / "in_process", accept=False, out=io.StringIO())
-    ref = json.loads((tmp_path / "in_process" / "calibration.json").read_text())
-    res = _finish_scenario(proc, tmp_path)
+    try:
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setenv("DUET_CONFIG_DIR", str(config_dir))
+            data = apply_to_data(CalibrationSpec().model_dump(mode="json"), sets)
+            spec = validate_calibration(data, source="test")
+            assert calibrate(spec, tmp_path / "in_process", accept=False, out=io.StringIO())
+        ref = json.loads((tmp_path / "in_process" / "calibration.json").read_text())
+        res = _finish_scenario(proc, tmp_path)
+    finally:
+        _stop_scenario(proc)
     assert res["run_rc"] == 0 and res["udp_sockets"] in ([], None)
     got = json.loads((tmp_path / "run" / "calibration.json").read_text())
     assert "translation_error_mm" not in got  # a cell over ROS 2 has no truth
