@@ -1,7 +1,7 @@
 """Where the collision surface strays from the real one: a per-vertex map and a path check.
 
 MuJoCo collides the union of a part's convex pieces, not its mesh. The distance between the two
-(`workpieces.distance_to_collision_surface`, measured from the true surface) says where a ball
+(`collision.distance_to_collision_surface`, measured from the true surface) says where a ball
 pressed on the part would stop off the real surface: a bridge over a concavity, a notch between
 two hulls. The map samples that distance at the vertices of the mesh subdivided to
 `MAP_EDGE_M` (long side faces of an STL have vertices only at their ends), for drawing as a colour
@@ -16,8 +16,8 @@ from typing import NamedTuple
 import numpy as np
 import trimesh
 
+from scenes.collision import distance_to_collision_surface
 from scenes.workpiece import Workpiece
-from scenes.workpieces import distance_to_collision_surface
 
 MAP_EDGE_M = 0.004  # map resolution: well below the 5 mm ball, few enough vertices to draw
 MAP_MAX_VERTICES = 60_000

@@ -31,6 +31,8 @@ from typing import NamedTuple
 import numpy as np
 import trimesh
 
+from scenes.collision import convex_piece  # shared robust hull (scipy qhull)
+
 # A vertex that deviates from the line through its neighbours by less than this counts as
 # straight for convexity: the hull of a piece with such a vertex bulges at most this far beyond
 # the outline, far below the 0.01 mm the exact decomposition promises.
@@ -330,8 +332,6 @@ def prism_pieces(
 ) -> tuple[trimesh.Trimesh, ...]:
     """Exact convex prisms whose union is the extrusion of the outline, less its holes (each
     strictly inside it, none touching another), between z0 and z1."""
-    from scenes.workpieces import convex_piece  # shared robust hull (scipy qhull)
-
     xy = clean_outline(xy)
     holes = [clean_hole(h) for h in holes or ()]
     pts = np.vstack([xy, *holes]) if holes else xy

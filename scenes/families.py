@@ -26,19 +26,16 @@ import numpy as np
 import trimesh
 
 from scenes.extrusion import extruded_mesh, prism_pieces
-from scenes.workpiece import Seam, Workpiece
-from scenes.workpieces import (
+from scenes.generator_kit import (
     SEAM_SPACING_M,
-    WORKPIECES,
-    WorkpieceError,
-    _cached,
-    _circle_xy,
-    _exact_workpiece,
-    _params_checked,
-    _prism,
-    _require_positive,
-    _seam,
+    cached,
+    circle_xy,
+    exact_workpiece,
+    params_checked,
+    prism,
+    require_positive,
 )
+from scenes.workpiece import Seam, Workpiece, WorkpieceError, seam_from_samples
 
 # Outline tessellation: a chord of length c on radius ρ stands c²/(8ρ) off the arc; keep that
 # below 5 µm (a 0.01 mm collision budget with margin) but never space vertices over 4 mm.
@@ -76,7 +73,7 @@ def _seam_from_curve(curve: Curve, u: np.ndarray, z_m: float, *, closed: bool) -
     p, d1, _ = curve(u)
     t = d1 / np.linalg.norm(d1, axis=1, keepdims=True)
     zeros = np.zeros(len(u))
-    return _seam(
+    return seam_from_samples(
         np.column_stack([p, np.full(len(u), z_m)]),
         np.column_stack([t, zeros]),
         np.column_stack([t[:, 1], -t[:, 0], zeros]),
@@ -135,15 +132,15 @@ def _closed_extrusion(
     mesh = extruded_mesh(outline, 0.0, thickness_m)
     pieces = prism_pieces(outline, 0.0, thickness_m)
     seam = _seam_from_curve(curve, u_seam, 0.5 * thickness_m, closed=True)
-    return _exact_workpiece(name, mesh, pieces, seam, _SAGITTA_M, description, params)
+    return exact_workpiece(name, mesh, pieces, seam, _SAGITTA_M, description, params)
 
 
-@_cached
+@cached
 def star(seed: int = 0, thickness_m: float = 0.03) -> Workpiece:
     """Seeded star-shaped outline with concave valleys (R 80–105 mm, k = 3…6 lobes), extruded."""
     _check_seed(seed)
-    _require_positive(thickness_m=thickness_m)
-    _params_checked()
+    require_positive(thickness_m=thickness_m)
+    params_checked()
     rng = np.random.default_rng([14, 1, seed])
     k = int(rng.integers(3, 7))
     a = float(rng.uniform(1.2, 2.2)) / (k * k + 1)  # > 1/(k²+1): the valleys are concave
@@ -160,12 +157,12 @@ def star(seed: int = 0, thickness_m: float = 0.03) -> Workpiece:
     )
 
 
-@_cached
+@cached
 def ellipse(seed: int = 0, thickness_m: float = 0.03) -> Workpiece:
     """Seeded ellipse (semi-major 80–120 mm, aspect 0.45–0.9), extruded."""
     _check_seed(seed)
-    _require_positive(thickness_m=thickness_m)
-    _params_checked()
+    require_positive(thickness_m=thickness_m)
+    params_checked()
     rng = np.random.default_rng([14, 2, seed])
     A = float(rng.uniform(0.08, 0.12))
     B = A * float(rng.uniform(0.45, 0.9))
@@ -189,7 +186,7 @@ WALL_END_MARGIN_M = 0.02  # the seam stops this far from either end of the wall
 END_BLOCK_LENGTH_M = 0.03
 
 
-@_cached
+@cached
 def wall(
     seed: int = 0,
     length_m: float = 0.3,
@@ -202,14 +199,14 @@ def wall(
     end_block_m > 0 stands a block that far proud of the face over the wall's last 30 mm: a
     tool tracking the face towards +y runs into it (the seam stops a ball radius short of it)."""
     _check_seed(seed)
-    _require_positive(length_m=length_m, height_m=height_m, thickness_m=thickness_m)
+    require_positive(length_m=length_m, height_m=height_m, thickness_m=thickness_m)
     if not (isinstance(end_block_m, int | float) and 0.0 <= end_block_m <= 0.1):
         raise WorkpieceError(f"end_block_m must be in [0, 0.1] m, got {end_block_m!r}")
     if length_m <= 2.0 * WALL_END_MARGIN_M + 0.01:
         raise WorkpieceError(
             f"length_m must exceed {2 * WALL_END_MARGIN_M + 0.01} m, got {length_m}"
         )
-    _params_checked()
+    params_checked()
     rng = np.random.default_rng([14, 3, seed])
     lam = rng.uniform(0.07, 0.16, 2)
     amp = rng.uniform(0.003, 0.010, 2) * np.array([1.0, 0.4])
@@ -256,30 +253,30 @@ def wall(
     m = half - WALL_END_MARGIN_M
     u_seam, _ = _resample(curve, -m_end, m, closed=False)
     fwd = _seam_from_curve(curve, u_seam[::-1], 0.5 * height_m, closed=False)
-    seam = _seam(fwd.points_m, -fwd.tangents, fwd.normals, closed=False)
+    seam = seam_from_samples(fwd.points_m, -fwd.tangents, fwd.normals, closed=False)
     desc = (
         f"wall seed {seed}: {length_m * 1e3:.0f} mm long, {height_m * 1e3:.0f} mm high, face waves "
         f"{amp[0] * 1e3:.1f} mm / {lam[0] * 1e3:.0f} mm + {amp[1] * 1e3:.1f} mm / {lam[1] * 1e3:.0f} mm"
     )
     params = {"seed": seed, "length_m": length_m, "height_m": height_m, "thickness_m": thickness_m,
               "end_block_m": end_block_m}  # fmt: skip
-    return _exact_workpiece("wall", mesh, pieces, seam, _SAGITTA_M, desc, params)
+    return exact_workpiece("wall", mesh, pieces, seam, _SAGITTA_M, desc, params)
 
 
 RING_COLLAR_Z_M = 0.10
 RING_SEAM_BELOW_COLLAR_M = 0.006
 
 
-@_cached
+@cached
 def profiled_ring(
     seed: int = 0, length_m: float = 0.2, collar_thickness_m: float = 0.02
 ) -> Workpiece:
     """Seeded thesis part with a non-circular cylinder (R 45–60 mm, 2–4 lobes) under a collar."""
     _check_seed(seed)
-    _require_positive(length_m=length_m, collar_thickness_m=collar_thickness_m)
+    require_positive(length_m=length_m, collar_thickness_m=collar_thickness_m)
     if RING_COLLAR_Z_M + collar_thickness_m > length_m:
         raise WorkpieceError("the collar must end at or below the part's top (length_m)")
-    _params_checked()
+    params_checked()
     rng = np.random.default_rng([14, 4, seed])
     k = int(rng.integers(2, 5))
     a = float(rng.uniform(0.3, 1.6)) / (k * k + 1)
@@ -292,7 +289,7 @@ def profiled_ring(
     collar_r = R * (1.0 + a) + 0.025
     z0, z1 = RING_COLLAR_Z_M, RING_COLLAR_Z_M + collar_thickness_m
     segments = 256
-    collar = _prism(_circle_xy(collar_r, segments), z0, z1)
+    collar = prism(circle_xy(collar_r, segments), z0, z1)
     mesh = trimesh.boolean.union([body, collar], engine="manifold")
     pieces = prism_pieces(outline, 0.0, length_m) + (collar,)
     seam = _seam_from_curve(curve, u_seam, z0 - RING_SEAM_BELOW_COLLAR_M, closed=True)
@@ -302,7 +299,7 @@ def profiled_ring(
         f"±{a * 100:.1f} %, collar r {collar_r * 1e3:.0f} mm; seam just under the collar"
     )
     params = {"seed": seed, "length_m": length_m, "collar_thickness_m": collar_thickness_m}
-    return _exact_workpiece("profiled_ring", mesh, pieces, seam, chord, desc, params)
+    return exact_workpiece("profiled_ring", mesh, pieces, seam, chord, desc, params)
 
 
 FAMILIES: dict[str, Callable[..., Workpiece]] = {
@@ -311,4 +308,3 @@ FAMILIES: dict[str, Callable[..., Workpiece]] = {
     "wall": wall,
     "profiled_ring": profiled_ring,
 }
-WORKPIECES.update(FAMILIES)  # (also done by scenes.workpieces when it is imported first)

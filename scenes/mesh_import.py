@@ -36,9 +36,9 @@ from typing import NamedTuple
 import numpy as np
 import trimesh
 
+from scenes.collision import convex_piece, measure_collision_error
 from scenes.extrusion import find_extrusion, prism_pieces
-from scenes.workpiece import Seam, Workpiece
-from scenes.workpieces import WorkpieceError, _seam, convex_piece, measure_collision_error
+from scenes.workpiece import Seam, Workpiece, WorkpieceError, seam_from_samples
 
 log = logging.getLogger(__name__)
 
@@ -301,7 +301,7 @@ def _read_seam(path: Path, scale: float, shift_m: np.ndarray) -> Seam | None:
         raise MeshImportError(f"{f.name}: the seam has non-finite values")
     pts = pts + shift_m
     nxt = np.roll(pts, -1, axis=0) if closed else np.vstack([pts[1:], 2 * pts[-1] - pts[-2]])
-    return _seam(pts, nxt - pts, normals, closed=closed)
+    return seam_from_samples(pts, nxt - pts, normals, closed=closed)
 
 
 def _read_checked(path: Path) -> bytes:

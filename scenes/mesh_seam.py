@@ -13,8 +13,7 @@ import dataclasses
 import numpy as np
 import trimesh
 
-from scenes.workpiece import Seam, Workpiece
-from scenes.workpieces import WorkpieceError
+from scenes.workpiece import Seam, Workpiece, WorkpieceError
 
 SAMPLE_M = 1e-3  # spacing of the resampled loop
 

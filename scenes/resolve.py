@@ -26,14 +26,8 @@ from scenes.mesh_import import (
     MeshImportError,
     load_mesh_workpiece,
 )
-from scenes.workpiece import Workpiece
-from scenes.workpieces import (
-    WORKPIECES,
-    UnknownWorkpieceError,
-    WorkpieceError,
-    _copy_workpiece,
-    build_workpiece,
-)
+from scenes.workpiece import Workpiece, copy_workpiece
+from scenes.workpieces import WORKPIECES, UnknownWorkpieceError, WorkpieceError, build_workpiece
 
 # A mesh file's parameters. A non-extrusion's convex decomposition is bounded by work:
 # `decomposition_resolution` (voxels) and `decomposition_max_hulls` (1: the convex hull) fix its
@@ -122,9 +116,7 @@ def resolve_workpiece(
     path = mesh_path(name, base_dir)
     try:
         mtime = path.stat().st_mtime if path.exists() else 0.0
-        wp = _copy_workpiece(
-            _mesh(path, mtime, mesh_scale, budget, work)
-        )  # callers may edit theirs
+        wp = copy_workpiece(_mesh(path, mtime, mesh_scale, budget, work))  # callers may edit theirs
     except MeshImportError as e:
         raise WorkpieceError(f"cell.workpiece: {e}") from None
     if seam_plane is None:

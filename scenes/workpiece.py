@@ -1,15 +1,24 @@
 """Workpiece data: a mesh, its convex collision pieces and its ground-truth seam.
 
 Everything is expressed in the *workpiece frame* (metres). The seam is ground truth for metrics and
-drawing only: the controller never sees it, it tracks with forces.
+drawing only: the controller never sees it, it tracks with forces. Also here, for every module
+that builds or loads a part: its errors, `seam_from_samples` and `copy_workpiece`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import trimesh
+
+
+class WorkpieceError(ValueError):
+    """A workpiece cannot be built or loaded as asked."""
+
+
+class UnknownWorkpieceError(WorkpieceError):
+    """No built-in workpiece has that name."""
 
 
 @dataclass(frozen=True)
@@ -70,3 +79,40 @@ class Workpiece:
     params: dict = field(default_factory=dict)
     collision_error_median_m: float = float("nan")
     visual_pieces: tuple[trimesh.Trimesh, ...] = ()
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def seam_from_samples(
+    points_m: np.ndarray,
+    tangents: np.ndarray,
+    normals: np.ndarray,
+    *,
+    closed: bool,
+    burr_height_m: np.ndarray | None = None,
+) -> Seam:
+    """A `Seam` from sampled points, tangents and normals (any length: they are made unit), with
+    no burr unless `burr_height_m` is given."""
+    points_m = np.ascontiguousarray(points_m, dtype=np.float64)
+    burr = np.zeros(len(points_m)) if burr_height_m is None else np.asarray(burr_height_m, float)
+    return Seam(
+        points_m=points_m,
+        tangents=_unit(np.asarray(tangents, dtype=np.float64)),
+        normals=_unit(np.asarray(normals, dtype=np.float64)),
+        closed=closed,
+        burr_height_m=np.ascontiguousarray(burr),
+    )
+
+
+def copy_workpiece(wp: Workpiece) -> Workpiece:
+    """`wp` with its own meshes and params: trimesh meshes are mutable (apply_transform...), so a
+    caller must not edit a cached instance."""
+    return replace(
+        wp,
+        mesh=wp.mesh.copy(),
+        collision_pieces=tuple(p.copy() for p in wp.collision_pieces),
+        visual_pieces=tuple(p.copy() for p in wp.visual_pieces),
+        params=dict(wp.params),
+    )

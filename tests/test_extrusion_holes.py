@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from scenes.collision import measure_collision_error
 from scenes.extrusion import (
     OutlineError,
     convex_partition,
@@ -22,7 +23,6 @@ from scenes.extrusion import (
     signed_area,
 )
 from scenes.mesh_import import load_mesh_workpiece
-from scenes.workpieces import measure_collision_error
 
 
 def _ellipse(a: float, b: float, n: int, centre=(0.0, 0.0), rot: float = 0.0) -> np.ndarray:

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from scenes.collision import measure_collision_error
 from scenes.collision_map import collision_error_map, error_colours
 from scenes.extrusion import (
     clean_outline,
@@ -29,7 +30,7 @@ from scenes.extrusion import (
 )
 from scenes.families import min_radius_m
 from scenes.mesh_import import DecompositionWork, load_mesh_workpiece, seam_file
-from scenes.workpieces import build_workpiece, measure_collision_error
+from scenes.workpieces import build_workpiece
 from server.control.curvature import CurvatureEstimator
 from server.control.stall import HOLD_S, StallDetector
 from server.session.generality import Case, generality_preset, meets_figures, run_case

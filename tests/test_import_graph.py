@@ -4,14 +4,15 @@ sources (`server.kernel_cache.project_imports`), so nothing is imported to check
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from server.kernel_cache import project_imports, project_modules
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("server", "scenes", "task_library", "web_panels")
-# circles still to be untied (issue 29, item 2); a new one, or a longer one, fails the test
-KNOWN = {frozenset({"scenes.extrusion", "scenes.families", "scenes.workpieces"})}
+# circles still to be untied; empty: any circle fails the test
+KNOWN: set[frozenset[str]] = set()
 
 
 def _module(path: Path, root: Path) -> str:
@@ -93,3 +94,19 @@ def test_the_check_sees_a_circle_through_a_function_level_import(tmp_path):
     for other in PACKAGES[1:]:
         (tmp_path / other).mkdir()
     assert circles(import_graph(tmp_path)) == [frozenset({"server.a", "server.b", "server.c"})]
+
+
+_FROM_IMPORT = re.compile(
+    r"^[ \t]*from[ \t]+(scenes[\w.]*)[ \t]+import[ \t]+(\([^)]*\)|[^\n#;]*)", re.MULTILINE
+)
+
+
+def test_no_scenes_module_takes_a_private_name_from_another():
+    """The scenes floor is split by job (generators, registry, collision helpers): what one module
+    shares with another is public, so no `_name` crosses a file."""
+    crossing = []
+    for path in sorted((ROOT / "scenes").rglob("*.py")):
+        for m in _FROM_IMPORT.finditer(path.read_text(encoding="utf-8")):
+            names = [item.split()[0] for item in m.group(2).strip("()").split(",") if item.split()]
+            crossing += [f"{path.name}: {m.group(1)}.{n}" for n in names if n.startswith("_")]
+    assert not crossing, crossing

@@ -17,10 +17,11 @@ import pytest
 import trimesh
 
 from scenes import mesh_import
+from scenes.collision import convex_piece
 from scenes.collision_map import collision_error_map
 from scenes.mesh_import import DecompositionWork, cache_key, load_mesh_workpiece
 from scenes.resolve import resolve_workpiece
-from scenes.workpieces import WorkpieceError, convex_piece
+from scenes.workpieces import WorkpieceError
 
 SMALL_WORK = DecompositionWork(resolution=50_000, max_hulls=16)  # ~1-5 s: a test-sized job
 

@@ -159,16 +159,17 @@ def test_a_payload_identified_before_a_run_is_stored_and_reused_bit_for_bit(monk
 
 
 def test_a_built_in_parts_collision_error_is_kept_on_disk_exactly(tmp_path, monkeypatch):
-    import scenes.workpieces as W
+    import scenes.collision as C
+    from scenes.workpieces import build_workpiece
 
-    monkeypatch.setattr(W, "collision_error_cache_dir", lambda: tmp_path)
-    wp = W.build_workpiece("rounded_polygon", thickness_m=0.031)  # its own: not memoised
+    monkeypatch.setattr(C, "collision_error_cache_dir", lambda: tmp_path)
+    wp = build_workpiece("rounded_polygon", thickness_m=0.031)  # its own: not memoised
     files = list(tmp_path.glob("*.json"))
     assert len(files) == 1
-    fresh = W.measure_collision_error(wp.mesh, wp.collision_pieces)
-    assert W._cached_collision_error(wp.mesh, wp.collision_pieces) == fresh  # exact
+    fresh = C.measure_collision_error(wp.mesh, wp.collision_pieces)
+    assert C.cached_collision_error(wp.mesh, wp.collision_pieces) == fresh  # exact
     files[0].write_text("{not json", encoding="utf-8")  # a torn or foreign file: measured again
-    assert W._cached_collision_error(wp.mesh, wp.collision_pieces) == fresh
+    assert C.cached_collision_error(wp.mesh, wp.collision_pieces) == fresh
 
 
 @pytest.mark.slow

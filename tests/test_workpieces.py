@@ -9,15 +9,10 @@ import pytest
 import trimesh
 
 from scenes import mesh_import
+from scenes.collision import convex_piece
 from scenes.mesh_import import DecompositionWork, MeshImportError, load_mesh_workpiece
 from scenes.workpiece import Workpiece
-from scenes.workpieces import (
-    WORKPIECES,
-    UnknownWorkpieceError,
-    WorkpieceError,
-    build_workpiece,
-    convex_piece,
-)
+from scenes.workpieces import WORKPIECES, UnknownWorkpieceError, WorkpieceError, build_workpiece
 
 STYLUS_RADIUS_M = 0.005
 OPEN_SEAMS = {"deburr_edge", "wall"}

@@ -130,8 +130,8 @@ def check_taught_path(preset: Preset, workpiece: Workpiece) -> None:
     part's (`scenes.collision_map`). Called when a run starts (`runner.run_preset`, the live
     session's Run), not by `prepare`: the workbench still loads and draws the part, so that the
     operator can see where its collision error lies."""
+    from scenes.collision import distance_to_collision_surface
     from scenes.collision_map import path_error
-    from scenes.workpieces import distance_to_collision_surface
 
     tool = TOOLS[preset.cell.tool]
     bound = 0.5 * tool.tip_radius_m
