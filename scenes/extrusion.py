@@ -32,6 +32,7 @@ import numpy as np
 import trimesh
 
 from scenes.collision import convex_piece  # shared robust hull (scipy qhull)
+from scenes.errors import DuetError
 
 # A vertex that deviates from the line through its neighbours by less than this counts as
 # straight for convexity: the hull of a piece with such a vertex bulges at most this far beyond
@@ -39,7 +40,7 @@ from scenes.collision import convex_piece  # shared robust hull (scipy qhull)
 STRAIGHT_TOL_M = 1e-7
 
 
-class OutlineError(ValueError):
+class OutlineError(DuetError, ValueError):
     """The outline is not a simple polygon with area."""
 
 

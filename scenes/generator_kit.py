@@ -19,6 +19,7 @@ import numpy as np
 import trimesh
 
 from scenes.collision import cached_collision_error
+from scenes.errors import DuetError
 from scenes.workpiece import Seam, Workpiece, WorkpieceError, copy_workpiece
 
 # Seam sample spacing: half the ≤ 1 mm that seam metrics need, so the bound holds with margin on
@@ -33,7 +34,7 @@ MAX_LENGTH_M = 1.0
 _check_only = contextvars.ContextVar("workpiece_check_only", default=False)
 
 
-class _ParamsChecked(Exception):
+class _ParamsChecked(DuetError):
     """Raised by `params_checked()` when a generator runs in check-only mode."""
 
 

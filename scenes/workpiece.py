@@ -12,8 +12,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import trimesh
 
+from scenes.errors import DuetError
 
-class WorkpieceError(ValueError):
+
+class WorkpieceError(DuetError, ValueError):
     """A workpiece cannot be built or loaded as asked."""
 
 

@@ -41,6 +41,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 
 from scenes.arms import PART_ARM
+from scenes.errors import DuetError
 from scenes.rotations import matrix_to_rpy_deg
 from task_library.schema import MESH_SUFFIXES, SCHEMA_VERSION, Preset
 from task_library.storage import validate
@@ -59,7 +60,7 @@ FACING_TOOL_ARM_DEG = 90.0
 _MIN_SIDE = math.sin(math.radians(20.0))
 
 
-class ProposalError(ValueError):
+class ProposalError(DuetError, ValueError):
     """The click cannot start a contour task; the message says what to click instead."""
 
 

@@ -24,6 +24,7 @@ from typing import Any, Literal
 import tomli_w
 from pydantic import ValidationError
 
+from scenes.errors import DuetError
 from task_library.migration import migrate
 from task_library.schema import NAME_PATTERN, SCHEMA_VERSION, Preset
 
@@ -36,7 +37,7 @@ DEFAULT_MAX_USER_PRESETS = 500
 MAX_USER_PRESETS_ENV = "DUET_MAX_USER_PRESETS"
 
 
-class PresetError(ValueError):
+class PresetError(DuetError, ValueError):
     """A preset could not be read, validated or stored. `problems` lists 'field: message'."""
 
     def __init__(self, message: str, problems: list[str] | None = None) -> None:

@@ -10,6 +10,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from scenes.errors import DuetError
 from server.api.options import (
     DEFAULT_KEEP_DAYS,
     DEFAULT_KEEP_RUNS,
@@ -39,15 +40,15 @@ class WorkerLimits:
     memory_mb: int | None = DEFAULT_WORKER_MEMORY_MB
 
 
-class DataDirBusyError(RuntimeError):
+class DataDirBusyError(DuetError, RuntimeError):
     pass
 
 
-class NotFound(Exception):
+class NotFound(DuetError):
     pass
 
 
-class Conflict(Exception):
+class Conflict(DuetError):
     pass
 
 

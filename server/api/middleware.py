@@ -13,6 +13,7 @@ from typing import Any
 
 from fastapi import HTTPException
 
+from scenes.errors import DuetError
 from server.bind import host_allowed, origin_allowed
 
 Scope = MutableMapping[str, Any]
@@ -116,7 +117,7 @@ class BearerAuth:
             await send({"type": "websocket.close", "code": 1008})
 
 
-class BodyTooLarge(HTTPException):
+class BodyTooLarge(DuetError, HTTPException):
     """An HTTPException so that FastAPI's body parsing re-raises it instead of turning it into
     a 400 'error parsing the body'."""
 

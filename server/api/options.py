@@ -10,6 +10,8 @@ import argparse
 import os
 from pathlib import Path
 
+from scenes.errors import DuetError
+
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8000
 DEFAULT_QUEUE_SIZE = 32  # runs waiting for a worker; one more gets 429 + Retry-After
@@ -23,7 +25,7 @@ MIN_TOKEN_CHARS = 16  # a guessable token is no door: ≥ 16 characters (e.g. `o
 DATA_DIR_ENV = "DUET_API_DATA"
 
 
-class TokenError(ValueError):
+class TokenError(DuetError, ValueError):
     """The token given is unusable (too short, unreadable file, two sources)."""
 
 

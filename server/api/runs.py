@@ -21,6 +21,7 @@ from multiprocessing.process import BaseProcess
 from pathlib import Path
 from typing import Any
 
+from scenes.errors import DuetError
 from server.api.options import DEFAULT_RUN_WALL_CLOCK_S, DEFAULT_WORKER_MEMORY_MB
 from server.api.store import RunStore
 from server.api.worker import Job, json_safe, worker_main
@@ -34,7 +35,7 @@ MAX_START_FAILURES = 3
 # memory cap is address space (imports and thread stacks included), far above a bounded run's use.
 
 
-class QueueFullError(RuntimeError):
+class QueueFullError(DuetError, RuntimeError):
     """No room for another run now (429); try again after Retry-After."""
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import uvicorn
 
+from scenes.errors import DuetError
 from server.api.app import DataDirBusyError, Retention, WorkerLimits, create_app
 from server.api.options import (
     DEFAULT_QUEUE_SIZE,
@@ -33,7 +34,7 @@ EXIT_INVALID = 2
 MAX_CONCURRENCY = 64
 
 
-class ApiConfigError(ValueError):
+class ApiConfigError(DuetError, ValueError):
     pass
 
 

@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from scenes.errors import DuetError
+
 if TYPE_CHECKING:
     from server.cell.truth import Truth
 
@@ -46,7 +48,7 @@ class Collision(NamedTuple):
     time_s: float
 
 
-class CellLinkLost(RuntimeError):
+class CellLinkLost(DuetError, RuntimeError):
     """The link to a real cell broke (stale readings, a clock jump, a lost publisher): the run
     ends with outcome `link_lost`, zero velocity commanded."""
 

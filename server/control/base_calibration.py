@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scenes.errors import DuetError
 from scenes.rotations import rotation_angle
 
 # Below this spread of the points about their best line [m] the rotation about that line is not
@@ -26,7 +27,7 @@ from scenes.rotations import rotation_angle
 MIN_SPREAD_M = 0.02
 
 
-class CalibrationError(ValueError):
+class CalibrationError(DuetError, ValueError):
     """A calibration cannot be computed from what was measured."""
 
 

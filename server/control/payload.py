@@ -19,10 +19,11 @@ from typing import NamedTuple
 
 import numpy as np
 
+from scenes.errors import DuetError
 from server.control.wrench import GRAVITY_WORLD
 
 
-class PayloadIdentificationError(ValueError):
+class PayloadIdentificationError(DuetError, ValueError):
     """Too few or too similar poses: the payload cannot be determined from them."""
 
 

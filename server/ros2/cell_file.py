@@ -18,13 +18,15 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from scenes.errors import DuetError
+
 CELLS_DIR = Path(__file__).parent / "cells"
 DEFAULT_CELL_FILE = CELLS_DIR / "duet_plant.toml"
 
 Topic = Annotated[str, Field(pattern=r"^/[A-Za-z0-9_/~]*[A-Za-z0-9_]$")]
 
 
-class CellFileError(ValueError):
+class CellFileError(DuetError, ValueError):
     """A cell file that cannot be read or does not validate (the message names the field)."""
 
 

@@ -22,6 +22,8 @@ import os
 import sys
 from pathlib import Path
 
+from scenes.errors import DuetError
+
 PREFIX_ENV = "DUET_ROS2_PREFIX"  # where `make ros2` installed the wheels (default .venv/ros2)
 _DONE_ENV = "_DUET_ROS2_ENV"  # set in the re-executed process
 DDS_DEFAULTS = {
@@ -30,7 +32,7 @@ DDS_DEFAULTS = {
 }
 
 
-class Ros2Unavailable(RuntimeError):
+class Ros2Unavailable(DuetError, RuntimeError):
     """ROS 2 is not installed where Duet looks for it."""
 
 

@@ -21,12 +21,13 @@ import sys
 import time
 from pathlib import Path
 
+from scenes.errors import DuetError
 from server.ros2 import env as ros_env
 
 DUET = [sys.executable, "-m", "server.cli"]
 
 
-class NetnsUnavailable(RuntimeError):
+class NetnsUnavailable(DuetError, RuntimeError):
     """No private network namespace can be made here (not root, or no unshare)."""
 
 

@@ -37,6 +37,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from scenes.errors import DuetError
 from server.ros2.cell_file import CellFile
 from server.ros2.ros2_cell import QOS, make_executor, set_stamp
 from server.ros2.truth_figures import plant_truth_figures
@@ -56,7 +57,7 @@ def preset_cell(preset: Preset, base_dir: Path | None = None):
     return run.cell, run
 
 
-class _Start(Exception):
+class _Start(DuetError):
     pass
 
 

@@ -32,6 +32,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from scenes.arms import DEFAULT_LAYOUT
+from scenes.errors import DuetError
 from server.cell.joint_move import JointMove
 from server.cell.robot_cell import CellLinkLost, CellReading, RobotCell
 from server.ros2.cell_file import CellFile
@@ -59,7 +60,7 @@ def make_executor(context):
     return SingleThreadedExecutor(context=context)
 
 
-class Ros2CellError(ValueError):
+class Ros2CellError(DuetError, ValueError):
     """The cell cannot be run as its file describes it (refused before the run)."""
 
 

@@ -33,6 +33,7 @@ import mujoco
 import numpy as np
 
 from scenes.arms import TOOLS
+from scenes.errors import DuetError
 from scenes.workpiece import Workpiece
 from server.cell.mujoco_cell import MujocoCell
 from server.cell.robot_cell import RobotCell
@@ -61,7 +62,7 @@ RUN_FILE_NAME = "payload_before_runs.json"  # the identifications made before ru
 RUN_STORE_KEEP = 64  # cells whose identification is kept (a sweep of the cell adds one each)
 
 
-class IdentificationError(RuntimeError):
+class IdentificationError(DuetError, RuntimeError):
     """The routine could not finish (collision, unreachable pose, ill-conditioned fit)."""
 
 

@@ -14,6 +14,7 @@ from typing import Literal
 import numpy as np
 
 from scenes.arms import TOOLS, rpy_to_matrix
+from scenes.errors import DuetError
 from server.control.ik import solve_frame_ik
 from server.control.wrench import GRAVITY_WORLD
 from server.session.setup import PreparedRun
@@ -22,7 +23,7 @@ JogFrame = Literal["tool", "world"]
 _MIN_GAP_M = 1e-3  # the tip must stay at least this far off the surface (the sensor is tared)
 
 
-class JogRefused(ValueError):
+class JogRefused(DuetError, ValueError):
     """The jog cannot be made; the message says why and what to do."""
 
 

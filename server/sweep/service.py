@@ -18,6 +18,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
+from scenes.errors import DuetError
 from server.sweep.objective import Objective
 from server.sweep.plan import SweepPlan
 
@@ -27,7 +28,7 @@ State = Literal["queued", "running", "done", "failed"]
 KEPT = 200  # finished sweeps remembered for GET (their files stay on disk either way)
 
 
-class SweepQueueFullError(RuntimeError):
+class SweepQueueFullError(DuetError, RuntimeError):
     """No room for another sweep now; try again later."""
 
 
