@@ -101,6 +101,9 @@ class SearchSpec(_Spec):
     direct_below_mm: Annotated[float, Field(ge=0, le=20)] = Field(
         default=5.0, description="a sphere predicted this well is touched without a search"
     )
+    probe_speed_mm_s: Annotated[float, Field(gt=0, le=100)] = Field(
+        default=60.0, description="the probes' approach speed (they locate, they do not measure)"
+    )
 
 
 class UncertaintySpec(_Spec):

@@ -730,12 +730,14 @@ class CalibrationRoutine(CellRoutine):
         raw, q = self._mean_wrench(_TARE_S)  # free air: averaged, so the bias carries no noise
         ctl.tare(raw, q)
         gains = GainsSpec(compliance_n_mm=self.spec.cell.compliance_n_mm, force_gain_per_s=10.0)
+        # a probe only finds the sphere (its point is not fitted): faster
+        speed = self.spec.search.probe_speed_mm_s if search else t.approach_speed_mm_s
         approach = MoveSpec(
             name="approach",
-            directions=DirectionsSpec(z=TranslationDirection(velocity_mm_s=t.approach_speed_mm_s)),
+            directions=DirectionsSpec(z=TranslationDirection(velocity_mm_s=speed)),
             stop=StopSpec(force_above_n=t.contact_force_n, distance_mm=travel_mm),
             gains=gains,
-            max_duration_s=3.0 * travel_mm / t.approach_speed_mm_s + 1.0,
+            max_duration_s=3.0 * travel_mm / speed + 1.0,
         )
         hold = MoveSpec(
             name="hold",

@@ -18,11 +18,16 @@ ones at their standard errors, moved through the same fit by finite differences;
 scatter by the rigid fit's first-order covariance. The 95 % bound is the 95 % quantile of the
 translation's and the rotation's norm under that Gaussian.
 
-The encoder zeros' observability is reported by the singular values of the residuals' response
-to each joint's zero (at its stated size, after the base pose has absorbed what it can), against
-the touches' noise: a direction with a singular value below `OBSERVABLE_SV` is not estimable from
-these poses and is never estimated (here all are: the poses move the joints by ±10°, so a joint
-zero acts almost as a shift of the whole base pose).
+The encoder zeros: the residuals' response to each joint's zero (at its stated size, the base
+pose refitted) has singular values against the touches' noise; the directions at or above
+`OBSERVABLE_SV` are estimated (truncated SVD: the joint zeros that best explain the residuals
+within those directions, the fit redone with them), the others are not estimable from these
+touches and never estimated. In the bound each direction keeps its stated size, or 1/s of it
+where it was estimated. Measured on the default poses: one or none of the 12 directions reaches
+3 (singular values 3.8, 2.4, 0.8, 0.2, ... on seed 0): the poses move the joints by ±10°, so a
+joint zero acts almost as a turn of the whole base pose about that joint's axis, and each arm's
+A1 exactly so (a zero error of the tool arm's A1 turns the part arm's base by it about the tool
+arm's z axis: 1.9 m × 0.01° = 0.33 mm, which no touch can see).
 """
 
 from __future__ import annotations
@@ -291,7 +296,8 @@ def fit_touches(
             f1, a1, b1, _ = model.solve(dq, c, m, rho)
             cols.append((a1 - (b1 @ f1.R.T + f1.p)).ravel() - resid0)
         noise = max(fit.uncertainty.point_noise_m, 2e-6)
-        U, S, Vt = np.linalg.svd(np.array(cols).T / noise, full_matrices=False)
+        U, S, Vt = np.linalg.svd(np.array(cols).T / noise, full_matrices=True)
+        S = np.concatenate([S, np.zeros(12 - len(S))])  # fewer residuals than joints: zeros
         sv = [float(x) for x in S]
         V = Vt.T
         # estimate the observable directions only (truncated SVD, in units of the stated size)
@@ -312,7 +318,7 @@ def fit_touches(
     # the joint zeros' share: along each singular direction, what the fit left of its size
     Gd = G @ V * shrink  # (6, 12): the base pose's response per direction, at its σ left
     for k_ in range(12 if encoder_zero_rad > 0 else 0):
-        est = shrink[k_] < 1.0
+        est = bool(shrink[k_] < 1.0)
         dt, dr = Gd[:3, k_], Gd[3:, k_]
         main = int(np.argmax(np.abs(V[:, k_])))
         srcs.append((f"encoder zeros, direction {k_ + 1} (mostly {names[main]})",

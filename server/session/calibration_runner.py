@@ -3,8 +3,9 @@
 `CalibrationRunner.start(...)` builds a `CalibrationRoutine` — its own simulated cell with the
 sphere on the part arm, apart from the live session's — and runs it on a worker thread
 (`routine_runner.RoutineRunner`: paced to `speed` × real time so the operator can watch the
-touches). Its `CalibrationView` holds the cell's body poses, the contact points and fitted sphere
-centres so far (world frame), and at the end the result's summary.
+touches). Its `CalibrationView` holds the cell's body poses, the contact points of the planned
+touches and fitted sphere centres so far (world frame; the coarse search's probes are told in the
+message), and at the end the result's summary.
 """
 
 from __future__ import annotations
@@ -64,6 +65,9 @@ class CalibrationRunner(RoutineRunner[CalibrationResult, CalibrationView]):
     def _on_event(self, routine: CalibrationRoutine, ev: Any) -> str | None:
         T_w_tb = routine.prior_layout.tool_arm_base.matrix()
         n = len(routine.spec.poses_deg)
+        if isinstance(ev, TouchEvent) and ev.search:
+            hit = "hit" if ev.contact else "missed"
+            return f"pose {ev.pose_index + 1}/{n}: coarse search, probe {ev.touch_index + 1} {hit}"
         if isinstance(ev, TouchEvent) and ev.ball_centre_tool_base_m is not None:
             # the contact is where the stylus ball meets the sphere: one tip radius on
             contact = ev.ball_centre_tool_base_m + routine.tool.tip_radius_m * np.asarray(
