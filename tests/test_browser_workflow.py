@@ -539,3 +539,48 @@ def test_the_burr_map_reads_from_the_fitted_view(bench: Bench, page) -> None:
     red[340:, :70] = False  # the axes gizmo's red x
     print(f"burr map: {int(red.sum())} pixels of the burr's red in the fitted view")
     assert red.sum() >= 300, f"only {int(red.sum())} burr pixels in the fitted view"
+
+
+# --- item 6 (part): what one browser types is never committed by another ----------------------
+def test_half_typed_text_is_never_committed_by_another_browser(bench: Bench, browser, page):
+    wb = bench.wb
+    load_preset(page, bench, QUICK)
+    choose(page, "Move", "2. track")
+    a_id = max(wb.server.get_clients())
+    other = open_workbench(browser, wb.url)
+    try:
+        gain = next(h for h in wb.form._fields.values() if getattr(h, "label", "") == "gain [1/s]")
+
+        def track_gain() -> float:
+            return wb.editor.preset.moves[1].tracking.gain_per_s
+
+        assert track_gain() == 8.0
+        # A half-types 7; B presses Enter in the same (shared) field: refused, nothing committed
+        page.wait_for_timeout(100)
+        text_box(page, "gain [1/s]").fill("7")
+        wait_until(page, lambda: gain.typer_id == a_id, 10, "A's draft")
+        other.wait_for_timeout(100)
+        text_box(other, "gain [1/s]").press("Enter")
+        wait_until(other, lambda: "typed in another browser" in _toasts(other), 10, "B refused")
+        assert track_gain() == 8.0 and "typed in another browser" not in _toasts(page)
+        # A types 7 and commits it; then half-types 6.5; B's action does not commit A's draft,
+        # and B's undo, which changes the field, tells A that what A typed was replaced
+        set_number(page, "gain [1/s]", "7")
+        wait_until(page, lambda: track_gain() == 7.0, 10, "A's 7 committed")
+        wait_until(page, lambda: text_box(page, "gain [1/s]").input_value() == "7.0", 10, "7.0")
+        page.wait_for_timeout(300)  # the operator's pace: the refresh has settled
+        text_box(page, "gain [1/s]").fill("6.5")
+        wait_until(
+            page,
+            lambda: gain.typer_id == a_id,
+            10,
+            "A's second draft",
+        )
+        click_button(other, "Undo")
+        wait_until(page, lambda: track_gain() == 8.0, 10, "B's undo")
+        wait_until(page, lambda: "('6.5') was replaced" in _toasts(page), 10, "A told")
+        assert "('6.5') was replaced" not in _toasts(other)
+        page.wait_for_timeout(500)
+        assert track_gain() == 8.0, "A's draft was committed by B's action"
+    finally:
+        other.close()

@@ -104,9 +104,14 @@ class Guard:
             return list(self._drafts.values())
 
     def flush_drafts(self, client: viser.ClientHandle | None = None) -> None:
-        """Commit every pending draft (the operator has left the field: they act elsewhere);
-        a refused one is reported and the others still commit."""
+        """Commit every pending draft of the browser that acts (the operator has left the
+        field: they act elsewhere); another browser's drafts wait for that browser's next
+        action. A refused one is reported and the others still commit."""
+        acting = getattr(client, "client_id", None)
         for field in self.drafts:
+            typer = getattr(field, "typer_id", None)
+            if acting is not None and typer is not None and typer != acting:
+                continue
             try:
                 field.commit()
             except Exception as e:

@@ -178,12 +178,33 @@ class NumberField:
 
     @value.setter
     def value(self, v: Any) -> None:
-        """Set by the workbench (a refresh): replaces any draft."""
+        """Set by the workbench (a refresh). A draft stays while the value it would replace
+        stands; a new value replaces it, and the browser that typed it is told (the task
+        changed under its fingers: from another browser, an undo, a load)."""
         with self._lock:
-            self._value = self._coerce(v)
+            new = self._coerce(v)
+            drafted = self.guard.has_draft(self)
+            if drafted and new == self._value:
+                return  # a refresh of another field: what is being typed here stays
+            typed, typer = self._text.value, self._client
+            self._value = new
             self.guard.discard_draft(self)
             with self.guard.quiet():
                 self._text.value = self._format(self._value)
+        if drafted and typer is not None and typed != self._format(new):
+            self.guard.notify(
+                self._label,
+                f"what you were typing ({typed!r}) was replaced: the task changed elsewhere and "
+                f"this field now holds {self._format(new)}. Type it again if you still want it.",
+                client=typer,
+                color="yellow",
+                seconds=15.0,
+            )
+
+    @property
+    def typer_id(self) -> int | None:
+        """The browser whose typing the pending draft is (None: no draft or unknown)."""
+        return getattr(self._client, "client_id", None) if self.dirty else None
 
     @property
     def label(self) -> str:
@@ -237,7 +258,22 @@ class NumberField:
             self.guard.discard_draft(self)
 
     def _on_submit(self, event: Any) -> None:
-        self._client = getattr(event, "client", None) or self._client
+        submitter = getattr(event, "client", None)
+        typer = self.typer_id
+        if typer is not None and submitter is not None and submitter.client_id != typer:
+            # the text came from another browser's keys (the field is shared): never commit a
+            # value this operator did not type
+            text = self._text.value
+            with self._lock:
+                self.guard.discard_draft(self)
+                with self.guard.quiet():
+                    self._text.value = self._format(self._value)
+            raise NumberInputError(
+                f"{self._label}: {text!r} was typed in another browser, not here; nothing was "
+                f"committed and the field holds {self._format(self._value)} again — type your "
+                "value and press Enter"
+            )
+        self._client = submitter or self._client
         if self._text.value == self._format(self._value) and not self.dirty:
             self._submit_until = time.monotonic() + SUBMIT_GRACE_S
             return
