@@ -191,9 +191,10 @@ def test_step_then_reset(bench: Bench, page) -> None:
     click_button(page, "Step")
     # all 50 ticks done (each tick is 4 ms simulated), then 300 ms in which a step that did
     # not stop would go on (at SPEED: ~1 s simulated); waiting only for part of the ticks left
-    # the rest to finish within the 300 ms, which a loaded machine need not do
+    # the rest to finish within the 300 ms, which a loaded machine need not do. A tick's row
+    # is stamped with the time it began: the first at 0, the 50th at 49 × 4 ms
     wait_until(
-        page, lambda: bench.live.snapshot().sim_time_s >= 50 * 0.004 - 1e-9, 10, "50 ticks stepped"
+        page, lambda: bench.live.snapshot().sim_time_s >= 49 * 0.004 - 1e-9, 10, "50 ticks stepped"
     )
     page.wait_for_timeout(300)
     snap = bench.live.snapshot()

@@ -281,6 +281,8 @@ def test_a_new_part_starts_a_clean_task_three_times_in_one_page(bench: Bench, br
         shots = []
         for p in (page, fresh):
             set_panel_minimized(p, True)
+            # toasts are per page (the old one has the run's): out of the comparison
+            p.add_style_tag(content=".mantine-Notification-root { display: none !important; }")
         clients = bench.wb.server.get_clients()
         snap = bench.live.snapshot()
         part_at = np.asarray(snap.body_poses[snap.body_names.index("workpiece")][:3])
@@ -293,8 +295,7 @@ def test_a_new_part_starts_a_clean_task_three_times_in_one_page(bench: Bench, br
             p.wait_for_timeout(1500)
             shots.append(screenshot_rgb(p, ARTIFACTS / f"new_task_clean_{name}.png"))
         differs = np.abs(shots[0] - shots[1]).max(axis=2) > 0.1
-        differs[:230, :290] = False  # toasts (per page: the old one has the run's)
-        differs[:60, 290:] = False  # the folded panel's bar and its tooltip
+        differs[:90, 290:] = False  # the folded panel's bar and its tooltip ("Expand")
         assert differs.mean() < 0.002, f"{differs.mean():.2%} of the 3-D view differs"
     finally:
         fresh.close()

@@ -100,6 +100,7 @@ class Workbench:
         self.form = Form(self.editor, self.guard)
         self._workpiece: Workpiece | None = None
         self._drawn_version = -1
+        self._drawn_preset: Any = None  # the task the 3-D view was last built for
         self._requested_cell = (session.preset.cell, session.base_dir)
 
         self.scene = SceneView(server)
@@ -223,11 +224,14 @@ class Workbench:
         except Exception as e:  # draw MuJoCo's pieces instead, and say why
             log.warning("workpiece for display: %s", e)
             wp = None
-        # a new cell is a new task: nothing of the last one stays (click, figures, report, plots,
-        # tool path, overlays on the part)
+        # another task: nothing of the last one stays (figures, report, plots); the same task
+        # reloaded for its next run keeps its last report until that run ends. Either way the
+        # scene is rebuilt: the click, the tool path and the overlays on the part go
+        if self.session.preset != self._drawn_preset:
+            self.run.clear()
+            self.plots.clear()
+        self._drawn_preset = self.session.preset
         self.teach.clear()
-        self.run.clear()
-        self.plots.clear()
         self.overlays.clear_workpiece()
         self.burr.clear()
         self.collision.clear()
