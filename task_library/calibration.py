@@ -118,8 +118,8 @@ class UncertaintySpec(_Spec):
     )
     tolerance_mm: Annotated[float, Field(gt=0, le=50)] = Field(
         default=1.0,
-        description="a two-arm task's tolerance on the base pose: a calibration whose 95 % bound "
-        "exceeds it (or tolerance_deg) is flagged before Accept",
+        description="a two-arm task's tolerance: a calibration whose 95 % bound at a shipped "
+        "two-arm task's frame exceeds it (or tolerance_deg) is flagged before Accept",
     )
     tolerance_deg: Annotated[float, Field(gt=0, le=5)] = 0.1
     tip_tolerance_mm: Annotated[float, Field(gt=0, le=20)] = Field(

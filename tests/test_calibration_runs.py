@@ -288,6 +288,9 @@ def test_the_95_percent_bound_holds_over_seeds_with_random_offsets():
         dt_mm, dr_deg = result.error_vs_truth
         bt, br = result.bound_95
         inside.append(dt_mm <= bt and dr_deg <= br)
-        # a two-arm task's default tolerance (1 mm / 0.1°) is flagged when the bound exceeds it
-        assert (result.beyond_tolerance is None) == (bt <= 1.0 and br <= 0.1)
+        # a two-arm task's default tolerance (1 mm / 0.1°) is flagged when the bound at a
+        # two-arm task's frame exceeds it
+        at_task = max(e["frame_translation_mm"] for e in result.task_effect())
+        assert at_task < bt  # the touches pin the base best near the spheres, where tasks are
+        assert (result.beyond_tolerance is None) == (at_task <= 1.0 and br <= 0.1)
     assert sum(inside) >= 4, inside

@@ -237,11 +237,17 @@ class CalibrationResult:
         """Why the bound exceeds a two-arm task's tolerance, None when it does not."""
         bt, br = self.bound_95
         tt, tr = self.tolerance
+        where = "the part arm's base"
+        effects = self.task_effect() if self.touch_fit is not None else []
+        if effects:  # where the tasks are: the fit's covariance at each two-arm task's frame
+            worst = max(effects, key=lambda e: e["frame_translation_mm"])
+            bt, where = worst["frame_translation_mm"], f"the task frame of {worst['preset']}"
         if bt <= tt and br <= tr:
             return None
         return (
-            f"the 95 % bound {bt:.2f} mm / {br:.3f}° exceeds the two-arm tolerance {tt:g} mm / "
-            f"{tr:g}° (uncertainty.tolerance_mm / tolerance_deg): a two-arm task may miss it"
+            f"the 95 % bound at {where}, {bt:.2f} mm / {br:.3f}°, exceeds the two-arm tolerance "
+            f"{tt:g} mm / {tr:g}° (uncertainty.tolerance_mm / tolerance_deg): a two-arm task "
+            "may miss it"
         )
 
     @property

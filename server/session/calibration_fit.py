@@ -272,11 +272,13 @@ def fit_touches(
     fit, a, b, rms = model.solve(dq0, c, m, rho)
     srcs: list[tuple[str, float, str, bool, np.ndarray, np.ndarray]] = []
 
-    def effect(name, sigma, unit, estimated, dq=dq0, dc=0.0, dm=0.0, drho=0.0):
+    def effect(name, sigma, unit, estimated, dc=0.0, dm=0.0, drho=0.0):
+        """A source's 1σ change of the base pose, about the final fit (the joint zeros as
+        estimated)."""
         if sigma == 0.0:
             srcs.append((name, sigma, unit, estimated, np.zeros(3), np.zeros(3)))
             return
-        f1, *_ = model.solve(dq, c + dc, m + dm, rho + drho)
+        f1, *_ = model.solve(dq_est, c + dc, m + dm, rho + drho)
         dt, dr = _pose_delta(fit, f1)
         srcs.append((name, sigma, unit, estimated, dt, dr))
 
