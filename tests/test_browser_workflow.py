@@ -585,3 +585,28 @@ def test_half_typed_text_is_never_committed_by_another_browser(bench: Bench, bro
         assert track_gain() == 8.0, "A's draft was committed by B's action"
     finally:
         other.close()
+
+
+def test_a_force_gain_outside_the_physics_is_flagged_under_its_field(bench: Bench, page) -> None:
+    """issue 28's slip: 1e-3 typed for 8 in the force gain was accepted and the check said ✓."""
+    from browser_helpers import open_folder
+
+    wb = bench.wb
+    load_preset(page, bench, QUICK)
+    choose(page, "Move", "2. track")
+    open_folder(page, "Gains & limits")
+    kf = next(
+        h for h in wb.form._fields.values() if getattr(h, "label", "") == "force gain k_f [1/s]"
+    )
+    set_number(page, "force gain k_f [1/s]", "1e-3")
+    wait_until(page, lambda: wb.editor.preset.moves[1].gains.force_gain_per_s == 1e-3, 10, "k_f")
+    wait_until(page, lambda: "1/k_f = 1e+03 s" in wb.run.check.content, 30, "the flagged gain")
+    assert "force gain k_f [1/s] (move track):" in wb.run.check.content
+    wait_until(page, lambda: "1/k_f = 1e+03 s" in kf.note, 10, "the note under the field")
+    click_button(page, "Run")
+    wait_until(page, lambda: wb.run.refused is not None, 20, "Run refused")
+    assert "1/k_f = 1e+03 s" in wb.run.refusal.content and "✓" not in wb.run.check.content
+    assert bench.live.snapshot().state == "idle"
+    set_number(page, "force gain k_f [1/s]", "8")
+    wait_until(page, lambda: "✓ checked" in wb.run.check.content, 30, "checked again")
+    wait_until(page, lambda: not kf.note, 10, "the note gone")

@@ -37,3 +37,21 @@ def test_an_unreachable_start_is_flagged_before_run():
     d["start"]["tool_in_workpiece"]["xyz_mm"] = [-3000.0, 0.0, 15.0]
     (problem,) = precheck(prepare(validate(d)))
     assert problem.startswith("start.tool_in_workpiece:") and "joint limits" in problem
+
+
+@pytest.mark.parametrize(
+    ("gain", "says"),
+    [
+        (1e-3, "closes the force loop in 1/k_f = 1e+03 s"),  # typed 1e-3 for 8 (issue 28)
+        (50.0, "k_f·T = 0.20 at the 4 ms control period"),
+    ],
+)
+def test_a_force_gain_outside_the_physics_is_flagged(gain, says):
+    from server.session.precheck import precheck_preset
+
+    d = load("disc_single").model_dump(mode="json", exclude_none=True)
+    d["moves"][1]["gains"]["force_gain_per_s"] = gain
+    preset = validate(d)
+    (problem,) = precheck(prepare(preset))
+    assert problem.startswith("moves.1.gains.force_gain_per_s:") and says in problem, problem
+    assert precheck_preset(preset) == (problem,)  # the editor's check says the same
