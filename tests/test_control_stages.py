@@ -300,10 +300,11 @@ def test_tracking_on_force_turns_the_normal_onto_the_measured_force():
 
 
 @pytest.mark.parametrize("curvature_model", [False, True])
-def test_the_first_chord_is_shorter_with_the_curvature_filter_only(curvature_model):
-    """On a straight path 10° off the frame's tangent the tracker sees the error after a third
-    of the 3 mm chord with the curvature filter (which weighs the short chord's noise), after
-    the whole chord with the integral feed-forward; after a lost contact the same again."""
+def test_the_first_turn_waits_for_the_whole_chord_with_either_feed_forward(curvature_model):
+    """On a straight path 10° off the frame's tangent the tracker sees the error after the
+    whole 3 mm chord, with the curvature filter as with the integral feed-forward (a shorter
+    first chord would measure the ball settling into the contact); after a lost contact the
+    same again."""
     tr = FrameTracker(
         mode="velocity", gain_per_s=4.0, feedforward=True, tangent_axis=0, normal_axis=1,
         normal_sign=1.0, rotation_mask=np.array([0.0, 0.0, 1.0]), chord_m=0.003,
@@ -320,11 +321,10 @@ def test_the_first_chord_is_shorter_with_the_curvature_filter_only(curvature_mod
                 return (k - 1) * step * 1e3
         return math.inf
 
-    first = 1.0 if curvature_model else 3.0  # the first chord: a third of 3 mm, or 3 mm
-    assert first <= seen_after_mm() < first + 0.15
+    assert 3.0 <= seen_after_mm() < 3.0 + 0.15
     assert tr.angle_error_rad == pytest.approx(a, abs=1e-9)
     tr.reset_trail()
-    assert first <= seen_after_mm() < first + 0.15
+    assert 3.0 <= seen_after_mm() < 3.0 + 0.15
 
 
 def test_a_trail_that_outgrows_its_buffer_keeps_the_chord():

@@ -68,7 +68,7 @@ def test_v1_file_is_migrated_to_the_frames_it_ran(tmp_path, caplog):
     path.write_text(V1_RING)
     with caplog.at_level(logging.WARNING, logger="duet.presets"):
         p = read_file(path)
-    assert p.schema_version == SCHEMA_VERSION == 2
+    assert p.schema_version == SCHEMA_VERSION == 3  # through 2 (this migration) to 3
     m = {mv.name: mv.task_frame for mv in p.moves}
     Rx90 = rpy_to_matrix(np.deg2rad([90.0, 0.0, 0.0]))
     np.testing.assert_allclose(_R(m["approach"].pose), Rx90, atol=1e-9)
@@ -85,7 +85,9 @@ def test_v1_file_is_migrated_to_the_frames_it_ran(tmp_path, caplog):
     assert any("schema_version: 1 → 2" in n for n in notes)
     for field in ("moves.1.task_frame.pose", "moves.2.task_frame.pose", "moves.3.task_frame.pose"):
         assert any(field in n for n in notes), (field, notes)
-    assert not any("moves.4." in n or "moves.0." in n for n in notes)  # unchanged: no note
+    # unchanged frames: no note (version 2 → 3 notes only tracking.curvature_model)
+    frames = [n for n in notes if "task_frame" in n]
+    assert not any("moves.4." in n or "moves.0." in n for n in frames), frames
 
 
 def test_migration_leaves_current_files_and_unknown_versions_alone():
