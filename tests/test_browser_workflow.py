@@ -600,12 +600,12 @@ def test_a_force_gain_outside_the_physics_is_flagged_under_its_field(bench: Benc
     )
     set_number(page, "force gain k_f [1/s]", "1e-3")
     wait_until(page, lambda: wb.editor.preset.moves[1].gains.force_gain_per_s == 1e-3, 10, "k_f")
-    wait_until(page, lambda: "1/k_f = 1e+03 s" in wb.run.check.content, 30, "the flagged gain")
+    wait_until(page, lambda: "3/k_f = 3e+03 s" in wb.run.check.content, 30, "the flagged gain")
     assert "force gain k_f [1/s] (move track):" in wb.run.check.content
-    wait_until(page, lambda: "1/k_f = 1e+03 s" in kf.note, 10, "the note under the field")
+    wait_until(page, lambda: "3/k_f = 3e+03 s" in kf.note, 10, "the note under the field")
     click_button(page, "Run")
     wait_until(page, lambda: wb.run.refused is not None, 20, "Run refused")
-    assert "1/k_f = 1e+03 s" in wb.run.refusal.content and "✓" not in wb.run.check.content
+    assert "3/k_f = 3e+03 s" in wb.run.refusal.content and "✓" not in wb.run.check.content
     assert bench.live.snapshot().state == "idle"
     set_number(page, "force gain k_f [1/s]", "8")
     wait_until(page, lambda: "✓ checked" in wb.run.check.content, 30, "checked again")

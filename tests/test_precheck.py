@@ -42,7 +42,7 @@ def test_an_unreachable_start_is_flagged_before_run():
 @pytest.mark.parametrize(
     ("gain", "says"),
     [
-        (1e-3, "closes the force loop in 1/k_f = 1e+03 s"),  # typed 1e-3 for 8 (issue 28)
+        (1e-3, "settles the force loop in 3/k_f = 3e+03 s"),  # typed 1e-3 for 8 (issue 28)
         (50.0, "k_f·T = 0.20 at the 4 ms control period"),
     ],
 )

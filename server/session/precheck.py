@@ -4,7 +4,7 @@ Each problem is one line naming the field to change and how. Checked:
 - the start pose is reachable within the joint limits (IK, `setup.start_configuration`);
 - every force setpoint is below its move's force limit (the safety stop would end the move);
 - the force gain of a move that controls a force suits the physics: k_f·T ≤ KF_T_MAX at the
-  control period T, and the loop's time constant 1/k_f within a tenth of the move's time;
+  control period T, and the loop settled (3/k_f) within the time the move may take;
 - no force setpoint pulls the tool away from the part. Where the tool first meets the part the
   push direction of each force-controlled axis (the setpoint's sign along its task axis — the
   force the tool exerts on the part) must not point out of the surface: a tool pulling away can
@@ -40,10 +40,10 @@ from task_library.storage import PresetError
 
 _PULL_COS = 0.5  # a push within 60° of the outward normal pulls the tool off the surface
 # the force loop's gain against the physics: k_f·T well under 1 with a sample or two of delay
-# (0.618 at d = 2), so at most KF_T_MAX; and 1/k_f, its time constant, at most a tenth of the
-# time the move may take, or the force never settles (1e-3 1/s closes in 1000 s)
+# (0.618 at d = 2), so at most KF_T_MAX; and the loop settled (95 %, three time constants
+# 3/k_f) within the time the move may take, or the force never builds (1e-3 1/s: 3000 s)
 KF_T_MAX = 0.1
-SETTLE_FRACTION = 0.1
+SETTLE_TIME_CONSTANTS = 3.0
 
 
 def _frame_in_workpiece(move: MoveSpec, T_wp_tool: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -128,7 +128,7 @@ def _force_gain_problems(preset: Preset, i: int, move: MoveSpec, label: str) -> 
     k = float(move.gains.force_gain_per_s)
     T = preset.cell.control_period_ms * 1e-3
     hi = KF_T_MAX / T
-    lo = 1.0 / (SETTLE_FRACTION * move.max_duration_s)
+    lo = SETTLE_TIME_CONSTANTS / move.max_duration_s
     where = f"moves.{i}.gains.force_gain_per_s"
     if k > hi:
         return [
@@ -138,10 +138,10 @@ def _force_gain_problems(preset: Preset, i: int, move: MoveSpec, label: str) -> 
         ]
     if k < lo:
         return [
-            f"{where}: {label}'s force gain {k:g} 1/s closes the force loop in 1/k_f = "
-            f"{1.0 / k:.3g} s, more than a tenth of the {move.max_duration_s:g} s the move may "
-            f"take (moves.{i}.max_duration_s): the force would not settle — use at least "
-            f"{lo:.3g} 1/s (the shipped tasks use 8 1/s)"
+            f"{where}: {label}'s force gain {k:g} 1/s settles the force loop in 3/k_f = "
+            f"{SETTLE_TIME_CONSTANTS / k:.3g} s, longer than the {move.max_duration_s:g} s the "
+            f"move may take (moves.{i}.max_duration_s): the force would not build — use at "
+            f"least {lo:.3g} 1/s (the shipped tasks use 8 1/s)"
         ]
     return []
 
