@@ -165,7 +165,7 @@ def test_run_completes_and_shows_its_metrics(bench: Bench, browser, page) -> Non
     for shown in (
         "outcome: completed",
         f"sim time: {m['sim_time_s']:.2f} s",
-        f"coverage: {tr['coverage']:.3f}",
+        f"coverage of the whole contour (open pass): {tr['coverage']:.3f}",  # half the rim
         f"force error RMS: {tr['force_error_rms_n']:.2f} N",
         f"orientation error RMS: {tr['orientation_error_rms_deg']:.2f}°",
         f"tool_arm min margin: {m['arms']['tool_arm']['min_joint_margin']:.3f}",

@@ -417,7 +417,7 @@ def test_run_summary_quotes_the_tracking_move_and_the_live_panel_its_figures(
     assert f"track completed ({track['reason']})" in toast, toast
     assert retract["reason"] not in toast, toast
     tr = m["tracking"]
-    assert f"coverage {tr['coverage']:.3f}" in toast
+    assert f"coverage of the whole contour (open pass) {tr['coverage']:.3f}" in toast
     assert f"max {tr['orientation_error_max_deg']:.2f}°" in toast
     text = body_text(page)
     assert f"orientation error max: {tr['orientation_error_max_deg']:.2f}°" in text

@@ -28,12 +28,23 @@ OUTCOME_COLOR = {"completed": "green", "aborted": "yellow"}
 REFUSED_COMMANDS = ("Run: ", "StepOnce: ", "MoveToStart: ")
 
 
-def key_numbers(m: dict[str, Any]) -> list[tuple[str, str]]:
+def coverage_label(preset: Any) -> str:
+    """What metrics.json's coverage is of, said for the task: the whole contour (seam) in both
+    cases, which an open pass covers only a stretch of."""
+    tracking = [mv for mv in getattr(preset, "moves", ()) if mv.tracking.mode != "off"]
+    if not tracking:
+        return "coverage"
+    if any(mv.stop.closed_loop for mv in tracking):
+        return "coverage of the closed contour"
+    return "coverage of the whole contour (open pass)"
+
+
+def key_numbers(m: dict[str, Any], preset: Any = None) -> list[tuple[str, str]]:
     """The few numbers of metrics.json an operator looks at first, formatted for display."""
     tr, arms = m.get("tracking", {}), m.get("arms", {})
     rows = [("outcome", str(m["outcome"])), ("sim time", f"{m['sim_time_s']:.2f} s")]
     for key, label, fmt in (
-        ("coverage", "coverage", "{:.3f}"),
+        ("coverage", coverage_label(preset), "{:.3f}"),
         ("force_error_rms_n", "force error RMS", "{:.2f} N"),
         ("force_error_max_n", "force error max", "{:.2f} N"),
         ("orientation_error_rms_deg", "orientation error RMS", "{:.2f}°"),
@@ -85,7 +96,7 @@ def run_summary(m: dict[str, Any], preset: Any) -> str:
     tr, db = m.get("tracking", {}), m.get("deburring") or {}
     figures = []
     if tr.get("coverage") is not None:
-        figures.append(f"coverage {tr['coverage']:.3f}")
+        figures.append(f"{coverage_label(preset)} {tr['coverage']:.3f}")
     if tr.get("force_error_rms_n") is not None:
         figures.append(f"force error RMS {tr['force_error_rms_n']:.2f} N")
     if tr.get("orientation_error_rms_deg") is not None:
@@ -137,8 +148,8 @@ class LiveFigures:
         return ("live: " + " · ".join(rows)) if rows else ""
 
 
-def metrics_markdown(m: dict[str, Any], report: str | None) -> str:
-    lines = [f"{label}: **{value}**  " for label, value in key_numbers(m)]
+def metrics_markdown(m: dict[str, Any], report: str | None, preset: Any = None) -> str:
+    lines = [f"{label}: **{value}**  " for label, value in key_numbers(m, preset)]
     moves = ", ".join(f"{mv['name']} → {mv['outcome']}" for mv in m.get("moves", []))
     if moves:
         lines.append(f"moves: {moves}  ")
@@ -360,7 +371,9 @@ class RunPanel:
         ):
             self._last_report = snap.report_path
             self.last_metrics = snap.metrics
-            self.metrics.content = metrics_markdown(snap.metrics, snap.report_path)
+            self.metrics.content = metrics_markdown(
+                snap.metrics, snap.report_path, self.session.preset
+            )
             self.report.disabled = snap.report_path is None
             outcome = str(snap.metrics.get("outcome"))
             self.guard.notify(
