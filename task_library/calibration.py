@@ -102,7 +102,10 @@ class SearchSpec(_Spec):
         default=5.0, description="a sphere predicted this well is touched without a search"
     )
     probe_speed_mm_s: Annotated[float, Field(gt=0, le=100)] = Field(
-        default=60.0, description="the probes' approach speed (they locate, they do not measure)"
+        default=30.0,
+        description="the probes' approach speed (they locate, they do not measure); at 60 mm/s "
+        "a probe grazing the sphere's edge was seen to slide off it (no steady contact: the "
+        "calibration stops, safely)",
     )
 
 

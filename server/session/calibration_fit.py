@@ -23,8 +23,9 @@ pose refitted) has singular values against the touches' noise; the directions at
 `OBSERVABLE_SV` are estimated (truncated SVD: the joint zeros that best explain the residuals
 within those directions, the fit redone with them), the others are not estimable from these
 touches and never estimated. In the bound each direction keeps its stated size, or 1/s of it
-where it was estimated. Measured on the default poses: one or none of the 12 directions reaches
-3 (singular values 3.8, 2.4, 0.8, 0.2, ... on seed 0): the poses move the joints by ±10°, so a
+where it was estimated. Measured on the default poses: none of the 12 directions reaches 10
+(singular values 3.8, 2.4, 0.8, 0.2, ... on seed 0), so none is estimated: the poses move the
+joints by ±10°, so a
 joint zero acts almost as a turn of the whole base pose about that joint's axis, and each arm's
 A1 exactly so (a zero error of the tool arm's A1 turns the part arm's base by it about the tool
 arm's z axis: 1.9 m × 0.01° = 0.33 mm, which no touch can see).
@@ -47,7 +48,11 @@ from server.control.base_calibration import (
 from server.control.kinematics import DualArmModel
 from server.control.wrench import GRAVITY_WORLD, ContactWrenchEstimator
 
-OBSERVABLE_SV = 3.0  # a direction whose effect is this many times the touches' noise is observable
+# a direction whose effect on the residuals is this many times the touches' noise is estimated:
+# measured over seeds 0-19 (encoder zeros only), estimating the directions at >= 3 (one or none
+# of 12, singular values 3-4) did not pay: error median 0.584 against 0.566 mm, max 1.093 both,
+# the bound (shrunk there) held in 16 of 20 against 17
+OBSERVABLE_SV = 10.0
 _BOUND_SAMPLES = 20000
 
 
