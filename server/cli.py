@@ -15,7 +15,7 @@ import numpy as np
 
 from server.api.options import add_api_arguments, add_token_arguments
 from task_library.schema import Preset, json_schema
-from task_library.storage import PresetError, list_presets, load, locate, to_toml
+from task_library.storage import PresetError, base_dir_of, list_presets, load, locate, to_toml
 
 EXIT_OK, EXIT_NOT_COMPLETED, EXIT_INVALID = 0, 1, 2
 
@@ -32,7 +32,7 @@ def _load_with_overrides(name: str, sets: list[str]) -> tuple[Preset, Path | Non
     preset = load(name)
     if sets:
         preset = apply_overrides(preset, sets)
-    return preset, (path.parent if source == "path" else None)
+    return preset, base_dir_of(path, source)  # a user preset's `uploads/<file>` from its folder
 
 
 # --- scenes --------------------------------------------------------------------------------
@@ -567,6 +567,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--api-port", type=int, default=8000)
     s.add_argument("--preset", default=None)
     add_token_arguments(s)
+    _add_cell_arguments(s)  # --cell ros2: the workbench on a robot's cell
     s.set_defaults(func=cmd_serve)
 
     s = sub.add_parser("api", help="headless HTTP API only (runs in worker processes)")

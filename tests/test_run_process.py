@@ -213,3 +213,27 @@ def test_the_store_of_identifications_before_runs_keeps_the_latest_cells(tmp_pat
     assert list(json.loads(path.read_text())["cells"]) == [f"cell/stylus#{k}" for k in "cdb"]
     (mass, com), _ = ident.load_run_payload("cell/stylus#b", path)
     assert mass == 0.7 and np.array_equal(com, est.com_in_sensor_m)  # exact
+
+
+def test_a_user_preset_by_name_finds_its_uploaded_mesh(tmp_path, monkeypatch):
+    """`duet run NAME` of a user preset resolves `uploads/<file>` (what the workbench writes)
+    against the preset's own folder, as the workbench does."""
+    import trimesh
+
+    from server.cli import _load_with_overrides
+    from server.session.plant_config import resolve_workpiece
+    from task_library.storage import load, save_user_preset
+
+    folder = tmp_path / "presets"
+    monkeypatch.setenv("DUET_USER_PRESETS", str(folder))
+    (folder / "uploads").mkdir(parents=True)
+    trimesh.creation.box((0.2, 0.12, 0.015)).export(folder / "uploads" / "block.stl")
+    data = load("disc_single").model_dump(mode="json", exclude_none=True)
+    data["name"] = "on_my_block"
+    data["cell"]["workpiece"] = "uploads/block.stl"
+    save_user_preset(data)
+    monkeypatch.chdir(tmp_path)  # not the preset's folder
+    preset, base = _load_with_overrides("on_my_block", [])
+    assert base == folder
+    wp = resolve_workpiece(preset, base)
+    assert wp.mesh.bounds[1][0] - wp.mesh.bounds[0][0] == pytest.approx(0.2)
