@@ -52,7 +52,11 @@ def test_an_operator_moves_the_robot_to_the_start_and_runs_the_task(tmp_path, mo
             assert cell.periods == 0 and live.snapshot().state == "idle"
 
             click_button(page, "Move to start")
-            wait_until(page, lambda: cell.periods > 0 and not live.snapshot().robot_moving,
+            wait_until(page, lambda: cell.periods > 0, 60, "the move under way")
+            # a snapshot made after the move began (later than the one current now) that says
+            # it is over: the snapshot current when the click landed may predate the move
+            seq = live.snapshot().seq
+            wait_until(page, lambda: (s := live.snapshot()).seq > seq and not s.robot_moving,
                        120, "the move to the start")  # fmt: skip
             q_start = live._loaded.session.run.q_start
             assert np.max(np.abs(plant.read().q_rad - q_start)) < np.deg2rad(0.05)
