@@ -540,7 +540,6 @@ class LiveSession:
             a.setflags(write=False)
         return snap
 
-
     def _live_figures(self, tel: Any, i: int, move: Any) -> dict[str, float | None]:
         if self._state not in ("running", "paused"):
             return {}
