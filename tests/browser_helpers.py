@@ -155,3 +155,24 @@ def upload(
     page.locator("input[type=file]").first.set_input_files(
         files=[{"name": name, "mimeType": mime_type, "buffer": content}]
     )
+
+
+def load_preset(page: Page, bench, name: str) -> None:
+    """Load `name` through the Presets panel and wait until the session has it, idle (`bench`:
+    the test module's workbench, with .wb and .live)."""
+    choose(page, "Preset", name)
+    click_button(page, "Load into editor")
+    if bench.wb.editor.dirty:  # the editor holds another test's edits: Load asks first
+        confirm = page.get_by_role("button", name="Load anyway", exact=True)
+        confirm.wait_for(timeout=5000)
+        confirm.click()
+    wait_until(
+        page,
+        lambda: (
+            bench.live.preset.name == name
+            and bench.live.snapshot().state == "idle"
+            and bench.wb.editor.preset == bench.live.preset
+        ),
+        30,
+        f"{name} loaded",
+    )

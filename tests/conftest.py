@@ -69,3 +69,23 @@ def client(tmp_path: Path) -> Iterator[TestClient]:
     """The app in-process, without entering its queue: no worker process starts."""
     with TestClient(create_app(data_dir=tmp_path / "data", workers=1)) as c:
         yield c
+
+
+# --- the browser tests' shared fixtures (a module's `bench` is its workbench: .wb, .live) ------
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory: pytest.TempPathFactory):
+    """One headless Chromium per browser-test module."""
+    from browser_helpers import chromium
+
+    with chromium(tmp_path_factory.mktemp("chromium-profile")) as ctx:
+        yield ctx
+
+
+@pytest.fixture
+def page(bench, browser):
+    """A fresh page on the module's workbench (`bench.wb.url`)."""
+    from browser_helpers import open_workbench
+
+    page = open_workbench(browser, bench.wb.url)
+    yield page
+    page.close()

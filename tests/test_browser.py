@@ -23,9 +23,9 @@ from browser_helpers import (
     VIEWPORT,
     body_text,
     choose,
-    chromium,
     click_button,
     free_port,
+    load_preset,
     open_folder,
     open_workbench,
     screenshot_rgb,
@@ -88,39 +88,6 @@ def bench(tmp_path_factory: pytest.TempPathFactory):
         finally:
             wb.close()
             live.close()
-
-
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory: pytest.TempPathFactory):
-    with chromium(tmp_path_factory.mktemp("chromium-profile")) as ctx:
-        yield ctx
-
-
-@pytest.fixture
-def page(bench: Bench, browser):
-    page = open_workbench(browser, bench.wb.url)
-    yield page
-    page.close()
-
-
-def load_preset(page, bench: Bench, name: str) -> None:
-    """Load `name` through the Presets panel and wait until the session has it, idle."""
-    choose(page, "Preset", name)
-    click_button(page, "Load into editor")
-    if bench.wb.editor.dirty:  # the editor holds another test's edits: Load asks first
-        confirm = page.get_by_role("button", name="Load anyway", exact=True)
-        confirm.wait_for(timeout=5000)
-        confirm.click()
-    wait_until(
-        page,
-        lambda: (
-            bench.live.preset.name == name
-            and bench.live.snapshot().state == "idle"
-            and bench.wb.editor.preset == bench.live.preset
-        ),
-        15,
-        f"{name} loaded",
-    )
 
 
 def newest_client(bench: Bench):
