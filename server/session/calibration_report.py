@@ -159,18 +159,7 @@ def calibrate(
                 )
         result = routine.result
         assert result is not None
-        for line in describe(result):
-            print(line, file=out)
-        if accept:
-            try:
-                stored = result.accept()
-                print(f"accepted: saved for {result.cell_key} ({stored.accepted_at})", file=out)
-            except CalibrationError as e:
-                print(f"error: {e}", file=out)
-        else:
-            print("not saved: pass --accept to use this calibration from now on", file=out)
-        record.update(result.summary())
-        ok = result.status == "accepted" or not accept
+        ok = _say_and_keep(result, record, accept=accept, out=out)
     except CalibrationError as e:
         print(f"error: calibration failed: {e}; the previous calibration is kept", file=out)
         record.update(status="failed", error=str(e))
@@ -181,6 +170,23 @@ def calibrate(
     path.write_text(json.dumps(_finite(record), indent=2), encoding="utf-8")
     print(f"wrote {path}", file=out)
     return ok
+
+
+def _say_and_keep(result, record: dict[str, Any], *, accept: bool, out: TextIO) -> bool:
+    """A calibration's result printed, saved when accepted, added to the record: True unless
+    an Accept was asked for and refused."""
+    for line in describe(result):
+        print(line, file=out)
+    if accept:
+        try:
+            stored = result.accept()
+            print(f"accepted: saved for {result.cell_key} ({stored.accepted_at})", file=out)
+        except CalibrationError as e:
+            print(f"error: {e}", file=out)
+    else:
+        print("not saved: pass --accept to use this calibration from now on", file=out)
+    record.update(result.summary())
+    return result.status == "accepted" or not accept
 
 
 def calibrate_points(
@@ -199,18 +205,7 @@ def calibrate_points(
             raise CalibrationError(str(e)) from None
         result = calibrate_from_points(spec, q_deg)
         print(f"{len(q_deg)} marks from {points_file}", file=out)
-        for line in describe(result):
-            print(line, file=out)
-        if accept:
-            try:
-                stored = result.accept()
-                print(f"accepted: saved for {result.cell_key} ({stored.accepted_at})", file=out)
-            except CalibrationError as e:
-                print(f"error: {e}", file=out)
-        else:
-            print("not saved: pass --accept to use this calibration from now on", file=out)
-        record.update(result.summary())
-        ok = result.status == "accepted" or not accept
+        ok = _say_and_keep(result, record, accept=accept, out=out)
     except CalibrationError as e:
         print(f"error: calibration refused: {e}; the previous calibration is kept", file=out)
         record.update(status="failed", error=str(e))
