@@ -531,6 +531,9 @@ def test_half_typed_text_is_never_committed_by_another_browser(bench: Bench, bro
         text_box(other, "gain [1/s]").press("Enter")
         wait_until(other, lambda: "typed in another browser" in _toasts(other), 10, "B refused")
         assert track_gain() == 8.0 and "typed in another browser" not in _toasts(page)
+        # the refusal put 8.0 back in the field: A sees it before typing again (typing "7" over a
+        # "7" the restore has not yet replaced changes nothing, and the Enter then submits 8.0)
+        wait_until(page, lambda: text_box(page, "gain [1/s]").input_value() == "8.0", 10, "8.0")
         # A types 7 and commits it; then half-types 6.5; B's action does not commit A's draft,
         # and B's undo, which changes the field, tells A that what A typed was replaced
         set_number(page, "gain [1/s]", "7")
