@@ -470,8 +470,18 @@ def test_burr_map_shrinks_as_the_edge_is_deburred(bench: Bench, page) -> None:
         30,
         "ten stretches of the edge cut",
     )
-    shown = bench.wb.burr.shown  # the snapshot's burr map that the bars were drawn from
-    np.testing.assert_array_equal(bench.wb.burr.heights_m, bars(shown)[2])
+    # the bars are the snapshot's burr map they were drawn from: read as a pair between two of
+    # the panel's redraws (each attribute read alone can straddle one while the run cuts on)
+    pair = {}
+
+    def drawn_from_shown() -> bool:
+        pair["shown"], pair["heights"] = bench.wb.burr.shown, bench.wb.burr.heights_m.copy()
+        return bench.wb.burr.shown is pair["shown"] and np.array_equal(
+            pair["heights"], bars(pair["shown"])[2]
+        )
+
+    wait_until(page, drawn_from_shown, 10, "the bars drawn from the snapshot's burr map")
+    shown = pair["shown"]
     assert np.all(bench.wb.burr.heights_m <= initial + 1e-12), "a bar grew"
     plant = bench.live._loaded.session.run.cell.process.burr  # the plant has cut on since
     assert np.all(plant.height_m <= shown.height_m + 1e-12)
