@@ -63,15 +63,19 @@ def _leaves(d, prefix=""):
 def differences(baseline: dict, metrics: dict) -> list[str]:
     """Every leaf of `baseline` that `metrics` misses or moves by more than the tolerance."""
     got = dict(_leaves({k: v for k, v in metrics.items() if k not in TIMING_KEYS}))
-    out = []
-    for key, want in _leaves({k: v for k, v in baseline.items() if k not in TIMING_KEYS}):
-        have = got.get(key, "<missing>")
-        if isinstance(want, float) and isinstance(have, int | float) and not isinstance(have, bool):
-            if not math.isclose(have, want, rel_tol=REL_TOL, abs_tol=ABS_TOL):
-                out.append(f"{key}: {want} → {have} ({(have - want) / (abs(want) or 1):+.2%})")
-        elif have != want:
-            out.append(f"{key}: {want!r} → {have!r}")
-    return out
+    pairs = _leaves({k: v for k, v in baseline.items() if k not in TIMING_KEYS})
+    moves = (moved(key, want, got.get(key, "<missing>")) for key, want in pairs)
+    return [m for m in moves if m]
+
+
+def moved(key: str, want, have, *, abs_tol: float = ABS_TOL) -> str | None:
+    """One figure against its recorded value: a line saying how it moved, or None when a float
+    is within REL_TOL (or abs_tol) and anything else is equal."""
+    if isinstance(want, float) and isinstance(have, int | float) and not isinstance(have, bool):
+        if math.isclose(have, want, rel_tol=REL_TOL, abs_tol=abs_tol):
+            return None
+        return f"{key}: {want} → {have} ({(have - want) / (abs(want) or 1):+.2%})"
+    return None if have == want else f"{key}: {want!r} → {have!r}"
 
 
 def test_the_baseline_covers_every_shipped_preset():

@@ -23,7 +23,6 @@ lock (`tests/test_preset_baselines.py`) is separate and locks every figure on th
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 import tempfile
@@ -34,6 +33,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 if __name__ == "__main__":  # re-recording: the project's packages from this checkout
     sys.path.insert(0, str(ROOT))
+
+from test_preset_baselines import moved  # noqa: E402
 
 from server.session.runner import run_preset  # noqa: E402
 from task_library.overrides import apply_overrides  # noqa: E402
@@ -108,15 +109,13 @@ def quoted(metrics: dict) -> dict:
 
 
 def differences(want: dict, have: dict) -> list[str]:
-    out = []
-    for key in sorted(set(want) | set(have)):
-        a, b = want.get(key, "<absent>"), have.get(key, "<absent>")
-        if isinstance(a, float) and isinstance(b, int | float) and not isinstance(b, bool):
-            if not math.isclose(b, a, rel_tol=REL_TOL, abs_tol=ABS_TOL):
-                out.append(f"{key}: {a} → {b} ({(b - a) / (abs(a) or 1):+.2%})")
-        elif a != b:
-            out.append(f"{key}: {a!r} → {b!r}")
-    return out
+    """Every figure recorded or measured that moved, appeared or went (the ideal-cell lock's
+    comparison of one figure, `test_preset_baselines.moved`, at this lock's tolerances)."""
+    keys = sorted(set(want) | set(have))
+    moves = (
+        moved(k, want.get(k, "<absent>"), have.get(k, "<absent>"), abs_tol=ABS_TOL) for k in keys
+    )
+    return [m for m in moves if m]
 
 
 def _recorded() -> dict:
