@@ -334,7 +334,9 @@ def test_bad_mesh_upload_is_refused_with_a_notification(bench: Bench, page) -> N
 
 
 def test_motion_share_slider_during_ring_3d_dual(bench: Bench, page) -> None:
-    """Moving the share towards the tool arm mid-run makes the tool arm take more of the motion."""
+    """Moving the share slider to 0.75 mid-run puts the new weights in the loop, and 3.5 s
+    (simulated) later the tool arm's recent share of the motion is 0.15 above its share when the
+    weights changed."""
     load_preset(page, bench, "ring_3d_dual")
     open_folder(page, "Redundancy")
     open_folder(page, "Arms")
@@ -346,6 +348,9 @@ def test_motion_share_slider_during_ring_3d_dual(bench: Bench, page) -> None:
         live.speed = SPEED
 
 
+SHARE_SETTLE_S = 3.5  # simulated seconds after a weight change before the share is compared
+
+
 def _slide_share_during_run(bench: Bench, page) -> None:
     live = bench.live
     track_el = page.locator(".mantine-Slider-track").first
@@ -353,7 +358,6 @@ def _slide_share_during_run(bench: Bench, page) -> None:
     wait_until(page, lambda: live.snapshot().move_name == "track", 20, "the track move")
     t0 = live.snapshot().sim_time_s
     wait_until(page, lambda: live.snapshot().sim_time_s > t0 + 1.5, 10, "1.5 s of tracking")
-    before = live.snapshot().motion_share_recent[0]
     # click the slider's track where 0.75 is (one gesture: key presses are ~0.3 s each here)
     t_click = time.perf_counter()
     # scrolled by the DOM: Playwright's scroll_into_view_if_needed waits for the element to stand
@@ -378,17 +382,24 @@ def _slide_share_during_run(bench: Bench, page) -> None:
         f"the new weights in the loop (has {live.snapshot().weights}, {live.snapshot().state} "
         f"{live.snapshot().outcome} {live.snapshot().reason} at {live.snapshot().sim_time_s:.2f} s)",
     )
-    t1 = live.snapshot().sim_time_s
+    # the share when the new weights reach the loop: with the old weights it only falls further
+    # along this ring (0.55 at 2 s, 0.3 at 2.7 s, 0.16 at 5 s, 0.01 at 9 s, headless), so it
+    # bounds what the share would have been later without the change
+    changed = live.snapshot()
+    t1, before = changed.sim_time_s, changed.motion_share_recent[0]
     print(f"slider located, clicked and in the loop in {time.perf_counter() - t_click:.2f} s")
+    # the arms take ~2.5 s (simulated) to settle into the new split (headless: changed at 2.7 s,
+    # 0.19 at 4 s, 0.43 at 5 s, 0.55 at 6 s); the run itself ends near 15 s (a link collision)
     wait_until(
         page,
-        lambda: live.snapshot().sim_time_s > t1 + 1.5 or live.snapshot().state != "running",
+        lambda: live.snapshot().sim_time_s > t1 + SHARE_SETTLE_S
+        or live.snapshot().state != "running",
         10,
-        "1.5 s with the new weights",
+        f"{SHARE_SETTLE_S} s with the new weights",
     )
     snap = live.snapshot()
-    print(f"share {before:.2f} at {t0 + 1.5:.1f} s → {snap.motion_share_recent[0]:.2f} at "
-          f"{snap.sim_time_s:.1f} s, change at {t1:.1f} s; RTF {snap.realtime_factor:.2f}")  # fmt: skip
+    print(f"share {before:.2f} at {t1:.1f} s (the change) → {snap.motion_share_recent[0]:.2f} at "
+          f"{snap.sim_time_s:.1f} s; RTF {snap.realtime_factor:.2f}")  # fmt: skip
     after = snap.motion_share_recent[0]
     assert snap.state == "running" and snap.outcome is None, (snap.state, snap.outcome, snap.reason)
     assert after > before + 0.15, f"tool-arm share {before:.2f} → {after:.2f}"

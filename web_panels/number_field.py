@@ -183,9 +183,11 @@ class NumberField:
         changed under its fingers: from another browser, an undo, a load)."""
         with self._lock:
             new = self._coerce(v)
+            if new == self._value:
+                # a refresh of another field: what is being typed here stays — a draft, or keys
+                # whose event is still on its way (rewriting the text then would eat them)
+                return
             drafted = self.guard.has_draft(self)
-            if drafted and new == self._value:
-                return  # a refresh of another field: what is being typed here stays
             typed, typer = self._text.value, self._client
             self._value = new
             self.guard.discard_draft(self)
@@ -295,6 +297,9 @@ class NumberField:
                 raise
             old = self._value
             self._value = v
+            if text != self._format(v):  # shown as the field shows its values ("7" → "7.0")
+                with self.guard.quiet():
+                    self._text.value = self._format(v)
         self._set_refused("")  # parsed: the last refusal no longer stands (unless the edit's)
         event = Commit(self, self._client)
         try:
