@@ -15,10 +15,16 @@ frame as it stands at the start pose (tracking turns it after that). The surface
 the part's true mesh at the point nearest to the frame's origin (workpiece frame). Clearance of
 the start pose is checked when the task is prepared (`setup.check_start_clear`); the collision
 model's error on the taught path as Run checks it (`setup.check_taught_path`).
+
+The whole task: the tracking move's kinematic dry run along the part (`dry_run`: reach, joint
+limits, singularity, arm-to-arm and arm-to-part clearance, the collision model's error on the
+path, the move's time), from the start configuration; its first failure is one problem line, and
+its place on the part is the `TaskCheck`'s `place_wp_m` (the workbench draws it).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +32,7 @@ import numpy as np
 from scenes.arms import TOOLS, rpy_to_matrix
 from scenes.workpiece import Workpiece
 from server.control.kinematics import DualArmModel
+from server.session.dry_run import DryRun, dry_run
 from server.session.installation import controller_layout
 from server.session.setup import (
     PreparedRun,
@@ -99,19 +106,49 @@ def calibration_note(preset: Preset) -> tuple[str | None, bool]:
     return note, too_much
 
 
+@dataclass(frozen=True)
+class TaskCheck:
+    """The check before Run of one task: its problems (Run refuses while there are any) and
+    the dry run along the part (None: the start could not be reached, nothing was walked)."""
+
+    problems: tuple[str, ...]
+    dry_run: DryRun | None = None
+
+    @property
+    def place_wp_m(self) -> np.ndarray | None:
+        """(3,) where the dry run first fails, workpiece frame [m] (None: nowhere)."""
+        d = self.dry_run
+        return None if d is None or d.first is None else np.array(d.first.point_wp_m)
+
+
 def precheck(run: PreparedRun) -> tuple[str, ...]:
     """The problems of a prepared run (the live session checks what it loads)."""
-    return problems(run.preset, run.workpiece, run.reachable, run.unreachable_reason)
+    return check_prepared(run).problems
+
+
+def check_prepared(run: PreparedRun) -> TaskCheck:
+    """`precheck` with the dry run's result (the kinematics are updated in place: call it
+    before the controller ticks, as the loop's load does)."""
+    dry = dry_run(run.preset, run.workpiece, run.kin, run.q_start) if run.reachable else None
+    return TaskCheck(
+        problems(run.preset, run.workpiece, run.reachable, run.unreachable_reason, dry), dry
+    )
 
 
 def precheck_preset(preset: Preset, base_dir: Path | None = None) -> tuple[str, ...]:
     """The same for a preset not loaded yet (the editor's, while the operator edits): the
     workpiece, the controller's kinematic model and the start IK, but no simulated cell."""
+    return check_preset(preset, base_dir).problems
+
+
+def check_preset(preset: Preset, base_dir: Path | None = None) -> TaskCheck:
+    """`precheck_preset` with the dry run's result (its own kinematic model and MuJoCo data:
+    safe on a thread beside the loop)."""
     try:
         workpiece = resolve_workpiece(preset, base_dir)
         check_start_clear(preset, workpiece)
     except PresetError as e:
-        return (str(e),)
+        return TaskCheck((str(e),))
     layout, _note = controller_layout(preset.cell)
     kin = DualArmModel(
         layout=layout,
@@ -119,8 +156,9 @@ def precheck_preset(preset: Preset, base_dir: Path | None = None) -> tuple[str, 
         holder=preset.cell.holder,
         workpiece_in_holder=pose_from_spec(preset.cell.workpiece_pose),
     )
-    _q, ok, why = start_configuration(preset, kin)
-    return problems(preset, workpiece, ok, why)
+    q, ok, why = start_configuration(preset, kin)
+    dry = dry_run(preset, workpiece, kin, q) if ok else None
+    return TaskCheck(problems(preset, workpiece, ok, why, dry), dry)
 
 
 def _force_gain_problems(preset: Preset, i: int, move: MoveSpec, label: str) -> list[str]:
@@ -146,7 +184,9 @@ def _force_gain_problems(preset: Preset, i: int, move: MoveSpec, label: str) -> 
     return []
 
 
-def problems(preset: Preset, workpiece: Workpiece, reachable: bool, why: str) -> tuple[str, ...]:
+def problems(
+    preset: Preset, workpiece: Workpiece, reachable: bool, why: str, dry: DryRun | None = None
+) -> tuple[str, ...]:
     import trimesh
 
     problems: list[str] = []
@@ -202,8 +242,11 @@ def problems(preset: Preset, workpiece: Workpiece, reachable: bool, why: str) ->
                     )
         if move.tracking.mode != "off":
             pull_check = False
+    if dry is not None and dry.first is not None:
+        problems.append(dry.first.line)
     try:  # Run refuses it: the check says so first (the panel never says ✓ while Run refuses)
         check_taught_path(preset, workpiece)
     except PresetError as e:
-        problems.append(str(e))
+        if dry is None or dry.first is None or dry.first.check != "collision_model":
+            problems.append(str(e))  # (the dry run's line names the same place)
     return tuple(problems)
