@@ -392,8 +392,9 @@ def _slide_share_during_run(bench: Bench, page) -> None:
     # 0.19 at 4 s, 0.43 at 5 s, 0.55 at 6 s); the run itself ends near 15 s (a link collision)
     wait_until(
         page,
-        lambda: live.snapshot().sim_time_s > t1 + SHARE_SETTLE_S
-        or live.snapshot().state != "running",
+        lambda: (
+            live.snapshot().sim_time_s > t1 + SHARE_SETTLE_S or live.snapshot().state != "running"
+        ),
         10,
         f"{SHARE_SETTLE_S} s with the new weights",
     )
