@@ -232,6 +232,46 @@ def _write_ros2_record(cell, session, out: Path) -> None:
     (out / "ros2.json").write_text(json.dumps(doc, indent=2), encoding="utf-8")
 
 
+def _check_lines(preset: Preset, base: Path | None):
+    """The check before Run (`precheck.check_preset`: the start, the forces and gains, and the
+    dry run along the part): (problems, the dry run's one-line figures or "")."""
+    from server.session.precheck import check_preset
+
+    found = check_preset(preset, base)
+    d = found.dry_run
+    figures = ""
+    if d is not None:
+        figures = (
+            f"dry run: {len(d.travel_m)} samples along {d.pass_length_m * 1e3:.0f} mm "
+            f"in {d.elapsed_s:.3f} s" + (f" ({'; '.join(d.notes)})" if d.notes else "")
+        )
+        if d.first is not None:
+            f = d.first
+            figures += (
+                f"; fails at sample {f.index}, {f.travel_m * 1e3:.0f} mm in, at "
+                f"{np.round(f.point_wp_m * 1e3, 1).tolist()} mm (workpiece frame): "
+                f"{f.check} {f.value:.4g} against {f.limit:.4g}"
+            )
+    return found.problems, figures
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    """The check before Run, headless: each problem in one line; 1 when Run would refuse."""
+    try:
+        preset, base = _load_with_overrides(args.preset, args.set or [])
+    except PresetError as e:
+        return _fail(str(e))
+    found, figures = _check_lines(preset, base)
+    for line in found:
+        print(line)
+    if figures:
+        print(figures, file=sys.stderr)
+    if found:
+        return EXIT_NOT_COMPLETED
+    print(f"{preset.name}: ✓ checked (Run would start)")
+    return EXIT_OK
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     # the preset is read and validated before anything heavy is imported (MuJoCo, numba,
     # pinocchio, trimesh: ~1.5 s): a bad name, file or override fails in a fraction of that
@@ -239,6 +279,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         preset, base = _load_with_overrides(args.preset, args.set or [])
     except PresetError as e:
         return _fail(str(e))
+    if not args.anyway:  # Run refuses what the check before Run flags, with the same lines
+        found, _figures = _check_lines(preset, base)
+        if found:
+            print("refused: the check before Run found (duet run --anyway runs it all the same):",
+                  file=sys.stderr)  # fmt: skip
+            for line in found:
+                print(line, file=sys.stderr)
+            return EXIT_NOT_COMPLETED
     from server.session.runner import run_preset, write_metrics, write_rest
 
     cell = None
@@ -485,8 +533,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="identify the payload before this run even when one is stored for this cell and "
         "tool (and store the new one for later runs)",
     )
+    s.add_argument(
+        "--anyway",
+        action="store_true",
+        help="run even when the check before Run refuses it (to see how the task fails)",
+    )
     _add_cell_arguments(s)
     s.set_defaults(func=cmd_run)
+
+    s = sub.add_parser(
+        "check",
+        help="the check before Run, headless: a dry run along the part; one line per problem, "
+        "exit 1 when Run would be refused",
+    )
+    s.add_argument("preset", help="shipped or user preset name, or a path to a .toml file")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a preset field")
+    s.set_defaults(func=cmd_check)
 
     s = sub.add_parser("compare", help="run two presets and write a side-by-side report")
     s.add_argument("a")

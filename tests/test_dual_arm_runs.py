@@ -24,8 +24,10 @@ F_SET = 20.0
 MANIPULABILITY_FLOOR = 0.1
 
 
-def _run(tmp_path: Path, preset: str, *sets: str, out: str = "out") -> tuple[int, dict]:
-    argv = ["run", preset, "--out", str(tmp_path / out), "--quiet"]
+def _run(
+    tmp_path: Path, preset: str, *sets: str, out: str = "out", anyway: bool = False
+) -> tuple[int, dict]:
+    argv = ["run", preset, "--out", str(tmp_path / out), "--quiet"] + ["--anyway"] * anyway
     for s in sets:
         argv += ["--set", s]
     code = main(argv)
@@ -80,7 +82,7 @@ def test_a_thinner_ring_than_the_preset_was_written_for(tmp_path):
 
 
 def test_ring_3d_single_cannot_finish_and_stops_in_control(tmp_path):
-    code, m = _run(tmp_path, "ring_3d_single")
+    code, m = _run(tmp_path, "ring_3d_single", anyway=True)  # the check before Run refuses it
     assert code == 1 and not m["completed"]
     assert m["outcome"] in ("joint_limit", "singularity", "unreachable")
     assert 0.1 < m["tracking"]["coverage"] < 0.9  # it says how far it got

@@ -54,7 +54,8 @@ SUBSTEP_M = 1e-3  # the resolution's step along the path
 REACH_TOL_M = 2e-3  # the resolved tool point further than this off the path: not reached
 REACH_TOL_RAD = np.deg2rad(3.0)
 CLEARANCE_MIN_M = 0.0  # below: a collision (the run's `collision` outcome)
-MAX_PATH_M = 5.0  # a walk never goes further than this (a pass with no length of its own)
+MAX_PATH_M = 5.0
+CATCH_UP_STEPS = 8  # steps at most towards one target (one where the path runs smooth)  # a walk never goes further than this (a pass with no length of its own)
 
 CHECKS = ("reach", "joint_limit", "singularity", "clearance", "collision_model", "duration")
 _CLEARANCE_WORDS = {
@@ -111,26 +112,29 @@ def _tracking_move(preset: Preset) -> tuple[int, MoveSpec] | None:
 
 
 def _ordered_path(preset: Preset, workpiece: Workpiece, move: MoveSpec, p0: np.ndarray):
-    """(points, normals, closed) of the contour the move tracks, ordered; None when the part
-    has no seam and no section loop passes the start."""
-    if workpiece.seam is not None:
-        s = workpiece.seam
-        return np.asarray(s.points_m), np.asarray(s.normals), bool(s.closed)
+    """(points, normals, closed) of the contour the move tracks, ordered: the part's seam,
+    or, when the part has none or the move goes round a closed loop where the seam is open (a
+    wall's face: the tool goes on round the wall's end), the part's section loop through the
+    start square to the axis the tracking turns about. None when neither exists."""
+    s = workpiece.seam
+    seam = None if s is None else (np.asarray(s.points_m), np.asarray(s.normals), bool(s.closed))
+    if seam is not None and (seam[2] or not move.stop.closed_loop):
+        return seam
     from scenes.mesh_seam import section_seam
     from scenes.workpiece import WorkpieceError
 
     axes = move.tracking.axes
     if len(axes) != 1:
-        return None
+        return seam
     R_tool_task = pose_from_spec(move.task_frame.pose).rotation
     R_wp_tool = pose_from_spec(preset.start.tool_in_workpiece).rotation
     R_wp_task = R_wp_tool @ R_tool_task
     b = R_wp_task[:, "xyz".index(axes[0][1])]
     try:
-        seam = section_seam(workpiece.mesh, p0, b)
+        loop = section_seam(workpiece.mesh, p0, b)
     except WorkpieceError:
-        return None
-    return np.asarray(seam.points_m), np.asarray(seam.normals), True
+        return seam
+    return np.asarray(loop.points_m), np.asarray(loop.normals), True
 
 
 def _pass_length(move: MoveSpec, points: np.ndarray, closed: bool) -> float:
@@ -187,6 +191,16 @@ def _walk_order(points, normals, closed, p_contact, travel_wp):
     else:
         idx = np.arange(k0, n) if forward else np.arange(k0, -1, -1)
     return points[idx], normals[idx]
+
+
+def _approach_direction(preset: Preset, T_wp_start: np.ndarray) -> np.ndarray:
+    """(3,) the first move's velocity-controlled translation, workpiece frame (unit; zeros: none)."""
+    m = preset.moves[0]
+    v = np.array([getattr(m.directions, a).velocity_mm_s or 0.0 for a in TRANSLATIONS])
+    R = pose_from_spec(m.task_frame.pose).rotation
+    R_wp = R if m.task_frame.attached_to == "workpiece" else T_wp_start[:3, :3] @ R
+    n = float(np.linalg.norm(v))
+    return R_wp @ v / n if n > 0 else np.zeros(3)
 
 
 def _resample(points: np.ndarray, normals: np.ndarray, step: float, length: float):
@@ -253,12 +267,12 @@ def _collision_errors(workpiece: Workpiece, points: np.ndarray, bound: float) ->
     return np.asarray(distance_to_collision_surface(on, workpiece.collision_pieces))
 
 
-def _contact_offset(workpiece: Workpiece, tool_r: float, p_start, p_path, t, n, b, approach):
+def _contact_offset(p_start, p_path, b, approach) -> np.ndarray:
     """The ball centre at the first contact, as an offset in the path frame (t, n, b): the tip
-    radius out along n, the start's lean along b (the approach moves it along n only)."""
-    d = p_start - p_path
-    lean_b = float(d @ b) if abs(float(approach @ b)) < 0.5 else 0.0
-    return np.array([0.0, tool_r, lean_b])
+    radius out along n (added by the caller), the start's lean along b kept unless the approach
+    runs along b."""
+    lean_b = float((p_start - p_path) @ b) if abs(float(approach @ b)) < 0.5 else 0.0
+    return np.array([0.0, 0.0, lean_b])
 
 
 def dry_run(
@@ -297,10 +311,8 @@ def dry_run(
     s_fine, p_fine, n_fine = _resample(ordered_p, ordered_n, SUBSTEP_M, length)
     t_f, n_f, b_f = _frames(p_fine, n_fine, closed=False)
     # the ball centre's offset at the first contact, carried in the path frame
-    approach = preset.moves[0]
-    appr_dir = R_wp_task[:, 1] if approach is not None else n_f[0]
-    off = _contact_offset(workpiece, tool.tip_radius_m, p_start, p_fine[0], t_f[0], n_f[0],
-                          b_f[0], appr_dir)  # fmt: skip
+    off = _contact_offset(p_start, p_fine[0], b_f[0], _approach_direction(preset, T_wp_start))
+    off[1] = tool.tip_radius_m
     centres = p_fine + off[0] * t_f + off[1] * n_f + off[2] * b_f
     F0 = np.column_stack([t_f[0], n_f[0], b_f[0]])
     z0_in_F = F0.T @ T_wp_start[:3, 2]  # the tool axis, in the first path frame
@@ -338,7 +350,9 @@ def dry_run(
         (centres[i], z_goal[i], dt) for i in range(1, len(centres))
     ]
     for i, (c_goal, zg, step_dt) in enumerate(targets):
-        for _ in range(3 if i == 0 else 1):  # the approach leg in a few steps
+        # one step per target; more where the path jumps (the approach leg, the ball rolling
+        # round a sharp corner: its centre's offset turns with the normal), until it is reached
+        for it in range(CATCH_UP_STEPS):
             kin.update(q)
             T_w_wp = kin.pose("workpiece")
             T_w_tp = kin.pose("tool_arm/tool_point")
@@ -354,6 +368,8 @@ def dry_run(
             J_rel = relative_jacobian(J_tp, J_wp, T_w_tp[:3, 3], T_w_tp[:3, 3], T_w_wp[:3, 3],
                                       at_tool_point=True)  # fmt: skip
             twist = np.concatenate([e_p, e_r]) / step_dt
+            if it and np.linalg.norm(e_p) < 0.2 * REACH_TOL_M and s < 0.2 * REACH_TOL_RAD:
+                break
             res = resolver.resolve(J_rel, twist, q, T_w_wp[:3, :3])
             sigma = res.sigma_min
             q = q + res.qd * step_dt

@@ -1,0 +1,154 @@
+"""The check before Run covers the whole task: the dry run along the part (issue 28 item 1).
+
+`duet check PRESET` prints each problem in one line and exits 1 when Run would be refused,
+`duet run` refuses with the same lines; the dry run's first failure is where the real run of the
+same task stops.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from scenes.workpieces import build_workpiece
+from server.cli import main
+from server.session.precheck import check_preset
+from task_library.storage import load
+
+RING_R_M = 0.05  # ring_3d's cylinder radius: the seam's length is 2π r
+
+
+def _check(capsys, *argv: str) -> tuple[int, list[str], str]:
+    code = main(["check", *argv])
+    out = capsys.readouterr()
+    return code, [ln for ln in out.out.splitlines() if ln], out.err
+
+
+def test_a_shipped_task_that_runs_passes(capsys):
+    code, lines, err = _check(capsys, "ring_3d_dual")
+    assert code == 0, lines
+    assert lines == ["ring_3d_dual: ✓ checked (Run would start)"]
+    assert "dry run: " in err and "fails" not in err  # the figures: samples, length, time
+
+
+def test_one_arm_cannot_finish_the_3d_ring_flagged_with_the_place(capsys):
+    """The thesis's headline: the tool arm alone cannot go round the ring. Flagged before Run
+    with the check, the joint and the place."""
+    code, lines, _err = _check(capsys, "ring_3d_single")
+    assert code == 1
+    assert len(lines) == 1, lines
+    line = lines[0]
+    assert line.startswith("moves.1.stop.closed_loop: ")
+    assert "joint limit" in line and "tool_arm/A5" in line
+    assert "mm on the part" in line and "moves.1.stop.distance_mm" in line  # where, and a fix
+    found = check_preset(load("ring_3d_single"))
+    d = found.dry_run
+    assert d is not None and d.first is not None
+    assert d.first.check == "joint_limit" and d.first.value < d.first.limit == 0.01
+    assert 0.3 < d.first.travel_m / (2 * np.pi * RING_R_M) < 0.8  # part-way round
+    assert np.linalg.norm(found.place_wp_m[:2]) == pytest.approx(RING_R_M, abs=1e-3)  # on the seam
+    assert found.problems == (d.first.line,)
+
+
+def test_the_dry_run_is_deterministic_and_records_every_sample():
+    a, b = (check_preset(load("ring_3d_single")).dry_run for _ in range(2))
+    n = len(a.travel_m)
+    assert n > 50 and a.points_wp_m.shape == (n, 3)
+    for name in ("travel_m", "joint_margin", "manipulability", "sigma_min", "reach_error_m"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert set(a.clearance_m) >= {"tool_arm_to_part_arm", "tool_arm_to_workpiece"}
+    assert all(len(v) == n for v in a.clearance_m.values())
+    # the samples before the failure keep the margin; after it the arm is past the stop
+    k = a.first.index
+    assert a.joint_margin[:k].min() >= 0.01 > a.joint_margin[k]
+
+
+def test_duet_run_refuses_with_the_same_lines(capsys, tmp_path):
+    _code, lines, _ = _check(capsys, "ring_3d_single")
+    code = main(["run", "ring_3d_single", "--out", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert lines[0] in err.splitlines()
+    assert not (tmp_path / "out" / "metrics.json").exists()  # nothing ran
+
+
+def _long_wall_task(tmp_path):
+    """A click in the middle of a 0.8 m wall's face on the table: the proposed closed loop
+    (written as a preset file)."""
+    from scenes.arms import TOOLS
+    from task_library.proposal import propose_contour_task, taught_frame
+    from task_library.storage import to_toml
+
+    wp = build_workpiece("wall", length_m=0.8)
+    k = len(wp.seam.points_m) // 2
+    C = taught_frame(wp.seam.points_m[k], wp.seam.normals[k])
+    preset = propose_contour_task(
+        name="wall_long", workpiece="wall", workpiece_params={"length_m": 0.8}, holder="table",
+        tip_radius_m=TOOLS["stylus"].tip_radius_m, T_wp_taught=C,
+    ).preset  # fmt: skip
+    path = tmp_path / "wall_long.toml"
+    path.write_text(to_toml(preset), encoding="utf-8")
+    return preset, path
+
+
+def test_a_proposed_closed_loop_round_a_long_wall_is_flagged_at_the_wall_end(capsys, tmp_path):
+    """The proposed closed loop round a 0.8 m wall: the tool would go along the face, round
+    the wall's end and along its back. The dry run walks the wall's section loop (its seam is
+    the face only) and fails at the end of the face."""
+    preset, path = _long_wall_task(tmp_path)
+    code, lines, _ = _check(capsys, str(path))
+    assert code == 1
+    assert any("the dry run of move 2 (track) fails" in ln for ln in lines), lines
+    d = check_preset(preset).dry_run
+    assert d.pass_length_m > 1.5  # round the wall, not the face's 0.4 m
+    assert d.first.check in ("singularity", "reach", "joint_limit", "clearance")
+    assert abs(d.first.point_wp_m[1]) > 0.35  # at the wall's end, not at the click
+
+
+def test_a_shorter_pass_that_the_line_offers_passes(capsys):
+    """The fix the line names (stop the pass short of the failure) gives a task the check
+    passes."""
+    d = check_preset(load("ring_3d_single")).dry_run
+    shorter = round((d.first.travel_m - 0.01) * 1000.0)
+    code, lines, _ = _check(
+        capsys, "ring_3d_single", "--set", f"moves.1.stop.distance_mm={shorter}"
+    )
+    assert code == 0, lines
+
+
+@pytest.mark.slow
+def test_the_real_run_stops_where_the_dry_run_said(tmp_path, capsys):
+    """The dry run's verdict against the real run of the same task (run all the same):
+    ring_3d_single ends at the same joint's limit, within a few per cent of the ring of where
+    the dry run flagged it."""
+    d = check_preset(load("ring_3d_single")).dry_run
+    out = tmp_path / "out"
+    code = main(["run", "ring_3d_single", "--anyway", "--out", str(out), "--quiet"])
+    capsys.readouterr()
+    m = json.loads((out / "metrics.json").read_text())
+    assert code == 1 and m["outcome"] == d.first.check == "joint_limit"
+    assert "tool_arm/A5" in m["reason"] and "tool_arm/A5" in d.first.line
+    reached = m["tracking"]["coverage"] * 2 * np.pi * RING_R_M
+    assert reached == pytest.approx(d.first.travel_m, abs=0.05 * 2 * np.pi * RING_R_M)
+
+
+@pytest.mark.slow
+def test_the_real_run_round_the_long_wall_stops_where_the_dry_run_said(tmp_path, capsys):
+    """The wall's closed loop run all the same: it stops at a singularity at the wall's end,
+    near the place the dry run flagged (measured: flagged at (20, −400, 20) mm, stopped at
+    (28, −405, 17) mm)."""
+    preset, path = _long_wall_task(tmp_path)
+    d = check_preset(preset).dry_run
+    out = tmp_path / "out"
+    code = main(["run", str(path), "--anyway", "--out", str(out), "--quiet"])
+    capsys.readouterr()
+    m = json.loads((out / "metrics.json").read_text())
+    assert code == 1 and m["outcome"] == d.first.check == "singularity"
+    tel = np.genfromtxt(out / "telemetry.csv", delimiter=",", names=True)
+    last = tel[-1]
+    T = np.array([last[f"T_world_workpiece_true_{i}"] for i in range(12)])
+    p_world = np.array([last[f"tool_point_true_world_m_{i}"] for i in range(3)])
+    p_wp = T[:9].reshape(3, 3).T @ (p_world - T[9:])
+    assert np.linalg.norm(p_wp - d.first.point_wp_m) < 0.02  # within 20 mm of the flagged place
