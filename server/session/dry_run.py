@@ -22,6 +22,9 @@ would), and records per sample (every `SAMPLE_M`):
   radius (Run refuses a path where the simulated ball would ride on a surface that is not the
   part's).
 
+The walk ends where the move's stop rule ends it, or where it runs out of time
+(`max_duration_s` at its speed: the run ends `timeout` there, and nothing beyond is reached).
+
 The tool point is walked on the ball centre's path: the path point plus the offset the ball has
 from it at the first contact (tip radius along the outward normal, and the start's lean along
 the path's binormal), carried along in the path's frame (tangent, normal, binormal). The tool's
@@ -57,7 +60,7 @@ CLEARANCE_MIN_M = 0.0  # below: a collision (the run's `collision` outcome)
 MAX_PATH_M = 5.0
 CATCH_UP_STEPS = 8  # steps at most towards one target (one where the path runs smooth)  # a walk never goes further than this (a pass with no length of its own)
 
-CHECKS = ("reach", "joint_limit", "singularity", "clearance", "collision_model", "duration")
+CHECKS = ("reach", "joint_limit", "singularity", "clearance", "collision_model")
 _CLEARANCE_WORDS = {
     "tool_arm_to_part_arm": "the tool arm to the part arm",
     "tool_arm_to_workpiece": "the tool arm to the part",
@@ -308,6 +311,8 @@ def dry_run(
     travel_wp = R_wp_task @ v_task
     ordered_p, ordered_n = _walk_order(points, normals, closed, p_start, travel_wp)
     length = _pass_length(move, ordered_p, closed)
+    # no further than the move gets in the time it may take (it then ends `timeout`)
+    length = min(length, move.max_duration_s * speed)
     s_fine, p_fine, n_fine = _resample(ordered_p, ordered_n, SUBSTEP_M, length)
     t_f, n_f, b_f = _frames(p_fine, n_fine, closed=False)
     # the ball centre's offset at the first contact, carried in the path frame
@@ -443,16 +448,6 @@ def dry_run(
         {k: np.array([c[j] for c in clear_rows]) for j, k in enumerate(clear.kinds)},
         coll_err, first, length, elapsed,
     )  # fmt: skip
-    if first is None and move.max_duration_s * speed < length:
-        need = length / speed
-        result.first = DryRunFailure(
-            len(sample_idx) - 1, p_fine[-1], "duration", move.max_duration_s, need,
-            move.max_duration_s * speed, f"moves.{mi}.max_duration_s",
-            f"moves.{mi}.max_duration_s: move {mi + 1} ({move.name}) may take "
-            f"{move.max_duration_s:g} s, but its {length * 1e3:.0f} mm pass at "
-            f"{speed * 1e3:g} mm/s takes at least {need:.0f} s: it would time out — allow "
-            f"{np.ceil(need * 1.5):.0f} s",
-        )  # fmt: skip
     return result
 
 

@@ -18,7 +18,7 @@ model's error on the taught path as Run checks it (`setup.check_taught_path`).
 
 The whole task: the tracking move's kinematic dry run along the part (`dry_run`: reach, joint
 limits, singularity, arm-to-arm and arm-to-part clearance, the collision model's error on the
-path, the move's time), from the start configuration; its first failure is one problem line, and
+path, as far as the move gets in its time), from the start configuration; its first failure is one problem line, and
 its place on the part is the `TaskCheck`'s `place_wp_m` (the workbench draws it).
 """
 
