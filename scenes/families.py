@@ -263,6 +263,121 @@ def wall(
     return exact_workpiece("wall", mesh, pieces, seam, _SAGITTA_M, desc, params)
 
 
+def _face_wall(
+    name: str,
+    g: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]],
+    length_m: float,
+    height_m: float,
+    thickness_m: float,
+    description: str,
+    params: dict[str, Any],
+) -> Workpiece:
+    """A wall whose face is x = −g(y), |y| ≤ length/2, facing −x, extruded `height_m` up, its
+    back flat `thickness_m` behind the face's farthest point; g(y) → (g, g', g''). The seam: the
+    face at mid-height, `WALL_END_MARGIN_M` short of either end, running +y."""
+
+    def curve(u: np.ndarray):  # walked CCW (the solid on the left): p(u) = (−g(−u), −u)
+        gy, dg, ddg = g(-u)
+        p = np.column_stack([-gy, -u])
+        d1 = np.column_stack([dg, -np.ones_like(u)])
+        d2 = np.column_stack([-ddg, np.zeros_like(u)])
+        return p, d1, d2
+
+    half = 0.5 * length_m
+    _, u_face = _resample(curve, -half, half, closed=False)
+    face = curve(u_face)[0]  # from y = +half down to y = −half
+    x_back = float(face[:, 0].max()) + thickness_m
+    outline = np.vstack([face, [[x_back, -half], [x_back, half]]])
+    mesh = extruded_mesh(outline, 0.0, height_m)
+    pieces = prism_pieces(outline, 0.0, height_m)
+    m = half - WALL_END_MARGIN_M
+    u_seam, _ = _resample(curve, -m, m, closed=False)
+    fwd = _seam_from_curve(curve, u_seam[::-1], 0.5 * height_m, closed=False)
+    seam = seam_from_samples(fwd.points_m, -fwd.tangents, fwd.normals, closed=False)
+    return exact_workpiece(name, mesh, pieces, seam, _SAGITTA_M, description, params)
+
+
+def _check_wall(length_m: float, height_m: float, thickness_m: float) -> None:
+    require_positive(length_m=length_m, height_m=height_m, thickness_m=thickness_m)
+    if not 2.0 * WALL_END_MARGIN_M + 0.01 < length_m <= 1.5:
+        raise WorkpieceError(
+            f"length_m must be in ({2 * WALL_END_MARGIN_M + 0.01}, 1.5] m, got {length_m}"
+        )
+
+
+@cached
+def sine_wall(
+    length_m: float = 0.8,
+    periods: float = 2.0,
+    amplitude_m: float = 0.1,
+    height_m: float = 0.04,
+    thickness_m: float = 0.03,
+) -> Workpiece:
+    """Open wall with a sinusoidal face, x = −A sin(2π·periods·(y + L/2)/L): by default the
+    public contour-following benchmark wall (0.8 m, two periods, A = 0.1 m: slopes to
+    atan(2πA·periods/L) = 57.5°, smallest radius L²/(4π²·periods²·A) = 40.5 mm). A = 0 is a
+    straight wall."""
+    _check_wall(length_m, height_m, thickness_m)
+    if not (isinstance(periods, int | float) and 0.0 < periods <= 10.0):
+        raise WorkpieceError(f"periods must be in (0, 10], got {periods!r}")
+    if not (isinstance(amplitude_m, int | float) and 0.0 <= amplitude_m <= 0.3):
+        raise WorkpieceError(f"amplitude_m must be in [0, 0.3] m, got {amplitude_m!r}")
+    params_checked()
+    w = 2.0 * math.pi * periods / length_m
+    y0 = -0.5 * length_m
+
+    def g(y):
+        a = w * (y - y0)
+        return (
+            amplitude_m * np.sin(a),
+            amplitude_m * w * np.cos(a),
+            -amplitude_m * w * w * np.sin(a),
+        )
+
+    slope = math.degrees(math.atan(amplitude_m * w))
+    desc = (
+        f"sinusoidal wall: {length_m * 1e3:.0f} mm long, {periods:g} periods, amplitude "
+        f"{amplitude_m * 1e3:.0f} mm (slopes to {slope:.1f}°), {height_m * 1e3:.0f} mm high"
+        if amplitude_m > 0
+        else f"straight wall: {length_m * 1e3:.0f} mm long, {height_m * 1e3:.0f} mm high"
+    )
+    params = {"length_m": length_m, "periods": periods, "amplitude_m": amplitude_m,
+              "height_m": height_m, "thickness_m": thickness_m}  # fmt: skip
+    return _face_wall("sine_wall", g, length_m, height_m, thickness_m, desc, params)
+
+
+@cached
+def arc_wall(
+    radius_m: float = 0.3, length_m: float = 0.4, height_m: float = 0.04, thickness_m: float = 0.03
+) -> Workpiece:
+    """Open wall curved about a vertical axis: its face a circular arc of `radius_m` bulging
+    towards −x (convex to the tool), `length_m` long across its chord."""
+    _check_wall(length_m, height_m, thickness_m)
+    if not (isinstance(radius_m, int | float) and 0.55 * length_m <= radius_m <= 10.0):
+        raise WorkpieceError(
+            f"radius_m must be in [0.55·length_m, 10] m ({0.55 * length_m:g}), got {radius_m!r}"
+        )
+    params_checked()
+
+    half_sagitta = 0.5 * (radius_m - math.sqrt(radius_m**2 - 0.25 * length_m**2))
+
+    def g(y):  # x = R − √(R² − y²) − h/2: bending back (+x) towards the ends, centred on x = 0
+        r = np.sqrt(radius_m**2 - y * y)
+        return r - radius_m + half_sagitta, -y / r, -(radius_m**2) / r**3
+
+    desc = (
+        f"curved wall: arc of radius {radius_m * 1e3:.0f} mm, {length_m * 1e3:.0f} mm across, "
+        f"{height_m * 1e3:.0f} mm high"
+    )
+    params = {"radius_m": radius_m, "length_m": length_m, "height_m": height_m,
+              "thickness_m": thickness_m}  # fmt: skip
+    return _face_wall("arc_wall", g, length_m, height_m, thickness_m, desc, params)
+
+
+# open walls with a set shape (no seed): the taught open-contour cases of the generality suite
+OPEN_WALLS: dict[str, Callable[..., Workpiece]] = {"sine_wall": sine_wall, "arc_wall": arc_wall}
+
+
 RING_COLLAR_Z_M = 0.10
 RING_SEAM_BELOW_COLLAR_M = 0.006
 

@@ -17,6 +17,19 @@ afterwards:
    the contour turns about) with the curvature model, stop on a closed loop;
 4. `retract`: the same tool frame, +z (away from the part) by 20 mm.
 
+A contour is `closed` (round the part: the loop stop, the default) or `open` (a wall: it runs
+from the click in the direction the operator chooses, `direction` +1 along t̂ or −1 against
+it: the frame then turns half a turn about n̂, x = −t̂ and y = −b̂, so travel is always +x) and
+ends where the operator says (`OpenEnd`):
+- `point`: a second click on the contour, the end point E with its normal: the move ends when
+  the task origin passes the plane through E square to the direction of travel there
+  (`stop.past_plane`; the origin, the ball's centre, stands a ball radius off E in that plane);
+- `distance`: that much travel [mm] (`stop.distance_mm`);
+- `contour_end`: where the contour ends — the wall ends or turns away faster than the tool can
+  follow, and contact is lost: `completed`, "the contour ended (contact lost after N mm)"
+  (`stop.contour_end_after_mm`); contact lost within the first `CONTOUR_END_MIN_MM` is still
+  `contact_lost` (the tool never got going: no contour end, a failure).
+
 How the stylus stands follows from who can make the turn about b̂. On the table one 6-joint arm
 cannot turn a full circle about b̂ (ring_3d_single stops at a joint limit), so the stylus stands
 along −b̂ and the turn is the frame spin about its own axis (disc_single). Held by the part arm,
@@ -47,6 +60,11 @@ from task_library.schema import MESH_SUFFIXES, SCHEMA_VERSION, Preset
 from task_library.storage import validate
 
 Holder = Literal["table", "part_arm"]
+Contour = Literal["closed", "open"]
+
+# an open contour's end is contact lost only beyond this much travel (before it: contact_lost)
+CONTOUR_END_MIN_MM = 10.0
+MIN_STRETCH_MM = 10.0  # an open stretch shorter than this is no task
 
 APPROACH_SPEED_MM_S = 10.0
 CONTACT_FORCE_N = 5.0  # the guarded approach stops here (well above sensor noise, below F)
@@ -62,6 +80,17 @@ _MIN_SIDE = math.sin(math.radians(20.0))
 
 class ProposalError(DuetError, ValueError):
     """The click cannot start a contour task; the message says what to click instead."""
+
+
+class OpenEnd(NamedTuple):
+    """Where an open contour's tracking ends (the module docstring): kind `point` with the end
+    click (`point_wp_m`, `normal_wp`, workpiece frame), `distance` with `distance_mm`, or
+    `contour_end`."""
+
+    kind: Literal["point", "distance", "contour_end"]
+    distance_mm: float | None = None
+    point_wp_m: tuple[float, float, float] | None = None
+    normal_wp: tuple[float, float, float] | None = None
 
 
 class Proposal(NamedTuple):
@@ -112,6 +141,45 @@ def part_arm_start_deg(normal_wp: np.ndarray) -> list[float]:
     return [*PART_ARM_START_DEG[:5], round(a6, 4)]
 
 
+_END_WORDS = {"point": "the end point", "distance": "a distance", "contour_end": "its end"}
+
+
+def _open_stop(
+    end: OpenEnd, C: np.ndarray, part_axis_wp: tuple[float, float, float], speed_mm_s: float
+) -> tuple[dict[str, Any], float]:
+    """The track move's stop and time limit for an open contour ending at `end`."""
+    # time at a quarter of the speed (the override slows tight stretches down), +10 s
+    if end.kind == "distance":
+        d = end.distance_mm
+        if d is None or not MIN_STRETCH_MM <= d <= 5000.0:
+            raise ProposalError(f"distance {d!r} mm: use {MIN_STRETCH_MM:g}–5000 mm")
+        return {"distance_mm": float(d)}, min(300.0, round(4.0 * d / speed_mm_s + 10.0, 1))
+    if end.kind == "contour_end":
+        return {"contour_end_after_mm": CONTOUR_END_MIN_MM}, 300.0
+    if end.point_wp_m is None or end.normal_wp is None:
+        raise ProposalError("an end point needs the second click's point and normal")
+    E = np.asarray(end.point_wp_m, float)
+    chord_mm = float(np.linalg.norm(E - C[:3, 3])) * 1000.0
+    if chord_mm < MIN_STRETCH_MM:
+        raise ProposalError(
+            f"the end point is {chord_mm:.1f} mm from the start: click at least "
+            f"{MIN_STRETCH_MM:g} mm further along the contour"
+        )
+    if float((E - C[:3, 3]) @ C[:3, 0]) <= 0.0:
+        raise ProposalError(
+            "the end point lies behind the start for this direction of travel: flip the "
+            "direction (the arrow at the click) or click the end on the other side"
+        )
+    # the direction of travel at E: the contour's tangent there (as at the start), the way the
+    # move runs (the start's travel x continues into it)
+    T_end = taught_frame(E, np.asarray(end.normal_wp, float), part_axis_wp)
+    t_end = T_end[:3, 0]
+    if float(T_end[:3, 1] @ C[:3, 1]) < 0.0:
+        t_end = -t_end  # the start's frame was turned (direction −1): so is the end's
+    stop = {"past_plane": {"point_mm": _pose(T_end)["xyz_mm"], "normal": t_end.tolist()}}
+    return stop, 300.0
+
+
 def _pose(T: np.ndarray) -> dict[str, list[float]]:
     rpy = matrix_to_rpy_deg(tuple(tuple(float(v) for v in row) for row in T[:3, :3]))
     return {
@@ -134,24 +202,43 @@ def propose_contour_task(
     force_n: float = 20.0,
     speed_mm_s: float = 20.0,
     description: str = "",
+    contour: Contour = "closed",
+    direction: Literal[1, -1] = 1,
+    end: OpenEnd | None = None,
+    part_axis_wp: tuple[float, float, float] = (0.0, 0.0, 1.0),
 ) -> Proposal:
-    """The task of the module docstring for the taught frame C (`taught_frame`).
+    """The task of the module docstring for the taught frame C (`taught_frame`); an open contour
+    (`contour = "open"`) runs `direction` along C's x and ends at `end`.
 
-    Raises ProposalError for a clearance, force or speed out of range, and PresetError (from
-    validation) if the result would not be a valid preset."""
+    Raises ProposalError for a clearance, force or speed out of range, an open contour without
+    an end or with an end point too close, and PresetError (from validation) if the result
+    would not be a valid preset."""
     if not 1.0 <= clearance_mm <= 200.0:
         raise ProposalError(f"clearance {clearance_mm!r} mm: use 1–200 mm")
     if not 1.0 <= force_n <= 50.0:
         raise ProposalError(f"contact force {force_n!r} N: use 1–50 N (the force limit is 60 N)")
     if not 1.0 <= speed_mm_s <= 100.0:
         raise ProposalError(f"speed {speed_mm_s!r} mm/s: use 1–100 mm/s")
-    C = np.asarray(T_wp_taught, float)
+    C = np.array(T_wp_taught, float)
+    if contour == "open":
+        if end is None:
+            raise ProposalError(
+                "an open contour needs an end: a second click, a distance or the contour's end"
+            )
+        if direction not in (1, -1):
+            raise ProposalError(f"direction {direction!r}: use +1 or −1 (along or against x)")
+        if direction == -1:  # half a turn about n̂: travel is +x either way
+            C[:3, 0] *= -1.0
+            C[:3, 1] *= -1.0
+    elif end is not None:
+        raise ProposalError("a closed contour ends where it began: give no end")
     t, b, n = C[:3, 0], C[:3, 1], C[:3, 2]
     standoff_m = tip_radius_m + clearance_mm / 1000.0
     start = np.eye(4)
     start[:3, 3] = C[:3, 3] + n * standoff_m
-    if holder == "table":
-        start[:3, :3] = np.column_stack([t, n, -b])  # stylus along −b̂: the turn is its spin
+    if holder == "table":  # stylus along −b̂ (against the part's axis, whichever way the travel)
+        flip = -1.0 if direction == -1 and contour == "open" else 1.0
+        start[:3, :3] = np.column_stack([t, flip * n, -flip * b])  # the turn is its spin
     else:
         start[:3, :3] = np.column_stack([t, -b, -n])  # stylus along −n̂: both arms turn it
     tool_frame = np.eye(4)
@@ -172,13 +259,22 @@ def propose_contour_task(
         },
         "stop": {"closed_loop": True},
     }
+    if contour == "open":
+        assert end is not None
+        track["stop"], track["max_duration_s"] = _open_stop(end, C, part_axis_wp, speed_mm_s)
     if two_arms:
         track["limits"] = {"max_angular_speed_deg_s": 30.0}
     approach_s = (standoff_m * 1000.0 + 10.0) / APPROACH_SPEED_MM_S
     data: dict[str, Any] = {
         "schema_version": SCHEMA_VERSION,
         "name": name,
-        "description": description or f"Contour round {workpiece} ({holder}), taught by a click",
+        "description": description
+        or (
+            f"Contour round {workpiece} ({holder}), taught by a click"
+            if contour == "closed"
+            else f"Open contour along {workpiece} ({holder}) to {_END_WORDS[end.kind]}, "  # type: ignore[union-attr]
+            "taught by a click"
+        ),
         "cell": {
             "workpiece": workpiece,
             "workpiece_params": dict(workpiece_params or {}),

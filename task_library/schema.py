@@ -403,6 +403,25 @@ class LimitsSpec(_Spec):
     )
 
 
+END_PLANE_RADIUS_MM = 30.0  # `past_plane` counts a crossing this close to its point only
+
+
+class EndPlaneSpec(_Spec):
+    """A plane in the workpiece frame: through `point_mm`, `normal` pointing the way the task
+    origin crosses it (normalised on load)."""
+
+    point_mm: Vec3mm
+    normal: Direction3
+
+    @field_validator("normal")
+    @classmethod
+    def _unit(cls, v: Vec3) -> Vec3:
+        n = math.sqrt(sum(c * c for c in v))
+        if n < 1e-9:
+            raise ValueError("normal must be non-zero")
+        return (v[0] / n, v[1] / n, v[2] / n)
+
+
 class StopSpec(_Spec):
     """When a move is done. Only measurable things: the seam is never an input.
 
@@ -423,6 +442,18 @@ class StopSpec(_Spec):
     )
     time_s: Annotated[float, Field(gt=0, le=MAX_MOVE_DURATION_S)] | None = None
     contact_lost: bool = False
+    contour_end_after_mm: Annotated[float, Field(gt=0, le=1e5)] | None = Field(
+        default=None,
+        description="the end of an open contour: contact lost (for the contact watch's 50 ms, "
+        "so the move must `require_contact`) after at least this much travel [mm] ends the move "
+        "`completed` ('the contour ended'); lost before it, the run ends `contact_lost`",
+    )
+    past_plane: EndPlaneSpec | None = Field(
+        default=None,
+        description="the task origin has crossed this plane (workpiece frame) along its normal, "
+        f"within {END_PLANE_RADIUS_MM:g} mm of `point_mm` (an end point clicked on the contour: "
+        "the plane through it square to the direction of travel there)",
+    )
 
     @property
     def any_set(self) -> bool:
@@ -448,6 +479,12 @@ class MoveSpec(_Spec):
     def _check(self) -> MoveSpec:
         if not self.stop.any_set:
             raise ValueError("stop: set at least one stop condition (e.g. time_s)")
+        if self.stop.contour_end_after_mm is not None and not self.require_contact:
+            raise ValueError(
+                "stop.contour_end_after_mm ends the move where the contact watch finds contact "
+                "lost: set require_contact = true (losing contact before that travel is then "
+                "`contact_lost`)"
+            )
         if self.feed.enabled and getattr(self.directions, self.feed.axis).is_force:
             raise ValueError(
                 f"feed.axis {self.feed.axis!r} is force-controlled; the feed must be a "

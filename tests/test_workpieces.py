@@ -15,7 +15,7 @@ from scenes.workpiece import Workpiece
 from scenes.workpieces import WORKPIECES, UnknownWorkpieceError, WorkpieceError, build_workpiece
 
 STYLUS_RADIUS_M = 0.005
-OPEN_SEAMS = {"deburr_edge", "wall"}
+OPEN_SEAMS = {"deburr_edge", "wall", "sine_wall", "arc_wall"}
 
 
 @pytest.fixture(scope="module", params=sorted(WORKPIECES))

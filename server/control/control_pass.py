@@ -43,12 +43,20 @@ import numpy as np
 from server.control.feed import feed_update
 from server.control.hybrid_law import hybrid_twist_into, world_twist_into
 from server.control.redundancy import MODE_RELATIVE, nullspace_velocity_into, resolve_task_into
-from server.control.safety import VERDICT_OK, arm_figures_into, first_stop, limit_into
+from server.control.safety import (
+    VERDICT_CONTACT_LOST,
+    VERDICT_OK,
+    arm_figures_into,
+    first_stop,
+    limit_into,
+)
 from server.control.spatial import frame_jacobian_into
 from server.control.stop_conditions import (
     STOP_COMPLETED,
     STOP_TIMEOUT,
     advance_into,
+    contour_end_due,
+    corner_turn_into,
     rule_verdict,
 )
 from server.control.task_frame import measure_into
@@ -116,7 +124,7 @@ def control_pass(sensed, nullspace_due, groups, out):
         redundancy  # fmt: skip
     arms, checks = safety
     qd_prev, dqd_max, inv_vmax, lookahead_s, damper_zone = limiter
-    kinds, values, combine_all, max_duration_s, progress, met = stop
+    kinds, values, geometry, combine_all, max_duration_s, progress, met = stop
     if not (_finite(q) and _finite(qd) and _finite(w_raw)):
         return NON_FINITE_INPUT, -1  # nothing computed, no state touched
     R, p, wrench = out[OUT_R].reshape(3, 3), out[OUT_P], out[OUT_WRENCH]
@@ -187,26 +195,34 @@ def control_pass(sensed, nullspace_due, groups, out):
     # 6. progress on the workpiece: the measured speed along the travel axes, the turn rate
     # (tool rotation + frame spin), the task origin in the workpiece frame
     travel = turn = 0.0
+    omega = np.empty(3)  # the frame's turn rate, task axes
     for i in range(3):
         travel += travel_mask[i] * twist[i] * twist[i]
-        wf = twist[3 + i] + spin_rate * z_tool[i]
-        turn += wf * wf
+        omega[i] = twist[3 + i] + spin_rate * z_tool[i]
+        turn += omega[i] * omega[i]
     travel, turn = math.sqrt(travel), math.sqrt(turn)
     p_task_wp = out[OUT_P_TASK_WP]
     for i in range(3):  # R_w_wpᵀ (p − p_wp)
         p_task_wp[i] = (R_w_wp[0, i] * (p[0] - p_w_wp[0]) + R_w_wp[1, i] * (p[1] - p_w_wp[1])
                         + R_w_wp[2, i] * (p[2] - p_w_wp[2]))  # fmt: skip
 
-    # 7. no stop so far: the velocity limits, the progress, the move's own stop rule
+    # 7. no stop so far: the velocity limits, the progress, the move's own stop rule (contact
+    # lost after an open contour's travel is its end: the rule's `ContourEnd`)
+    ended = verdict == VERDICT_CONTACT_LOST and contour_end_due(kinds, values, progress)
+    if ended:
+        verdict = VERDICT_OK
     if verdict == VERDICT_OK:
         limit_into(q, qd_res, qd_prev, dqd_max, inv_vmax, m_min < damper_zone, lower, upper,
                    lookahead_s, qd_cmd)  # fmt: skip
         qd_prev[:] = qd_cmd
         advance_into(progress, travel, turn, dt)
-        rule = rule_verdict(kinds, values, combine_all, max_duration_s, force_n, contact,
-                            progress, p_task_wp, dt, met)  # fmt: skip
+        corner_turn_into(kinds, geometry, progress, omega, travel, dt)
+        rule = rule_verdict(kinds, values, geometry, combine_all, max_duration_s, force_n,
+                            contact, progress, p_task_wp, dt, met)  # fmt: skip
         if rule == STOP_COMPLETED:
             verdict = COMPLETED
+        elif ended:  # the rule wants more than the end ('all'): the loss stays a loss
+            verdict = VERDICT_CONTACT_LOST
         elif rule == STOP_TIMEOUT:
             verdict = TIMEOUT
     else:

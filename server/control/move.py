@@ -99,6 +99,18 @@ class CompiledMove:
         return compile_move(move)
 
 
+def corner_axis(force_mask, setpoint) -> tuple[float, float, float] | None:
+    """The axis (task axes) a convex corner of the contour turns the frame about: the travel
+    direction × the direction the tool pushes (the tangent turns towards the part), or None for
+    a move without both (`tangent_axis`, `normal_axis`)."""
+    t, n = tangent_axis(force_mask, setpoint), normal_axis(force_mask, setpoint)
+    if t is None or n is None or t == n or not setpoint[t] or not setpoint[n]:
+        return None
+    e_t, e_n = np.zeros(3), np.zeros(3)
+    e_t[t], e_n[n] = math.copysign(1.0, setpoint[t]), math.copysign(1.0, setpoint[n])
+    return tuple(float(v) for v in np.cross(e_t, e_n))  # type: ignore[return-value]
+
+
 def compile_move(move: MoveSpec) -> CompiledMove:
     mask = np.zeros(6, dtype=bool)
     sp = np.zeros(6)
@@ -151,7 +163,7 @@ def compile_move(move: MoveSpec) -> CompiledMove:
         normal_axis=normal_axis(mask, sp),
         tracking=tracking,
         feed=FeedSettings.from_spec(move.feed) if move.feed.enabled else None,
-        stop=compile_stop(move.stop, move.max_duration_s),
+        stop=compile_stop(move.stop, move.max_duration_s, corner_axis(mask, sp)),
         spec=move,
     )
 

@@ -251,6 +251,7 @@ class SafetyMonitor:
 NO_WATCH = np.zeros(2)  # the contact watch's state where contact is not required
 # `first_stop`'s verdicts, in the order the checks run
 VERDICT_OK, _ABORTED, _FORCE, _JOINT, _MANIPULABILITY, _SIGMA, _CONTACT_LOST = range(7)
+VERDICT_CONTACT_LOST = _CONTACT_LOST  # (`control_pass` turns it into an open contour's end)
 
 
 @numba.njit(cache=True)

@@ -22,7 +22,15 @@ from typing import Literal, NamedTuple, assert_never
 import numba
 import numpy as np
 
-from task_library.schema import StopSpec
+from task_library.schema import END_PLANE_RADIUS_MM, StopSpec
+
+# an open contour turns away (`ContourEnd`) when its frame turns towards the part by more than
+# this within about this much travel (a leaky integral of the signed turn, decaying over it): a
+# steady bend tighter than 10 mm / 45° = 12.7 mm radius; a 90° corner taken round by a 5 mm ball
+# reaches it, a 40 mm radius (the sinusoidal benchmark wall's tightest) gives at most 14°
+CORNER_TURN_RAD = math.radians(45.0)
+CORNER_WINDOW_M = 0.010
+ENDED_LOST, ENDED_TURNED = 1.0, 2.0  # `MoveProgress.state[_ENDED]`: how the contour ended
 
 # `closed_loop` arms after the frame has turned this much ...
 CLOSED_LOOP_ARM_RAD = math.radians(270.0)
@@ -96,6 +104,50 @@ class ContactLost:
         return "contact lost"
 
 
+@dataclass(frozen=True)
+class ContourEnd:
+    """The end of an open contour, after at least `after_m` of travel: the wall ends (the
+    contact watch, `safety.ContactWatch`, which debounces, found contact lost: the safety checks
+    find the loss, `control_pass` turns it into this condition when the travel is done — before
+    it the loss stays `contact_lost`, a tool that never got going has not reached an end), or it
+    turns away (a convex corner: the frame turned by more than `CORNER_TURN_RAD` towards the
+    part, about `turn_axis` in task axes — the tangent × the pushing direction —, within about
+    `CORNER_WINDOW_M` of travel: tighter than a `CORNER_WINDOW_M / CORNER_TURN_RAD` radius, which
+    a ball tracks round as round any corner, so it would go on round the part's end)."""
+
+    after_m: float
+    turn_axis: tuple[float, float, float] | None = None  # None: contact loss only
+
+    @property
+    def reason(self) -> str:
+        return "the contour ended"
+
+    def reason_at(self, progress: MoveProgress) -> str:
+        mm = progress.distance_m * 1000.0
+        if progress.state[_ENDED] == ENDED_TURNED:
+            return (
+                f"the contour ended (it turned away by more than "
+                f"{math.degrees(CORNER_TURN_RAD):.0f}° within {CORNER_WINDOW_M * 1e3:.0f} mm, "
+                f"after {mm:.0f} mm)"
+            )
+        return f"the contour ended (contact lost after {mm:.0f} mm)"
+
+
+@dataclass(frozen=True)
+class PastPlane:
+    """The task origin (workpiece frame) is on the side of the plane its normal points to, within
+    `radius_m` of `point_m`: the end point of a stretch of contour, the plane square to the
+    direction of travel there."""
+
+    point_m: tuple[float, float, float]
+    normal: tuple[float, float, float]
+    radius_m: float
+
+    @property
+    def reason(self) -> str:
+        return "past the end point"
+
+
 StopCondition = (
     ForceAbove
     | ForceBelow
@@ -104,11 +156,16 @@ StopCondition = (
     | ClosedLoop
     | TimeElapsed
     | ContactLost
+    | ContourEnd
+    | PastPlane
 )
 
 
 # the kinds as the compiled evaluation takes them (`kind_code`)
-_FORCE_ABOVE, _FORCE_BELOW, _DISTANCE, _ANGLE, _CLOSED_LOOP, _TIME, _CONTACT_LOST = range(7)
+(
+    _FORCE_ABOVE, _FORCE_BELOW, _DISTANCE, _ANGLE, _CLOSED_LOOP, _TIME, _CONTACT_LOST,
+    _CONTOUR_END, _PAST_PLANE,
+) = range(9)  # fmt: skip
 
 
 def kind_code(cond: StopCondition) -> tuple[int, float]:
@@ -128,8 +185,22 @@ def kind_code(cond: StopCondition) -> tuple[int, float]:
             return _TIME, t
         case ContactLost():
             return _CONTACT_LOST, 0.0
+        case ContourEnd(after_m=d):
+            return _CONTOUR_END, d
+        case PastPlane(radius_m=r):
+            return _PAST_PLANE, r
         case _:
             assert_never(cond)
+
+
+def geometry_of(cond: StopCondition) -> tuple[float, ...]:
+    """A condition's point and direction (workpiece frame, 6 values; zeros for the kinds that
+    have none)."""
+    if isinstance(cond, PastPlane):
+        return (*cond.point_m, *cond.normal)
+    if isinstance(cond, ContourEnd) and cond.turn_axis is not None:
+        return (0.0, 0.0, 0.0, *cond.turn_axis)
+    return (0.0,) * 6
 
 
 @dataclass(frozen=True)
@@ -140,19 +211,35 @@ class StopRule:
     # the conditions' `kind_code`s, decided once (the tick's compiled pass reads them)
     kinds: np.ndarray = field(init=False, repr=False, compare=False)
     values: np.ndarray = field(init=False, repr=False, compare=False)
+    geometry: np.ndarray = field(init=False, repr=False, compare=False)  # (n, 6)
 
     def __post_init__(self) -> None:
         codes = [kind_code(c) for c in self.conditions]
         object.__setattr__(self, "kinds", np.array([k for k, _ in codes], dtype=np.int64))
         object.__setattr__(self, "values", np.array([v for _, v in codes], dtype=float))
+        geometry = np.array([geometry_of(c) for c in self.conditions], dtype=float)
+        object.__setattr__(self, "geometry", geometry.reshape(len(self.conditions), 6))
 
-    def reasons(self, met: np.ndarray) -> str:
-        """The met conditions' reasons, in the rule's order."""
-        return "; ".join(c.reason for c, ok in zip(self.conditions, met, strict=True) if ok)
+    def reasons(self, met: np.ndarray, progress: MoveProgress | None = None) -> str:
+        """The met conditions' reasons, in the rule's order (the contour's end says how far the
+        move went when `progress` is given)."""
+        return "; ".join(
+            c.reason_at(progress)
+            if isinstance(c, ContourEnd) and progress is not None
+            else c.reason
+            for c, ok in zip(self.conditions, met, strict=True)
+            if ok
+        )
 
 
-def compile_stop(stop: StopSpec, max_duration_s: float) -> StopRule:
-    """The preset's stop table in SI, in a fixed order (the order of the reasons it prints)."""
+def compile_stop(
+    stop: StopSpec,
+    max_duration_s: float,
+    corner_axis: tuple[float, float, float] | None = None,
+) -> StopRule:
+    """The preset's stop table in SI, in a fixed order (the order of the reasons it prints).
+    `corner_axis`: the axis (task axes) a convex corner turns the frame about, the tangent ×
+    the pushing direction (`move.corner_axis`), for the contour's end; None: none is found."""
     conds: list[StopCondition] = []
     if stop.force_above_n is not None:
         conds.append(ForceAbove(stop.force_above_n))
@@ -168,11 +255,20 @@ def compile_stop(stop: StopSpec, max_duration_s: float) -> StopRule:
         conds.append(TimeElapsed(stop.time_s))
     if stop.contact_lost:
         conds.append(ContactLost())
+    if stop.contour_end_after_mm is not None:
+        conds.append(ContourEnd(stop.contour_end_after_mm / 1000.0, corner_axis))
+    if stop.past_plane is not None:
+        pl = stop.past_plane
+        point = tuple(v / 1000.0 for v in pl.point_mm)
+        conds.append(PastPlane(point, tuple(pl.normal), END_PLANE_RADIUS_MM / 1000.0))  # type: ignore[arg-type]
     return StopRule(tuple(conds), stop.combine, max_duration_s)
 
 
-# `MoveProgress.state`'s layout
-_T, _DIST, _ANGLE_TURNED, _HAS_START, _START, _CLOSEST = 0, 1, 2, 3, 4, 7
+# `MoveProgress.state`'s layout (_ENDED: the contour's end found, `ENDED_*`; _RECENT_TURN: the
+# leaky integral of the frame's turn towards the part, `ContourEnd`)
+_T, _DIST, _ANGLE_TURNED, _HAS_START, _START, _CLOSEST, _ENDED, _RECENT_TURN = (
+    0, 1, 2, 3, 4, 7, 8, 9
+)  # fmt: skip
 
 
 class MoveProgress:
@@ -183,7 +279,9 @@ class MoveProgress:
     def __init__(self, time_s: float = 0.0, distance_m: float = 0.0, angle_rad: float = 0.0):
         # time [s], distance [m], angle [rad], closed loop: start point taken?, the start
         # point in the workpiece frame (3) [m], the closest return to it [m]
-        self.state = np.array([time_s, distance_m, angle_rad, 0.0, 0.0, 0.0, 0.0, math.inf])
+        self.state = np.array(
+            [time_s, distance_m, angle_rad, 0.0, 0.0, 0.0, 0.0, math.inf, 0.0, 0.0]
+        )  # fmt: skip
 
     time_s = property(
         lambda self: float(self.state[_T]), lambda self, v: self.state.__setitem__(_T, v)
@@ -196,6 +294,8 @@ class MoveProgress:
         lambda self, v: self.state.__setitem__(_ANGLE_TURNED, v),
     )
     closest_return_m = property(lambda self: float(self.state[_CLOSEST]))
+    contour_ended = property(lambda self: bool(self.state[_ENDED]))
+    recent_turn_rad = property(lambda self: float(self.state[_RECENT_TURN]))
 
     @property
     def loop_start_wp_m(self) -> tuple[float, float, float] | None:
@@ -241,10 +341,33 @@ def _closed_loop_into(state, p):
 
 
 @numba.njit(cache=True)
-def conditions_met_into(kinds, values, force_n, contact, state, p, met):
+def contour_end_due(kinds, values, state):
+    """The contact watch found contact lost: is it the contour's end (a `ContourEnd` whose
+    travel is done)? If so it is recorded in `state` for the rule to read."""
+    for i in range(kinds.shape[0]):
+        if kinds[i] == _CONTOUR_END and state[_DIST] >= values[i]:
+            state[_ENDED] = ENDED_LOST
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def corner_turn_into(kinds, geometry, state, omega, travel_speed, dt):
+    """Advance a `ContourEnd`'s leaky turn by one tick: the frame's turn rate omega (3,) (task
+    axes) about its corner axis, the integral decaying over `CORNER_WINDOW_M` of travel."""
+    for i in range(kinds.shape[0]):
+        if kinds[i] == _CONTOUR_END:
+            g = geometry[i]
+            rate = omega[0] * g[3] + omega[1] * g[4] + omega[2] * g[5]
+            decay = math.exp(-travel_speed * dt / CORNER_WINDOW_M)
+            state[_RECENT_TURN] = state[_RECENT_TURN] * decay + rate * dt
+
+
+@numba.njit(cache=True)
+def conditions_met_into(kinds, values, geometry, force_n, contact, state, p, met):
     """met (n,): each condition (`kind_code`) decided from the tick's force [N], contact, the
-    progress `state` and the task origin p (3,) in the workpiece frame [m]; every condition is
-    evaluated (the closed loop keeps state)."""
+    progress `state` and the task origin p (3,) in the workpiece frame [m] (a plane's point and
+    normal in `geometry`, (n, 6)); every condition is evaluated (the closed loop keeps state)."""
     for i in range(kinds.shape[0]):
         kind, value = kinds[i], values[i]
         if kind == _FORCE_ABOVE:
@@ -259,18 +382,30 @@ def conditions_met_into(kinds, values, force_n, contact, state, p, met):
             met[i] = _closed_loop_into(state, p)
         elif kind == _TIME:
             met[i] = state[_T] >= value
-        else:  # _CONTACT_LOST
+        elif kind == _CONTACT_LOST:
             met[i] = not contact
+        elif kind == _CONTOUR_END:
+            if state[_ENDED] == 0.0 and state[_DIST] >= value:
+                if state[_RECENT_TURN] > CORNER_TURN_RAD:
+                    state[_ENDED] = ENDED_TURNED
+            met[i] = state[_ENDED] != 0.0
+        else:  # _PAST_PLANE
+            g = geometry[i]
+            d0, d1, d2 = p[0] - g[0], p[1] - g[1], p[2] - g[2]
+            met[i] = (d0 * g[3] + d1 * g[4] + d2 * g[5] >= 0.0
+                      and d0 * d0 + d1 * d1 + d2 * d2 <= value * value)  # fmt: skip
 
 
 STOP_NONE, STOP_COMPLETED, STOP_TIMEOUT = 0, 1, 2  # `rule_verdict`'s codes
 
 
 @numba.njit(cache=True)
-def rule_verdict(kinds, values, combine_all, max_duration_s, force_n, contact, state, p, dt, met):
+def rule_verdict(
+    kinds, values, geometry, combine_all, max_duration_s, force_n, contact, state, p, dt, met
+):  # fmt: skip
     """`check_stop`'s outcome as a code: STOP_COMPLETED (met (n,) says which), STOP_TIMEOUT
     when the next tick would pass the time limit, else STOP_NONE."""
-    conditions_met_into(kinds, values, force_n, contact, state, p, met)
+    conditions_met_into(kinds, values, geometry, force_n, contact, state, p, met)
     done = combine_all
     for i in range(met.shape[0]):
         done = (done and met[i]) if combine_all else (done or met[i])
@@ -292,8 +427,8 @@ def is_met(
     kind, value = kind_code(cond)
     met = np.zeros(1, dtype=np.bool_)
     conditions_met_into(
-        np.array([kind]), np.array([value]), force_n, contact, progress.state,
-        np.asarray(p_task_wp, dtype=float), met,
+        np.array([kind]), np.array([value]), np.array([geometry_of(cond)]), force_n, contact,
+        progress.state, np.asarray(p_task_wp, dtype=float), met,
     )  # fmt: skip
     return bool(met[0])
 
@@ -317,16 +452,18 @@ def check_stop(
     met = np.zeros(len(rule.conditions), dtype=np.bool_)
     p = np.zeros(3) if p_task_wp is None else np.asarray(p_task_wp, dtype=float)
     code = rule_verdict(
-        rule.kinds, rule.values, rule.combine == "all", rule.max_duration_s, force_n, contact,
-        progress.state, p, dt, met,
+        rule.kinds, rule.values, rule.geometry, rule.combine == "all", rule.max_duration_s,
+        force_n, contact, progress.state, p, dt, met,
     )  # fmt: skip
-    return stop_check(rule, code, met)
+    return stop_check(rule, code, met, progress)
 
 
-def stop_check(rule: StopRule, code: int, met: np.ndarray) -> StopCheck:
+def stop_check(
+    rule: StopRule, code: int, met: np.ndarray, progress: MoveProgress | None = None
+) -> StopCheck:
     """`rule_verdict`'s code as a `StopCheck` (the reasons formatted only here)."""
     if code == STOP_COMPLETED:
-        return StopCheck("completed", rule.reasons(met))
+        return StopCheck("completed", rule.reasons(met, progress))
     if code == STOP_TIMEOUT:
         return StopCheck("timeout", f"no stop condition met within {rule.max_duration_s} s")
     return StopCheck(None, "")

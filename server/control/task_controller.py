@@ -296,7 +296,7 @@ class TaskController:
         rule = move.stop
         self._stop_met = np.zeros(len(rule.conditions), dtype=np.bool_)
         self._stop = (
-            rule.kinds, rule.values, rule.combine == "all", rule.max_duration_s,
+            rule.kinds, rule.values, rule.geometry, rule.combine == "all", rule.max_duration_s,
             self.progress.state, self._stop_met,
         )  # fmt: skip
         self._pack_groups()
@@ -398,7 +398,7 @@ class TaskController:
             return None
         if verdict in (cp.COMPLETED, cp.TIMEOUT):
             code = STOP_COMPLETED if verdict == cp.COMPLETED else STOP_TIMEOUT
-            return Stop(*stop_check(self.move.stop, code, self._stop_met))
+            return Stop(*stop_check(self.move.stop, code, self._stop_met, self.progress))
         force_n = float(out[cp.FORCE_N])
         if verdict != cp.BLOCKED:
             conditions = TickReport(out, None, "").conditions

@@ -18,10 +18,12 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from scenes.families import FAMILIES, min_radius_m
+from scenes.generator_kit import SEAM_SPACING_M
 from scenes.rotations import matrix_to_rpy_deg, rot_z, rpy_to_matrix
 from scenes.workpieces import build_workpiece
 from server.session.runner import run_preset
 from task_library.migration import migrate
+from task_library.proposal import OpenEnd, propose_contour_task, taught_frame
 from task_library.schema import Preset
 
 START_STANDOFF_M = 0.015
@@ -171,6 +173,178 @@ def meets_figures(row: dict[str, Any]) -> bool:
     return (
         row["outcome"] == "completed"
         and row["coverage"] >= 0.99
+        and row["force_error_rms"] <= 0.05
+        and row["orientation_error_rms_deg"] <= 2.0
+        and row["orientation_error_max_deg"] <= 6.0
+    )
+
+
+# --- open walls taught by a click (issue 27, item 1) ---------------------------------------
+
+TIP_RADIUS_M = 0.005  # the stylus ball
+STRETCH_MM = 200.0  # the taught stretch of a `distance` or `point` case
+# the open walls (`scenes.families.OPEN_WALLS`): a straight wall, a curved one (convex to the
+# tool) and the sinusoidal benchmark wall (slopes to 57.5°)
+OPEN_WALL_SHAPES: dict[str, tuple[str, dict[str, float]]] = {
+    "straight": ("sine_wall", {"amplitude_m": 0.0, "length_m": 0.4}),
+    "curved": ("arc_wall", {"radius_m": 0.3, "length_m": 0.4}),
+    "sinusoidal": ("sine_wall", {}),
+}
+OPEN_WALL_ENDS = ("point", "distance", "contour_end")
+
+
+class OpenWallCase(NamedTuple):
+    shape: str  # a key of OPEN_WALL_SHAPES
+    seed: int  # draws the click point and the direction
+    speed_mm_s: float
+
+
+def _offset_arc_mm(seam, tip_radius_m: float) -> np.ndarray:
+    """Cumulative length [mm] along the ball centre's path (the seam offset by the ball's radius
+    along its normal): what the move's travel measures."""
+    c = seam.points_m + tip_radius_m * seam.normals
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=1))]) * 1e3
+
+
+def open_wall_click(case: OpenWallCase, end: str) -> tuple[int, int, int]:
+    """(the clicked seam index, the stretch's last index, the direction ±1) for a seeded case.
+
+    The seed draws the direction and the click: on the sinusoidal wall at the start of a slope
+    (one of its crests or troughs, ±5 mm: where the wall begins to climb to 57.5°), elsewhere
+    anywhere the stretch fits. A `contour_end` case is clicked 40–80 mm before the seam's end
+    in the direction of travel (the seam stops 20 mm before the wall's end) and runs to it;
+    the others end `STRETCH_MM` further along the ball centre's path."""
+    name, params = OPEN_WALL_SHAPES[case.shape]
+    seam = build_workpiece(name, **params).seam
+    rng = np.random.default_rng([27, 1, case.seed])
+    direction = int(rng.choice([1, -1]))
+    # the taught frame's x is â × n̂ = −(the seam's tangent): direction +1 runs down the seam
+    step = -direction
+    s = _offset_arc_mm(seam, TIP_RADIUS_M)
+    n = len(s)
+    if end == "contour_end":
+        k0 = int(np.searchsorted(s, rng.uniform(40.0, 80.0)))
+        k0 = k0 if step < 0 else n - 1 - k0
+        return k0, (0 if step < 0 else n - 1), direction
+    along = (lambda k: s[k]) if step > 0 else (lambda k: s[-1] - s[k])
+    fits = np.array([s[-1] - along(k) for k in range(n)]) >= STRETCH_MM + 1.0  # room ahead
+    if case.shape == "sinusoidal":
+        t = seam.tangents
+        slope = np.abs(t[:, 0])
+        extreme = (slope < np.roll(slope, 1)) & (slope <= np.roll(slope, -1)) & (slope < 0.05)
+        extreme[[0, -1]] = False
+        starts = np.flatnonzero(extreme & fits)
+        k0 = int(rng.choice(starts))
+        k0 = int(np.clip(k0 + round(rng.uniform(-5.0, 5.0) / (SEAM_SPACING_M * 1e3)), 0, n - 1))
+    else:
+        k0 = int(rng.choice(np.flatnonzero(fits)))
+    target = along(k0) + STRETCH_MM
+    k1 = int(np.argmin(np.abs(np.array([along(k) for k in range(n)]) - target)))
+    return k0, k1, direction
+
+
+def open_wall_case_preset(case: OpenWallCase | tuple, end: str) -> tuple[dict[str, Any], int, int]:
+    """The task proposed by a click on the open wall (`open_wall_click`), as TOML-shaped data,
+    with the stretch's seam indices (first, last)."""
+    case = OpenWallCase(*case)
+    if end not in OPEN_WALL_ENDS:
+        raise ValueError(f"unknown end {end!r}; valid: {', '.join(OPEN_WALL_ENDS)}")
+    name, params = OPEN_WALL_SHAPES[case.shape]
+    seam = build_workpiece(name, **params).seam
+    k0, k1, direction = open_wall_click(case, end)
+    P, N = seam.points_m, seam.normals
+    if end == "point":
+        stop = OpenEnd("point", point_wp_m=tuple(P[k1]), normal_wp=tuple(N[k1]))
+    elif end == "distance":
+        stop = OpenEnd("distance", distance_mm=STRETCH_MM)
+    else:
+        stop = OpenEnd("contour_end")
+    proposal = propose_contour_task(
+        name=f"open_{case.shape}_{case.seed}_{int(case.speed_mm_s)}_{end}", workpiece=name,
+        workpiece_params=params, holder="table", tip_radius_m=TIP_RADIUS_M,
+        T_wp_taught=taught_frame(P[k0], N[k0]), speed_mm_s=case.speed_mm_s, contour="open",
+        direction=direction, end=stop,  # type: ignore[arg-type]
+    )  # fmt: skip
+    return proposal.preset.model_dump(mode="json", exclude_none=True), k0, k1
+
+
+def stretch_figures(session, k0: int, k1: int) -> dict[str, float]:
+    """The taught stretch's figures (seam indices k0 … k1, either order): the fraction of it
+    passed in contact during the tracking move(s), and the force error RMS (fraction of the
+    setpoint) and orientation error RMS / max over the tracking phase's ticks whose nearest
+    seam point lies in it (beyond the stretch, e.g. round a wall's end, there is no seam to
+    judge the frame by)."""
+    from scenes.workpiece import seam_from_samples
+    from server.session.metrics import contact_flags, seam_coverage, tool_points, tracking_mask
+
+    seam = session.run.workpiece.seam
+    lo, hi = sorted((k0, k1))
+    sub = seam_from_samples(
+        seam.points_m[lo : hi + 1], seam.tangents[lo : hi + 1], seam.normals[lo : hi + 1],
+        closed=False,
+    )  # fmt: skip
+    tel = session.telemetry
+    mi = tel["move_index"].astype(int)
+    mask = tracking_mask(session)
+    tracked = np.isin(mi, np.unique(mi[mask]))
+    cov, _ = seam_coverage(
+        sub, tool_points(session, contact_flags(session) & tracked), TIP_RADIUS_M
+    )
+    pts = tool_points(session, mask)
+    idx, _ = seam_coverage(seam, pts, TIP_RADIUS_M)
+    inside = (idx >= lo) & (idx <= hi)
+    sp = tel["setpoint"][mask][inside]
+    axis = 2  # the proposal's normal: z, pushing along −z
+    R_task = tel["task_R_world"][mask][inside].reshape(-1, 3, 3)
+    n_world = R_task[:, :, axis] * np.sign(sp[:, axis])
+    f_on_part = (tel["contact_force_true_world_n"] - tel["cutting_force_true_world_n"])[mask]
+    f_true = np.sum(f_on_part[inside] * n_world, axis=1)
+    f_set = np.abs(sp[:, axis])
+    err = (f_true - f_set) / f_set
+    R_wp = tel["T_world_workpiece_true"][mask][inside][:, :9].reshape(-1, 3, 3)
+    n_seam = -np.einsum("nij,nj->ni", R_wp, seam.normals[idx[inside]])
+    ang = np.degrees(np.arccos(np.clip(np.sum(n_world * n_seam, axis=1), -1.0, 1.0)))
+    return {
+        "stretch_coverage": cov,
+        "force_error_rms": float(np.sqrt(np.mean(err**2))) if len(err) else math.nan,
+        "orientation_error_rms_deg": float(np.sqrt(np.mean(ang**2))) if len(ang) else math.nan,
+        "orientation_error_max_deg": float(np.max(ang)) if len(ang) else math.nan,
+    }
+
+
+def run_open_wall_case(case: OpenWallCase | tuple, end: str) -> dict[str, Any]:
+    """Run one open-wall case headless on the realistic cell (the default): the figures the suite
+    prints, the stretch's (`stretch_figures`) and the run's."""
+    case = OpenWallCase(*case)
+    data, k0, k1 = open_wall_case_preset(case, end)
+    metrics, session = run_preset(Preset.model_validate(data))
+    tr = metrics.get("tracking", {})
+    seam = session.run.workpiece.seam
+    t = seam.tangents[k0]
+    row: dict[str, Any] = {
+        **case._asdict(),
+        "end": end,
+        "click_mm": (seam.points_m[k0] * 1e3).round(1).tolist(),
+        "slope_at_click_deg": math.degrees(math.atan2(abs(t[0]), abs(t[1]))),
+        "outcome": metrics["outcome"],
+        "track_reason": metrics["moves"][1]["reason"] if len(metrics["moves"]) > 1 else "",
+        "run_orientation_error_max_deg": tr.get("orientation_error_max_deg", math.nan),
+        "speed_mean_mm_s": tr.get("speed_mean_m_s", math.nan) * 1000.0,
+        "sim_time_s": metrics["sim_time_s"],
+    }
+    if tel_n := session.telemetry.n:
+        row.update(stretch_figures(session, k0, k1))
+    else:
+        row.update(stretch_coverage=0.0, force_error_rms=math.nan,
+                   orientation_error_rms_deg=math.nan, orientation_error_max_deg=math.nan)  # fmt: skip
+    row["ticks"] = tel_n
+    return row
+
+
+def meets_open_wall_figures(row: dict[str, Any]) -> bool:
+    return (
+        row["outcome"] == "completed"
+        and row["stretch_coverage"] >= 0.99
         and row["force_error_rms"] <= 0.05
         and row["orientation_error_rms_deg"] <= 2.0
         and row["orientation_error_max_deg"] <= 6.0
