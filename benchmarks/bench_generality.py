@@ -12,6 +12,16 @@ RMS ≤ 2°, max ≤ 6°).
 
 Run: `PYTHONPATH=. .venv/bin/python benchmarks/bench_generality.py [--seeds 3] [--speeds 20 50]
 [--families star ellipse wall profiled_ring] [--jobs 1] [--json FILE]`.
+
+`--open-walls`: instead, tasks taught by a click on open walls (issue 27 item 1,
+`server.session.generality.OPEN_WALL_SHAPES`: a straight wall, a curved one and the sinusoidal
+benchmark wall with slopes to 57.5°), proposed as the workbench proposes them
+(`task_library.proposal`, open contour) and run on the realistic cell: per shape, speed and seed
+(the seed draws the click point — on the sinusoidal wall the start of a slope — and the
+direction) the end is, in turn, a second click 200 mm on, a distance of 200 mm, or the contour's
+end. Printed: outcome, the track move's reason, coverage of the taught stretch, force error RMS,
+orientation error RMS / max over the stretch, and the whole run's orientation max (round a
+wall's end the frame turns away from the seam's last normal, which there judges nothing).
 """
 
 from __future__ import annotations
@@ -22,7 +32,17 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 from scenes.families import FAMILIES
-from server.session.generality import JUDGED_MIN_RADIUS_MM, Case, meets_figures, run_case
+from server.session.generality import (
+    JUDGED_MIN_RADIUS_MM,
+    OPEN_WALL_ENDS,
+    OPEN_WALL_SHAPES,
+    Case,
+    OpenWallCase,
+    meets_figures,
+    meets_open_wall_figures,
+    run_case,
+    run_open_wall_case,
+)
 
 
 def _row(r: dict) -> str:
@@ -37,6 +57,46 @@ def _row(r: dict) -> str:
     )
 
 
+def _open_row(r: dict) -> str:
+    return (
+        f"{r['shape']:<11}{r['seed']:>4}{r['speed_mm_s']:>6.0f}  {r['end']:<12}"
+        f"{r['slope_at_click_deg']:>6.1f}  {r['outcome']:<13}{r['stretch_coverage']:>7.3f}"
+        f"{100 * r['force_error_rms']:>8.2f}{r['orientation_error_rms_deg']:>8.2f}"
+        f"{r['orientation_error_max_deg']:>8.2f}{r['run_orientation_error_max_deg']:>8.2f}"
+        f"{r['speed_mean_mm_s']:>7.1f}  {'pass' if meets_open_wall_figures(r) else 'FAIL'}  "
+        f"{r['track_reason']}"
+    )
+
+
+def _open_walls(args) -> None:
+    cases = [
+        (OpenWallCase(shape, seed, v), OPEN_WALL_ENDS[seed % len(OPEN_WALL_ENDS)])
+        for v in args.speeds
+        for shape in OPEN_WALL_SHAPES
+        for seed in range(args.seeds)
+    ]
+    print(
+        f"{'wall':<11}{'seed':>4}{'mm/s':>6}  {'end':<12}{'slope°':>6}  {'outcome':<13}"
+        f"{'cover':>7}{'F rms%':>8}{'o rms°':>8}{'o max°':>8}{'run max':>8}{'v mean':>7}"
+        "  verdict  track move's reason"
+    )
+    t0 = time.perf_counter()
+    rows = []
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        for r in pool.map(run_open_wall_case, [c for c, _ in cases], [e for _, e in cases]):
+            rows.append(r)
+            print(_open_row(r), flush=True)
+    passed = sum(meets_open_wall_figures(r) for r in rows)
+    print(
+        f"\n{passed} of {len(rows)} open-wall tasks meet the figures (completed, stretch "
+        f"coverage ≥ 0.99, force RMS ≤ 5 %, orientation ≤ 2° RMS / 6° max) "
+        f"({len(rows)} runs in {time.perf_counter() - t0:.0f} s)"
+    )
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as f:
+            json.dump(rows, f, indent=1)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3, help="seeds 0 … N−1 per family")
@@ -49,7 +109,15 @@ def main() -> None:
         action="store_true",
         help="the shipped presets' tracker (integral feed-forward) instead of the curvature filter",
     )
+    ap.add_argument(
+        "--open-walls",
+        action="store_true",
+        help="tasks taught by a click on open walls (straight, curved, sinusoidal) instead",
+    )
     args = ap.parse_args()
+    if args.open_walls:
+        _open_walls(args)
+        return
     cases = [Case(f, s, v) for v in args.speeds for f in args.families for s in range(args.seeds)]
     print(
         f"{'shape':<14}{'seed':>4}{'mm/s':>6}{'r_min':>8}  {'outcome':<13}{'cover':>7}"

@@ -273,7 +273,7 @@ def stretch_figures(session, k0: int, k1: int) -> dict[str, float]:
     passed in contact during the tracking move(s), and the force error RMS (fraction of the
     setpoint) and orientation error RMS / max over the tracking phase's ticks whose nearest
     seam point lies in it (beyond the stretch, e.g. round a wall's end, there is no seam to
-    judge the frame by)."""
+    judge the frame by: points past the seam's ends are left out)."""
     from scenes.workpiece import seam_from_samples
     from server.session.metrics import contact_flags, seam_coverage, tool_points, tracking_mask
 
@@ -291,12 +291,13 @@ def stretch_figures(session, k0: int, k1: int) -> dict[str, float]:
         sub, tool_points(session, contact_flags(session) & tracked), TIP_RADIUS_M
     )
     pts = tool_points(session, mask)
-    idx, _ = seam_coverage(seam, pts, TIP_RADIUS_M)
-    inside = (idx >= lo) & (idx <= hi)
+    _, idx = seam_coverage(seam, pts, TIP_RADIUS_M)
+    # (a point past either end of the seam has its end sample nearest: beyond it, not on it)
+    inside = (idx >= lo) & (idx <= hi) & (idx > 0) & (idx < len(seam.points_m) - 1)
     sp = tel["setpoint"][mask][inside]
     axis = 2  # the proposal's normal: z, pushing along −z
     R_task = tel["task_R_world"][mask][inside].reshape(-1, 3, 3)
-    n_world = R_task[:, :, axis] * np.sign(sp[:, axis])
+    n_world = R_task[:, :, axis] * np.sign(sp[:, axis])[:, None]
     f_on_part = (tel["contact_force_true_world_n"] - tel["cutting_force_true_world_n"])[mask]
     f_true = np.sum(f_on_part[inside] * n_world, axis=1)
     f_set = np.abs(sp[:, axis])
