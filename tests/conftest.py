@@ -27,7 +27,7 @@ def _plate() -> Workpiece:
 SERIAL_MODULES = frozenset({
     "test_api.py", "test_api_fuzz.py", "test_api_hardening.py", "test_api_sweeps.py",
     "test_browser.py", "test_browser_robustness.py", "test_browser_robot.py",
-    "test_browser_workflow.py",
+    "test_browser_workflow.py", "test_browser_check.py",
     "test_workbench_door.py",
     "test_live_session.py", "test_pacing.py", "test_sweep_runs.py",
     "test_ros2.py",  # ROS 2 plant + run processes

@@ -40,7 +40,7 @@ def test_one_arm_cannot_finish_the_3d_ring_flagged_with_the_place(capsys):
     assert code == 1
     assert len(lines) == 1, lines
     line = lines[0]
-    assert line.startswith("moves.1.stop.closed_loop: ")
+    assert line.startswith("moves.1.stop.distance_mm: ")  # the field that shortens the pass
     assert "joint limit" in line and "tool_arm/A5" in line
     assert "mm on the part" in line and "moves.1.stop.distance_mm" in line  # where, and a fix
     found = check_preset(load("ring_3d_single"))

@@ -111,6 +111,16 @@ def run_summary(m: dict[str, Any], preset: Any) -> str:
     return " — ".join(parts) + (". " + ", ".join(figures) if figures else "")
 
 
+DRY_RUN_MARK = "the dry run of move"  # a problem line of the dry run along the part
+
+
+def failure_label(line: str) -> str:
+    """The scene marker's words for a dry-run problem line: what fails there (the check and
+    its number), without the field and the fixes."""
+    what = line.split(" on the part: ", 1)[-1]
+    return "✗ " + what.split("; ", 1)[0]
+
+
 class LiveFigures:
     """RMS and max of the live figures over the snapshots the panel sees during one run, and
     the burr left where the cutter has passed (from the live burr map)."""
@@ -199,7 +209,9 @@ class RunPanel:
         self._edited_at: float | None = None
         self._edited_preset: Any = None
         self.refused: tuple[Any, str] | None = None  # (the task refused, why) while it stands
-        self._problems_shown: tuple[str, ...] | None = None
+        self._problems_shown: tuple[tuple[str, ...], int] | None = None  # (problems, move)
+        # (workpiece-frame point [m], label) where the check's dry run fails (None: nowhere)
+        self.failure: tuple[tuple[float, float, float], str] | None = None
         self.live_figures = LiveFigures()
 
     def _sync_preset(self) -> None:
@@ -299,15 +311,25 @@ class RunPanel:
 
     def _show_check(self, snap: Snapshot) -> None:
         preset = self.editor.preset
+        place = None
         if preset == self.session.preset:
             found: tuple[str, ...] | None = snap.problems
+            place = snap.problem_place_wp_m
         elif snap.checked is not None and snap.checked[0] == preset:
             found = snap.checked[1]
+            if snap.checked_place is not None and snap.checked_place[0] == preset:
+                place = snap.checked_place[1]
         else:
             found = None
-        if found is not None and found != self._problems_shown and self.form is not None:
-            self._problems_shown = found
-            self.form.show_problems(found)  # each under its field too
+        # where the dry run along the part fails, and what (the scene's marker draws it)
+        dry = [p for p in (found or ()) if DRY_RUN_MARK in p]
+        self.failure = (place, failure_label(dry[0])) if place is not None and dry else None
+        # each under its field too (a move's field shows the selected move's: placed again
+        # when another move is selected)
+        shown = (found, self.editor.selected)
+        if found is not None and shown != self._problems_shown and self.form is not None:
+            self._problems_shown = shown
+            self.form.show_problems(found)
         if found is None:
             text = "checking the edited task…"
         elif found:
@@ -316,7 +338,11 @@ class RunPanel:
             # never ✓ while Run refuses this very task: the refusal above says why
             text = "**✗ not ready:** Run refused this task (the reason above)"
         else:
-            text = "✓ checked: start reachable, clear of the part, forces within limits"
+            text = (
+                "✓ checked: start reachable and clear of the part; a dry run along the part "
+                "within reach, joint limits and singularity, clear of the other arm and the "
+                "part, on an exact enough collision model; forces and gains within limits"
+            )
         if text != self.check.content:
             self.check.content = text
 

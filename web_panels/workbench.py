@@ -24,6 +24,7 @@ from web_panels import http_gate
 from web_panels.arms_panel import ArmsPanel
 from web_panels.burr_overlay import BurrOverlay
 from web_panels.calibration_panel import CalibrationPanel
+from web_panels.check_marker import CheckMarker
 from web_panels.collision_overlay import CollisionErrorOverlay
 from web_panels.direction_panel import DirectionPanel
 from web_panels.editor import PresetEditor
@@ -129,6 +130,7 @@ class Workbench:
         self.jog = JogPanel(server, self.guard, self.form, session)
         self.arms = ArmsPanel(server)
         self.overlays = Overlays(server)
+        self.check_marker = CheckMarker(server)  # where the check before Run fails
         self.burr = BurrOverlay(server, self.overlays.show_burr)
         self.collision = CollisionErrorOverlay(
             server,
@@ -233,6 +235,7 @@ class Workbench:
         self._drawn_preset = self.session.preset
         self.teach.clear()
         self.overlays.clear_workpiece()
+        self.check_marker.clear()
         self.burr.clear()
         self.collision.clear()
         self.scene.rebuild(
@@ -277,6 +280,7 @@ class Workbench:
                 if now - last_slow >= slow_period:
                     last_slow = now
                     self.run.update(snap)
+                    self.check_marker.update(self.run.failure)
                     self.plots.update(snap)
                     self.arms.update(snap)
                     self.overlays.update_slow(snap)

@@ -466,7 +466,7 @@ def _failure(preset, mi, move, n, where, check, value, limit, travel, length, wh
         fix = "start the task elsewhere on the part"
     else:
         shorter = max(0.0, travel - 10e-3)
-        field_ = f"moves.{mi}.stop.closed_loop" if move.stop.closed_loop else f"moves.{mi}.stop"
+        field_ = f"moves.{mi}.stop.distance_mm"  # the pass's length: a shorter one fixes it
         fixes = []
         if shorter >= 10e-3:
             fixes.append(f"stop the pass short of it (moves.{mi}.stop.distance_mm = "

@@ -43,7 +43,7 @@ from server.session.jog import jog, loaded_tool_in_workpiece
 from server.session.loop import Session
 from server.session.metrics import compute_metrics
 from server.session.pacing import Pacer
-from server.session.precheck import precheck, precheck_preset
+from server.session.precheck import TaskCheck, check_prepared, check_preset
 from server.session.runner import write_results
 from server.session.setup import cell_config, check_taught_path, prepare
 from server.session.views import BurrView, Snapshot, State
@@ -58,6 +58,11 @@ SHARE_RECENT_TAU_S = 0.5  # time constant of the recent motion share (shows a we
 # a robot within this of the task's start (every joint) is there: Run starts without a move
 START_TOLERANCE_RAD = float(np.deg2rad(0.5))
 BURR_HZ = 2.0  # the burr map changes slowly (mm/s feed): viewers get a fresh copy this often
+
+
+def _place(found: TaskCheck) -> tuple[float, float, float] | None:
+    p = found.place_wp_m
+    return None if p is None else (float(p[0]), float(p[1]), float(p[2]))
 
 
 # --- commands (immutable) ------------------------------------------------------------------
@@ -154,6 +159,7 @@ class LiveSession:
         # (preset, problems) pair, replaced whole
         self._checker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="duet-check")
         self._checked: tuple[Preset, tuple[str, ...]] | None = None
+        self._checked_place: tuple[Preset, tuple[float, float, float] | None] | None = None
         self._load(preset, base_dir)
         self._snapshot = self._make_snapshot()
         self._lock = threading.Lock()
@@ -175,11 +181,12 @@ class LiveSession:
 
         def work() -> None:
             try:
-                found = precheck_preset(preset, base_dir)
+                found = check_preset(preset, base_dir)  # with the dry run along the part
             except Exception as e:  # the check must never take the workbench down
                 log.exception("checking a preset failed")
-                found = (f"the check failed: {e}",)
-            self._checked = (preset, found)
+                found = TaskCheck((f"the check failed: {e}",))
+            self._checked_place = (preset, _place(found))
+            self._checked = (preset, found.problems)
 
         self._checker.submit(work)
 
@@ -201,7 +208,9 @@ class LiveSession:
     # --- the loop thread -------------------------------------------------------------------
     def _load(self, preset: Preset, base_dir: Path | None) -> None:
         run = prepare(preset, base_dir=base_dir, cell=self._given_cell)
-        self._problems = precheck(run)
+        found = check_prepared(run)  # the dry run along the part too (~0.1 s, while idle)
+        self._problems = found.problems
+        self._problem_place = _place(found)
         session = Session(run)
         if self._robot is None:
             if run.reachable:
@@ -526,6 +535,8 @@ class LiveSession:
             burr=self._burr,
             problems=self._problems,
             checked=self._checked,
+            problem_place_wp_m=self._problem_place,
+            checked_place=self._checked_place,
             **_clearance_fields(run.cell.clearance),
             T_workpiece_tool=loaded_tool_in_workpiece(run, q) if self._state == "idle" else None,
             payload_mass_kg=ctl.estimator.mass_kg,

@@ -63,6 +63,10 @@ class Snapshot:
     burr: BurrView | None = None  # deburring cells: the burr along the edge
     problems: tuple[str, ...] = ()  # the check before Run (server.session.precheck); Run refuses
     checked: tuple[Preset, tuple[str, ...]] | None = None  # the last `check()`: preset, problems
+    # where the check's dry run along the part first fails, workpiece frame [m] (None: nowhere):
+    # of the loaded task, and of the last `check()` (preset, place)
+    problem_place_wp_m: tuple[float, float, float] | None = None
+    checked_place: tuple[Preset, tuple[float, float, float] | None] | None = None
     # the loaded tool point in the workpiece frame now (what "set start here" writes), (4, 4)
     T_workpiece_tool: np.ndarray | None = None
     # (tool_arm, part_arm) clearance to the other arm, the part and the table [mm], now and the

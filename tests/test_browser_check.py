@@ -1,0 +1,105 @@
+"""The check before Run covers the whole task, in a real browser (issue 28 item 1).
+
+A task that cannot run (ring_3d_single: the tool arm alone cannot go round the 3-D ring) is
+loaded: the Run panel names the place and the check in one line, the same line stands under the
+field that fixes it, the place is drawn on the part, Run is refused with that line and the
+panel never says ✓. The fix the line offers (a shorter pass) is typed in: the edited task is
+checked in the background, ✓, the marker goes, and the run starts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from browser_helpers import (
+    body_text,
+    choose,
+    click_button,
+    free_port,
+    load_preset,
+    open_folder,
+    set_number,
+    wait_until,
+)
+
+from server.serve import start_workbench
+from web_panels.check_marker import NODE
+
+pytestmark = pytest.mark.browser
+
+SPEED = 4.0
+FLAGGED = "ring_3d_single"
+DISTANCE = "distance [mm] (0 = off)"
+
+
+class Bench:
+    def __init__(self, wb, live) -> None:
+        self.wb, self.live = wb, live
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory: pytest.TempPathFactory):
+    tmp = tmp_path_factory.mktemp("check")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DUET_DATA_DIR", str(tmp / "data"))
+        mp.delenv("DUET_USER_PRESETS", raising=False)
+        wb, live = start_workbench("disc_single", port=free_port(), speed=SPEED)
+        try:
+            yield Bench(wb, live)
+        finally:
+            wb.close()
+            live.close()
+
+
+def test_a_task_that_cannot_run_is_flagged_drawn_refused_then_fixed_and_run(
+    bench: Bench, page
+) -> None:
+    wb, live = bench.wb, bench.live
+    load_preset(page, bench, FLAGGED)
+    wait_until(page, lambda: live.snapshot().preset_name == FLAGGED, 10, "its snapshot")
+    snap = live.snapshot()
+    assert len(snap.problems) == 1 and "the dry run of move 2 (track) fails" in snap.problems[0]
+    # the Run panel: the place and the check in one line, in the operator's words
+    wait_until(page, lambda: "Before Run, change:" in wb.run.check.content, 20, "the problem")
+    text = wb.run.check.content
+    assert "joint limit" in text and "tool_arm/A5" in text and "mm on the part" in text, text
+    assert "✓" not in text
+    assert "moves.1.stop" not in body_text(page)  # named by the field's label, not its path
+    assert f"{DISTANCE} (move track)" in text, text
+    # the place drawn on the part: a marker under the workpiece's node, at the flagged point
+    wait_until(page, lambda: wb.check_marker.shown is not None, 10, "the marker")
+    (x, y, z), label = wb.check_marker.shown
+    np.testing.assert_allclose((x, y, z), snap.problem_place_wp_m)
+    assert np.hypot(x, y) == pytest.approx(0.05, abs=1e-3)  # on the ring's seam (r = 50 mm)
+    assert "joint limit" in label and "tool_arm/A5" in label
+    assert wb.check_marker.ball is not None and wb.check_marker.ball.name == NODE
+    # the same line under the field that fixes it (the track move's pass length)
+    choose(page, "Move", "2. track")
+    open_folder(page, "Stop conditions")
+    field = next(h for h in wb.form._fields.values() if getattr(h, "label", "") == DISTANCE)
+    wait_until(page, lambda: "the dry run of move 2" in field.note, 10, "the note under it")
+    # Run refused with that same line; the panel still never says ✓
+    click_button(page, "Run")
+    wait_until(page, lambda: wb.run.refused is not None, 20, "Run refused")
+    wait_until(page, lambda: "Run refused:" in body_text(page), 10, "the refusal shown")
+    assert wb.run._words(snap.problems[0]) in wb.run.refusal.content
+    assert live.snapshot().state == "idle" and "✓" not in wb.run.check.content
+    # the fix the line offers: stop the pass short of the failure
+    offered = snap.problems[0].split("moves.1.stop.distance_mm = ")[1].split(")")[0]
+    set_number(page, DISTANCE, offered)
+    wait_until(
+        page,
+        lambda: wb.editor.preset.moves[1].stop.distance_mm == float(offered),
+        10,
+        "the shorter pass",
+    )
+    wait_until(page, lambda: "✓ checked" in wb.run.check.content, 30, "the edited task checked")
+    assert "dry run along the part" in wb.run.check.content
+    wait_until(page, lambda: wb.check_marker.shown is None, 10, "the marker gone")
+    wait_until(page, lambda: not field.note, 10, "the note gone")
+    click_button(page, "Run")
+    wait_until(page, lambda: live.snapshot().state == "running", 60, "the run")
+    assert live.preset.moves[1].stop.distance_mm == float(offered)
+    assert not live.snapshot().problems
+    click_button(page, "Stop")
+    wait_until(page, lambda: live.snapshot().state in ("idle", "done"), 30, "stopped")
