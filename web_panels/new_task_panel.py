@@ -7,6 +7,11 @@ together (a part swapped under an old preset's start pose and moves ran into an 
 A click on the part places the taught frame (Teach); "Propose task at the click" re-proposes
 the task there (`task_library.proposal`). Every piece of the proposal stays editable in the
 other panels.
+
+Contour `closed` goes round the part and stops where it began; `open` (a wall) runs from the
+click the way Teach's green arrow points (Flip direction turns it round) and ends at the end
+point clicked in Teach ("second click"), after a distance, or where the contour ends ("contour
+end": the wall ends or turns away; `completed`, with the reason).
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ from scenes.arms import TOOLS
 from scenes.mesh_import import MeshImportError, load_mesh_workpiece
 from scenes.workpiece import Workpiece
 from scenes.workpieces import build_workpiece
-from task_library.proposal import ProposalError, propose_contour_task, taught_frame
+from task_library.proposal import OpenEnd, ProposalError, propose_contour_task, taught_frame
 from task_library.schema import MESH_UNIT_M
 from task_library.storage import UPLOADS
 from web_panels.editor import PresetEditor
@@ -45,6 +50,8 @@ if TYPE_CHECKING:
 UPLOADED = "(uploaded mesh)"
 HOLDERS = ("table", "part_arm")
 UNITS = tuple(MESH_UNIT_M)
+CONTOURS = ("closed", "open")
+ENDS = {"second click": "point", "distance": "distance", "contour end": "contour_end"}
 # The side of the part that faces the tool arm in duet_cell, in the workpiece frame: on the table
 # the part stands at +x of the tool arm (disc_single starts at −x of the part); held by the part
 # arm it hangs with its +y towards the tool arm (ring_3d_dual starts at +y).
@@ -115,6 +122,19 @@ class NewTaskPanel:
             self.clearance = NumberField(gui, guard, "clearance [mm]", 10.0, lo=1.0, hi=200.0)
             self.force = NumberField(gui, guard, "contact force [N]", 20.0, lo=1.0, hi=50.0)
             self.speed = NumberField(gui, guard, "speed [mm/s]", 20.0, lo=1.0, hi=100.0)
+            self.contour = gui.add_dropdown(
+                "Contour", CONTOURS, initial_value="closed",
+                hint="closed: round the part, back to the start; open: along a wall, from the "
+                "click the way Teach's arrow points, to the end chosen below",
+            )  # fmt: skip
+            self.end = gui.add_dropdown(
+                "Open contour ends at", tuple(ENDS), initial_value="second click",
+                hint="second click: the end point clicked in Teach; distance: the travel below; "
+                "contour end: where the wall ends or turns away",
+            )  # fmt: skip
+            self.distance = NumberField(
+                gui, guard, "open contour distance [mm]", 200.0, lo=10.0, hi=5000.0
+            )
             self.propose = gui.add_button("Propose task at the click", icon=viser.Icon.WAND)
             self.propose.on_click(guard.wrap(self._on_propose, "propose task"))
             self.status = gui.add_markdown("")
@@ -238,6 +258,27 @@ class NewTaskPanel:
         else:
             C = taught_frame(T_click[:3, 3], T_click[:3, 2])
             where = "the click"
+        open_contour = T_click is not None and self.contour.value == "open"
+        contour: dict[str, Any] = {}
+        if open_contour:
+            teach = self._teach()
+            kind = ENDS[self.end.value]
+            end_T = teach.end_T_wp
+            if kind == "point" and end_T is None:
+                raise ProposalError(
+                    "an open contour ending at a second click: press 'Click the end point next' "
+                    "in Teach and click where the tracking should end"
+                )
+            contour = {
+                "contour": "open",
+                "direction": teach.direction,
+                "end": OpenEnd(
+                    kind,  # type: ignore[arg-type]
+                    distance_mm=self.distance.value if kind == "distance" else None,
+                    point_wp_m=tuple(end_T[:3, 3]) if kind == "point" else None,  # type: ignore[index]
+                    normal_wp=tuple(end_T[:3, 2]) if kind == "point" else None,  # type: ignore[index]
+                ),
+            }
         mesh = self.part.value == UPLOADED
         tool = self.editor.preset.cell.tool if not mesh else "stylus"
         tool = "stylus" if tool == "burr" else tool  # a contour task tracks with the stylus
@@ -253,14 +294,20 @@ class NewTaskPanel:
             clearance_mm=self.clearance.value,
             force_n=self.force.value,
             speed_mm_s=self.speed.value,
-            description=f"Contour round {self._display_name(mesh, wp)} ({holder}), taught by a click",
+            description=(
+                f"Open contour along {self._display_name(mesh, wp)} ({holder}) to "
+                f"{self.end.value}, taught by clicks"
+                if open_contour
+                else f"Contour round {self._display_name(mesh, wp)} ({holder}), taught by a click"
+            ),
+            **contour,
         )
         self._proposed = proposal.preset  # before the editor's listeners see it
         self.editor.replace(  # not saved: no file holds it yet (Undo brings the last task back)
             proposal.preset, base, saved=False, what=f"new task at {where}",
             client_id=getattr(client, "client_id", None),
         )  # fmt: skip
-        self.proposed_T_wp, self._proposed = C, proposal.preset
+        self.proposed_T_wp, self._proposed = proposal.T_wp_taught, proposal.preset
         if self.session.snapshot().state in ("idle", "done"):
             self.session.load(proposal.preset, base)
             ran = "Run it, or edit any move first."
@@ -268,8 +315,13 @@ class NewTaskPanel:
             ran = "It runs at the next Run (a run is in progress)."
         name = self._display_name(mesh, wp)
         x, y, z = (1000.0 * C[:3, 3]).tolist()
+        what = (
+            f"open contour along **{name}** to {self.end.value}"
+            if open_contour
+            else f"contour round **{name}**"
+        )
         self.status.content = (
-            f"Proposed: contour round **{name}** on the {holder.replace('_', ' ')}, touching at "
+            f"Proposed: {what} on the {holder.replace('_', ' ')}, touching at "
             f"{where} ({x:.1f}, {y:.1f}, {z:.1f}) mm — approach, track, retract. {ran}"
         )
         return f"Proposed on **{name}** at {where}. {ran}"

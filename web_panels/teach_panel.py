@@ -7,6 +7,11 @@ workpiece frame (`picking.pick_on_mesh`) so the frame sits on the surface with z
 outward normal. A transform gizmo (a child of the workpiece frame) refines it. "Apply" writes
 it into the selected move's task frame, attached to the workpiece (pose in the workpiece frame)
 or to the tool (pose relative to the tool point where it is now).
+
+For an open contour (New task's Contour: open) the click also shows the direction of travel: an
+arrow at the click along the taught frame's x (`taught_frame`: the part's axis × the normal),
+turned round by "Flip direction"; "Click the end point next" makes the next click the stretch's
+end point (a marker there) instead of the start.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import viser
 from scenes.arms import TOOLS
 from scenes.workpiece import Workpiece
 from server.session.views import Snapshot
+from task_library.proposal import ProposalError, taught_frame
 from web_panels.editor import PresetEditor
 from web_panels.guard import Guard
 from web_panels.number_field import Vec3Field
@@ -34,6 +40,24 @@ from web_panels.picking import (
 from web_panels.scene_view import WORKPIECE_BODY, node
 
 TOOL_BODY = "tool_arm/tool"  # the tool point is tool_length along this body's z
+ARROW_NODE = f"{node(WORKPIECE_BODY)}/teach_direction"
+END_NODE = f"{node(WORKPIECE_BODY)}/teach_end"
+ARROW_LENGTH_M = 0.06
+ARROW_LIFT_M = 0.012  # drawn this far out of the surface, clear of the part
+ARROW_COLOR = (40, 160, 60)
+END_COLOR = (200, 40, 40)
+
+
+def travel_arrow(T_wp: np.ndarray, direction: int) -> np.ndarray | None:
+    """(1, 2, 3) the direction-of-travel arrow at a clicked frame (workpiece frame): from just
+    out of the surface along the taught frame's x (times `direction`), or None where no contour
+    round the part's axis passes (a top or bottom face)."""
+    try:
+        C = taught_frame(T_wp[:3, 3], T_wp[:3, 2])
+    except ProposalError:
+        return None
+    p0 = C[:3, 3] + ARROW_LIFT_M * C[:3, 2]
+    return np.array([[p0, p0 + direction * ARROW_LENGTH_M * C[:3, 0]]])
 
 
 class TeachPanel:
@@ -50,6 +74,11 @@ class TeachPanel:
         self._lock = threading.Lock()
         self.placed_T_wp: np.ndarray | None = None  # task frame in the workpiece frame (tests)
         self.gizmo: Any = None
+        self.direction = 1  # of travel along an open contour: +1 along the taught x, −1 against
+        self.end_T_wp: np.ndarray | None = None  # the open stretch's end point (second click)
+        self.next_click_end = False
+        self.arrow: Any = None
+        self.end_marker: Any = None
         gui = server.gui
         with gui.add_folder("Teach"):
             self.placed = gui.add_markdown("Click the workpiece to place a task frame.")
@@ -61,6 +90,16 @@ class TeachPanel:
             self.attach = gui.add_dropdown("Attach to", ("workpiece", "tool"))
             self.apply = gui.add_button("Apply to selected move", disabled=True)
             self.apply.on_click(guard.wrap(self._on_apply, "apply task frame"))
+            self.flip = gui.add_button(
+                "Flip direction", hint="an open contour runs the way the green arrow points"
+            )
+            self.flip.on_click(guard.wrap(self._on_flip, "flip direction"))
+            self.end_click = gui.add_button(
+                "Click the end point next",
+                hint="the next click on the part is where an open contour's tracking ends",
+            )
+            self.end_click.on_click(guard.wrap(self._on_end_click, "end point click"))
+            self.travel = gui.add_markdown("")
 
     # --- picking ---------------------------------------------------------------------------
     def on_workpiece_click(self, event: Any) -> None:
@@ -74,7 +113,47 @@ class TeachPanel:
         if T is None:
             self.guard.notify("Teach", "The click ray misses the workpiece.", client=event.client)
             return
+        if self.next_click_end:
+            self.place_end(T)
+            return
         self.place(T)
+
+    def place_end(self, T_wp: np.ndarray) -> None:
+        """The open stretch's end point (a marker on the part)."""
+        with self._lock:
+            self.end_T_wp, self.next_click_end = T_wp, False
+            if self.end_marker is not None:
+                self.end_marker.remove()
+            self.end_marker = self.server.scene.add_icosphere(
+                END_NODE, radius=0.006, color=END_COLOR, position=tuple(T_wp[:3, 3])
+            )
+        self._show()
+
+    def _on_flip(self, _event: Any) -> None:
+        self.direction = -self.direction
+        self._draw_arrow()
+        self._show()
+
+    def _on_end_click(self, _event: Any) -> None:
+        self.next_click_end = True
+        self.travel.content = "Click on the part where the tracking should end."
+
+    def _draw_arrow(self) -> None:
+        T = self.placed_T_wp
+        pts = None if T is None else travel_arrow(T, self.direction)
+        with self._lock:
+            if pts is None:
+                if self.arrow is not None:
+                    self.arrow.visible = False
+                return
+            if self.arrow is None:
+                self.arrow = self.server.scene.add_arrows(
+                    ARROW_NODE, pts, ARROW_COLOR, shaft_radius=0.003, head_radius=0.007,
+                    head_length=0.015,
+                )  # fmt: skip
+            else:
+                self.arrow.points = pts
+                self.arrow.visible = True
 
     def place(self, T_wp: np.ndarray) -> None:
         with self._lock:
@@ -86,12 +165,14 @@ class TeachPanel:
                 self.gizmo.on_update(self.guard.wrap(self._on_gizmo, "task frame gizmo"))
             self.gizmo.position = T_wp[:3, 3]
             self.gizmo.wxyz = wxyz(T_wp[:3, :3])
+        self._draw_arrow()
         self._show()
 
     def _on_gizmo(self, _event: Any) -> None:
         with self._lock:
             g = self.gizmo
             self.placed_T_wp = pose_matrix(np.concatenate([g.position, g.wxyz]))
+        self._draw_arrow()
         self._show()
 
     def _on_typed(self, _event: Any) -> None:
@@ -108,14 +189,25 @@ class TeachPanel:
             f"rpy {', '.join(f'{v:.1f}' for v in rpy)}°"
         )
         self.apply.disabled = False
+        way = "along" if self.direction == 1 else "against"
+        end = self.end_T_wp
+        where = "" if end is None else ", ".join(f"{v:.1f}" for v in (1000.0 * end[:3, 3]).tolist())
+        self.travel.content = (
+            f"Open contour: travel where the green arrow points ({way} the taught x)"
+            + (f"; end point at {where} mm" if end is not None else "")
+        )
 
     def clear(self) -> None:
-        """Before the scene is rebuilt: the gizmo hangs under the workpiece frame."""
+        """Before the scene is rebuilt: the gizmo, arrow and end marker hang under the workpiece
+        frame."""
         with self._lock:
-            if self.gizmo is not None:
-                self.gizmo.remove()
-            self.gizmo, self.placed_T_wp = None, None
+            for n in (self.gizmo, self.arrow, self.end_marker):
+                if n is not None:
+                    n.remove()
+            self.gizmo, self.placed_T_wp, self.arrow = None, None, None
+            self.end_marker, self.end_T_wp, self.next_click_end = None, None, False
         self.placed.content = "Click the workpiece to place a task frame."
+        self.travel.content = ""
         self.apply.disabled = True
 
     def _on_apply(self, _event: Any) -> None:
