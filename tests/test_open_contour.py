@@ -231,3 +231,31 @@ def test_contact_lost_at_the_start_is_still_a_failure():
     m, _ = run_preset(validate(d))
     assert m["outcome"] == "contact_lost", m["moves"]
     assert m["moves"][1]["outcome"] == "contact_lost"
+
+
+# measured by `benchmarks/bench_generality.py --open-walls` (docs/generality.md quotes them):
+# the sinusoidal benchmark wall, seed 0 (a click at a trough, ended by a second click 200 mm
+# on) and seed 5 (run to the wall's +y end), realistic cell
+SINE_LOCK = {
+    (0, 20.0, "point"): (0.99744, 0.004568, 0.1894, 0.9786, "past the end point"),
+    (5, 50.0, "contour_end"): (
+        1.0,
+        0.012967,
+        1.0834,
+        1.9655,
+        "the contour ended (contact lost after 85 mm)",
+    ),
+}
+
+
+@pytest.mark.slow  # a closed-loop run
+@pytest.mark.parametrize("key", sorted(SINE_LOCK))
+def test_the_sinusoidal_wall_figures_hold_at_their_measured_values(key):
+    seed, speed, end = key
+    cover, force, o_rms, o_max, reason = SINE_LOCK[key]
+    row = run_open_wall_case(("sinusoidal", seed, speed), end)
+    assert row["outcome"] == "completed" and row["track_reason"] == reason, row
+    assert row["stretch_coverage"] == pytest.approx(cover, abs=0.002)
+    assert row["force_error_rms"] == pytest.approx(force, rel=0.03)
+    assert row["orientation_error_rms_deg"] == pytest.approx(o_rms, rel=0.03)
+    assert row["orientation_error_max_deg"] == pytest.approx(o_max, rel=0.03)
