@@ -252,20 +252,27 @@ def _check_lines(preset: Preset, base: Path | None):
                 f"{np.round(f.point_wp_m * 1e3, 1).tolist()} mm (workpiece frame): "
                 f"{f.check} {f.value:.4g} against {f.limit:.4g}"
             )
-    return found.problems, figures
+    return found.problems, figures, (None if d is None else d.first)
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    """The check before Run, headless: each problem in one line; 1 when Run would refuse."""
+    """The check before Run, headless: each problem in one line; 1 when Run would refuse. The
+    figures of the dry run and the fixes it offers go to stderr."""
     try:
         preset, base = _load_with_overrides(args.preset, args.set or [])
     except PresetError as e:
         return _fail(str(e))
-    found, figures = _check_lines(preset, base)
+    found, figures, failure = _check_lines(preset, base)
     for line in found:
         print(line)
     if figures:
         print(figures, file=sys.stderr)
+    if failure is not None:
+        from server.session.fixes import offer_fixes
+
+        for fix in offer_fixes(preset, failure, base):
+            sets = " ".join(f"--set '{o}'" for o in fix.overrides)
+            print(f"fix offered: {fix.label} — duet run {args.preset} {sets}", file=sys.stderr)
     if found:
         return EXIT_NOT_COMPLETED
     print(f"{preset.name}: ✓ checked (Run would start)")
@@ -280,7 +287,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     except PresetError as e:
         return _fail(str(e))
     if not args.anyway:  # Run refuses what the check before Run flags, with the same lines
-        found, _figures = _check_lines(preset, base)
+        found, _figures, _failure = _check_lines(preset, base)
         if found:
             print("refused: the check before Run found (duet run --anyway runs it all the same):",
                   file=sys.stderr)  # fmt: skip

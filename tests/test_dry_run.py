@@ -15,6 +15,7 @@ import pytest
 from scenes.workpieces import build_workpiece
 from server.cli import main
 from server.session.precheck import check_preset
+from task_library.overrides import apply_overrides
 from task_library.storage import load
 
 RING_R_M = 0.05  # ring_3d's cylinder radius: the seam's length is 2π r
@@ -152,3 +153,39 @@ def test_the_real_run_round_the_long_wall_stops_where_the_dry_run_said(tmp_path,
     p_world = np.array([last[f"tool_point_true_world_m_{i}"] for i in range(3)])
     p_wp = T[:9].reshape(3, 3).T @ (p_world - T[9:])
     assert np.linalg.norm(p_wp - d.first.point_wp_m) < 0.02  # within 20 mm of the flagged place
+
+
+def test_the_fixes_offered_for_the_long_wall_pass_the_check(tmp_path):
+    """The proposal's own choices, made again: the part turned on the table (the first turn
+    the whole check passes), and the shorter pass."""
+    from server.session.fixes import offer_fixes
+
+    preset, _path = _long_wall_task(tmp_path)
+    first = check_preset(preset).dry_run.first
+    fixes = offer_fixes(preset, first)
+    assert len(fixes) == 2
+    turn, shorter = fixes
+    assert turn.overrides[0].startswith("cell.workpiece_pose.rpy_deg=")
+    assert shorter.overrides == (f"moves.1.stop.distance_mm={round(first.travel_m * 1e3 - 10)}",)
+    for fix in fixes:
+        assert not check_preset(apply_overrides(preset, list(fix.overrides))).problems, fix
+    assert offer_fixes(preset, first) == fixes  # the same offer every time
+
+
+@pytest.mark.slow
+def test_the_task_offered_instead_completes(tmp_path, capsys):
+    """The long wall turned as the check offers: the real run goes all the way round
+    (measured: completed in 96.5 s simulated)."""
+    from server.session.fixes import offer_fixes
+
+    preset, path = _long_wall_task(tmp_path)
+    turn = offer_fixes(preset, check_preset(preset).dry_run.first)[0]
+    out = tmp_path / "out"
+    argv = ["run", str(path), "--out", str(out), "--quiet"]
+    for o in turn.overrides:
+        argv += ["--set", o]
+    code = main(argv)  # not refused: the offered task passes the check
+    capsys.readouterr()
+    m = json.loads((out / "metrics.json").read_text())
+    assert code == 0 and m["completed"], m["reason"]
+    assert [mv["outcome"] for mv in m["moves"]] == ["completed"] * 3

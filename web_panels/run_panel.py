@@ -197,6 +197,11 @@ class RunPanel:
             self.robot = gui.add_markdown("")
             self.status = gui.add_markdown("idle")
             self.check = gui.add_markdown("")  # the check before Run (the session's)
+            # the fixes the check offers for a task its dry run along the part fails
+            self.fix_choice = gui.add_dropdown("Fix", ("",), visible=False)
+            self.apply_fix = gui.add_button("Apply fix", visible=False)
+            self.apply_fix.on_click(guard.wrap(self._on_apply_fix, "apply fix"))
+            self.fixes: tuple[tuple[str, tuple[str, ...]], ...] = ()  # what the dropdown offers
             self.live = gui.add_markdown("")  # the live figures of the run going on
             self.metrics = gui.add_markdown("")
             self.report = gui.add_button("Download report", disabled=True, icon=viser.Icon.DOWNLOAD)
@@ -242,6 +247,40 @@ class RunPanel:
             if idle:
                 self._sync_preset()
             self.session.step(int(self.step_ticks.value))
+
+    def _on_apply_fix(self, event: Any) -> None:
+        """The chosen fix into the editor's task (its overrides, as `duet run --set` takes
+        them); the edited task is then checked like any edit."""
+        from task_library.overrides import apply_to_data
+
+        fix = next((f for f in self.fixes if f[0] == self.fix_choice.value), None)
+        if fix is None:
+            raise ValueError("no fix is offered for this task now")
+        label, overrides = fix
+
+        def change(d: dict[str, Any]) -> None:
+            new = apply_to_data(d, list(overrides))
+            d.clear()
+            d.update(new)
+
+        self.editor.edit(
+            change, what=f"fix: {label}", client_id=getattr(event.client, "client_id", None)
+        )
+
+    def _show_fixes(self, snap: Snapshot, found: tuple[str, ...] | None) -> None:
+        preset = self.editor.preset
+        offered: tuple[tuple[str, tuple[str, ...]], ...] = ()
+        if found and snap.fixes is not None and snap.fixes[0] == preset:
+            offered = snap.fixes[1]
+        if offered != self.fixes:
+            self.fixes = offered
+            if offered:
+                self.fix_choice.options = tuple(label for label, _ in offered)
+                self.fix_choice.value = offered[0][0]
+        show = bool(offered)
+        for h in (self.fix_choice, self.apply_fix):
+            if h.visible != show:
+                h.visible = show
 
     def _on_report(self, event: Any) -> None:
         if not self._last_report:
@@ -345,6 +384,7 @@ class RunPanel:
             )
         if text != self.check.content:
             self.check.content = text
+        self._show_fixes(snap, found)
 
     def _show_robot(self, snap: Snapshot) -> None:
         """A robot's cell: its link and the Move to start button (hidden on the simulator)."""

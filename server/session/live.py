@@ -160,6 +160,7 @@ class LiveSession:
         self._checker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="duet-check")
         self._checked: tuple[Preset, tuple[str, ...]] | None = None
         self._checked_place: tuple[Preset, tuple[float, float, float] | None] | None = None
+        self._fixes: tuple[Preset, tuple] | None = None  # (task, the fixes offered for it)
         self._load(preset, base_dir)
         self._snapshot = self._make_snapshot()
         self._lock = threading.Lock()
@@ -187,8 +188,23 @@ class LiveSession:
                 found = TaskCheck((f"the check failed: {e}",))
             self._checked_place = (preset, _place(found))
             self._checked = (preset, found.problems)
+            self._offer_fixes(preset, base_dir, found)
 
         self._checker.submit(work)
+
+    def _offer_fixes(self, preset: Preset, base_dir: Path | None, found: TaskCheck) -> None:
+        """On the checker's thread: the fixes for a task the dry run fails (each one the whole
+        check again, ~0.1-0.3 s: after the problems are out)."""
+        from server.session.fixes import offer_fixes
+
+        first = None if found.dry_run is None else found.dry_run.first
+        fixes: tuple = ()
+        if first is not None:
+            try:
+                fixes = tuple((f.label, f.overrides) for f in offer_fixes(preset, first, base_dir))
+            except Exception:  # an offer is a help; it must never take the workbench down
+                log.exception("offering fixes failed")
+        self._fixes = (preset, fixes)
 
     def submit(self, command: Command) -> None:
         """Enqueue a command for the loop (never blocks the caller for long)."""
@@ -211,6 +227,8 @@ class LiveSession:
         found = check_prepared(run)  # the dry run along the part too (~0.1 s, while idle)
         self._problems = found.problems
         self._problem_place = _place(found)
+        if found.place_wp_m is not None:  # the fixes it offers: on the checker's thread
+            self._checker.submit(self._offer_fixes, preset, base_dir, found)
         session = Session(run)
         if self._robot is None:
             if run.reachable:
@@ -537,6 +555,7 @@ class LiveSession:
             checked=self._checked,
             problem_place_wp_m=self._problem_place,
             checked_place=self._checked_place,
+            fixes=self._fixes,
             **_clearance_fields(run.cell.clearance),
             T_workpiece_tool=loaded_tool_in_workpiece(run, q) if self._state == "idle" else None,
             payload_mass_kg=ctl.estimator.mass_kg,

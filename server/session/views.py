@@ -67,6 +67,9 @@ class Snapshot:
     # of the loaded task, and of the last `check()` (preset, place)
     problem_place_wp_m: tuple[float, float, float] | None = None
     checked_place: tuple[Preset, tuple[float, float, float] | None] | None = None
+    # the fixes the check offers for a task its dry run fails (`server.session.fixes`): the
+    # task, and per fix (what it changes in words, its `key=value` overrides)
+    fixes: tuple[Preset, tuple[tuple[str, tuple[str, ...]], ...]] | None = None
     # the loaded tool point in the workpiece frame now (what "set start here" writes), (4, 4)
     T_workpiece_tool: np.ndarray | None = None
     # (tool_arm, part_arm) clearance to the other arm, the part and the table [mm], now and the
