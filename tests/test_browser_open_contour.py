@@ -2,7 +2,8 @@
 
 The operator picks the sinusoidal benchmark wall (0.8 m, two periods, 0.1 m: slopes to 57.5°),
 chooses an open contour ending at a second click, clicks the wall's face at the start of a slope,
-flips the direction of travel (the green arrow at the click turns round), clicks the end point
+flips the direction of travel (a click on the green arrow's head at the click, and the Flip
+button twice: the arrow turns round), clicks the end point
 ~190 mm further along, proposes and runs. Checked on the run's telemetry and metrics, not on the
 panel: the approach ran the taught frame at the click, the track move ran it turned half a turn
 about the normal (the flipped direction) and went the way the arrow pointed, it ended `completed`
@@ -109,6 +110,13 @@ def test_an_open_wall_taught_by_clicks_runs_the_chosen_way_to_the_end_point(benc
     assert np.linalg.norm(T_start[:3, 3] - P[k0]) < 0.005
     arrow = travel_arrow(T_start, 1)
     assert arrow is not None and wb.teach.arrow is not None
+    # a click on the arrow's head flips it (and places nothing), as does the button
+    _aim_and_click(page, bench, arrow[0, 1], T_start[:3, 2])
+    wait_until(page, lambda: wb.teach.direction == -1, 10, "the direction flipped by a click")
+    np.testing.assert_allclose(wb.teach.arrow.points, travel_arrow(T_start, -1))
+    np.testing.assert_allclose(wb.teach.placed_T_wp, T_start)
+    click_button(page, "Flip direction")
+    wait_until(page, lambda: wb.teach.direction == 1, 5, "flipped back by the button")
     click_button(page, "Flip direction")
     wait_until(page, lambda: wb.teach.direction == -1, 5, "the direction flipped")
     np.testing.assert_allclose(wb.teach.arrow.points, travel_arrow(T_start, -1))

@@ -10,7 +10,7 @@ or to the tool (pose relative to the tool point where it is now).
 
 For an open contour (New task's Contour: open) the click also shows the direction of travel: an
 arrow at the click along the taught frame's x (`taught_frame`: the part's axis × the normal),
-turned round by "Flip direction"; "Click the end point next" makes the next click the stretch's
+turned round by "Flip direction" or a click on the arrow's head (a ball); "Click the end point next" makes the next click the stretch's
 end point (a marker there) instead of the start.
 """
 
@@ -42,6 +42,7 @@ from web_panels.scene_view import WORKPIECE_BODY, node
 TOOL_BODY = "tool_arm/tool"  # the tool point is tool_length along this body's z
 ARROW_NODE = f"{node(WORKPIECE_BODY)}/teach_direction"
 END_NODE = f"{node(WORKPIECE_BODY)}/teach_end"
+HEAD_NODE = f"{node(WORKPIECE_BODY)}/teach_direction_head"  # clicked: the direction flips
 ARROW_LENGTH_M = 0.06
 ARROW_LIFT_M = 0.012  # drawn this far out of the surface, clear of the part
 ARROW_COLOR = (40, 160, 60)
@@ -78,6 +79,7 @@ class TeachPanel:
         self.end_T_wp: np.ndarray | None = None  # the open stretch's end point (second click)
         self.next_click_end = False
         self.arrow: Any = None
+        self.head: Any = None
         self.end_marker: Any = None
         gui = server.gui
         with gui.add_folder("Teach"):
@@ -143,17 +145,23 @@ class TeachPanel:
         pts = None if T is None else travel_arrow(T, self.direction)
         with self._lock:
             if pts is None:
-                if self.arrow is not None:
-                    self.arrow.visible = False
+                for n in (self.arrow, self.head):
+                    if n is not None:
+                        n.visible = False
                 return
             if self.arrow is None:
                 self.arrow = self.server.scene.add_arrows(
                     ARROW_NODE, pts, ARROW_COLOR, shaft_radius=0.003, head_radius=0.007,
                     head_length=0.015,
                 )  # fmt: skip
+                self.head = self.server.scene.add_icosphere(
+                    HEAD_NODE, radius=0.008, color=ARROW_COLOR, position=tuple(pts[0, 1])
+                )
+                self.head.on_click(self.guard.wrap(self._on_flip, "flip direction"))
             else:
                 self.arrow.points = pts
-                self.arrow.visible = True
+                self.head.position = tuple(pts[0, 1])
+                self.arrow.visible = self.head.visible = True
 
     def place(self, T_wp: np.ndarray) -> None:
         with self._lock:
@@ -201,10 +209,10 @@ class TeachPanel:
         """Before the scene is rebuilt: the gizmo, arrow and end marker hang under the workpiece
         frame."""
         with self._lock:
-            for n in (self.gizmo, self.arrow, self.end_marker):
+            for n in (self.gizmo, self.arrow, self.head, self.end_marker):
                 if n is not None:
                     n.remove()
-            self.gizmo, self.placed_T_wp, self.arrow = None, None, None
+            self.gizmo, self.placed_T_wp, self.arrow, self.head = None, None, None, None
             self.end_marker, self.end_T_wp, self.next_click_end = None, None, False
         self.placed.content = "Click the workpiece to place a task frame."
         self.travel.content = ""
