@@ -11,6 +11,7 @@ machine's speed or load.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
 
@@ -69,10 +70,11 @@ def _candidates(preset: Preset, failure: DryRunFailure) -> list[Fix]:
 
 def offer_fixes(
     preset: Preset, failure: DryRunFailure | None, base_dir: Path | None = None, *,
-    most: int = 2,
+    most: int = 2, stop: Callable[[], bool] | None = None,
 ) -> tuple[Fix, ...]:  # fmt: skip
     """Up to `most` fixes the whole check passes: the first turn (of the part arm, or of the
-    part on the table) that does, then the shorter pass."""
+    part on the table) that does, then the shorter pass. `stop()` true: no more candidates
+    are tried (the caller no longer needs them)."""
     from server.session.precheck import check_preset
 
     if failure is None:
@@ -80,6 +82,8 @@ def offer_fixes(
     found: list[Fix] = []
     turned = False
     for fix in _candidates(preset, failure):
+        if stop is not None and stop():
+            break
         is_turn = not fix.overrides[0].startswith("moves.")
         if is_turn and turned:
             continue

@@ -160,6 +160,7 @@ class LiveSession:
         self._checker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="duet-check")
         self._checked: tuple[Preset, tuple[str, ...]] | None = None
         self._checked_place: tuple[Preset, tuple[float, float, float] | None] | None = None
+        self._check_wanted: Preset | None = None  # the latest preset `check()` was asked for
         self._fixes: tuple[Preset, tuple] | None = None  # (task, the fixes offered for it)
         self._load(preset, base_dir)
         self._snapshot = self._make_snapshot()
@@ -178,9 +179,14 @@ class LiveSession:
         self._checker.shutdown(wait=False, cancel_futures=True)
 
     def check(self, preset: Preset, base_dir: Path | None = None) -> None:
-        """Check `preset` before Run without loading it (result in `Snapshot.checked`)."""
+        """Check `preset` before Run without loading it (result in `Snapshot.checked`). A
+        check that a newer one has replaced while it waited (the operator edited on) is
+        skipped, and so are its fixes once a newer check is asked for."""
+        self._check_wanted = preset
 
         def work() -> None:
+            if self._check_wanted is not preset:
+                return
             try:
                 found = check_preset(preset, base_dir)  # with the dry run along the part
             except Exception as e:  # the check must never take the workbench down
@@ -188,20 +194,23 @@ class LiveSession:
                 found = TaskCheck((f"the check failed: {e}",))
             self._checked_place = (preset, _place(found))
             self._checked = (preset, found.problems)
-            self._offer_fixes(preset, base_dir, found)
+            self._offer_fixes(preset, base_dir, found, lambda: self._check_wanted is not preset)
 
         self._checker.submit(work)
 
-    def _offer_fixes(self, preset: Preset, base_dir: Path | None, found: TaskCheck) -> None:
+    def _offer_fixes(
+        self, preset: Preset, base_dir: Path | None, found: TaskCheck, stale=lambda: False
+    ) -> None:
         """On the checker's thread: the fixes for a task the dry run fails (each one the whole
-        check again, ~0.1-0.3 s: after the problems are out)."""
+        check again, ~0.1-0.3 s: after the problems are out); none once `stale()`."""
         from server.session.fixes import offer_fixes
 
         first = None if found.dry_run is None else found.dry_run.first
         fixes: tuple = ()
         if first is not None:
             try:
-                fixes = tuple((f.label, f.overrides) for f in offer_fixes(preset, first, base_dir))
+                offered = offer_fixes(preset, first, base_dir, stop=stale)
+                fixes = tuple((f.label, f.overrides) for f in offered)
             except Exception:  # an offer is a help; it must never take the workbench down
                 log.exception("offering fixes failed")
         self._fixes = (preset, fixes)
