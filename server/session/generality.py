@@ -184,11 +184,13 @@ def meets_figures(row: dict[str, Any]) -> bool:
 TIP_RADIUS_M = 0.005  # the stylus ball
 STRETCH_MM = 200.0  # the taught stretch of a `distance` or `point` case
 # the open walls (`scenes.families.OPEN_WALLS`): a straight wall, a curved one (convex to the
-# tool) and the sinusoidal benchmark wall (slopes to 57.5°)
+# tool), the sinusoidal benchmark wall (slopes to 57.5°) and that wall steepened to 60°
 OPEN_WALL_SHAPES: dict[str, tuple[str, dict[str, float]]] = {
     "straight": ("sine_wall", {"amplitude_m": 0.0, "length_m": 0.4}),
     "curved": ("arc_wall", {"radius_m": 0.3, "length_m": 0.4}),
     "sinusoidal": ("sine_wall", {}),
+    # the same wall steepened to slopes of 60°: A = tan 60° · L / (2π · periods), r_min 36.7 mm
+    "sinusoidal60": ("sine_wall", {"amplitude_m": 0.1103}),
 }
 OPEN_WALL_ENDS = ("point", "distance", "contour_end")
 
@@ -228,7 +230,7 @@ def open_wall_click(case: OpenWallCase, end: str) -> tuple[int, int, int]:
         return k0, (0 if step < 0 else n - 1), direction
     along = (lambda k: s[k]) if step > 0 else (lambda k: s[-1] - s[k])
     fits = np.array([s[-1] - along(k) for k in range(n)]) >= STRETCH_MM + 1.0  # room ahead
-    if case.shape == "sinusoidal":
+    if case.shape.startswith("sinusoidal"):
         t = seam.tangents
         slope = np.abs(t[:, 0])
         extreme = (slope < np.roll(slope, 1)) & (slope <= np.roll(slope, -1)) & (slope < 0.05)
