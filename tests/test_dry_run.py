@@ -189,3 +189,40 @@ def test_the_task_offered_instead_completes(tmp_path, capsys):
     m = json.loads((out / "metrics.json").read_text())
     assert code == 0 and m["completed"], m["reason"]
     assert [mv["outcome"] for mv in m["moves"]] == ["completed"] * 3
+
+
+def test_where_the_collision_model_is_off_the_path_is_flagged_there():
+    """A star whose collision model is its convex hull (the valleys bridged, up to 4 mm off):
+    started on a lobe's tip, where the hull is exact, the walk is flagged where the hull first
+    stands off the real surface by more than half the tip radius — the collision model named
+    before any clearance to the hull (which is not the part)."""
+    import dataclasses
+
+    from scenes.arms import TOOLS
+    from scenes.collision import distance_to_collision_surface
+    from server.session.dry_run import dry_run
+    from server.session.plant_config import cell_config, controller_model
+    from server.session.setup import start_configuration
+    from task_library.proposal import propose_contour_task, taught_frame
+
+    star = build_workpiece("star")
+    hull = star.mesh.convex_hull
+    err = distance_to_collision_surface(star.seam.points_m, (hull,))
+    off = dataclasses.replace(star, collision_pieces=(hull,), collision_error_max_m=err.max())
+    k = int(np.argmin(err))  # a lobe's tip
+    C = taught_frame(star.seam.points_m[k], star.seam.normals[k])
+    bound = 0.5 * TOOLS["stylus"].tip_radius_m
+    preset = propose_contour_task(
+        name="star_hull", workpiece="star", holder="table", tip_radius_m=2 * bound,
+        T_wp_taught=C,
+    ).preset  # fmt: skip
+    kin = controller_model(preset, cell_config(preset, off))
+    q, ok, _ = start_configuration(preset, kin)
+    d = dry_run(preset, off, kin, q)
+    assert ok and d.first is not None and d.first.check == "collision_model"
+    assert d.first.field == "cell.workpiece" and d.first.line.startswith("cell.workpiece: ")
+    assert d.first.value > bound == d.first.limit
+    i = d.first.index
+    assert d.collision_error_m[:i].max() <= bound < d.collision_error_m[i]
+    (here,) = distance_to_collision_surface(d.first.point_wp_m[None, :], (hull,))
+    assert here == pytest.approx(d.first.value, abs=1e-6)

@@ -422,6 +422,12 @@ def dry_run(
             checks.append(("reach", e_pos, REACH_TOL_M,
                            f"the arms cannot follow the path: the tool point stays "
                            f"{e_pos * 1e3:.1f} mm / {np.rad2deg(e_ang):.1f}° off it"))  # fmt: skip
+        # the collision model first: where it is off, the clearances to the part mean nothing
+        if coll_err[n] > bound:
+            checks.append(("collision_model", float(coll_err[n]), bound,
+                           f"the collision surface is {coll_err[n] * 1e3:.2f} mm off the real "
+                           f"surface there (the bound is half the {tool.name} tip radius, "
+                           f"{bound * 1e3:.2f} mm)"))  # fmt: skip
         for k, kind in enumerate(clear.kinds):
             if cl[k] < CLEARANCE_MIN_M:
                 checks.append(
@@ -432,11 +438,6 @@ def dry_run(
                         f"{_CLEARANCE_WORDS[kind]} {cl[k] * 1e3:.1f} mm: a collision",
                     )
                 )
-        if coll_err[n] > bound:
-            checks.append(("collision_model", float(coll_err[n]), bound,
-                           f"the collision surface is {coll_err[n] * 1e3:.2f} mm off the real "
-                           f"surface there (the bound is half the {tool.name} tip radius, "
-                           f"{bound * 1e3:.2f} mm)"))  # fmt: skip
         if checks:
             check, value, limit, what = checks[0]
             first = _failure(preset, mi, move, n, where, check, value, limit,
