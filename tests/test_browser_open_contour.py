@@ -98,6 +98,7 @@ def test_an_open_wall_taught_by_clicks_runs_the_chosen_way_to_the_end_point(benc
         "the sinusoidal wall proposed",
     )
     wait_until(page, lambda: _drawn(bench), 60, "the wall drawn")
+    assert wb.new_task.contour.value == "open"  # a wall: its seam is open
     choose(page, "Contour", "open")
     choose(page, "Open contour ends at", "second click")
     seam = build_workpiece("sine_wall").seam

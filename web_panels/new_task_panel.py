@@ -11,7 +11,9 @@ other panels.
 Contour `closed` goes round the part and stops where it began; `open` (a wall) runs from the
 click the way Teach's green arrow points (Flip direction turns it round) and ends at the end
 point clicked in Teach ("second click"), after a distance, or where the contour ends ("contour
-end": the wall ends or turns away; `completed`, with the reason).
+end": the wall ends or turns away; `completed`, with the reason). Choosing a built-in part sets
+Contour to what its seam is (open for a wall); the proposal made when a part or holder is chosen,
+before any click, is the closed loop from the side facing the tool arm.
 """
 
 from __future__ import annotations
@@ -164,6 +166,10 @@ class NewTaskPanel:
             if self._mesh_path is None:
                 self.status.content = "Upload a mesh file (choose its units first)."
                 return
+        else:  # a built-in wall (its seam is open): a click on it teaches an open contour
+            seam = build_workpiece(self.part.value).seam
+            with self.guard.quiet():
+                self.contour.value = "open" if seam is not None and not seam.closed else "closed"
         self._propose_default(event.client)
 
     def _on_holder(self, event: Any) -> None:
