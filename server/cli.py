@@ -234,7 +234,8 @@ def _write_ros2_record(cell, session, out: Path) -> None:
 
 def _check_lines(preset: Preset, base: Path | None):
     """The check before Run (`precheck.check_preset`: the start, the forces and gains, and the
-    dry run along the part): (problems, the dry run's one-line figures or "")."""
+    dry run along the part): (its `TaskCheck`, the dry run's one-line figures or "", the dry
+    run's first failure or None)."""
     from server.session.precheck import check_preset
 
     found = check_preset(preset, base)
@@ -252,7 +253,7 @@ def _check_lines(preset: Preset, base: Path | None):
                 f"{np.round(f.point_wp_m * 1e3, 1).tolist()} mm (workpiece frame): "
                 f"{f.check} {f.value:.4g} against {f.limit:.4g}"
             )
-    return found.problems, figures, (None if d is None else d.first)
+    return found, figures, (None if d is None else d.first)
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -262,7 +263,10 @@ def cmd_check(args: argparse.Namespace) -> int:
         preset, base = _load_with_overrides(args.preset, args.set or [])
     except PresetError as e:
         return _fail(str(e))
-    found, figures, failure = _check_lines(preset, base)
+    check, figures, failure = _check_lines(preset, base)
+    if check.invalid:  # the preset itself (its part, a start inside it): as `duet run` says it
+        return _fail(check.problems[0])
+    found = check.problems
     for line in found:
         print(line)
     if figures:
@@ -287,7 +291,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     except PresetError as e:
         return _fail(str(e))
     if not args.anyway:  # Run refuses what the check before Run flags, with the same lines
-        found, _figures, _failure = _check_lines(preset, base)
+        check, _figures, _failure = _check_lines(preset, base)
+        if check.invalid:
+            return _fail(check.problems[0])
+        found = check.problems
         if found:
             print("refused: the check before Run found (duet run --anyway runs it all the same):",
                   file=sys.stderr)  # fmt: skip

@@ -110,8 +110,10 @@ def test_motion_share_follows_the_weights(tmp_path):
     ]
     shares = []
     for w in (0.1, 1.0, 10.0):
+        # (w = 0.1 without the objectives is refused: tool arm A5 reaches its limit 24 mm in;
+        # the share is measured over the 2 s before that)
         _, m = _run(tmp_path, "ring_3d_dual", f"redundancy.tool_arm_weight={w}",
-                    "moves.track.max_duration_s=2.0", *off, out=f"w{w}")  # fmt: skip
+                    "moves.track.max_duration_s=2.0", *off, out=f"w{w}", anyway=True)  # fmt: skip
         shares.append(m["arms"]["tool_arm"]["motion_share"])
     assert shares[0] > shares[1] > shares[2], shares
     assert shares[0] > 0.75 and shares[-1] < 0.25, shares

@@ -20,9 +20,10 @@ pytestmark = pytest.mark.slow
 F_SET = 20.0
 
 
-def _run(tmp_path: Path, preset: str, *sets: str) -> tuple[int, dict]:
+def _run(tmp_path: Path, preset: str, *sets: str, anyway: bool = False) -> tuple[int, dict]:
+    """`anyway`: a task the check before Run refuses, run all the same (to see it fail)."""
     out = tmp_path / "out"
-    argv = ["run", preset, "--out", str(out), "--quiet"]
+    argv = ["run", preset, "--out", str(out), "--quiet"] + ["--anyway"] * anyway
     for s in sets:
         argv += ["--set", s]
     code = main(argv)
@@ -116,7 +117,7 @@ def test_two_arm_presets_are_robust_to_model_errors_noise_bias_friction_and_dela
 
 
 def test_force_limit_below_the_setpoint_stops_in_a_controlled_way(tmp_path):
-    code, m = _run(tmp_path, "disc_single", "moves.track.limits.max_force_n=15")
+    code, m = _run(tmp_path, "disc_single", "moves.track.limits.max_force_n=15", anyway=True)
     assert code == 1
     assert m["outcome"] == "force_limit" and not m["completed"]
     assert m["moves"][-1]["name"] == "track"
@@ -211,7 +212,7 @@ def test_tracks_a_users_concave_mesh(tmp_path, monkeypatch):
 
 def test_losing_contact_ends_the_move_in_a_controlled_stop(tmp_path):
     # a force setpoint pulling away from the rim: the tool leaves the part during `track`
-    code, m = _run(tmp_path, "disc_single", "moves.track.directions.y.force_n=-5")
+    code, m = _run(tmp_path, "disc_single", "moves.track.directions.y.force_n=-5", anyway=True)
     assert code == 1 and m["outcome"] == "contact_lost", m["reason"]
     assert m["moves"][-1]["name"] == "track"
     tel = np.genfromtxt(tmp_path / "out" / "telemetry.csv", delimiter=",", names=True)
@@ -221,7 +222,11 @@ def test_losing_contact_ends_the_move_in_a_controlled_stop(tmp_path):
 
 
 def test_an_unreachable_start_is_a_named_outcome_not_a_crash(tmp_path):
-    code, m = _run(tmp_path, "disc_single", "start.tool_in_workpiece.xyz_mm=[-3000, 0, 15]")
+    far = "start.tool_in_workpiece.xyz_mm=[-3000, 0, 15]"
+    refused = tmp_path / "refused"
+    assert main(["run", "disc_single", "--set", far, "--out", str(refused), "--quiet"]) == 1
+    assert not refused.exists()  # refused before anything ran
+    code, m = _run(tmp_path, "disc_single", far, anyway=True)
     assert code == 1 and m["outcome"] == "unreachable" and not m["completed"]
     assert "start pose" in m["reason"]
 

@@ -58,7 +58,8 @@ REACH_TOL_M = 2e-3  # the resolved tool point further than this off the path: no
 REACH_TOL_RAD = np.deg2rad(3.0)
 CLEARANCE_MIN_M = 0.0  # below: a collision (the run's `collision` outcome)
 MAX_PATH_M = 5.0
-CATCH_UP_STEPS = 8  # steps at most towards one target (one where the path runs smooth)  # a walk never goes further than this (a pass with no length of its own)
+CATCH_UP_STEPS = 8  # steps at most towards one target (one where the path runs smooth)
+MAX_STEP_S = 0.05  # the resolution's time step at most (a slow move: several per SUBSTEP_M)  # a walk never goes further than this (a pass with no length of its own)
 
 CHECKS = ("reach", "joint_limit", "singularity", "clearance", "collision_model")
 _CLEARANCE_WORDS = {
@@ -324,6 +325,11 @@ def dry_run(
     z_goal = np.column_stack([t_f, n_f, b_f]).reshape(-1, 3, 3) @ z0_in_F  # (N, 3) wp axes
 
     red = preset.redundancy
+    if red.mode == "feedforward" and not red.part_motion.feedforward_to_tool:
+        # the kinematic question is whether the tool arm can follow the part's own motion; the
+        # run's force loop absorbs what is not fed forward (a force error, not a reach limit)
+        part_motion = red.part_motion.model_copy(update={"feedforward_to_tool": True})
+        red = red.model_copy(update={"part_motion": part_motion})
     resolver = RedundancyResolver(kin, red)
     resolver.q_posture = q_start  # the tare's posture reference
     monitor = ArmMonitor(kin, resolver.objectives)
@@ -355,9 +361,13 @@ def dry_run(
         (centres[i], z_goal[i], dt) for i in range(1, len(centres))
     ]
     for i, (c_goal, zg, step_dt) in enumerate(targets):
-        # one step per target; more where the path jumps (the approach leg, the ball rolling
-        # round a sharp corner: its centre's offset turns with the normal), until it is reached
-        for it in range(CATCH_UP_STEPS):
+        # steps of at most MAX_STEP_S towards each target (the null-space objectives and the
+        # part arm's own motion act per time: a slow move gets more of them per mm, as in the
+        # run); more where the path jumps (the approach leg, the ball rolling round a sharp
+        # corner: its centre's offset turns with the normal), until it is reached
+        n_steps = max(1, int(np.ceil(step_dt / MAX_STEP_S - 1e-9)))
+        h = step_dt / n_steps
+        for it in range(n_steps + CATCH_UP_STEPS - 1):
             kin.update(q)
             T_w_wp = kin.pose("workpiece")
             T_w_tp = kin.pose("tool_arm/tool_point")
@@ -372,12 +382,17 @@ def dry_run(
             J_wp = kin.jacobian("workpiece") if holder_on_arm else None
             J_rel = relative_jacobian(J_tp, J_wp, T_w_tp[:3, 3], T_w_tp[:3, 3], T_w_wp[:3, 3],
                                       at_tool_point=True)  # fmt: skip
-            twist = np.concatenate([e_p, e_r]) / step_dt
-            if it and np.linalg.norm(e_p) < 0.2 * REACH_TOL_M and s < 0.2 * REACH_TOL_RAD:
+            if (
+                it >= n_steps
+                and np.linalg.norm(e_p) < 0.2 * REACH_TOL_M
+                and s < 0.2 * REACH_TOL_RAD
+            ):
                 break
+            share = 1.0 / (n_steps - it) if it < n_steps else 1.0  # the rest of the way, evenly
+            twist = np.concatenate([e_p, e_r]) * (share / h)
             res = resolver.resolve(J_rel, twist, q, T_w_wp[:3, :3])
             sigma = res.sigma_min
-            q = q + res.qd * step_dt
+            q = q + res.qd * h
         if i != sample_idx[k_sample]:
             continue
         k_sample += 1

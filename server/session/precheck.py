@@ -113,6 +113,7 @@ class TaskCheck:
 
     problems: tuple[str, ...]
     dry_run: DryRun | None = None
+    invalid: bool = False  # the preset itself is at fault (its part, a start inside it): exit 2
 
     @property
     def place_wp_m(self) -> np.ndarray | None:
@@ -148,7 +149,7 @@ def check_preset(preset: Preset, base_dir: Path | None = None) -> TaskCheck:
         workpiece = resolve_workpiece(preset, base_dir)
         check_start_clear(preset, workpiece)
     except PresetError as e:
-        return TaskCheck((str(e),))
+        return TaskCheck((str(e),), invalid=True)
     layout, _note = controller_layout(preset.cell)
     kin = DualArmModel(
         layout=layout,
