@@ -236,7 +236,9 @@ class LiveSession:
         found = check_prepared(run)  # the dry run along the part too (~0.1 s, while idle)
         self._problems = found.problems
         self._problem_place = _place(found)
-        if found.place_wp_m is not None:  # the fixes it offers: on the checker's thread
+        fixes = self._fixes
+        offered = fixes is not None and fixes[0] == preset  # (a reset reloads the same task)
+        if found.place_wp_m is not None and not offered:  # its fixes: on the checker's thread
             self._checker.submit(self._offer_fixes, preset, base_dir, found)
         session = Session(run)
         if self._robot is None:
