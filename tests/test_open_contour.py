@@ -259,3 +259,20 @@ def test_the_sinusoidal_wall_figures_hold_at_their_measured_values(key):
     assert row["force_error_rms"] == pytest.approx(force, rel=0.03)
     assert row["orientation_error_rms_deg"] == pytest.approx(o_rms, rel=0.03)
     assert row["orientation_error_max_deg"] == pytest.approx(o_max, rel=0.03)
+
+
+@pytest.mark.slow  # a closed-loop run
+def test_an_open_wall_held_by_the_part_arm_runs_either_way():
+    """The curved wall hanging from the part arm, clicked mid-face, 100 mm against the taught x
+    (direction −1): both arms share the pass in relative mode, as on a ring (measured: force
+    error RMS 0.085 N, orientation 0.43° / 1.43°)."""
+    p = _proposal(
+        "arc_wall", {}, 360, OpenEnd("distance", distance_mm=100.0), -1, holder="part_arm"
+    )
+    assert p.preset.redundancy.mode == "relative"
+    m, _ = run_preset(p.preset)
+    tr = m["tracking"]
+    assert [mv["outcome"] for mv in m["moves"]] == ["completed"] * 3, m["moves"]
+    assert m["moves"][1]["reason"] == "100.0 mm travelled"
+    assert tr["coverage"] >= 0.25  # 100 mm of the 386 mm seam
+    assert tr["force_error_rms_n"] <= 0.05 * 20.0 and tr["orientation_error_max_deg"] <= 6.0, tr
