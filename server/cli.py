@@ -246,6 +246,15 @@ def _check_lines(preset: Preset, base: Path | None):
             f"dry run: {len(d.travel_m)} samples along {d.pass_length_m * 1e3:.0f} mm "
             f"in {d.elapsed_s:.3f} s" + (f" ({'; '.join(d.notes)})" if d.notes else "")
         )
+        arms = {k: v for k, v in d.clearance_m.items() if k != "tool_to_workpiece" and len(v)}
+        if arms:  # the closest the arms come (to each other, the part, the table)
+            kind = min(arms, key=lambda k: float(arms[k].min()))
+            i = int(np.argmin(arms[kind]))
+            figures += (
+                f"; closest: {kind.replace('_', ' ')} {arms[kind][i] * 1e3:.1f} mm at "
+                f"{d.travel_m[i] * 1e3:.0f} mm"
+                + (" (or more: the contact margin)" if arms[kind][i] >= 0.05 - 1e-9 else "")
+            )
         if d.first is not None:
             f = d.first
             figures += (

@@ -226,3 +226,32 @@ def test_where_the_collision_model_is_off_the_path_is_flagged_there():
     assert d.collision_error_m[:i].max() <= bound < d.collision_error_m[i]
     (here,) = distance_to_collision_surface(d.first.point_wp_m[None, :], (hull,))
     assert here == pytest.approx(d.first.value, abs=1e-6)
+
+
+@pytest.mark.slow
+def test_the_dry_runs_arm_clearance_is_the_real_runs(tmp_path, capsys):
+    """A click on an ellipse held by the part arm: the arms pass close to each other on the
+    way round. The dry run's closest tool-arm-to-part-arm clearance is the real run's
+    (measured: 14.4 mm against 14.0 mm)."""
+    from scenes.arms import TOOLS
+    from task_library.proposal import propose_contour_task, taught_frame
+    from task_library.storage import to_toml
+
+    wp = build_workpiece("ellipse")
+    C = taught_frame(wp.seam.points_m[0], wp.seam.normals[0])
+    preset = propose_contour_task(
+        name="ellipse_held", workpiece="ellipse", holder="part_arm",
+        tip_radius_m=TOOLS["stylus"].tip_radius_m, T_wp_taught=C,
+    ).preset  # fmt: skip
+    d = check_preset(preset).dry_run
+    assert d.first is None
+    dry_mm = float(d.clearance_m["tool_arm_to_part_arm"].min()) * 1e3
+    assert dry_mm < 30.0  # close: the contact margin (50 mm) does not cap it
+    path = tmp_path / "ellipse_held.toml"
+    path.write_text(to_toml(preset), encoding="utf-8")
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["completed"]
+    assert m["clearance"]["tool_arm_to_part_arm_mm"] == pytest.approx(dry_mm, abs=2.0)
