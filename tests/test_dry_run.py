@@ -255,3 +255,16 @@ def test_the_dry_runs_arm_clearance_is_the_real_runs(tmp_path, capsys):
     m = json.loads((out / "metrics.json").read_text())
     assert m["completed"]
     assert m["clearance"]["tool_arm_to_part_arm_mm"] == pytest.approx(dry_mm, abs=2.0)
+
+
+def test_duet_check_names_every_problem_of_the_check_in_one_line_each(capsys, tmp_path):
+    """Not only the dry run: a force gain the physics cannot use is a problem line too (exit
+    1), and `duet run` refuses it with that line."""
+    sets = ("--set", "moves.track.gains.force_gain_per_s=0.001")
+    code, lines, _ = _check(capsys, "disc_single", *sets)
+    assert code == 1
+    assert len(lines) == 1 and lines[0].startswith("moves.1.gains.force_gain_per_s: ")
+    out = tmp_path / "out"
+    assert main(["run", "disc_single", *sets, "--out", str(out), "--quiet"]) == 1
+    assert lines[0] in capsys.readouterr().err.splitlines()
+    assert not out.exists()
