@@ -35,6 +35,7 @@ from scenes.generator_kit import (
     prism,
     require_positive,
 )
+from scenes.generators import disc
 from scenes.workpiece import Seam, Workpiece, WorkpieceError, seam_from_samples
 
 # Outline tessellation: a chord of length c on radius ρ stands c²/(8ρ) off the arc; keep that
@@ -417,9 +418,80 @@ def profiled_ring(
     return exact_workpiece("profiled_ring", mesh, pieces, seam, chord, desc, params)
 
 
+def lying_on_side(wp: Workpiece, name: str, description: str) -> Workpiece:
+    """`wp` laid on its side: turned −90° about x (its z becomes +y), resting on z = 0 and centred
+    over the origin in x and y (mesh, collision pieces and seam turned alike)."""
+    R = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # z → +y, y → −z
+    p = wp.mesh.vertices @ R.T
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    shift = np.array([-(lo[0] + hi[0]) / 2.0, -(lo[1] + hi[1]) / 2.0, -lo[2]])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, shift
+
+    def moved(m: trimesh.Trimesh) -> trimesh.Trimesh:
+        return trimesh.Trimesh(m.vertices @ R.T + shift, m.faces.copy(), process=False)
+
+    seam = wp.seam
+    assert seam is not None
+    turned = seam_from_samples(
+        seam.points_m @ R.T + shift,
+        seam.tangents @ R.T,
+        seam.normals @ R.T,
+        closed=seam.closed,
+        burr_height_m=np.asarray(seam.burr_height_m),
+    )
+    return Workpiece(
+        name=name,
+        mesh=moved(wp.mesh),
+        collision_pieces=tuple(moved(m) for m in wp.collision_pieces),
+        collision_error_max_m=wp.collision_error_max_m,
+        collision_error_median_m=wp.collision_error_median_m,
+        seam=turned,
+        description=description,
+        params=dict(wp.params),
+    )
+
+
+@cached
+def disc_on_side(radius_m: float = 0.08, thickness_m: float = 0.03) -> Workpiece:
+    """A disc lying on its side: its axis along +y, its rim resting on z = 0 (parts on their side)."""
+    require_positive(radius_m=radius_m, thickness_m=thickness_m)
+    params_checked()
+    return lying_on_side(
+        disc(radius_m=radius_m, thickness_m=thickness_m),
+        "disc_on_side",
+        f"disc r={radius_m * 1e3:.0f} mm, {thickness_m * 1e3:.0f} mm thick, lying on its side "
+        "(axis +y); seam: rim",
+    )
+
+
+@cached
+def ellipse_on_side(seed: int = 0, thickness_m: float = 0.03) -> Workpiece:
+    """The seeded `ellipse` lying on its side: axis along +y (parts on their side)."""
+    base = ellipse(seed=seed, thickness_m=thickness_m)  # checks the parameters
+    params_checked()
+    return lying_on_side(
+        base, "ellipse_on_side", base.description + ", lying on its side (axis +y)"
+    )
+
+
+@cached
+def ring_on_side(seed: int = 0) -> Workpiece:
+    """The seeded `profiled_ring` lying on its side: axis along +y (parts on their side)."""
+    base = profiled_ring(seed=seed)  # checks the parameters
+    params_checked()
+    return lying_on_side(base, "ring_on_side", base.description + ", lying on its side (axis +y)")
+
+
 FAMILIES: dict[str, Callable[..., Workpiece]] = {
     "star": star,
     "ellipse": ellipse,
     "wall": wall,
     "profiled_ring": profiled_ring,
+}
+# parts lying on their side (their axis horizontal, +y): the new-task flow proposes their axis
+ON_SIDE: dict[str, Callable[..., Workpiece]] = {
+    "disc_on_side": disc_on_side,
+    "ellipse_on_side": ellipse_on_side,
+    "ring_on_side": ring_on_side,
 }

@@ -12,7 +12,7 @@ import inspect
 from collections.abc import Callable
 from typing import Any
 
-from scenes.families import FAMILIES, OPEN_WALLS
+from scenes.families import FAMILIES, ON_SIDE, OPEN_WALLS
 from scenes.generator_kit import run_checks_only
 from scenes.generators import GENERATORS
 from scenes.workpiece import UnknownWorkpieceError, Workpiece, WorkpieceError
@@ -25,7 +25,12 @@ __all__ = [
     "check_params",
 ]
 
-WORKPIECES: dict[str, Callable[..., Workpiece]] = {**GENERATORS, **FAMILIES, **OPEN_WALLS}
+WORKPIECES: dict[str, Callable[..., Workpiece]] = {
+    **GENERATORS,
+    **FAMILIES,
+    **OPEN_WALLS,
+    **ON_SIDE,
+}
 
 
 def check_params(name: str, params: dict[str, Any]) -> None:
