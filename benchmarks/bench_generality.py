@@ -22,6 +22,15 @@ direction) the end is, in turn, a second click 200 mm on, a distance of 200 mm, 
 end. Printed: outcome, the track move's reason, coverage of the taught stretch, force error RMS,
 orientation error RMS / max over the stretch, and the whole run's orientation max (round a
 wall's end the frame turns away from the seam's last normal, which there judges nothing).
+
+`--on-side`: instead, parts lying on their side (issue 27 item 2,
+`server.session.generality.ON_SIDE_SHAPES`: a disc and a seeded ellipse on the table, the seeded
+profiled ring in the part arm, each with its axis along +y), clicked at a seeded point of the
+seam: the axis proposed from the part (`scenes.axis.propose_axis`), the part placed upright in
+its holder (`task_library.proposal.upright_in_holder`), the closed contour round the axis.
+Printed: the axis and where it came from, outcome, coverage, force error RMS, orientation error
+RMS / max, the angle between the taught frame's y as the controller ran it and the part's axis;
+seeds the suite was built on (`ON_SIDE_TUNED_SEEDS`) and the others are counted apart.
 """
 
 from __future__ import annotations
@@ -34,13 +43,17 @@ from concurrent.futures import ProcessPoolExecutor
 from scenes.families import FAMILIES
 from server.session.generality import (
     JUDGED_MIN_RADIUS_MM,
+    ON_SIDE_SHAPES,
+    ON_SIDE_TUNED_SEEDS,
     OPEN_WALL_ENDS,
     OPEN_WALL_SHAPES,
     Case,
+    OnSideCase,
     OpenWallCase,
     meets_figures,
     meets_open_wall_figures,
     run_case,
+    run_on_side_case,
     run_open_wall_case,
 )
 
@@ -97,6 +110,51 @@ def _open_walls(args) -> None:
             json.dump(rows, f, indent=1)
 
 
+def _side_row(r: dict) -> str:
+    axis = "".join("xyz"[i] for i, v in enumerate(r["axis"]) if abs(v) > 0.9) or "?"
+    return (
+        f"{r['shape']:<9}{r['seed']:>4}{r['speed_mm_s']:>6.0f}{r['min_radius_mm']:>7.1f}"
+        f"  {r['holder']:<9}{axis:>2} "
+        f"{r['axis_source']:<11}{r['outcome']:<13}{r['coverage']:>7.3f}"
+        f"{100 * r['force_error_rms']:>8.2f}{r['orientation_error_rms_deg']:>8.2f}"
+        f"{r['orientation_error_max_deg']:>8.2f}{r.get('taught_y_axis_deg', float('nan')):>8.3f}"
+        f"{r['speed_mean_mm_s']:>7.1f}  {'pass' if meets_figures(r) else 'FAIL'}"
+    )
+
+
+def _on_side(args) -> None:
+    cases = [
+        OnSideCase(shape, seed, v)
+        for v in args.speeds
+        for shape in ON_SIDE_SHAPES
+        for seed in range(args.seeds)
+    ]
+    print(
+        f"{'part':<9}{'seed':>4}{'mm/s':>6}{'r_min':>7}  {'holder':<9}{'axis':>4} {'from':<10}"
+        f"{'outcome':<13}"
+        f"{'cover':>7}{'F rms%':>8}{'o rms°':>8}{'o max°':>8}{'y∠axis°':>8}{'v mean':>7}  verdict"
+    )
+    t0 = time.perf_counter()
+    rows = []
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        for r in pool.map(run_on_side_case, cases):
+            rows.append(r)
+            print(_side_row(r), flush=True)
+    for label, tuned in (("seeds built on", True), ("seeds not tuned on", False)):
+        part = [r for r in rows if (r["seed"] in ON_SIDE_TUNED_SEEDS) == tuned]
+        if part:
+            seeds = sorted({r["seed"] for r in part})
+            print(
+                f"{label} ({', '.join(map(str, seeds))}): {sum(meets_figures(r) for r in part)} "
+                f"of {len(part)} meet the figures (completed, coverage ≥ 0.99, force RMS ≤ 5 %, "
+                "orientation ≤ 2° RMS / 6° max)"
+            )
+    print(f"({len(rows)} runs in {time.perf_counter() - t0:.0f} s)")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as f:
+            json.dump(rows, f, indent=1)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3, help="seeds 0 … N−1 per family")
@@ -114,7 +172,15 @@ def main() -> None:
         action="store_true",
         help="tasks taught by a click on open walls (straight, curved, sinusoidal) instead",
     )
+    ap.add_argument(
+        "--on-side",
+        action="store_true",
+        help="tasks taught by a click on parts lying on their side (table and part arm) instead",
+    )
     args = ap.parse_args()
+    if args.on_side:
+        _on_side(args)
+        return
     if args.open_walls:
         _open_walls(args)
         return

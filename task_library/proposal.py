@@ -128,6 +128,60 @@ def taught_frame(
     return T
 
 
+def _rotation_onto_z(a: np.ndarray) -> np.ndarray:
+    """The smallest rotation R with R a = +z (half a turn about x for a = −z)."""
+    a = np.asarray(a, float) / np.linalg.norm(a)
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(a @ z)
+    if c < -1.0 + 1e-12:
+        return np.diag([1.0, -1.0, -1.0])
+    v = np.cross(a, z)
+    K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + K + K @ K / (1.0 + c)
+
+
+def axis_is_z(part_axis_wp: np.ndarray) -> bool:
+    a = np.asarray(part_axis_wp, float)
+    return bool(np.allclose(a / np.linalg.norm(a), (0.0, 0.0, 1.0), atol=1e-9))
+
+
+def upright_in_holder(
+    part_axis_wp: np.ndarray,
+    vertices_wp_m: np.ndarray,
+    *,
+    normal_wp: np.ndarray | None = None,
+    facing_holder: np.ndarray | None = None,
+) -> np.ndarray:
+    """(4, 4) T_holder_wp: the part placed with its axis â along the holder's z, as a part
+    standing on its base is (on the table: â up, resting on the fixture; in the part arm: â along
+    the flange, its end face at the flange), centred on the holder's axis.
+
+    Why the placement turns and the stylus does not (measured: `benchmarks/bench_generality.py
+    --on-side`): a contour round a horizontal axis passes under the part, through the table and
+    fixture it rests on (or, held by the part arm at its side wall, through the holder), and one
+    6-joint arm cannot turn the stylus a full circle about a horizontal axis (ring_3d_single
+    stops at a joint limit round a vertical one). With â along the holder's z the tasks are the
+    ones measured on standing parts: the stylus along −â on the table (the turn is its spin),
+    and in the part arm A6 turning the part about its own axis (`part_arm_start_deg`).
+
+    `normal_wp` and `facing_holder` (horizontal, holder frame): the part is also turned about
+    the holder's z so that the clicked side faces that way (on the table: the tool arm's side,
+    where the standing parts' tasks start)."""
+    R = _rotation_onto_z(part_axis_wp)
+    if normal_wp is not None and facing_holder is not None:
+        m = R @ np.asarray(normal_wp, float)
+        f = np.asarray(facing_holder, float)
+        turn = math.atan2(float(f[1]), float(f[0])) - math.atan2(float(m[1]), float(m[0]))
+        c, s_ = math.cos(turn), math.sin(turn)
+        R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]) @ R
+    p = np.asarray(vertices_wp_m, float) @ R.T
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = [-(lo[0] + hi[0]) / 2.0, -(lo[1] + hi[1]) / 2.0, -lo[2]]
+    return T
+
+
 def part_arm_start_deg(normal_wp: np.ndarray) -> list[float]:
     """The part arm's start: the hanging pose, its A6 turned so that the clicked side (normal n̂
     square to the part's axis, workpiece frame) faces the tool arm, as θ = 90° does in
@@ -206,9 +260,15 @@ def propose_contour_task(
     direction: Literal[1, -1] = 1,
     end: OpenEnd | None = None,
     part_axis_wp: tuple[float, float, float] = (0.0, 0.0, 1.0),
+    workpiece_in_holder: np.ndarray | None = None,
 ) -> Proposal:
     """The task of the module docstring for the taught frame C (`taught_frame`); an open contour
     (`contour = "open"`) runs `direction` along C's x and ends at `end`.
+
+    A part whose axis â is not its z (lying on its side) is placed in its holder by
+    `workpiece_in_holder` (T_holder_wp, `upright_in_holder`: â along the holder's z), which the
+    proposal writes to `cell.workpiece_pose`; the part arm's start is chosen from the clicked
+    normal in the holder frame. A part standing on its base (â = z) keeps the default placement.
 
     Raises ProposalError for a clearance, force or speed out of range, an open contour without
     an end or with an end point too close, and PresetError (from validation) if the result
@@ -220,6 +280,12 @@ def propose_contour_task(
     if not 1.0 <= speed_mm_s <= 100.0:
         raise ProposalError(f"speed {speed_mm_s!r} mm/s: use 1–100 mm/s")
     C = np.array(T_wp_taught, float)
+    if workpiece_in_holder is None and not axis_is_z(np.asarray(part_axis_wp)):
+        raise ProposalError(
+            "a part whose axis is not its z needs its placement in the holder "
+            "(workpiece_in_holder: upright_in_holder(axis, the part's vertices))"
+        )
+    T_holder_wp = np.eye(4) if workpiece_in_holder is None else np.asarray(workpiece_in_holder)
     if contour == "open":
         if end is None:
             raise ProposalError(
@@ -286,6 +352,7 @@ def propose_contour_task(
             ),
             "holder": holder,
             "tool": tool,
+            **({} if workpiece_in_holder is None else {"workpiece_pose": _pose(T_holder_wp)}),
         },
         "start": {"tool_in_workpiece": _pose(start)},
         "redundancy": {"mode": "single"},
@@ -308,7 +375,7 @@ def propose_contour_task(
         ],
     }
     if two_arms:
-        data["start"]["part_arm_deg"] = part_arm_start_deg(n)
+        data["start"]["part_arm_deg"] = part_arm_start_deg(T_holder_wp[:3, :3] @ n)
         data["redundancy"] = {
             "mode": "relative",
             "min_manipulability": 0.02,

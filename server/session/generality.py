@@ -352,3 +352,89 @@ def meets_open_wall_figures(row: dict[str, Any]) -> bool:
         and row["orientation_error_rms_deg"] <= 2.0
         and row["orientation_error_max_deg"] <= 6.0
     )
+
+
+# --- parts on their side taught by a click (issue 27, item 2) -------------------------------
+
+# the parts lying on their side (`scenes.families.ON_SIDE`, axis +y) and who holds them: a disc
+# and a seeded ellipse on the table, the seeded profiled ring in the part arm
+ON_SIDE_SHAPES: dict[str, tuple[str, str]] = {
+    "disc": ("disc_on_side", "table"),
+    "ellipse": ("ellipse_on_side", "table"),
+    "ring": ("ring_on_side", "part_arm"),
+}
+# on the table the part is turned so that the clicked side faces the tool arm (at −x of it)
+_TABLE_FACING_TOOL_ARM = np.array([-1.0, 0.0, 0.0])
+# the seed the suite was built and checked on (the only one run before the table); the rest are
+# reported apart
+ON_SIDE_TUNED_SEEDS = (0,)
+
+
+class OnSideCase(NamedTuple):
+    shape: str  # a key of ON_SIDE_SHAPES
+    seed: int  # draws the part (ellipse, ring) and the click point on its seam
+    speed_mm_s: float
+
+
+def on_side_case_preset(case: OnSideCase | tuple) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The task the workbench proposes for a click on a part lying on its side: the axis from
+    the part (`scenes.axis.propose_axis`), the part placed upright in its holder
+    (`upright_in_holder`), the closed contour round that axis. Returns the preset (TOML-shaped
+    data) and what was proposed (click, axis, its source)."""
+    from scenes.axis import propose_axis
+    from task_library.proposal import upright_in_holder
+
+    case = OnSideCase(*case)
+    name, holder = ON_SIDE_SHAPES[case.shape]
+    params = {} if case.shape == "disc" else {"seed": case.seed}
+    wp = build_workpiece(name, **params)
+    seam = wp.seam
+    rng = np.random.default_rng([27, 2, case.seed])
+    k = int(rng.integers(len(seam.points_m)))
+    p, n = seam.points_m[k], seam.normals[k]
+    axis, source = propose_axis(wp, p, n)
+    C = taught_frame(p, n, axis)
+    placement = upright_in_holder(
+        axis, wp.mesh.vertices, normal_wp=C[:3, 2],
+        facing_holder=_TABLE_FACING_TOOL_ARM if holder == "table" else None,
+    )  # fmt: skip
+    proposal = propose_contour_task(
+        name=f"side_{case.shape}_{case.seed}_{int(case.speed_mm_s)}", workpiece=name,
+        workpiece_params=params, holder=holder, tip_radius_m=TIP_RADIUS_M,  # type: ignore[arg-type]
+        T_wp_taught=C, speed_mm_s=case.speed_mm_s, part_axis_wp=tuple(axis),
+        workpiece_in_holder=placement,
+    )  # fmt: skip
+    info = {"click_mm": (p * 1e3).round(1).tolist(), "axis": axis.tolist(), "axis_source": source}
+    return proposal.preset.model_dump(mode="json", exclude_none=True), info
+
+
+def run_on_side_case(case: OnSideCase | tuple) -> dict[str, Any]:
+    """Run one on-its-side case headless on the realistic cell (the default); the figures the
+    suite prints (as `run_case`), plus the axis proposed and the taught frame's y in the world as
+    the controller ran it, against the part's axis there."""
+    case = OnSideCase(*case)
+    data, info = on_side_case_preset(case)
+    metrics, session = run_preset(Preset.model_validate(data))
+    tr = metrics.get("tracking", {})
+    row: dict[str, Any] = {
+        **case._asdict(),
+        **info,
+        "holder": data["cell"]["holder"],
+        "min_radius_mm": min_radius_m(session.run.workpiece.seam) * 1000.0,
+        "outcome": metrics["outcome"],
+        "reason": metrics["reason"],
+        "coverage": tr.get("coverage", 0.0),
+        "force_error_rms": tr.get("force_error_rms_n", math.nan) / 20.0,
+        "orientation_error_rms_deg": tr.get("orientation_error_rms_deg", math.nan),
+        "orientation_error_max_deg": tr.get("orientation_error_max_deg", math.nan),
+        "speed_mean_mm_s": tr.get("speed_mean_m_s", math.nan) * 1000.0,
+        "sim_time_s": metrics["sim_time_s"],
+    }
+    tel = session.telemetry
+    if tel.n:  # the approach runs the taught frame C: its y is the part's axis in the world
+        first = tel["move_index"].astype(int) == 0
+        R_task = tel["task_R_world"][first][0].reshape(3, 3)
+        R_wp = tel["T_world_workpiece_true"][first][0][:9].reshape(3, 3)
+        y_dev = float(R_task[:, 1] @ (R_wp @ np.asarray(info["axis"])))
+        row["taught_y_axis_deg"] = math.degrees(math.acos(min(1.0, abs(y_dev))))
+    return row
