@@ -202,18 +202,22 @@ class LiveSession:
         self, preset: Preset, base_dir: Path | None, found: TaskCheck, stale=lambda: False
     ) -> None:
         """On the checker's thread: the fixes for a task the dry run fails (each one the whole
-        check again, ~0.1-0.3 s: after the problems are out); none once `stale()`."""
+        check again, ~0.1-0.3 s: after the problems are out); no more once `stale()` or a run
+        is live (the search shares the interpreter with the loop)."""
         from server.session.fixes import offer_fixes
 
         first = None if found.dry_run is None else found.dry_run.first
         fixes: tuple = ()
         if first is not None:
             try:
-                offered = offer_fixes(preset, first, base_dir, stop=stale)
+                offered = offer_fixes(preset, first, base_dir, stop=lambda: stale() or self._live())
                 fixes = tuple((f.label, f.overrides) for f in offered)
             except Exception:  # an offer is a help; it must never take the workbench down
                 log.exception("offering fixes failed")
         self._fixes = (preset, fixes)
+
+    def _live(self) -> bool:
+        return self._state in ("running", "paused")
 
     def submit(self, command: Command) -> None:
         """Enqueue a command for the loop (never blocks the caller for long)."""
