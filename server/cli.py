@@ -363,6 +363,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     result = compare_presets(a, b, out, base_dirs=(base_a, base_b))
     for name, m in result.items():
         print(f"{name}: {_summary(m)}")
+    for p, base in ((a, base_a), (b, base_b)):  # compared all the same: what Run would say
+        for line in _check_lines(p, base)[0].problems:
+            print(f"{p.name}: the check before Run refuses it — {line}")
     print(f"wrote {out}/compare.html")
     return EXIT_OK
 

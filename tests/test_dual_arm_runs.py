@@ -119,10 +119,14 @@ def test_motion_share_follows_the_weights(tmp_path):
     assert shares[0] > 0.75 and shares[-1] < 0.25, shares
 
 
-def test_compare_writes_a_side_by_side_report(tmp_path):
+def test_compare_writes_a_side_by_side_report(tmp_path, capsys):
     out = tmp_path / "cmp"
     code = main(["compare", "ring_3d_single", "ring_3d_dual", "--out", str(out)])
     assert code == 0
+    # both run all the same; what the check before Run says of the one that cannot finish
+    said = capsys.readouterr().out
+    assert "ring_3d_single: the check before Run refuses it — moves.1.stop.distance_mm" in said
+    assert "ring_3d_dual: the check before Run" not in said
     page = (out / "compare.html").read_text()
     assert "ring_3d_single" in page and "ring_3d_dual" in page and "<img" in page
     both = json.loads((out / "compare.json").read_text())
