@@ -4,7 +4,8 @@ The check before Run (`precheck`) looked at the start only; a task whose start i
 run into a joint limit, a singularity, the other arm or the part half-way round (ring_3d_single
 stops at A5's limit after 58 % of the ring). This walks the path the tracking move will follow —
 the part's seam, or the section of the part through the taught point (`setup.taught_path`'s
-plane, ordered as a loop) — from the task's start configuration, with the task's own redundancy
+plane, ordered as a loop; also when the move goes round a closed loop on a part whose seam is
+open, as on a wall's face) — from the task's start configuration, with the task's own redundancy
 resolution (`redundancy.RedundancyResolver`: the mode, the arm weights, the damped least squares
 and the null-space objectives; in relative mode both arms share the motion as the controller
 would), and records per sample (every `SAMPLE_M`):
@@ -30,7 +31,14 @@ from it at the first contact (tip radius along the outward normal, and the start
 the path's binormal), carried along in the path's frame (tangent, normal, binormal). The tool's
 axis keeps its angle to that frame; its turn about its own axis is free (the tracker turns the
 frame there, not the wrist: `hybrid_law.split_spin`). Time runs at the move's speed, which only
-matters for the null-space objectives' rate and the part arm's own motion (feedforward).
+matters for the null-space objectives' rate and the part arm's own motion (feedforward); the
+steps are 1 mm and at most 50 ms. Not modelled: the compliance's deflection (the arms stand
+F/k_c, 4 mm at 20 N on 5 N/mm, closer to the part than the rigid model says), the tracker's lag
+and the speed override; measured against real runs: ring_3d_single flagged at 183 mm, run
+stopped at 183 mm (A5); a 0.8 m wall's loop flagged at (20, −400, 20) mm, run stopped within
+9 mm of it (singularity); the closest arm-to-arm clearance on a held ellipse 14.4 mm against
+the run's 14.0 mm; but on an imported wavy wall held by the part arm, flagged (tool arm on the
+part) at 270 mm where the run collided at 184 mm, where the dry run had 12 mm clearance.
 
 The first failing sample is the result (`DryRun.first`): its index, the point in the workpiece
 frame, the check, the number against its limit, and one line naming the field to change.
@@ -57,9 +65,9 @@ SUBSTEP_M = 1e-3  # the resolution's step along the path
 REACH_TOL_M = 2e-3  # the resolved tool point further than this off the path: not reached
 REACH_TOL_RAD = np.deg2rad(3.0)
 CLEARANCE_MIN_M = 0.0  # below: a collision (the run's `collision` outcome)
-MAX_PATH_M = 5.0
+MAX_PATH_M = 5.0  # a walk never goes further than this (a pass with no length of its own)
 CATCH_UP_STEPS = 8  # steps at most towards one target (one where the path runs smooth)
-MAX_STEP_S = 0.05  # the resolution's time step at most (a slow move: several per SUBSTEP_M)  # a walk never goes further than this (a pass with no length of its own)
+MAX_STEP_S = 0.05  # the resolution's time step at most (a slow move: several per SUBSTEP_M)
 
 CHECKS = ("reach", "joint_limit", "singularity", "clearance", "collision_model")
 _CLEARANCE_WORDS = {
