@@ -268,3 +268,31 @@ def test_duet_check_names_every_problem_of_the_check_in_one_line_each(capsys, tm
     assert main(["run", "disc_single", *sets, "--out", str(out), "--quiet"]) == 1
     assert lines[0] in capsys.readouterr().err.splitlines()
     assert not out.exists()
+
+
+def _sine_wall_to_its_end(seed: int):
+    from server.session.generality import OpenWallCase, open_wall_case_preset
+    from task_library.schema import Preset
+
+    data, _k0, _k1 = open_wall_case_preset(OpenWallCase("sinusoidal", seed, 20.0), "contour_end")
+    return Preset.model_validate(data)
+
+
+@pytest.mark.parametrize(("seed", "flagged"), [(0, True), (3, False)])
+def test_an_open_pass_to_the_contours_end_is_walked_to_the_parts_edge(seed, flagged):
+    """The benchmark's sinusoidal wall run to its end (`stop.contour_end_after_mm`): the seam
+    stops 20 mm short of the wall's edge, the tool does not. Towards −y (seed 0) the edge is
+    beyond the tool arm's reach: flagged singularity there; towards +y (seed 3) it passes."""
+    d = check_preset(_sine_wall_to_its_end(seed)).dry_run
+    assert abs(d.points_wp_m[-1, 1]) > 0.39  # walked past the seam's end (|y| = 0.38 m)
+    assert (d.first is not None) == flagged
+    if flagged:
+        assert d.first.check == "singularity" and abs(d.first.point_wp_m[1]) > 0.39
+
+
+@pytest.mark.slow
+def test_the_real_run_to_the_sine_walls_end_is_singular_as_flagged():
+    from server.session.runner import run_preset
+
+    m, _ = run_preset(_sine_wall_to_its_end(0))
+    assert m["outcome"] == "singularity"

@@ -130,7 +130,10 @@ def _ordered_path(preset: Preset, workpiece: Workpiece, move: MoveSpec, p0: np.n
     start square to the axis the tracking turns about. None when neither exists."""
     s = workpiece.seam
     seam = None if s is None else (np.asarray(s.points_m), np.asarray(s.normals), bool(s.closed))
-    if seam is not None and (seam[2] or not move.stop.closed_loop):
+    # a move that runs to the contour's end goes on past an open seam's end (it stops short of
+    # the part's edge) to the edge itself: walked on the section loop too, up to the corner
+    to_end = getattr(move.stop, "contour_end_after_mm", None) is not None
+    if seam is not None and (seam[2] or not (move.stop.closed_loop or to_end)):
         return seam
     from scenes.mesh_seam import section_seam
     from scenes.workpiece import WorkpieceError
@@ -173,11 +176,29 @@ def _pass_length(move: MoveSpec, points: np.ndarray, closed: bool) -> float:
         if len(crossed):
             lengths.append(float(s[crossed[0] + 1]))
     if getattr(st, "contour_end_after_mm", None) is not None:
-        lengths.append(whole)  # the open contour's end
+        lengths.append(_first_corner(points, s, st.contour_end_after_mm / 1000.0, whole))
     if not lengths:
         lengths.append(whole)
     length = min(lengths) if st.combine == "any" else max(lengths)
     return float(min(length, MAX_PATH_M, whole))
+
+
+CORNER_DEG = 45.0  # the contour's end: its tangent turns this much within CORNER_SPAN_M
+CORNER_SPAN_M = 0.01
+CORNER_ROLL_M = 0.005  # the ball rolls this far round the edge before the move ends
+
+
+def _first_corner(points: np.ndarray, s: np.ndarray, after_m: float, whole: float) -> float:
+    """How far along the ordered `points` (arc length `s`) the contour ends: the first corner
+    (the tangent turning by CORNER_DEG within CORNER_SPAN_M) beyond `after_m`, plus the ball's
+    roll round it; the whole path when there is none."""
+    t = np.diff(points, axis=0)
+    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+    mid = 0.5 * (s[1:] + s[:-1])
+    back = np.searchsorted(mid, mid - CORNER_SPAN_M).clip(0, len(mid) - 1)
+    turned = np.degrees(np.arccos(np.clip(np.sum(t * t[back], axis=1), -1.0, 1.0)))
+    found = np.flatnonzero((turned > CORNER_DEG) & (mid > after_m))
+    return float(min(whole, mid[found[0]] + CORNER_ROLL_M)) if len(found) else whole
 
 
 def _frames(points: np.ndarray, normals: np.ndarray, closed: bool):
