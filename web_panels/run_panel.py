@@ -377,10 +377,16 @@ class RunPanel:
             # never ✓ while Run refuses this very task: the refusal above says why
             text = "**✗ not ready:** Run refused this task (the reason above)"
         else:
+            walked = any(mv.tracking.mode != "off" for mv in preset.moves)
             text = (
-                "✓ checked: start reachable and clear of the part; a dry run along the part "
-                "within reach, joint limits and singularity, clear of the other arm and the "
-                "part, on an exact enough collision model; forces and gains within limits"
+                "✓ checked: start reachable and clear of the part; "
+                + (
+                    "a dry run along the part within reach, joint limits and singularity, clear of "
+                    "the other arm and the part, on an exact enough collision model; "
+                    if walked
+                    else "no move tracks a contour (nothing to walk along the part); "
+                )
+                + "forces and gains within limits"
             )
         if text != self.check.content:
             self.check.content = text
