@@ -84,3 +84,15 @@ def test_a_part_on_its_side_clicked_at_a_seeded_point_runs_round_it(
     assert r["force_error_rms"] == pytest.approx(force_rms, rel=0.1, abs=0.001)
     assert r["orientation_error_rms_deg"] == pytest.approx(o_rms, rel=0.1, abs=0.03)
     assert r["orientation_error_max_deg"] == pytest.approx(o_max, rel=0.1, abs=0.1)
+
+
+def test_the_check_before_run_passes_a_part_on_its_side_the_run_completes() -> None:
+    """The dry run carries the stylus axis along the path frames (t, n, b): with b along the
+    part's y (upright in the holder) it must use them as matrices, not their transposes (which
+    flagged this task at 0 mm with A5 beyond its limit)."""
+    from server.session.precheck import check_preset
+    from task_library.schema import Preset
+
+    for case in (OnSideCase("disc", 0, 20.0), OnSideCase("ellipse", 1, 20.0)):
+        data, _ = on_side_case_preset(case)
+        assert check_preset(Preset.model_validate(data)).problems == (), case

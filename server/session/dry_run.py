@@ -351,7 +351,9 @@ def dry_run(
     centres = p_fine + off[0] * t_f + off[1] * n_f + off[2] * b_f
     F0 = np.column_stack([t_f[0], n_f[0], b_f[0]])
     z0_in_F = F0.T @ T_wp_start[:3, 2]  # the tool axis, in the first path frame
-    z_goal = np.column_stack([t_f, n_f, b_f]).reshape(-1, 3, 3) @ z0_in_F  # (N, 3) wp axes
+    # the path frames as matrices with columns t, n, b (a row-stacked reshape is their
+    # transpose: equal on a part whose b is its z, wrong for an axis lying on its side)
+    z_goal = np.stack([t_f, n_f, b_f], axis=2) @ z0_in_F  # (N, 3) wp axes
 
     red = preset.redundancy
     if red.mode == "feedforward" and not red.part_motion.feedforward_to_tool:
