@@ -17,8 +17,12 @@ def test_the_heap_is_frozen_once_and_later_cycles_are_still_collected():
     freeze_long_lived()
     frozen = gc.get_freeze_count()
     assert frozen > 0
-    freeze_long_lived()  # a second call freezes nothing more: once per process
-    assert gc.get_freeze_count() == frozen
+    # a second call freezes nothing more: once per process. Made between the calls, 1000 live
+    # objects a second freeze would take; the count may only fall meanwhile (a frozen object
+    # another thread of this worker frees leaves the permanent generation: 364235 → 364233 seen)
+    kept = [_Node() for _ in range(1000)]
+    freeze_long_lived()
+    assert gc.get_freeze_count() < frozen + len(kept)
     # a reference cycle made after the freeze, dropped: the collector still frees it
     a, b = _Node(), _Node()
     a.other, b.other = b, a
