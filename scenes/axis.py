@@ -7,10 +7,13 @@ Parts do not always stand on their base, so â is read from the part itself, in 
 2. `seam plane`: a built-in part with a seam (the contour the metrics use): the normal of the
    plane fitted to the seam's points (SVD), when they lie close to a plane and span it.
 3. `curvature`: the face's principal curvature directions at the click, from the normals of the
-   faces round it (area weighted, within a radius that grows until the patch is curved): the
-   normals of a wall swept along â have no component along â, so â is the eigenvector of
-   Σ A n nᵀ with the smallest eigenvalue — the direction of least curvature along the wall; the
-   contour runs along the direction of most curvature (the eigenvector with the middle one).
+   faces round it (area weighted, within a radius that grows until the patch is curved): on a
+   wall swept along â (a prism, a cylinder) or turned about it (a drafted wall, a cone) every
+   normal has the same component along â, so â is the direction in which the normals do not
+   vary — the eigenvector of their covariance Σ A (n − n̄)(n − n̄)ᵀ with the smallest eigenvalue
+   (on a straight wall, the direction of least curvature along it; on a drafted wall the axis
+   itself, where the least curvature would be the slanted generator). The contour runs along
+   the direction of most curvature, where the normals vary most (the largest eigenvalue).
 4. `part z`: no curvature found (a flat face): the workpiece z, as before.
 
 An axis within `SNAP_DEG` of a coordinate axis of the part is snapped to it (a disc standing on
@@ -34,9 +37,12 @@ SNAP_DEG = 0.5
 EDGE_ANGLE_DEG = 30.0
 # a seam is planar when its points stand off their fitted plane by under this share of its span
 _SEAM_FLATNESS = 0.2
-# a patch is curved when the normals' spread across â (the middle eigenvalue) is this share of
-# the largest
-_CURVED = 0.02
+# a patch is curved when its normals spread (the largest eigenvalue of their covariance, per
+# unit area) by more than ~2°, and turn about one axis: the smallest eigenvalue under a tenth of
+# the middle one, which is at least this share of the largest (a sphere: no axis)
+_SPREAD = 1e-3
+_ONE_AXIS = 0.1
+_MIDDLE = 1e-3
 _PATCH_RADII_M = (0.01, 0.02, 0.04, 0.08)
 
 
@@ -86,11 +92,15 @@ def curvature_directions(
         near = (d < r) & same_face
         if near.sum() < 3:
             continue
-        n, w = normals[near], areas[near]
-        M = (n * w[:, None]).T @ n
-        evals, evecs = np.linalg.eigh(M)  # ascending
-        if evals[1] >= _CURVED * evals[2]:
-            return evecs[:, 0], evecs[:, 1]
+        n, w = normals[near], areas[near] / areas[near].sum()
+        dn = n - w @ n
+        evals, evecs = np.linalg.eigh((dn * w[:, None]).T @ dn)  # ascending
+        if (
+            evals[2] >= _SPREAD
+            and evals[1] >= _MIDDLE * evals[2]
+            and evals[0] <= _ONE_AXIS * evals[1]
+        ):
+            return evecs[:, 0], evecs[:, 2]
     return None
 
 

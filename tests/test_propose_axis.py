@@ -76,3 +76,15 @@ def test_the_clicked_edge_is_the_nearest_feature_edge() -> None:
     p, _ = _click(wp)
     e = edge_axis(wp, p + np.array([0.0, 0.015, 0.0]))  # at the rim's edge on the +y face
     assert e is not None and abs(float(e @ [0.0, 1.0, 0.0])) < 1e-9  # along the rim, not across
+
+
+def test_a_drafted_wall_turns_about_the_part_axis_not_its_slanted_generator() -> None:
+    """A frustum (18° draft) from an STL: the normals keep their component along z, so z is the
+    axis (the direction of least curvature would be the generator, 18° off)."""
+    mesh = trimesh.creation.revolve(np.array([[0, 0], [60, 0], [40, 60], [0, 60.0]]), sections=128)
+    mesh.apply_scale(0.001)
+    wp = Workpiece("frustum", mesh, (convex_piece(mesh.vertices),), 0.0, None)
+    phi = np.arctan2(20.0, 60.0)
+    got = propose_axis(wp, np.array([-0.05, 0.0, 0.03]), np.array([-np.cos(phi), 0.0, np.sin(phi)]))
+    assert got.source == "curvature"
+    assert got.axis.tolist() == [0.0, 0.0, 1.0]  # snapped: the standing part's task as before
