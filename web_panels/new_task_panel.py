@@ -14,6 +14,12 @@ point clicked in Teach ("second click"), after a distance, or where the contour 
 end": the wall ends or turns away; `completed`, with the reason). Choosing a built-in part sets
 Contour to what its seam is (open for a wall); the proposal made when a part or holder is chosen,
 before any click, is the closed loop from the side facing the tool arm.
+
+The contour turns about the axis Teach shows at the click (proposed from the part,
+`scenes.axis.propose_axis`, or the operator's choice). A part whose axis is not its z (lying on
+its side) is placed upright in its holder by the proposal (`upright_in_holder`: on the table
+turned so the clicked side faces the tool arm; in the part arm hung by its end face, A6 turning
+the clicked side to the tool arm); the click stays where it was on the part.
 """
 
 from __future__ import annotations
@@ -28,10 +34,18 @@ import numpy as np
 import viser
 
 from scenes.arms import TOOLS
+from scenes.axis import propose_axis
 from scenes.mesh_import import MeshImportError, load_mesh_workpiece
 from scenes.workpiece import Workpiece
 from scenes.workpieces import build_workpiece
-from task_library.proposal import OpenEnd, ProposalError, propose_contour_task, taught_frame
+from task_library.proposal import (
+    OpenEnd,
+    ProposalError,
+    axis_is_z,
+    propose_contour_task,
+    taught_frame,
+    upright_in_holder,
+)
 from task_library.schema import MESH_UNIT_M
 from task_library.storage import UPLOADS
 from web_panels.editor import PresetEditor
@@ -61,14 +75,29 @@ FACING_TOOL_ARM_WP = {"table": np.array([-1.0, 0.0, 0.0]), "part_arm": np.array(
 
 
 def side_touch(wp: Workpiece, holder: str) -> np.ndarray | None:
-    """The taught frame where a level ray from the tool arm's side meets the part at half its
-    height, or None when it misses."""
+    """The point and normal (a frame, z along the normal) where a level ray from the tool arm's
+    side meets the part at half its height, or None when it misses."""
     lo, hi = wp.mesh.bounds
     centre = 0.5 * (lo + hi)
     facing = FACING_TOOL_ARM_WP[holder]
     origin = centre + facing * (float(np.linalg.norm(hi - lo)) + 0.1)
-    T = pick_on_mesh(wp.mesh, np.eye(4), origin, -facing)
-    return None if T is None else taught_frame(T[:3, 3], T[:3, 2])
+    return pick_on_mesh(wp.mesh, np.eye(4), origin, -facing)
+
+
+def taught_at(
+    wp: Workpiece, T_click: np.ndarray, holder: str, axis_wp: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(C, â, T_holder_wp or None): the taught frame at a click on `wp` round the axis `axis_wp`
+    (proposed from the part when None, `scenes.axis.propose_axis`) and, for a part whose axis is
+    not its z (lying on its side), its placement upright in the holder (`upright_in_holder`; on
+    the table turned so the clicked side faces the tool arm)."""
+    p, n = T_click[:3, 3], T_click[:3, 2]
+    a = propose_axis(wp, p, n).axis if axis_wp is None else np.asarray(axis_wp, float)
+    C = taught_frame(p, n, a)
+    if axis_is_z(a):
+        return C, a, None
+    facing = FACING_TOOL_ARM_WP["table"] if holder == "table" else None
+    return C, a, upright_in_holder(a, wp.mesh.vertices, normal_wp=C[:3, 2], facing_holder=facing)
 
 
 def task_name(part: str) -> str:
@@ -208,6 +237,12 @@ class NewTaskPanel:
             self.part.value = UPLOADED
         self._propose(wp, None, event.client)
 
+    def repropose_at_click(self, event: Any) -> None:
+        """Teach's contour axis changed: the task at the click again, round the new axis (when a
+        task was proposed at a click)."""
+        if self.proposed_T_wp is not None and self._teach().placed_T_wp is not None:
+            self._on_propose(event)
+
     def _on_propose(self, event: Any) -> None:
         T = self._teach().placed_T_wp
         if T is None:
@@ -257,12 +292,13 @@ class NewTaskPanel:
         """Propose, load and describe the task; returns what the toast says."""
         holder = self.holder.value
         if T_click is None:
-            C = side_touch(wp, holder)
-            if C is None:
+            T_side = side_touch(wp, holder)
+            if T_side is None:
                 raise ProposalError(f"no side of {wp.name!r} faces the tool arm: click on it")
+            C, axis, placement = taught_at(wp, T_side, holder)
             where = "its side facing the tool arm"
         else:
-            C = taught_frame(T_click[:3, 3], T_click[:3, 2])
+            C, axis, placement = taught_at(wp, T_click, holder, self._teach().axis_wp)
             where = "the click"
         open_contour = T_click is not None and self.contour.value == "open"
         contour: dict[str, Any] = {}
@@ -306,6 +342,8 @@ class NewTaskPanel:
                 if open_contour
                 else f"Contour round {self._display_name(mesh, wp)} ({holder}), taught by a click"
             ),
+            part_axis_wp=tuple(float(v) for v in axis),
+            workpiece_in_holder=placement,
             **contour,
         )
         self._proposed = proposal.preset  # before the editor's listeners see it

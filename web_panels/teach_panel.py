@@ -12,6 +12,13 @@ For an open contour (New task's Contour: open) the click also shows the directio
 arrow at the click along the taught frame's x (`taught_frame`: the part's axis × the normal),
 turned round by "Flip direction" or a click on the arrow's head (a ball); "Click the end point next" makes the next click the stretch's
 end point (a marker there) instead of the start.
+
+The axis the contour turns about is drawn at the click too: a blue arrow (distinct from the green
+one) along the part's axis â that the click proposes (`scenes.axis.propose_axis`: an extrusion's
+axis, the seam's plane or the face's direction of least curvature), so a part lying on its side
+is taught like a standing one. "Contour axis" changes it (x / y / z of the part, along the
+clicked edge, or back to the proposed one); a change re-proposes the task at the click
+(`on_axis_change`, New task's proposal).
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ import numpy as np
 import viser
 
 from scenes.arms import TOOLS
+from scenes.axis import ProposedAxis, edge_axis, propose_axis
 from scenes.workpiece import Workpiece
 from server.session.views import Snapshot
 from task_library.proposal import ProposalError, taught_frame
@@ -47,18 +55,51 @@ ARROW_LENGTH_M = 0.06
 ARROW_LIFT_M = 0.012  # drawn this far out of the surface, clear of the part
 ARROW_COLOR = (40, 160, 60)
 END_COLOR = (200, 40, 40)
+AXIS_NODE = f"{node(WORKPIECE_BODY)}/teach_axis"
+AXIS_COLOR = (40, 90, 220)
+AXIS_LENGTH_M = 0.08
+AXIS_CHOICES = (
+    "proposed",
+    "x of the part",
+    "y of the part",
+    "z of the part",
+    "along the clicked edge",
+)
+_Z = (0.0, 0.0, 1.0)
 
 
-def travel_arrow(T_wp: np.ndarray, direction: int) -> np.ndarray | None:
+def travel_arrow(
+    T_wp: np.ndarray, direction: int, axis_wp: np.ndarray | tuple = _Z
+) -> np.ndarray | None:
     """(1, 2, 3) the direction-of-travel arrow at a clicked frame (workpiece frame): from just
     out of the surface along the taught frame's x (times `direction`), or None where no contour
     round the part's axis passes (a top or bottom face)."""
     try:
-        C = taught_frame(T_wp[:3, 3], T_wp[:3, 2])
+        C = taught_frame(T_wp[:3, 3], T_wp[:3, 2], axis_wp)
     except ProposalError:
         return None
     p0 = C[:3, 3] + ARROW_LIFT_M * C[:3, 2]
     return np.array([[p0, p0 + direction * ARROW_LENGTH_M * C[:3, 0]]])
+
+
+def axis_arrow(T_wp: np.ndarray, axis_wp: np.ndarray) -> np.ndarray:
+    """(1, 2, 3) the contour-axis arrow at a clicked frame: from just out of the surface along
+    the axis (workpiece frame)."""
+    p0 = T_wp[:3, 3] + 1.5 * ARROW_LIFT_M * T_wp[:3, 2]
+    return np.array([[p0, p0 + AXIS_LENGTH_M * np.asarray(axis_wp, float)]])
+
+
+def chosen_axis(wp: Workpiece, T_wp: np.ndarray, choice: str) -> ProposedAxis:
+    """The contour axis for `choice` (one of AXIS_CHOICES) at the clicked frame."""
+    if choice == "proposed":
+        return propose_axis(wp, T_wp[:3, 3], T_wp[:3, 2])
+    if choice == "along the clicked edge":
+        e = edge_axis(wp, T_wp[:3, 3])
+        if e is None:
+            raise ProposalError("the part has no edge near the click: choose x, y or z")
+        return ProposedAxis(e, "curvature")
+    k = "xyz".index(choice[0])
+    return ProposedAxis(np.eye(3)[k], "part z")
 
 
 class TeachPanel:
@@ -81,6 +122,10 @@ class TeachPanel:
         self.arrow: Any = None
         self.head: Any = None
         self.end_marker: Any = None
+        self.axis_wp: np.ndarray | None = None  # the contour axis at the click (workpiece frame)
+        self.axis_source = ""
+        self.axis_node: Any = None
+        self.on_axis_change: Callable[[Any], None] | None = None  # re-proposes (New task)
         gui = server.gui
         with gui.add_folder("Teach"):
             self.placed = gui.add_markdown("Click the workpiece to place a task frame.")
@@ -101,6 +146,13 @@ class TeachPanel:
                 hint="the next click on the part is where an open contour's tracking ends",
             )
             self.end_click.on_click(guard.wrap(self._on_end_click, "end point click"))
+            self.axis_choice = gui.add_dropdown(
+                "Contour axis", AXIS_CHOICES, initial_value="proposed",
+                hint="the axis the contour turns about (the blue arrow at the click): proposed "
+                "from the part, an axis of the part, or along the clicked edge",
+            )  # fmt: skip
+            self.axis_choice.on_update(guard.wrap(self._on_axis_choice, "contour axis"))
+            self.axis_text = gui.add_markdown("")
             self.travel = gui.add_markdown("")
 
     # --- picking ---------------------------------------------------------------------------
@@ -140,9 +192,44 @@ class TeachPanel:
         self.next_click_end = True
         self.travel.content = "Click on the part where the tracking should end."
 
+    def _on_axis_choice(self, event: Any) -> None:
+        if self.placed_T_wp is None:
+            return
+        self._choose_axis()
+        self._draw_arrow()
+        self._show()
+        if self.on_axis_change is not None:
+            self.on_axis_change(event)
+
+    def _choose_axis(self) -> None:
+        wp, T = self._workpiece(), self.placed_T_wp
+        if wp is None or T is None:
+            return
+        got = chosen_axis(wp, T, self.axis_choice.value)
+        self.axis_wp, self.axis_source = got.axis, got.source
+
+    def _draw_axis(self) -> None:
+        T, a = self.placed_T_wp, self.axis_wp
+        with self._lock:
+            if T is None or a is None:
+                if self.axis_node is not None:
+                    self.axis_node.visible = False
+                return
+            pts = axis_arrow(T, a)
+            if self.axis_node is None:
+                self.axis_node = self.server.scene.add_arrows(
+                    AXIS_NODE, pts, AXIS_COLOR, shaft_radius=0.003, head_radius=0.007,
+                    head_length=0.015,
+                )  # fmt: skip
+            else:
+                self.axis_node.points = pts
+                self.axis_node.visible = True
+
     def _draw_arrow(self) -> None:
+        self._draw_axis()
         T = self.placed_T_wp
-        pts = None if T is None else travel_arrow(T, self.direction)
+        a = _Z if self.axis_wp is None else self.axis_wp
+        pts = None if T is None else travel_arrow(T, self.direction, a)
         with self._lock:
             if pts is None:
                 for n in (self.arrow, self.head):
@@ -173,6 +260,7 @@ class TeachPanel:
                 self.gizmo.on_update(self.guard.wrap(self._on_gizmo, "task frame gizmo"))
             self.gizmo.position = T_wp[:3, 3]
             self.gizmo.wxyz = wxyz(T_wp[:3, :3])
+        self._choose_axis()
         self._draw_arrow()
         self._show()
 
@@ -197,6 +285,16 @@ class TeachPanel:
             f"rpy {', '.join(f'{v:.1f}' for v in rpy)}°"
         )
         self.apply.disabled = False
+        a = self.axis_wp
+        if a is not None:
+            self.axis_text.content = (
+                f"Contour axis (blue arrow): ({a[0]:.2f}, {a[1]:.2f}, {a[2]:.2f}) of the part"
+                + (
+                    f", proposed from its {self.axis_source}"
+                    if self.axis_choice.value == "proposed"
+                    else ""
+                )
+            )
         way = "along" if self.direction == 1 else "against"
         end = self.end_T_wp
         where = "" if end is None else ", ".join(f"{v:.1f}" for v in (1000.0 * end[:3, 3]).tolist())
@@ -205,17 +303,30 @@ class TeachPanel:
             + (f"; end point at {where} mm" if end is not None else "")
         )
 
+    def click_state(self) -> tuple[np.ndarray, np.ndarray | None, int] | None:
+        """The click (start frame, end point, direction), to be placed again by `restore` on
+        the same part drawn anew (a proposal that turned the part in its holder)."""
+        T = self.placed_T_wp
+        return None if T is None else (T.copy(), self.end_T_wp, self.direction)
+
+    def restore(self, state: tuple[np.ndarray, np.ndarray | None, int]) -> None:
+        T, end, self.direction = state
+        if end is not None:
+            self.place_end(end)
+        self.place(T)
+
     def clear(self) -> None:
         """Before the scene is rebuilt: the gizmo, arrow and end marker hang under the workpiece
         frame."""
         with self._lock:
-            for n in (self.gizmo, self.arrow, self.head, self.end_marker):
+            for n in (self.gizmo, self.arrow, self.head, self.end_marker, self.axis_node):
                 if n is not None:
                     n.remove()
             self.gizmo, self.placed_T_wp, self.arrow, self.head = None, None, None, None
+            self.axis_node, self.axis_wp = None, None
             self.end_marker, self.end_T_wp, self.next_click_end = None, None, False
         self.placed.content = "Click the workpiece to place a task frame."
-        self.travel.content = ""
+        self.travel.content = self.axis_text.content = ""
         self.apply.disabled = True
 
     def _on_apply(self, _event: Any) -> None:

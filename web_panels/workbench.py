@@ -127,6 +127,7 @@ class Workbench:
             session.snapshot,
             lambda: self._workpiece,
         )
+        self.teach.on_axis_change = self.new_task.repropose_at_click
         self.jog = JogPanel(server, self.guard, self.form, session)
         self.arms = ArmsPanel(server)
         self.overlays = Overlays(server)
@@ -233,6 +234,15 @@ class Workbench:
             self.run.clear()
             self.plots.clear()
         self._drawn_preset = self.session.preset
+        # a task proposed at the click that turned the part in its holder: the click stays
+        old, taught = self._workpiece, self.new_task.proposed_T_wp
+        kept = self.teach.click_state()
+        if not (
+            kept is not None and taught is not None and wp is not None and old is not None
+            and (wp.name, wp.params) == (old.name, old.params)
+            and np.allclose(taught[:3, 3], kept[0][:3, 3])
+        ):  # fmt: skip
+            kept = None
         self.teach.clear()
         self.overlays.clear_workpiece()
         self.check_marker.clear()
@@ -247,6 +257,8 @@ class Workbench:
         self.overlays.rebuild(wp)
         self.collision.rebuild(wp)
         self._workpiece = wp
+        if kept is not None:
+            self.teach.restore(kept)
         self._drawn_version = version
         self._requested_cell = (self.session.preset.cell, self.session.base_dir)
         if WORKPIECE_BODY in snap.body_names:  # new browsers look at the part, arms in view
