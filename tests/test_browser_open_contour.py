@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from browser_helpers import (
+    body_text,
     choose,
     click_button,
     free_port,
@@ -162,6 +163,27 @@ def test_an_open_wall_taught_by_clicks_runs_the_chosen_way_to_the_end_point(benc
     m = json.loads((out / "metrics.json").read_text())
     assert [mv["outcome"] for mv in m["moves"]] == ["completed"] * 3, m["moves"]
     assert m["moves"][1]["reason"] == "past the end point"
+    # the Run panel and the summary toast quote the taught stretch's coverage (issue 28 item 4),
+    # metrics.json's `tracking.stretch`, not the whole seam's (round the wall: far lower)
+    st = m["tracking"]["stretch"]
+    assert st["ends_at"] == ["end point"] and st["coverage"] >= 0.99, st
+    assert m["tracking"]["coverage"] < 0.5, m["tracking"]
+    wait_until(
+        page,
+        lambda: ((wb.run.last_metrics or {}).get("tracking") or {}).get("stretch") == st,
+        10,
+        "the run's figures shown",
+    )
+    shown = f"coverage of the taught stretch: {st['coverage']:.3f}"
+    wait_until(page, lambda: shown in body_text(page), 10, "the stretch's coverage in the panel")
+    assert "coverage of the whole contour" not in body_text(page)
+
+    def toast() -> str:
+        texts = page.locator(".mantine-Notification-root").all_inner_texts()
+        return next((t for t in texts if "Run completed" in t), "")
+
+    wait_until(page, lambda: toast(), 10, "the summary toast")
+    assert f"coverage of the taught stretch {st['coverage']:.3f}" in toast(), toast()
     tel = np.genfromtxt(out / "telemetry.csv", delimiter=",", names=True)
     move = tel["move_index"].astype(int)
 
@@ -204,11 +226,13 @@ def test_an_open_wall_taught_by_clicks_runs_the_chosen_way_to_the_end_point(benc
     contact = tel["contact_true"][track] > 0.5
     cov, _ = seam_coverage(sub, tool[contact], TIP_RADIUS_M)
     assert cov >= 0.99, cov
+    assert st["coverage"] == pytest.approx(cov, abs=0.01)  # the task's stretch is the clicks'
     tr = m["tracking"]
     assert tr["force_error_rms_n"] <= 0.05 * tr["force_setpoint_n"], tr
     assert tr["orientation_error_max_deg"] <= 6.0, tr
     print(
-        f"open wall by clicks: stretch coverage {cov:.3f}, force RMS "
+        f"open wall by clicks: stretch coverage {cov:.3f} (metrics.json {st['coverage']:.3f}, "
+        f"{st['length_mm']:.1f} mm; whole seam {tr['coverage']:.3f}), force RMS "
         f"{tr['force_error_rms_n']:.3f} N, orientation {tr['orientation_error_rms_deg']:.2f}° / "
         f"{tr['orientation_error_max_deg']:.2f}°"
     )

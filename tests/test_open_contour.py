@@ -276,3 +276,70 @@ def test_an_open_wall_held_by_the_part_arm_runs_either_way():
     assert m["moves"][1]["reason"] == "100.0 mm travelled"
     assert tr["coverage"] >= 0.25  # 100 mm of the 386 mm seam
     assert tr["force_error_rms_n"] <= 0.05 * 20.0 and tr["orientation_error_max_deg"] <= 6.0, tr
+
+
+# --- metrics.json: the taught stretch of an open pass (issue 28, item 4) -------------------
+
+
+@pytest.mark.slow  # closed-loop runs
+@pytest.mark.parametrize("end", ["distance", "point", "contour_end"])
+def test_metrics_carry_the_taught_stretch_of_an_open_pass(end):
+    """An open pass on the sinusoidal wall: metrics.json's `tracking.stretch` is the stretch the
+    task was taught — from where the move starts to its end (the distance, the end point's
+    plane, the contour's end) — found from the task alone, and it was covered, while the whole
+    seam (round the wall) is covered only a fraction; the Run panel and the summary toast
+    quote the stretch."""
+    from server.session.generality import _offset_arc_mm
+    from web_panels.run_panel import coverage_label, key_numbers, run_summary
+
+    # seed 0: a click at a trough; seed 5 runs to the wall's +y end (SINE_LOCK)
+    seed = 5 if end == "contour_end" else 0
+    data, k0, k1 = open_wall_case_preset(("sinusoidal", seed, 50.0), end)
+    preset = validate(data)
+    m, session = run_preset(preset)
+    assert m["outcome"] == "completed", m["moves"]
+    tr = m["tracking"]
+    st = tr["stretch"]
+    seam = session.run.workpiece.seam
+    P = seam.points_m * 1e3
+    # it starts at the click and ends where the benchmark (which knows the click) says
+    assert np.linalg.norm(np.asarray(st["start_mm"]) - P[k0]) <= 3.0, (st, P[k0])
+    assert np.linalg.norm(np.asarray(st["end_mm"]) - P[k1]) <= 3.0, (st, P[k1])
+    s = _offset_arc_mm(seam, 0.005)
+    assert st["length_mm"] == pytest.approx(abs(s[k1] - s[k0]), abs=3.0)
+    assert st["ends_at"] == [{"distance": "distance", "point": "end point"}.get(end, "contour end")]
+    assert st["move"] == "track" and st["ticks"] > 100
+    assert st["coverage"] >= 0.99, st
+    assert tr["coverage"] <= 0.5 * st["coverage"], (tr["coverage"], st["coverage"])
+    assert st["force_error_rms_n"] <= 0.05 * tr["force_setpoint_n"], st
+    assert st["force_error_rms_fraction"] == pytest.approx(
+        st["force_error_rms_n"] / tr["force_setpoint_n"]
+    )
+    assert 0.0 < st["orientation_error_rms_deg"] <= st["orientation_error_max_deg"] <= 6.0, st
+    # the product's words for it
+    label = coverage_label(preset, m)
+    assert label == "coverage of the taught stretch"
+    assert (label, f"{st['coverage']:.3f}") in key_numbers(m, preset)
+    assert f"coverage of the taught stretch {st['coverage']:.3f}" in run_summary(m, preset)
+    print(
+        f"{end}: stretch {st['length_mm']:.1f} mm, coverage {st['coverage']:.4f} (whole seam "
+        f"{tr['coverage']:.4f}), force RMS {st['force_error_rms_n']:.3f} N, orientation "
+        f"{st['orientation_error_rms_deg']:.2f}° / {st['orientation_error_max_deg']:.2f}°"
+    )
+
+
+def test_a_closed_contour_is_labelled_so_and_has_no_stretch():
+    from web_panels.run_panel import coverage_label, key_numbers
+
+    p = _proposal(
+        "sine_wall",
+        {"amplitude_m": 0.0, "length_m": 0.4},
+        300,
+        OpenEnd("distance", distance_mm=50.0),
+    )
+    d = p.preset.model_dump(mode="json", exclude_none=True)
+    d["moves"][1]["stop"] = {"closed_loop": True}
+    closed = validate(d)
+    m = {"outcome": "completed", "sim_time_s": 1.0, "tracking": {"coverage": 0.998}}
+    assert coverage_label(closed, m) == "coverage of the closed contour"
+    assert ("coverage of the closed contour", "0.998") in key_numbers(m, closed)

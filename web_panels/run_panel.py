@@ -28,10 +28,14 @@ OUTCOME_COLOR = {"completed": "green", "aborted": "yellow"}
 REFUSED_COMMANDS = ("Run: ", "StepOnce: ", "MoveToStart: ")
 
 
-def coverage_label(preset: Any) -> str:
-    """What metrics.json's coverage is of, said for the task: the whole contour (seam) in both
-    cases, which an open pass covers only a stretch of."""
+def coverage_label(preset: Any, m: dict[str, Any] | None = None) -> str:
+    """What the coverage shown is of, said for the task: the taught stretch for an open pass
+    whose metrics carry it (`tracking.stretch`: a pass to an end point, a distance or the
+    contour's end), the closed contour for a loop, else the whole contour (seam), which an open
+    pass (e.g. one that ends on an angle) covers only a stretch of."""
     tracking = [mv for mv in getattr(preset, "moves", ()) if mv.tracking.mode != "off"]
+    if m is not None and (m.get("tracking") or {}).get("stretch") is not None:
+        return "coverage of the taught stretch"
     if not tracking:
         return "coverage"
     if any(mv.stop.closed_loop for mv in tracking):
@@ -39,12 +43,20 @@ def coverage_label(preset: Any) -> str:
     return "coverage of the whole contour (open pass)"
 
 
+def coverage_figure(m: dict[str, Any]) -> float | None:
+    """The coverage `coverage_label` names: the taught stretch's, else the seam's."""
+    tr = m.get("tracking") or {}
+    stretch = tr.get("stretch")
+    return tr.get("coverage") if stretch is None else stretch.get("coverage")
+
+
 def key_numbers(m: dict[str, Any], preset: Any = None) -> list[tuple[str, str]]:
     """The few numbers of metrics.json an operator looks at first, formatted for display."""
     tr, arms = m.get("tracking", {}), m.get("arms", {})
     rows = [("outcome", str(m["outcome"])), ("sim time", f"{m['sim_time_s']:.2f} s")]
+    if (cov := coverage_figure(m)) is not None:
+        rows.append((coverage_label(preset, m), f"{cov:.3f}"))
     for key, label, fmt in (
-        ("coverage", coverage_label(preset), "{:.3f}"),
         ("force_error_rms_n", "force error RMS", "{:.2f} N"),
         ("force_error_max_n", "force error max", "{:.2f} N"),
         ("orientation_error_rms_deg", "orientation error RMS", "{:.2f}°"),
@@ -95,8 +107,8 @@ def run_summary(m: dict[str, Any], preset: Any) -> str:
         parts.append(f"stopped: {m['reason']}")
     tr, db = m.get("tracking", {}), m.get("deburring") or {}
     figures = []
-    if tr.get("coverage") is not None:
-        figures.append(f"{coverage_label(preset)} {tr['coverage']:.3f}")
+    if (cov := coverage_figure(m)) is not None:
+        figures.append(f"{coverage_label(preset, m)} {cov:.3f}")
     if tr.get("force_error_rms_n") is not None:
         figures.append(f"force error RMS {tr['force_error_rms_n']:.2f} N")
     if tr.get("orientation_error_rms_deg") is not None:

@@ -21,6 +21,7 @@ from scenes.families import FAMILIES, min_radius_m
 from scenes.generator_kit import SEAM_SPACING_M
 from scenes.rotations import matrix_to_rpy_deg, rot_z, rpy_to_matrix
 from scenes.workpieces import build_workpiece
+from server.session.metrics import ball_centre_arc_m, stretch_figures
 from server.session.runner import run_preset
 from task_library.migration import migrate
 from task_library.proposal import OpenEnd, propose_contour_task, taught_frame
@@ -204,8 +205,7 @@ class OpenWallCase(NamedTuple):
 def _offset_arc_mm(seam, tip_radius_m: float) -> np.ndarray:
     """Cumulative length [mm] along the ball centre's path (the seam offset by the ball's radius
     along its normal): what the move's travel measures."""
-    c = seam.points_m + tip_radius_m * seam.normals
-    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=1))]) * 1e3
+    return ball_centre_arc_m(seam, np.arange(len(seam.points_m)), tip_radius_m) * 1e3
 
 
 def open_wall_click(case: OpenWallCase, end: str) -> tuple[int, int, int]:
@@ -270,54 +270,23 @@ def open_wall_case_preset(case: OpenWallCase | tuple, end: str) -> tuple[dict[st
     return proposal.preset.model_dump(mode="json", exclude_none=True), k0, k1
 
 
-def stretch_figures(session, k0: int, k1: int) -> dict[str, float]:
-    """The taught stretch's figures (seam indices k0 … k1, either order): the fraction of it
-    passed in contact during the tracking move(s), and the force error RMS (fraction of the
-    setpoint) and orientation error RMS / max over the tracking phase's ticks whose nearest
-    seam point lies in it (beyond the stretch, e.g. round a wall's end, there is no seam to
-    judge the frame by: points past the seam's ends are left out)."""
-    from scenes.workpiece import seam_from_samples
-    from server.session.metrics import contact_flags, seam_coverage, tool_points, tracking_mask
-
-    seam = session.run.workpiece.seam
+def open_wall_stretch_figures(session, k0: int, k1: int) -> dict[str, float]:
+    """The figures of the stretch k0 … k1 (seam indices, either order) in the benchmark's row
+    keys, by the metrics' own `stretch_figures` (which metrics.json's `tracking.stretch` uses
+    for the stretch the task says)."""
     lo, hi = sorted((k0, k1))
-    sub = seam_from_samples(
-        seam.points_m[lo : hi + 1], seam.tangents[lo : hi + 1], seam.normals[lo : hi + 1],
-        closed=False,
-    )  # fmt: skip
-    tel = session.telemetry
-    mi = tel["move_index"].astype(int)
-    mask = tracking_mask(session)
-    tracked = np.isin(mi, np.unique(mi[mask]))
-    cov, _ = seam_coverage(
-        sub, tool_points(session, contact_flags(session) & tracked), TIP_RADIUS_M
-    )
-    pts = tool_points(session, mask)
-    _, idx = seam_coverage(seam, pts, TIP_RADIUS_M)
-    # (a point past either end of the seam has its end sample nearest: beyond it, not on it)
-    inside = (idx >= lo) & (idx <= hi) & (idx > 0) & (idx < len(seam.points_m) - 1)
-    sp = tel["setpoint"][mask][inside]
-    axis = 2  # the proposal's normal: z, pushing along −z
-    R_task = tel["task_R_world"][mask][inside].reshape(-1, 3, 3)
-    n_world = R_task[:, :, axis] * np.sign(sp[:, axis])[:, None]
-    f_on_part = (tel["contact_force_true_world_n"] - tel["cutting_force_true_world_n"])[mask]
-    f_true = np.sum(f_on_part[inside] * n_world, axis=1)
-    f_set = np.abs(sp[:, axis])
-    err = (f_true - f_set) / f_set
-    R_wp = tel["T_world_workpiece_true"][mask][inside][:, :9].reshape(-1, 3, 3)
-    n_seam = -np.einsum("nij,nj->ni", R_wp, seam.normals[idx[inside]])
-    ang = np.degrees(np.arccos(np.clip(np.sum(n_world * n_seam, axis=1), -1.0, 1.0)))
+    f = stretch_figures(session, np.arange(lo, hi + 1))
     return {
-        "stretch_coverage": cov,
-        "force_error_rms": float(np.sqrt(np.mean(err**2))) if len(err) else math.nan,
-        "orientation_error_rms_deg": float(np.sqrt(np.mean(ang**2))) if len(ang) else math.nan,
-        "orientation_error_max_deg": float(np.max(ang)) if len(ang) else math.nan,
+        "stretch_coverage": f["coverage"],
+        "force_error_rms": f["force_error_rms_fraction"],
+        "orientation_error_rms_deg": f["orientation_error_rms_deg"],
+        "orientation_error_max_deg": f["orientation_error_max_deg"],
     }
 
 
 def run_open_wall_case(case: OpenWallCase | tuple, end: str) -> dict[str, Any]:
     """Run one open-wall case headless on the realistic cell (the default): the figures the suite
-    prints, the stretch's (`stretch_figures`) and the run's."""
+    prints, the stretch's (`open_wall_stretch_figures`) and the run's."""
     case = OpenWallCase(*case)
     data, k0, k1 = open_wall_case_preset(case, end)
     metrics, session = run_preset(Preset.model_validate(data))
@@ -336,7 +305,7 @@ def run_open_wall_case(case: OpenWallCase | tuple, end: str) -> dict[str, Any]:
         "sim_time_s": metrics["sim_time_s"],
     }
     if tel_n := session.telemetry.n:
-        row.update(stretch_figures(session, k0, k1))
+        row.update(open_wall_stretch_figures(session, k0, k1))
     else:
         row.update(stretch_coverage=0.0, force_error_rms=math.nan,
                    orientation_error_rms_deg=math.nan, orientation_error_max_deg=math.nan)  # fmt: skip

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from scenes.arms import TOOLS
-from scenes.workpiece import Seam
+from scenes.workpiece import Seam, seam_from_samples
 from server.cell.clearance import ARM_KINDS, KIND_NAMES
 from server.control.move import normal_axis as control_normal_axis
 from server.control.redundancy import motion_share
@@ -29,6 +29,7 @@ from server.control.task_frame import relative_jacobian
 from server.session.deburr_metrics import deburring_metrics, deburring_phase
 from server.session.loop import Session
 from server.session.telemetry import tool_points_in_workpiece
+from task_library.schema import END_PLANE_RADIUS_MM
 
 TRACKING_SETTLE_S = 0.5
 ARMS = ("tool_arm", "part_arm")
@@ -173,6 +174,208 @@ def seam_coverage(seam: Seam, pts_wp: np.ndarray, tip_radius_m: float) -> tuple[
     return float(min(1.0, covered / total)), idx
 
 
+def contact_in_tracked_moves(session: Session, mask: np.ndarray) -> np.ndarray:
+    """(n,) bool: the ticks in contact during the moves that have a tracking phase (`mask`)."""
+    mi = session.telemetry["move_index"].astype(int)
+    return contact_flags(session) & np.isin(mi, np.unique(mi[mask]))
+
+
+def tracking_normal(session: Session, mask: np.ndarray) -> tuple[int, float, float]:
+    """(axis, sign, |setpoint| [N]) of the force-controlled normal of the tracking phase, from its
+    first tick: the one rule the controller's tracker uses (a tracking move has one)."""
+    tel = session.telemetry
+    sp = tel["setpoint"][mask]
+    fmask = tel["force_mask"][mask] > 0.5
+    normal = control_normal_axis(fmask[0].tolist(), sp[0].tolist())
+    axis = 0 if normal is None else normal
+    return axis, float(np.sign(sp[0, axis])), float(abs(sp[0, axis]))
+
+
+def normal_forces(
+    session: Session, mask: np.ndarray, axis: int, sign: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per tick of mask: the force along the task normal [N] the part really felt (the F/T
+    estimate on a cell without truth) and the F/T estimate."""
+    tel = session.telemetry
+    f_meas = tel["wrench_task"][mask][:, axis] * sign
+    if not session.has_truth:
+        return f_meas, f_meas  # the F/T estimate is all a robot has
+    # the part's real contact force along the task normal (other contacts, e.g. against a
+    # collar, are other directions of the same task and not part of this error)
+    n_world = tel["task_R_world"][mask].reshape(-1, 3, 3)[:, :, axis] * sign
+    # (with a cutting process on, its normal component is part of what the tool exerts)
+    f_on_part = tel["contact_force_true_world_n"][mask] - tel["cutting_force_true_world_n"][mask]
+    return np.sum(f_on_part * n_world, axis=1), f_meas
+
+
+def orientation_errors(
+    session: Session, mask: np.ndarray, axis: int, sign: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per tick of mask: the angle [deg] between the task's normal axis and the seam's inward
+    normal at the nearest seam point (both in world), and that seam index."""
+    tel, seam = session.telemetry, session.run.workpiece.seam
+    tip_radius_m = TOOLS[session.run.preset.cell.tool].tip_radius_m
+    _, idx = seam_coverage(seam, tool_points(session, mask), tip_radius_m)
+    n_task = tel["task_R_world"][mask].reshape(-1, 3, 3)[:, :, axis] * sign
+    R_wp = (
+        tel["T_world_workpiece_true"][mask][:, :9].reshape(-1, 3, 3)
+        if session.has_truth
+        else measured_workpiece_rotations(session, mask)
+    )
+    n_seam = -np.einsum("nij,nj->ni", R_wp, seam.normals[idx])
+    cosang = np.clip(np.sum(n_task * n_seam, axis=1), -1.0, 1.0)
+    return np.rad2deg(np.arccos(cosang)), idx
+
+
+def ball_centre_arc_m(seam: Seam, order: np.ndarray, tip_radius_m: float) -> np.ndarray:
+    """Cumulative length [m] along the ball centre's path (the seam offset by the ball's radius
+    along its normal) over the seam samples `order`, from its first: what a move's travel
+    measures."""
+    c = seam.points_m[order] + tip_radius_m * seam.normals[order]
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=1))])
+
+
+OPEN_ENDS = ("distance", "end point", "contour end")
+
+
+def open_pass_move(session: Session, mask: np.ndarray) -> int | None:
+    """The index of the first tracking move that is an open pass: one whose stop is a distance
+    (`distance_mm`), an end point's plane (`past_plane`) or the contour's end
+    (`contour_end_after_mm`), and not a closed loop. None when there is none."""
+    mi = session.telemetry["move_index"].astype(int)
+    for k in np.unique(mi[mask]):
+        stop = session.run.moves[int(k)].spec.stop
+        if stop.closed_loop:
+            continue
+        if stop.distance_mm or stop.past_plane or stop.contour_end_after_mm:
+            return int(k)
+    return None
+
+
+def taught_stretch_indices(session: Session, k: int) -> tuple[np.ndarray, list[str]]:
+    """The seam samples (in the order of travel) of the stretch move k was taught to pass, and
+    which of its stops end the stretch there.
+
+    The stretch starts at the seam point nearest the tool point where the move starts (its first
+    tick in contact, else its first tick), and runs the way the move's velocity setpoint points
+    there (in the workpiece frame, against the seam's local direction) to: the distance
+    (`distance_mm`, along the ball centre's path), the first sample past the end point's plane
+    within its radius (`past_plane`; else the sample nearest the end point), or the seam's end
+    (`contour_end_after_mm`: where the contour ends; a closed seam, all of it). With several
+    stops, `combine` any: the first reached; all: the last."""
+    run, tel = session.run, session.telemetry
+    seam = run.workpiece.seam
+    stop = run.moves[k].spec.stop
+    tip_radius_m = TOOLS[run.preset.cell.tool].tip_radius_m
+    P, n = seam.points_m, len(seam.points_m)
+    ticks = np.flatnonzero(tel["move_index"].astype(int) == k)
+    touching = ticks[contact_flags(session)[ticks]]
+    i0 = int(touching[0] if len(touching) else ticks[0])
+    at = np.zeros(tel.n, dtype=bool)
+    at[i0] = True
+    k0 = int(nearest_points(P, tool_points(session, at))[0][0])
+    # the velocity setpoint's direction there, in the workpiece frame
+    v_task = tel["setpoint"][i0][:3] * (tel["force_mask"][i0][:3] < 0.5)
+    v_world = tel["task_R_world"][i0].reshape(3, 3) @ v_task
+    R_wp = (
+        tel["T_world_workpiece_true"][i0][:9].reshape(3, 3)
+        if session.has_truth
+        else measured_workpiece_rotations(session, at)[0]
+    )
+    ahead = P[(k0 + 1) % n if seam.closed else min(k0 + 1, n - 1)]
+    behind = P[(k0 - 1) % n if seam.closed else max(k0 - 1, 0)]
+    step = -1 if float((R_wp.T @ v_world) @ (ahead - behind)) < 0.0 else 1
+    if seam.closed:
+        order = (k0 + step * np.arange(n + 1)) % n  # once round, back to the start
+    else:
+        order = np.arange(k0, n) if step > 0 else np.arange(k0, -1, -1)
+    s = ball_centre_arc_m(seam, order, tip_radius_m)
+    ends: list[tuple[int, str]] = []
+    if stop.distance_mm:
+        j = int(np.searchsorted(s, stop.distance_mm / 1000.0))
+        ends.append((min(j, len(order) - 1), "distance"))
+    if stop.past_plane is not None:
+        p = np.asarray(stop.past_plane.point_mm) / 1000.0
+        nrm = np.asarray(stop.past_plane.normal)
+        c = P[order] + tip_radius_m * seam.normals[order] - p
+        along = c @ nrm
+        radial = np.linalg.norm(c - along[:, None] * nrm, axis=1)
+        past = np.flatnonzero((along >= 0.0) & (radial <= END_PLANE_RADIUS_MM / 1000.0))
+        past = past[past > 0]
+        j = int(past[0]) if len(past) else int(np.argmin(np.linalg.norm(c, axis=1)))
+        ends.append((j, "end point"))
+    if stop.contour_end_after_mm:
+        ends.append((len(order) - 1, "contour end"))
+    j_end = (max if stop.combine == "all" else min)(j for j, _ in ends)
+    return order[: j_end + 1], [name for j, name in ends if j == j_end]
+
+
+def stretch_figures(session: Session, order: np.ndarray, mask: np.ndarray | None = None) -> dict:
+    """The figures of a stretch of the seam (its samples `order`, in the order of travel): the
+    fraction of it passed in contact during the tracking move(s), and the force error RMS [N and
+    fraction of the setpoint] and orientation error RMS / max over the tracking phase's ticks
+    whose nearest seam point lies in it (beyond an open seam's ends, e.g. round a wall's end,
+    there is no seam to judge the frame by: points nearest its end samples are left out)."""
+    seam = session.run.workpiece.seam
+    mask = tracking_mask(session) if mask is None else mask
+    tip_radius_m = TOOLS[session.run.preset.cell.tool].tip_radius_m
+    n = len(seam.points_m)
+    whole = seam.closed and len(np.unique(order)) == n
+    sub = seam_from_samples(
+        seam.points_m[order], seam.tangents[order], seam.normals[order], closed=whole
+    )
+    pts = tool_points(session, contact_in_tracked_moves(session, mask))
+    cov, _ = seam_coverage(sub, pts, tip_radius_m)
+    out: dict[str, Any] = {
+        "coverage": cov,
+        "length_mm": float(ball_centre_arc_m(seam, order, tip_radius_m)[-1] * 1000.0),
+        "start_mm": (seam.points_m[order[0]] * 1000.0).tolist(),
+        "end_mm": (seam.points_m[order[-1]] * 1000.0).tolist(),
+        "ticks": 0,
+    }
+    nan = float("nan")
+    out.update(force_error_rms_n=nan, force_error_rms_fraction=nan,
+               orientation_error_rms_deg=nan, orientation_error_max_deg=nan)  # fmt: skip
+    if not mask.any():
+        return out
+    axis, sign, f_set = tracking_normal(session, mask)
+    ang, idx = orientation_errors(session, mask, axis, sign)
+    member = np.zeros(n, dtype=bool)
+    member[order] = True
+    if not seam.closed:
+        member[[0, n - 1]] = False  # nearest an open seam's end sample: beyond it, not on it
+    inside = member[idx]
+    if not inside.any():
+        return out
+    f_true, _ = normal_forces(session, mask, axis, sign)
+    err = f_true[inside] - f_set
+    rms = float(np.sqrt(np.mean(err**2)))
+    out.update(
+        ticks=int(inside.sum()),
+        force_error_rms_n=rms,
+        force_error_rms_fraction=rms / f_set if f_set > 0 else nan,
+        orientation_error_rms_deg=float(np.sqrt(np.mean(ang[inside] ** 2))),
+        orientation_error_max_deg=float(np.max(ang[inside])),
+    )
+    return out
+
+
+def taught_stretch(session: Session, mask: np.ndarray) -> dict[str, Any] | None:
+    """metrics.json's `tracking.stretch` for an open pass (`open_pass_move`): the stretch it was
+    taught (`taught_stretch_indices`: from the move's start to its end point, distance or the
+    contour's end) and its figures (`stretch_figures`). None for a closed contour or a task
+    without an open pass."""
+    k = open_pass_move(session, mask)
+    if k is None:
+        return None
+    order, ends = taught_stretch_indices(session, k)
+    return {
+        "move": session.run.moves[k].name,
+        "ends_at": ends,
+        **stretch_figures(session, order, mask),
+    }
+
+
 def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
     run = session.run
     tel = session.telemetry
@@ -203,25 +406,8 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
     contact_all = contact_flags(session)
     tracking: dict[str, Any] = {"ticks": int(mask.sum())}
     if mask.any():
-        sp = tel["setpoint"][mask]
-        fmask = tel["force_mask"][mask] > 0.5
-        # the normal: the one rule the controller's tracker uses (a tracking move has one)
-        normal = control_normal_axis(fmask[0].tolist(), sp[0].tolist())
-        normal_axis = 0 if normal is None else normal
-        f_set = float(abs(sp[0, normal_axis]))
-        f_meas = tel["wrench_task"][mask][:, normal_axis] * np.sign(sp[0, normal_axis])
-        if truth:
-            # the part's real contact force along the task normal (other contacts, e.g. against
-            # a collar, are other directions of the same task and not part of this error)
-            R_task_all = tel["task_R_world"][mask].reshape(-1, 3, 3)
-            n_world = R_task_all[:, :, normal_axis] * np.sign(sp[0, normal_axis])
-            # (with a cutting process on, its normal component is part of what the tool exerts)
-            f_on_part = (
-                tel["contact_force_true_world_n"][mask] - tel["cutting_force_true_world_n"][mask]
-            )
-            f_true = np.sum(f_on_part * n_world, axis=1)
-        else:
-            f_true = f_meas  # the F/T estimate is all a robot has
+        normal_axis, sign, f_set = tracking_normal(session, mask)
+        f_true, f_meas = normal_forces(session, mask, normal_axis, sign)
         contact = contact_all[mask]
         err = f_true - f_set
         tracking.update(
@@ -238,29 +424,17 @@ def compute_metrics(session: Session, *, preset_name: str) -> dict[str, Any]:
             ),
         )
         if seam is not None:
-            all_contact = contact_all & np.isin(
-                tel["move_index"].astype(int), np.unique(tel["move_index"][mask].astype(int))
-            )
-            pts_all = tool_points(session, all_contact)
+            pts_all = tool_points(session, contact_in_tracked_moves(session, mask))
             cov, _ = seam_coverage(seam, pts_all, tool.tip_radius_m)
-            pts = tool_points(session, mask)
-            _, idx = seam_coverage(seam, pts, tool.tip_radius_m)
-            # orientation: task normal axis (world) vs the seam's inward normal (world)
-            R_task = tel["task_R_world"][mask].reshape(-1, 3, 3)
-            n_task = R_task[:, :, normal_axis] * np.sign(sp[0, normal_axis])
-            R_wp = (
-                tel["T_world_workpiece_true"][mask][:, :9].reshape(-1, 3, 3)
-                if truth
-                else measured_workpiece_rotations(session, mask)
-            )
-            n_seam = -np.einsum("nij,nj->ni", R_wp, seam.normals[idx])
-            cosang = np.clip(np.sum(n_task * n_seam, axis=1), -1.0, 1.0)
-            ang = np.rad2deg(np.arccos(cosang))
+            ang, _ = orientation_errors(session, mask, normal_axis, sign)
             tracking.update(
                 coverage=cov,
                 orientation_error_rms_deg=float(np.sqrt(np.mean(ang**2))),
                 orientation_error_max_deg=float(np.max(ang)),
             )
+            stretch = taught_stretch(session, mask)
+            if stretch is not None:
+                tracking["stretch"] = stretch
     out["tracking"] = tracking
     deburring = deburring_metrics(session, deburring_phase(session, mask))
     if deburring is not None:
