@@ -3,7 +3,9 @@
 A contour taught by a click runs round an axis â of the part: its tangent is â × n̂ at the click.
 Parts do not always stand on their base, so â is read from the part itself, in this order:
 
-1. `extrusion`: the part is an exact extrusion (`scenes.extrusion.find_extrusion`): its axis.
+1. `extrusion`: the part is an exact extrusion (`scenes.extrusion.find_extrusion`): its axis —
+   z first, and of several (a box is an extrusion along each of its axes) one the clicked face
+   runs along (its normal within 70° of square to it).
 2. `seam plane`: a built-in part with a seam (the contour the metrics use): the normal of the
    plane fitted to the seam's points (SVD), when they lie close to a plane and span it.
 3. `curvature`: the face's principal curvature directions at the click, from the normals of the
@@ -44,6 +46,7 @@ _SPREAD = 1e-3
 _ONE_AXIS = 0.1
 _MIDDLE = 1e-3
 _PATCH_RADII_M = (0.01, 0.02, 0.04, 0.08)
+_CAP_COS = math.cos(math.radians(20.0))  # a normal this close to an extrusion axis: its cap
 
 
 class ProposedAxis(NamedTuple):
@@ -107,9 +110,18 @@ def curvature_directions(
 def propose_axis(wp: Workpiece, point_wp_m: np.ndarray, normal_wp: np.ndarray) -> ProposedAxis:
     """The axis the contour through the click (point, outward normal; workpiece frame) turns
     about, and where it came from (the module docstring)."""
-    ext = find_extrusion(wp.mesh)
-    if ext is not None:
-        return ProposedAxis(canonical_axis(ext.R_mesh_ext[:, 2]), "extrusion")
+    n = np.asarray(normal_wp, float) / np.linalg.norm(normal_wp)
+    first = None
+    for k in (2, 0, 1):  # z first: a part standing on its base keeps it (a box is one along all)
+        ext = find_extrusion(wp.mesh, axes=(k,))
+        if ext is None:
+            continue
+        a = canonical_axis(ext.R_mesh_ext[:, 2])
+        if abs(float(a @ n)) < _CAP_COS:  # the click is on a side wall: its contour runs round a
+            return ProposedAxis(a, "extrusion")
+        first = a if first is None else first
+    if first is not None:  # clicked on a cap: the axis still (no contour runs round it there)
+        return ProposedAxis(first, "extrusion")
     a = _seam_axis(wp)
     if a is not None:
         return ProposedAxis(canonical_axis(a), "seam plane")

@@ -384,15 +384,18 @@ class Extrusion(NamedTuple):
     holes_xy_m: tuple[np.ndarray, ...] = ()  # (Nh, 2) CW loops of the holes, same frame
 
 
-def find_extrusion(mesh: trimesh.Trimesh, *, tol_m: float = 1e-5) -> Extrusion | None:
-    """The mesh as an extrusion along x, y or z of its own coordinates, or None.
+def find_extrusion(
+    mesh: trimesh.Trimesh, *, tol_m: float = 1e-5, axes: tuple[int, ...] = (0, 1, 2)
+) -> Extrusion | None:
+    """The mesh as an extrusion along x, y or z of its own coordinates (the first of `axes` it
+    is one along), or None.
 
     Every face must be a cap (normal ±axis, all its vertices within tol of the lowest or the
     highest level) or a side (normal ⟂ axis); the top cap's boundary must be one outer loop and
     any holes (loops wound the other way; no two sharing a vertex) whose extrusion has the mesh's
     volume. The outline and holes are taken from those loops, so they are exact."""
     normals = mesh.face_normals
-    for axis in range(3):
+    for axis in axes:
         a = normals[:, axis]
         cap = np.abs(np.abs(a) - 1.0) < 1e-6
         side = np.abs(a) < 1e-6

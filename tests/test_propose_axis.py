@@ -88,3 +88,12 @@ def test_a_drafted_wall_turns_about_the_part_axis_not_its_slanted_generator() ->
     got = propose_axis(wp, np.array([-0.05, 0.0, 0.03]), np.array([-np.cos(phi), 0.0, np.sin(phi)]))
     assert got.source == "curvature"
     assert got.axis.tolist() == [0.0, 0.0, 1.0]  # snapped: the standing part's task as before
+
+
+def test_a_box_clicked_on_a_side_turns_about_z_and_on_its_top_about_another_axis() -> None:
+    box = trimesh.creation.box(extents=(0.12, 0.08, 0.03))
+    wp = Workpiece("box", box, (box,), 0.0, None)
+    side = propose_axis(wp, np.array([-0.06, 0.0, 0.0]), np.array([-1.0, 0.0, 0.0]))
+    assert side.source == "extrusion" and side.axis.tolist() == [0.0, 0.0, 1.0]
+    top = propose_axis(wp, np.array([0.0, 0.0, 0.015]), np.array([0.0, 0.0, 1.0]))
+    assert top.source == "extrusion" and abs(float(top.axis[2])) < 1e-12
