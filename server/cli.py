@@ -170,6 +170,9 @@ def _summary(m: dict) -> str:
     ]
     if "coverage" in tr:
         parts.append(f"coverage {tr['coverage']:.3f}")
+    if tr.get("stretch"):  # an open pass: of the stretch it was taught
+        st = tr["stretch"]
+        parts.append(f"taught stretch {st['length_mm']:.0f} mm: coverage {st['coverage']:.3f}")
     if "force_error_rms_n" in tr:
         parts.append(f"force RMS {tr['force_error_rms_n']:.2f} N")
     if "orientation_error_rms_deg" in tr:

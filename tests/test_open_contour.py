@@ -8,6 +8,7 @@ The figures on the realistic cell at 20 and 50 mm/s are printed by
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -283,7 +284,7 @@ def test_an_open_wall_held_by_the_part_arm_runs_either_way():
 
 @pytest.mark.slow  # closed-loop runs
 @pytest.mark.parametrize("end", ["distance", "point", "contour_end"])
-def test_metrics_carry_the_taught_stretch_of_an_open_pass(end):
+def test_metrics_carry_the_taught_stretch_of_an_open_pass(end, tmp_path):
     """An open pass on the sinusoidal wall: metrics.json's `tracking.stretch` is the stretch the
     task was taught — from where the move starts to its end (the distance, the end point's
     plane, the contour's end) — found from the task alone, and it was covered, while the whole
@@ -296,8 +297,9 @@ def test_metrics_carry_the_taught_stretch_of_an_open_pass(end):
     seed = 5 if end == "contour_end" else 0
     data, k0, k1 = open_wall_case_preset(("sinusoidal", seed, 50.0), end)
     preset = validate(data)
-    m, session = run_preset(preset)
+    m, session = run_preset(preset, tmp_path)
     assert m["outcome"] == "completed", m["moves"]
+    assert json.loads((tmp_path / "metrics.json").read_text())["tracking"]["stretch"]
     tr = m["tracking"]
     st = tr["stretch"]
     seam = session.run.workpiece.seam
@@ -321,6 +323,8 @@ def test_metrics_carry_the_taught_stretch_of_an_open_pass(end):
     assert label == "coverage of the taught stretch"
     assert (label, f"{st['coverage']:.3f}") in key_numbers(m, preset)
     assert f"coverage of the taught stretch {st['coverage']:.3f}" in run_summary(m, preset)
+    report = (tmp_path / "report.html").read_text()
+    assert f"<td>{st['coverage']:.3f}</td>" in report and "coverage of the whole seam" in report
     print(
         f"{end}: stretch {st['length_mm']:.1f} mm, coverage {st['coverage']:.4f} (whole seam "
         f"{tr['coverage']:.4f}), force RMS {st['force_error_rms_n']:.3f} N, orientation "

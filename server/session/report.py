@@ -153,8 +153,15 @@ def _figures_table(session: Session, metrics: dict) -> str:
             v = tr.get(key)
             return "—" if v is None else fmt.format(v)
 
+        st = tr.get("stretch")
+        if st is not None:  # an open pass: what it was taught to cover, then the whole seam
+            rows.append((
+                f"coverage of the taught stretch ({st['length_mm']:.0f} mm, to the "
+                f"{' / '.join(st['ends_at'])})",
+                f"{st['coverage']:.3f}",
+            ))  # fmt: skip
         rows += [
-            ("coverage", fig("coverage", "{:.3f}")),
+            ("coverage" if st is None else "coverage of the whole seam", fig("coverage", "{:.3f}")),
             (
                 "force error RMS true / measured",
                 f"{fig('force_error_rms_n', '{:.2f}')} / "
