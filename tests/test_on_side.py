@@ -96,3 +96,14 @@ def test_the_check_before_run_passes_a_part_on_its_side_the_run_completes() -> N
     for case in (OnSideCase("disc", 0, 20.0), OnSideCase("ellipse", 1, 20.0)):
         data, _ = on_side_case_preset(case)
         assert check_preset(Preset.model_validate(data)).problems == (), case
+
+
+def test_new_task_proposes_a_ring_on_its_side_in_the_part_arm_before_any_click() -> None:
+    """The side facing the tool arm (+y of the part) is the ring's end face: the proposal made
+    when the part is chosen touches it from another side and hangs it by its end face."""
+    from web_panels.new_task_panel import default_touch
+
+    C, axis, placement = default_touch(build_workpiece("ring_on_side"), "part_arm")
+    assert axis.tolist() == [0.0, 1.0, 0.0] and placement is not None
+    assert abs(float(C[:3, 2] @ axis)) < 1e-9  # on the side wall
+    np.testing.assert_allclose(placement[:3, :3] @ axis, [0.0, 0.0, 1.0], atol=1e-12)

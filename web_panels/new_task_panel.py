@@ -74,14 +74,32 @@ ENDS = {"second click": "point", "distance": "distance", "contour end": "contour
 FACING_TOOL_ARM_WP = {"table": np.array([-1.0, 0.0, 0.0]), "part_arm": np.array([0.0, 1.0, 0.0])}
 
 
-def side_touch(wp: Workpiece, holder: str) -> np.ndarray | None:
+def side_touch(wp: Workpiece, holder: str, facing: np.ndarray | None = None) -> np.ndarray | None:
     """The point and normal (a frame, z along the normal) where a level ray from the tool arm's
-    side meets the part at half its height, or None when it misses."""
+    side (or from `facing`, workpiece frame) meets the part at half its height, or None when it
+    misses."""
     lo, hi = wp.mesh.bounds
     centre = 0.5 * (lo + hi)
-    facing = FACING_TOOL_ARM_WP[holder]
+    facing = FACING_TOOL_ARM_WP[holder] if facing is None else facing
     origin = centre + facing * (float(np.linalg.norm(hi - lo)) + 0.1)
     return pick_on_mesh(wp.mesh, np.eye(4), origin, -facing)
+
+
+def default_touch(wp: Workpiece, holder: str) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """`taught_at` the side touch (`side_touch`); for a part on its side whose side facing the
+    tool arm is an end face (no contour round its axis there), the side touch from another
+    horizontal direction of the part (the proposal turns it to face the tool arm)."""
+    facing = FACING_TOOL_ARM_WP[holder]
+    ways = [facing, -facing, *(np.roll(facing, k) * s for k in (1, 2) for s in (1.0, -1.0))]
+    for way in ways:
+        T = side_touch(wp, holder, way)
+        if T is None:
+            continue
+        try:
+            return taught_at(wp, T, holder)
+        except ProposalError:
+            continue
+    raise ProposalError(f"no side of {wp.name!r} faces the tool arm: click on it")
 
 
 def taught_at(
@@ -292,10 +310,7 @@ class NewTaskPanel:
         """Propose, load and describe the task; returns what the toast says."""
         holder = self.holder.value
         if T_click is None:
-            T_side = side_touch(wp, holder)
-            if T_side is None:
-                raise ProposalError(f"no side of {wp.name!r} faces the tool arm: click on it")
-            C, axis, placement = taught_at(wp, T_side, holder)
+            C, axis, placement = default_touch(wp, holder)
             where = "its side facing the tool arm"
         else:
             C, axis, placement = taught_at(wp, T_click, holder, self._teach().axis_wp)
