@@ -55,7 +55,9 @@ def _T_world_wp(bench: Bench) -> np.ndarray:
     return pose_matrix(snap.body_poses[snap.body_names.index("workpiece")])
 
 
-def _aim_and_click(page, bench: Bench, target_wp: np.ndarray, out_wp: np.ndarray) -> None:
+def _aim_and_click(
+    page, bench: Bench, target_wp: np.ndarray, out_wp: np.ndarray, lift_m: float = 0.25
+) -> None:
     T = _T_world_wp(bench)
     look_at = T[:3, :3] @ target_wp + T[:3, 3]
     out = T[:3, :3] @ out_wp
@@ -63,7 +65,7 @@ def _aim_and_click(page, bench: Bench, target_wp: np.ndarray, out_wp: np.ndarray
     clients = bench.wb.server.get_clients()
     client = clients[max(clients)]
     with client.atomic():
-        client.camera.position = look_at + 0.6 * out + np.array([0.0, 0.0, 0.25])
+        client.camera.position = look_at + 0.6 * out + np.array([0.0, 0.0, lift_m])
         client.camera.look_at = look_at  # after the position: viser moves look_at with it
     page.wait_for_timeout(1500)
     page.mouse.click(320, 200)  # the view centre
@@ -85,6 +87,7 @@ def _approach_y(bench: Bench) -> np.ndarray:
 
 def test_a_disc_on_its_side_is_taught_by_a_click_round_its_proposed_axis(bench, page) -> None:
     wb, live = bench.wb, bench.live
+    choose(page, "Holder", "table")
     choose(page, "Part", "disc_on_side")
     wait_until(
         page,
@@ -197,4 +200,94 @@ def test_a_disc_on_its_side_is_taught_by_a_click_round_its_proposed_axis(bench, 
         f"{tr['force_error_rms_n']:.3f} N, orientation {tr['orientation_error_rms_deg']:.2f}° / "
         f"{tr['orientation_error_max_deg']:.2f}°, taught y within "
         f"{np.degrees(np.arccos(min(1.0, cos_y.min()))):.3f}° of the axis"
+    )
+
+
+def _telemetry_axis_check(out: Path, axis_wp: np.ndarray) -> tuple[float, dict]:
+    """(the largest angle [deg] between the taught frame's y and the part's axis over the
+    approach and track moves, the run's tracking figures), from the run's files."""
+    m = json.loads((out / "metrics.json").read_text())
+    assert [mv["outcome"] for mv in m["moves"]] == ["completed"] * 3, m["moves"]
+    tel = np.genfromtxt(out / "telemetry.csv", delimiter=",", names=True)
+    rows = np.flatnonzero(tel["move_index"].astype(int) <= 1)
+
+    def col(name: str, n: int) -> np.ndarray:
+        return np.column_stack([tel[f"{name}_{j}"][rows] for j in range(n)])
+
+    R_wp = col("T_world_workpiece_true", 12)[:, :9].reshape(-1, 3, 3)
+    R_task = col("task_R_world", 9).reshape(-1, 3, 3)
+    cos_y = np.abs(np.einsum("ni,ni->n", R_task[:, :, 1], R_wp @ axis_wp))
+    return float(np.degrees(np.arccos(min(1.0, cos_y.min())))), m["tracking"]
+
+
+def test_a_ring_on_its_side_in_the_part_arm_is_taught_by_a_click(bench, page) -> None:
+    """The profiled ring lying on its side (axis +y of its file), held by the part arm: the
+    proposal hangs it by its end face and turns A6 so the clicked side faces the tool arm."""
+    wb, live = bench.wb, bench.live
+    choose(page, "Part", "ring_on_side")
+    choose(page, "Holder", "part_arm")
+    wait_until(
+        page,
+        lambda: (
+            live.preset.cell.workpiece == "ring_on_side"
+            and live.preset.cell.holder == "part_arm"
+            and live.snapshot().state == "idle"
+            and _drawn(bench)
+        ),
+        90,
+        "the ring on its side proposed in the part arm and drawn",
+    )
+    T = _T_world_wp(bench)
+    assert abs(float((T[:3, :3] @ AXIS)[2])) > 0.99  # hung by its end face: the axis vertical
+    seam = build_workpiece("ring_on_side").seam
+    P, N = seam.points_m, seam.normals
+    snap = live.snapshot()
+    tool = pose_matrix(snap.body_poses[snap.body_names.index("tool_arm/tool")])[:3, 3]
+    to_tool = tool - T[:3, 3]
+    to_tool[2] = 0.0
+    to_tool /= np.linalg.norm(to_tool)
+    k = int(np.argmax((N @ T[:3, :3].T) @ to_tool))  # the side facing the tool arm now
+    wb.teach.placed_T_wp = None
+    _aim_and_click(page, bench, P[k], N[k], lift_m=0.0)
+    wait_until(page, lambda: wb.teach.placed_T_wp is not None, 10, "the click placed")
+    T_click = wb.teach.placed_T_wp.copy()
+    assert np.linalg.norm(T_click[:3, 3] - P[k]) < 0.005, T_click[:3, 3] - P[k]
+    np.testing.assert_allclose(wb.teach.axis_wp, AXIS)
+    pts = np.asarray(wb.teach.axis_node.points)[0]
+    assert (pts[1] - pts[0]) @ AXIS / np.linalg.norm(pts[1] - pts[0]) > 0.9999
+    click_button(page, "Propose task at the click")
+    wait_until(
+        page,
+        lambda: (
+            wb.new_task.proposed_T_wp is not None
+            and np.allclose(wb.new_task.proposed_T_wp[:3, 3], T_click[:3, 3])
+            and live.preset == wb.editor.preset
+            and live.snapshot().state == "idle"
+            and _drawn(bench)
+        ),
+        60,
+        "the task proposed at the click",
+    )
+    np.testing.assert_allclose(_approach_y(bench), AXIS, atol=1e-6)
+    click_button(page, "Run")
+    wait_until(
+        page,
+        lambda: (
+            live.snapshot().state == "done"
+            and (live.snapshot().outcome != "completed" or live.snapshot().report_path)
+        ),
+        300,
+        "the run to end and its results written",
+    )
+    snap = live.snapshot()
+    assert snap.outcome == "completed", (snap.outcome, snap.last_error)
+    worst, tr = _telemetry_axis_check(Path(snap.report_path).parent, AXIS)
+    assert worst < 2.0, worst
+    assert tr["coverage"] >= 0.99, tr
+    assert tr["force_error_rms_n"] <= 0.05 * tr["force_setpoint_n"], tr
+    assert tr["orientation_error_rms_deg"] <= 2.0 and tr["orientation_error_max_deg"] <= 6.0, tr
+    print(
+        f"ring on its side in the part arm by a click: coverage {tr['coverage']:.3f}, force RMS "
+        f"{tr['force_error_rms_n']:.3f} N, orientation {tr['orientation_error_rms_deg']:.2f}° / "
+        f"{tr['orientation_error_max_deg']:.2f}°, taught y within {worst:.3f}° of the axis"
     )
