@@ -30,7 +30,8 @@ seam: the axis proposed from the part (`scenes.axis.propose_axis`), the part pla
 its holder (`task_library.proposal.upright_in_holder`), the closed contour round the axis.
 Printed: the axis and where it came from, outcome, coverage, force error RMS, orientation error
 RMS / max, the angle between the taught frame's y as the controller ran it and the part's axis;
-seeds the suite was built on (`ON_SIDE_TUNED_SEEDS`) and the others are counted apart.
+seeds the suite was built on (`ON_SIDE_TUNED_SEEDS`) and the others are counted apart. With
+`--lying`, also the way not taken: the disc left lying on the table, the stylus along −n̂.
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ from server.session.generality import (
     meets_figures,
     meets_open_wall_figures,
     run_case,
+    run_lying_case,
     run_on_side_case,
     run_open_wall_case,
 )
@@ -150,6 +152,13 @@ def _on_side(args) -> None:
                 "orientation ≤ 2° RMS / 6° max)"
             )
     print(f"({len(rows)} runs in {time.perf_counter() - t0:.0f} s)")
+    if args.lying:  # the way not taken: the disc left lying, the stylus along −n̂
+        print("\nthe disc left lying on the table, stylus along −n̂, one arm turning about y:")
+        for where in ("facing", "top"):
+            for v in args.speeds:
+                r = run_lying_case(where, v)
+                print(f"  clicked {where:<7}{v:>4.0f} mm/s  {r['outcome']:<12} coverage "
+                      f"{r['coverage']:.3f}  ({r['reason']})", flush=True)  # fmt: skip
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
             json.dump(rows, f, indent=1)
@@ -176,6 +185,11 @@ def main() -> None:
         "--on-side",
         action="store_true",
         help="tasks taught by a click on parts lying on their side (table and part arm) instead",
+    )
+    ap.add_argument(
+        "--lying",
+        action="store_true",
+        help="with --on-side: also the disc left lying on the table, stylus along −n̂",
     )
     args = ap.parse_args()
     if args.on_side:

@@ -407,3 +407,46 @@ def run_on_side_case(case: OnSideCase | tuple) -> dict[str, Any]:
         y_dev = float(R_task[:, 1] @ (R_wp @ np.asarray(info["axis"])))
         row["taught_y_axis_deg"] = math.degrees(math.acos(min(1.0, abs(y_dev))))
     return row
+
+
+def lying_case_preset(where: str, speed_mm_s: float) -> dict[str, Any]:
+    """The way not taken for a part on its side on the table (docs/generality.md): the disc left
+    lying, the stylus along −n̂ and the frame turning about the horizontal axis, one arm (the
+    table holder's gains: K_tr 8 /s, 1.5 mm chord); clicked where its rim faces the tool arm
+    (`facing`) or at its top (`top`)."""
+    wp = build_workpiece("disc_on_side")
+    seam = wp.seam
+    k = (
+        int(np.argmin(seam.normals[:, 0]))
+        if where == "facing"
+        else int(np.argmax(seam.normals[:, 2]))
+    )
+    axis = (0.0, 1.0, 0.0)
+    C = taught_frame(seam.points_m[k], seam.normals[k], axis)
+    # the part arm's start (stylus along −n̂), then the table's cell and one arm
+    proposal = propose_contour_task(
+        name=f"lying_disc_{where}_{int(speed_mm_s)}", workpiece="disc_on_side",
+        holder="part_arm", tip_radius_m=TIP_RADIUS_M, T_wp_taught=C, speed_mm_s=speed_mm_s,
+        part_axis_wp=axis, workpiece_in_holder=np.eye(4),
+    )  # fmt: skip
+    data = proposal.preset.model_dump(mode="json", exclude_none=True)
+    data["cell"]["holder"] = "table"
+    data["cell"].pop("workpiece_pose", None)
+    data["start"].pop("part_arm_deg", None)
+    data["redundancy"] = {"mode": "single"}
+    track = data["moves"][1]
+    track.pop("limits", None)
+    track["tracking"].update(gain_per_s=8.0, chord_mm=1.5)
+    return data
+
+
+def run_lying_case(where: str, speed_mm_s: float) -> dict[str, Any]:
+    metrics, _ = run_preset(Preset.model_validate(lying_case_preset(where, speed_mm_s)))
+    tr = metrics.get("tracking", {})
+    return {
+        "where": where,
+        "speed_mm_s": speed_mm_s,
+        "outcome": metrics["outcome"],
+        "reason": metrics["reason"],
+        "coverage": tr.get("coverage", 0.0),
+    }
