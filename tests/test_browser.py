@@ -261,29 +261,34 @@ def test_force_direction_saved_as_user_preset_and_reloaded(bench: Bench, page) -
 
 
 def test_second_browser_sees_edits_within_1s(bench: Bench, browser, page) -> None:
-    """An edit reaches a second browser within 1 s, or — on a machine so loaded that the
-    move selection just before took longer than 1 s/3 to get there by the same path (browser,
-    server, other browser) — within 3× that reference: pushed, not polled or held back."""
+    """An edit reaches a second browser within 1 s, or — on a machine so loaded that a first
+    edit just before took longer than 1 s/3 to get there by the same path (browser, server,
+    other browser) — within 3× that reference: pushed, not polled or held back. Each browser
+    selects the move it shows (the selection is its own, issue 28 item 6)."""
     load_preset(page, bench, "disc_single")
     other = open_workbench(browser, bench.wb.url)
     try:
         choose(page, "Move", "2. track")
-        reference = wait_until(
-            other,
-            lambda: other.get_by_label("Move", exact=True).input_value() == "2. track",
-            10,  # a hang guard: its duration is the reference
-            "the other browser to select the track move",
+        choose(other, "Move", "2. track")
+        text_box(other, "gain [1/s]").wait_for()
+
+        def shown(value: float) -> bool:
+            return (
+                bench.wb.editor.preset.moves[1].tracking.gain_per_s == value
+                and float(text_box(other, "gain [1/s]").input_value()) == value
+            )
+
+        set_number(page, "gain [1/s]", 6.0)
+        reference = wait_until(  # a hang guard: its duration is the reference
+            other, lambda: shown(6.0), 10, "the first edit in the other browser"
         )
         bound = max(1.0, 3 * reference)
         set_number(page, "gain [1/s]", 6.5)
         took = wait_until(  # committed (on Enter) and shown in the other browser
             other,
-            lambda: (
-                bench.wb.editor.preset.moves[1].tracking.gain_per_s == 6.5
-                and text_box(other, "gain [1/s]").input_value() == "6.5"
-            ),
+            lambda: shown(6.5),
             bound,
-            f"the edit in the second browser (bound {bound:.1f} s; the selection took "
+            f"the edit in the second browser (bound {bound:.1f} s; the first took "
             f"{reference:.2f} s)",
             bound=True,
         )

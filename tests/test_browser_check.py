@@ -98,7 +98,9 @@ def test_a_task_that_cannot_run_is_flagged_drawn_refused_then_fixed_and_run(
     # the same line under the field that fixes it (the track move's pass length)
     choose(page, "Move", "2. track")
     open_folder(page, "Stop conditions")
-    field = next(h for h in wb.form._fields.values() if getattr(h, "label", "") == DISTANCE)
+    field = next(
+        h for h in wb.move_views.of().form._fields.values() if getattr(h, "label", "") == DISTANCE
+    )
     wait_until(page, lambda: "the dry run of move 2" in field.note, 10, "the note under it")
     # Run refused with that same line; the panel still never says ✓
     click_button(page, "Run")

@@ -269,6 +269,11 @@ def test_a_new_part_starts_a_clean_task_three_times_in_one_page(bench: Bench, br
 
 
 # --- item 8: slips caught ----------------------------------------------------------------------
+def _move_shown(page) -> str:
+    """The move the page's Move dropdown shows (its DOM)."""
+    return page.get_by_label("Move", exact=True).input_value()
+
+
 def _toasts(page) -> str:
     return " | ".join(page.locator(".mantine-Notification-root").all_inner_texts())
 
@@ -320,7 +325,11 @@ def test_refusals_and_problems_stay_next_to_their_fields_until_their_cause_chang
     choose(page, "Move", "2. track")
     y = wb.directions.values["y"]
     # a typed value refused: the refusal stays under the field until a value is accepted
-    gain = next(h for h in wb.form._fields.values() if getattr(h, "label", "") == "gain [1/s]")
+    gain = next(
+        h
+        for h in wb.move_views.of().form._fields.values()
+        if getattr(h, "label", "") == "gain [1/s]"
+    )
     set_number(page, "gain [1/s]", "-1")
     wait_until(page, lambda: "gain [1/s] (move track):" in gain.note, 10, "the note under gain")
     assert "greater than 0" in gain.note and "tracking.gain_per_s" not in gain.note
@@ -510,30 +519,101 @@ def test_the_burr_map_reads_from_the_fitted_view(bench: Bench, page) -> None:
 
 
 # --- item 6 (part): what one browser types is never committed by another ----------------------
+def test_each_browser_shows_and_edits_its_own_move(bench: Bench, browser, page) -> None:
+    """issue 28 item 6: the selected move is per browser. A selects move 2, B move 1: each
+    page's dropdown and form keep its own move; B's edit of move 1 reaches the task, and A's
+    form, on move 2, stays as it was; a commit to a field A shows refreshes it."""
+    wb = bench.wb
+    load_preset(page, bench, QUICK)
+    a_id = max(wb.server.get_clients())
+    other = open_workbench(browser, wb.url)
+    b_id = max(wb.server.get_clients())
+    try:
+        a, b = wb.move_views.of(a_id), wb.move_views.of(b_id)
+        choose(page, "Move", "2. track")
+        wait_until(page, lambda: a.view.selected == 1, 10, "A on move 2")
+        choose(other, "Move", "1. approach")
+        wait_until(other, lambda: b.view.selected == 0, 10, "B on move 1")
+        track, approach = wb.editor.preset.moves[1], wb.editor.preset.moves[0]
+
+        def shows(pg, label: str, value: float) -> bool:
+            box = text_box(pg, label)
+            return box.count() > 0 and float(box.input_value()) == value
+
+        # the DOM of each page: its own dropdown, and its form holds its own move's values
+        wait_until(page, lambda: shows(page, "y [N]", track.directions.y.force_n), 10, "A: y")
+        wait_until(
+            other, lambda: shows(other, "y [mm/s]", approach.directions.y.velocity_mm_s), 10, "B"
+        )
+        assert _move_shown(page) == "2. track" and _move_shown(other) == "1. approach"
+        assert text_box(page, "Name").input_value() == "track"
+        assert text_box(other, "Name").input_value() == "approach"
+        assert shows(page, "x [mm/s]", track.directions.x.velocity_mm_s)
+        assert text_box(page, "y [mm/s]").count() == 0 and text_box(other, "y [N]").count() == 0
+        assert a.directions.values["y"].value == track.directions.y.force_n
+        assert b.directions.values["y"].value == approach.directions.y.velocity_mm_s
+        # the move panels sit where they belong in each page: after Presets, before Redundancy
+        for pg in (page, other):
+            text = body_text(pg)
+            assert text.index("Presets") < text.index("Directions (task frame)")
+            assert text.index("Directions (task frame)") < text.index("Redundancy")
+        # B edits move 1: the task has it; A's form, on move 2, is unchanged
+        set_number(other, "y [mm/s]", "12")
+        wait_until(
+            other, lambda: wb.editor.preset.moves[0].directions.y.velocity_mm_s == 12.0, 10, "B's"
+        )
+        assert wb.editor.preset.moves[1] == track  # move 2 untouched
+        page.wait_for_timeout(500)
+        assert _move_shown(page) == "2. track" and a.view.selected == 1
+        assert shows(page, "y [N]", track.directions.y.force_n)
+        assert text_box(page, "Name").input_value() == "track"
+        # A on move 1 sees B's value; B's next commit to a field A shows refreshes A's field
+        choose(page, "Move", "1. approach")
+        wait_until(page, lambda: shows(page, "y [mm/s]", 12.0), 10, "A sees B's 12")
+        assert _move_shown(other) == "1. approach" and b.view.selected == 0
+        set_number(other, "y [mm/s]", "14")
+        wait_until(page, lambda: shows(page, "y [mm/s]", 14.0), 10, "A refreshed to B's 14")
+        assert wb.editor.preset.moves[0].directions.y.velocity_mm_s == 14.0
+    finally:
+        other.close()
+
+
 def test_half_typed_text_is_never_committed_by_another_browser(bench: Bench, browser, page):
     wb = bench.wb
     load_preset(page, bench, QUICK)
     choose(page, "Move", "2. track")
     a_id = max(wb.server.get_clients())
     other = open_workbench(browser, wb.url)
+
+    def b_id() -> int:
+        return max(wb.server.get_clients())
+
     try:
-        gain = next(h for h in wb.form._fields.values() if getattr(h, "label", "") == "gain [1/s]")
+        gain = next(
+            h
+            for h in wb.move_views.of(a_id).form._fields.values()
+            if getattr(h, "label", "") == "gain [1/s]"
+        )
 
         def track_gain() -> float:
             return wb.editor.preset.moves[1].tracking.gain_per_s
 
         assert track_gain() == 8.0
-        # A half-types 7; B presses Enter in the same (shared) field: refused, nothing committed
+        # each browser its own move: B opens on the first; B selects the track move too
+        wait_until(other, lambda: _move_shown(other) == "1. approach", 10, "B on move 1")
+        assert _move_shown(page) == "2. track"
+        choose(other, "Move", "2. track")
+        wait_until(other, lambda: wb.move_views.of(b_id()).view.selected == 1, 10, "B on track")
+        # A half-types 7; B presses Enter in its own field: B's text is committed (unchanged),
+        # A's is not, and A's draft stays in A's field
         page.wait_for_timeout(100)
         text_box(page, "gain [1/s]").fill("7")
         wait_until(page, lambda: gain.typer_id == a_id, 10, "A's draft")
         other.wait_for_timeout(100)
         text_box(other, "gain [1/s]").press("Enter")
-        wait_until(other, lambda: "typed in another browser" in _toasts(other), 10, "B refused")
-        assert track_gain() == 8.0 and "typed in another browser" not in _toasts(page)
-        # the refusal put 8.0 back in the field: A sees it before typing again (typing "7" over a
-        # "7" the restore has not yet replaced changes nothing, and the Enter then submits 8.0)
-        wait_until(page, lambda: text_box(page, "gain [1/s]").input_value() == "8.0", 10, "8.0")
+        other.wait_for_timeout(1000)  # past the submit's grace
+        assert track_gain() == 8.0 and gain.dirty and gain.typer_id == a_id
+        assert text_box(page, "gain [1/s]").input_value() == "7"
         # A types 7 and commits it; then half-types 6.5; B's action does not commit A's draft,
         # and B's undo, which changes the field, tells A that what A typed was replaced
         set_number(page, "gain [1/s]", "7")
@@ -566,7 +646,9 @@ def test_a_force_gain_outside_the_physics_is_flagged_under_its_field(bench: Benc
     choose(page, "Move", "2. track")
     open_folder(page, "Gains & limits")
     kf = next(
-        h for h in wb.form._fields.values() if getattr(h, "label", "") == "force gain k_f [1/s]"
+        h
+        for h in wb.move_views.of().form._fields.values()
+        if getattr(h, "label", "") == "force gain k_f [1/s]"
     )
     set_number(page, "force gain k_f [1/s]", "1e-3")
     wait_until(page, lambda: wb.editor.preset.moves[1].gains.force_gain_per_s == 1e-3, 10, "k_f")

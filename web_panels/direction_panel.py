@@ -34,11 +34,16 @@ def value_of(p: Preset, i: int, axis: str) -> float:
 
 
 class DirectionPanel:
-    def __init__(self, server: viser.ViserServer, form: Form) -> None:
+    def __init__(
+        self,
+        server: viser.ViserServer | viser.ClientHandle,
+        form: Form,
+        order: float | None = None,
+    ) -> None:
         gui = server.gui
         self.modes: dict[str, Any] = {}
         self.values: dict[str, Any] = {}
-        with gui.add_folder("Directions (task frame)"):
+        with gui.add_folder("Directions (task frame)", order=order):
             for axis in AXES:
                 self._row(gui, form, axis)
 

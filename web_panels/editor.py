@@ -12,6 +12,8 @@ The editor also keeps what an operator needs to edit safely: an undo/redo histor
 presets (a preset is immutable, so a history entry is just a reference), the preset as last
 loaded or saved (`dirty` = there are edits no file holds), and who made the last edit of what
 (`last_edit`), so two browsers editing one task see each other's changes named.
+
+Which move a browser's move panels show is that browser's own (`EditorView`, issue 28 item 6).
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ class PresetEditor:
         self._redo: list[tuple[Preset, Path | None]] = []
         self._saved: Preset | None = preset  # the preset a file holds (None: none does)
         self.last_edit: EditNote | None = None
+        self.generation = 0  # +1 per whole new preset (`replace`): the views start at move 1
 
     @property
     def lock(self) -> threading.RLock:
@@ -66,11 +69,18 @@ class PresetEditor:
 
     @property
     def selected(self) -> int:
-        """Index of the move the move-level panels show and edit."""
+        """Index of the move selected last (each browser's move panels show their own:
+        `EditorView`)."""
         return min(self._selected, len(self._preset.moves) - 1)
 
     def subscribe(self, listener: Listener) -> None:
-        self._listeners.append(listener)
+        with self._lock:  # (a browser's panels subscribe when it connects, on viser's thread)
+            self._listeners.append(listener)
+
+    def unsubscribe(self, listener: Listener) -> None:
+        with self._lock:
+            if listener in self._listeners:
+                self._listeners.remove(listener)
 
     @property
     def dirty(self) -> bool:
@@ -156,6 +166,7 @@ class PresetEditor:
             self._base_dir = base_dir
             self._saved = preset if saved else None
             self._selected = 0
+            self.generation += 1
             self._notify()
 
     def undo(self, client_id: int | None = None) -> bool:
@@ -180,5 +191,81 @@ class PresetEditor:
             self._notify()
 
     def _notify(self) -> None:
-        for listener in self._listeners:
+        for listener in list(self._listeners):
             listener(self)
+
+
+class EditorView:
+    """One browser's view of the shared editor: its own selected move (the move its move panels
+    show and edit); the preset, its history and everything else are the editor's. An edit that
+    returns a move index (select, add, remove, reorder) moves this view's selection only; a
+    whole new preset (`replace`) brings every view back to the first move. Listeners get the
+    view: those of the editor on every change of the preset, its own also when its selection
+    changes."""
+
+    def __init__(self, editor: PresetEditor) -> None:
+        self.editor = editor
+        self._selected = 0  # a browser that arrives starts on the first move
+        self._generation = editor.generation
+        self._own: list[Listener] = []
+        self._relays: list[Listener] = []
+
+    def __getattr__(self, name: str) -> Any:  # preset, lock, base_dir, dirty, undo, replace …
+        return getattr(self.editor, name)
+
+    @property
+    def selected(self) -> int:
+        with self.editor.lock:
+            if self.editor.generation != self._generation:
+                self._generation, self._selected = self.editor.generation, 0
+            return min(self._selected, len(self.editor.preset.moves) - 1)
+
+    def subscribe(self, listener: Listener) -> None:
+        def relay(_editor: PresetEditor) -> None:
+            listener(self)  # type: ignore[arg-type]
+
+        self._own.append(listener)
+        self._relays.append(relay)
+        self.editor.subscribe(relay)
+
+    def close(self) -> None:
+        """Stop listening (the browser left)."""
+        for relay in self._relays:
+            self.editor.unsubscribe(relay)
+        self._own.clear()
+        self._relays.clear()
+
+    def select(self, index: int) -> None:
+        """Select a move in this view. The editor's `selected` follows (the move selected last
+        in any browser, which the shared panels that act on "the selected move" use)."""
+        with self.editor.lock:
+            index = max(0, min(int(index), len(self.editor.preset.moves) - 1))
+            if index == self.selected:
+                return
+            self._selected = index
+            if index != self.editor.selected:
+                self.editor.select(index)  # notifies every listener, this view's included
+            else:
+                for listener in list(self._own):
+                    listener(self)  # type: ignore[arg-type]
+
+    def edit(self, change: Callable[[dict[str, Any]], int | None], **kw: Any) -> Preset:
+        """The editor's `edit`; a move index `change` returns selects that move in this view."""
+        chosen: list[int | None] = []
+
+        def apply(data: dict[str, Any]) -> None:
+            chosen.append(change(data))
+
+        with self.editor.lock:
+            new = self.editor.edit(apply, **kw)
+            if chosen and chosen[0] is not None:
+                self.select(chosen[0])
+            return new
+
+    def edit_move(self, change: Callable[[dict[str, Any]], None]) -> Preset:
+        """Edit this view's selected move's dict."""
+
+        def apply(data: dict[str, Any]) -> None:
+            change(data["moves"][self.selected])
+
+        return self.edit(apply)

@@ -78,7 +78,13 @@ class Form:
         self._bindings: list[Binding] = []
         # schema path (a move's without its index: moves.gains.force_gain_per_s) → its widget
         self._fields: dict[str, Any] = {}
-        editor.subscribe(lambda _e: self.refresh())
+        # the forms of each browser's own move panels (`link`): problems are shown there too,
+        # and their fields name problems by label
+        self._linked: list[Form] = []
+        self._problems: tuple[str, ...] = ()
+        self._problems_at = -1  # the selected move the problems were placed for
+        self._parent: Form | None = None  # the form this one is linked to
+        editor.subscribe(lambda _e: self._changed())
 
     def bind(
         self,
@@ -122,6 +128,28 @@ class Form:
             handle.on_update(self.guard.wrap(changed, getattr(handle, "label", what)))
         self._refresh_one(self._bindings[-1], self.editor.preset, self.editor.selected)
         return handle
+
+    def _changed(self) -> None:
+        self.refresh()
+        if self._problems and self.editor.selected != self._problems_at:
+            self.show_problems(self._problems)  # a move's field shows the selected move's
+
+    def handles(self) -> list[Any]:
+        """The widgets this form binds."""
+        return [b.handle for b in self._bindings]
+
+    def link(self, other: Form) -> None:
+        """Show problems in `other` too (a browser's own move panels), and name problems by
+        its fields' labels."""
+        with self.editor.lock:
+            self._linked.append(other)
+            other._parent = self
+            other.show_problems(self._problems)
+
+    def unlink(self, other: Form) -> None:
+        with self.editor.lock:
+            if other in self._linked:
+                self._linked.remove(other)
 
     def _label(self, handle: Any, what: str, per_move: bool) -> str:
         label = str(getattr(handle, "label", "") or what)
@@ -183,9 +211,13 @@ class Form:
         """`path` as the operator sees it: the label(s) of the widget(s) that edit it, and the
         move's name; the path itself when no widget edits it."""
         handles, index = self._widgets_for(path)
+        for other in list(self._linked):  # a field of a browser's own move panels
+            if handles:
+                break
+            handles, index = other._widgets_for(path)
         labels = [str(getattr(h, "label", "")) for h in handles if getattr(h, "label", "")]
         if not labels:
-            return path
+            return path if self._parent is None else self._parent.label_for(path)
         moves = self.editor.preset.moves
         where = f" (move {moves[index].name})" if index is not None and index < len(moves) else ""
         return " / ".join(labels) + where
@@ -198,6 +230,10 @@ class Form:
         """Put each problem under the widget it names (fields with a `problem` note), and take
         the notes of the fields no problem names any more away. A move's field shows the
         problems of the selected move only."""
+        self._problems = tuple(problems)
+        self._problems_at = self.editor.selected
+        for other in list(self._linked):
+            other.show_problems(problems)
         notes: dict[int, tuple[Any, list[str]]] = {}
         for h in self._fields.values():
             if hasattr(h, "problem"):

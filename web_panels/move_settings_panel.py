@@ -38,14 +38,20 @@ def _axis_on(p: Preset, i: int, axis: str) -> bool:
 
 
 class MoveSettingsPanel:
-    def __init__(self, server: viser.ViserServer, form: Form) -> None:
+    def __init__(
+        self,
+        server: viser.ViserServer | viser.ClientHandle,
+        form: Form,
+        order: float | None = None,
+    ) -> None:
         gui = server.gui
+        at = (lambda k: None) if order is None else (lambda k: order + 0.01 * k)
         p = form.editor.preset
 
         def num(label: str, value: float) -> NumberField:
             return NumberField(gui, form.guard, label, value)
 
-        with gui.add_folder("Tracking"):
+        with gui.add_folder("Tracking", order=at(0)):
             form.bind_move(
                 gui.add_dropdown("tracking", ("off", "velocity", "force", "both")),
                 ("tracking", "mode"),
@@ -57,7 +63,7 @@ class MoveSettingsPanel:
             )
             for axis in ROTATIONS:
                 self._tracking_axis(gui, form, axis)
-        with gui.add_folder("Stop conditions", expand_by_default=False):
+        with gui.add_folder("Stop conditions", expand_by_default=False, order=at(1)):
             form.bind_move(gui.add_dropdown("combine", ("any", "all")), ("stop", "combine"))
             for key, label in STOPS:
                 form.bind_move(
@@ -74,7 +80,7 @@ class MoveSettingsPanel:
                 num("contact threshold [N]", 2.0),
                 ("contact_threshold_n",),
             )
-        with gui.add_folder("Gains & limits", expand_by_default=False):
+        with gui.add_folder("Gains & limits", expand_by_default=False, order=at(2)):
             for path, label in GAINS:
                 value = float(p.moves[0].model_dump()[path[0]][path[1]])
                 form.bind_move(num(label, value), path)

@@ -8,7 +8,7 @@ from typing import Any
 import viser
 
 from task_library.schema import NAME_PATTERN, Preset
-from web_panels.editor import PresetEditor
+from web_panels.editor import EditorView, PresetEditor
 from web_panels.form import Form
 from web_panels.guard import Guard
 
@@ -33,11 +33,17 @@ def unique_name(base: str, taken: set[str]) -> str:
 
 class MovesPanel:
     def __init__(
-        self, server: viser.ViserServer, guard: Guard, editor: PresetEditor, form: Form
+        self,
+        server: viser.ViserServer | viser.ClientHandle,
+        guard: Guard,
+        editor: PresetEditor | EditorView,
+        form: Form,
+        order: float | None = None,
     ) -> None:
+        """`server`: a browser's client for panels of its own (`move_views`)."""
         self.editor = editor
         gui = server.gui
-        with gui.add_folder("Moves"):
+        with gui.add_folder("Moves", order=order):
             p = editor.preset
             self.select = gui.add_dropdown("Move", tuple(_label(p, k) for k in range(len(p.moves))))
             form.bind(self.select, _label, self._write_select, "select move", _options)

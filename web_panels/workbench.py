@@ -1,7 +1,8 @@
 """The operator workbench: one viser server, its panels, and the pusher that animates them.
 
 All GUI handles live on `server.gui` (shared), so every browser sees the same editor state and
-an edit in one shows in the others at once. The pusher thread is the only reader of session
+an edit in one shows in the others at once — except the move panels, which each browser has of
+its own (`move_views`: its own selected move). The pusher thread is the only reader of session
 snapshots for display: at PUSH_HZ it moves the body frames and the task frame inside
 `server.atomic()` (a frame lands in one piece; an unpaced loop would starve viser), and at
 SLOW_HZ it refreshes plots, status and arm bars (each uPlot update resends its buffer).
@@ -26,14 +27,12 @@ from web_panels.burr_overlay import BurrOverlay
 from web_panels.calibration_panel import CalibrationPanel
 from web_panels.check_marker import CheckMarker
 from web_panels.collision_overlay import CollisionErrorOverlay
-from web_panels.direction_panel import DirectionPanel
 from web_panels.editor import PresetEditor
 from web_panels.form import Form
 from web_panels.guard import Guard
 from web_panels.identification_panel import IdentificationPanel
 from web_panels.jog_panel import JogPanel
-from web_panels.move_settings_panel import MoveSettingsPanel
-from web_panels.moves_panel import MovesPanel
+from web_panels.move_views import MoveViews
 from web_panels.new_task_panel import NewTaskPanel
 from web_panels.overlays import Overlays
 from web_panels.picking import pose_matrix
@@ -116,9 +115,8 @@ class Workbench:
         self.run = RunPanel(server, self.guard, self.editor, session, self.form)
         self.plots = PlotsPanel(server)
         self.presets = PresetsPanel(server, self.guard, self.editor, self.form, session)
-        self.moves = MovesPanel(server, self.guard, self.editor, self.form)
-        self.directions = DirectionPanel(server, self.form)
-        self.move_settings = MoveSettingsPanel(server, self.form)
+        # each browser its own move (issue 28 item 6): its move panels are its own
+        self.move_views = MoveViews(server, self.guard, self.editor, self.form)
         self.redundancy = RedundancyPanel(server, self.guard, self.form, session)
         self.teach = TeachPanel(
             server,
@@ -164,6 +162,19 @@ class Workbench:
     @property
     def url(self) -> str:
         return f"http://{self.server.get_host()}:{self.server.get_port()}"
+
+    @property
+    def moves(self) -> Any:
+        """The newest browser's Moves panel (each browser has its own: `move_views`)."""
+        return self.move_views.of().moves
+
+    @property
+    def directions(self) -> Any:
+        return self.move_views.of().directions
+
+    @property
+    def move_settings(self) -> Any:
+        return self.move_views.of().move_settings
 
     @property
     def workpiece(self) -> Workpiece | None:
