@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import threading
 import time
 import tomllib
 from dataclasses import dataclass
@@ -586,7 +587,13 @@ def test_calibration_panel_runs_shows_residuals_and_accepts(bench: Bench, page) 
     view = bench.wb.calibration.calibration.view
     wait_until(page, lambda: view().state == "running", 10, "the calibration running")
     wait_until(page, lambda: len(view().contacts_world_m) >= 2, 30, "the first touches")
-    assert not bench.wb.scene.visible and panel.scene.visible  # the calibration cell is shown
+    # the calibration cell is shown (the workbench's refresh, ~30 Hz, swaps the two)
+    wait_until(
+        page,
+        lambda: not bench.wb.scene.visible and panel.scene.visible,
+        5,
+        "the calibration cell in view instead of the live one",
+    )
     wait_until(page, lambda: view().state == "pending", 60, f"the result ({view().message})")
     wait_until(page, lambda: "residual [mm]" in body_text(page), 10, "the residual table")
     summary = view().summary
@@ -633,7 +640,13 @@ def test_identification_panel_identifies_accepts_and_the_next_run_compensates_it
     click_button(page, "Run identification")
     wait_until(page, lambda: view().state == "running", 10, "the identification running")
     wait_until(page, lambda: view().poses_done >= 2, 30, f"two static poses ({view().message})")
-    assert not bench.wb.scene.visible and panel.cell_view.scene.visible  # its cell is shown
+    # its cell is shown (the workbench's refresh, ~30 Hz, swaps the two)
+    wait_until(
+        page,
+        lambda: not bench.wb.scene.visible and panel.cell_view.scene.visible,
+        5,
+        "the identification cell in view instead of the live one",
+    )
     wait_until(page, lambda: "raw force [N]" in body_text(page), 10, "the poses measured")
     wait_until(page, lambda: view().state == "pending", 60, f"the result ({view().message})")
     wait_until(page, lambda: "torque residual" in body_text(page), 10, "the residual table")
@@ -684,10 +697,20 @@ def _aim_and_click(page, bench: Bench, target_wp: np.ndarray, out_wp: np.ndarray
     out = T_world_wp[:3, :3] @ out_wp
     set_panel_minimized(page, True)
     client = newest_client(bench)
+    eye = look_at + 0.7 * out + np.array([0.0, 0.0, 0.25])
+    # the browser reports its camera when it has moved: click once it reports this one (a fixed
+    # wait was too short beside a CPU hog, and the click then found nothing under it)
+    reported = threading.Event()
+
+    @client.camera.on_update
+    def _(camera) -> None:
+        if np.linalg.norm(np.asarray(camera.position) - eye) < 1e-3:
+            reported.set()
+
     with client.atomic():
-        client.camera.position = look_at + 0.7 * out + np.array([0.0, 0.0, 0.25])
+        client.camera.position = eye
         client.camera.look_at = look_at  # after the position: viser moves look_at with it
-    page.wait_for_timeout(1500)
+    wait_until(page, reported.is_set, 10, "the browser's camera at the new view")
     bench.wb.teach.placed_T_wp = None
     screenshot_rgb(page, ARTIFACTS / "teach_click.png")
     page.mouse.click(320, 200)  # the view centre
@@ -1053,8 +1076,10 @@ def test_collision_error_map_is_drawn_on_an_uploaded_part(bench: Bench, page) ->
     v = wall.mesh.vertices.copy()
     top = v[:, 2] > wall.mesh.bounds[1, 2] - 1e-9
     v[top, 2] += 0.05 * (v[top, 1] + 0.15)
-    # in millimetres: the first upload button is the New task panel's, whose unit is mm
+    # in millimetres, said so in the New task panel (whose upload button is the first one): the
+    # unit is the page's state, which an earlier test may have left at m
     sloped = trimesh.Trimesh(v * 1000.0, wall.mesh.faces, process=False)
+    choose(page, "Mesh units", "mm")
     version = bench.live.geometry()[0]
     upload(page, "sloped_wall.stl", sloped.export(file_type="stl"))
     wait_until(
