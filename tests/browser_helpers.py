@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import io
 import socket
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -176,3 +177,56 @@ def load_preset(page: Page, bench, name: str) -> None:
         30,
         f"{name} loaded",
     )
+
+
+def newest_client(wb):
+    """The browser that connected last (each test's page)."""
+    clients = wb.server.get_clients()
+    return clients[max(clients)]
+
+
+def workbench_drawn(wb, live) -> bool:
+    """The 3-D view shows the session's current cell (the click handler is on its part)."""
+    return wb.drawn_version == live.geometry()[0] and wb.workpiece is not None
+
+
+def aim_and_click(
+    page: Page,
+    wb,
+    live,
+    target_wp: np.ndarray,
+    out_wp: np.ndarray,
+    clicked: Callable[[], object],
+    what: str,
+    *,
+    distance_m: float = 0.7,
+    lift_m: float = 0.25,
+) -> None:
+    """Point the newest browser's camera at `target_wp` (workpiece frame) from `distance_m` out
+    along `out_wp` and `lift_m` above, click the view centre with the panel folded away, and
+    unfold it once `clicked()` (what the click does, `what`) holds.
+
+    The click waits for the browser to report the camera it was given (a fixed 1.5 s was too
+    short beside a CPU hog: the click then found nothing under it)."""
+    from web_panels.picking import pose_matrix  # the workbench's own pose convention
+
+    snap = live.snapshot()
+    T = pose_matrix(snap.body_poses[snap.body_names.index("workpiece")])
+    look_at = T[:3, :3] @ np.asarray(target_wp) + T[:3, 3]
+    eye = look_at + distance_m * (T[:3, :3] @ np.asarray(out_wp)) + np.array([0.0, 0.0, lift_m])
+    set_panel_minimized(page, True)
+    client = newest_client(wb)
+    reported = threading.Event()
+
+    @client.camera.on_update
+    def _(camera) -> None:
+        if np.linalg.norm(np.asarray(camera.position) - eye) < 1e-3:
+            reported.set()
+
+    with client.atomic():
+        client.camera.position = eye
+        client.camera.look_at = look_at  # after the position: viser moves look_at with it
+    wait_until(page, reported.is_set, 10, "the browser's camera at the new view")
+    page.mouse.click(VIEWPORT["width"] // 2, VIEWPORT["height"] // 2)  # the view centre
+    wait_until(page, clicked, 10, what)
+    set_panel_minimized(page, False)

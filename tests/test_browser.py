@@ -11,17 +11,18 @@ from __future__ import annotations
 import json
 import logging
 import os
-import threading
 import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+import browser_helpers
 import numpy as np
 import pytest
 import trimesh
 from browser_helpers import (
     VIEWPORT,
+    aim_and_click,
     body_text,
     choose,
     click_button,
@@ -35,6 +36,7 @@ from browser_helpers import (
     text_box,
     upload,
     wait_until,
+    workbench_drawn,
 )
 
 from scenes.workpieces import build_workpiece
@@ -92,8 +94,7 @@ def bench(tmp_path_factory: pytest.TempPathFactory):
 
 
 def newest_client(bench: Bench):
-    clients = bench.wb.server.get_clients()
-    return clients[max(clients)]
+    return browser_helpers.newest_client(bench.wb)
 
 
 # --- tests -------------------------------------------------------------------------------------
@@ -691,37 +692,16 @@ def test_identification_panel_identifies_accepts_and_the_next_run_compensates_it
 def _aim_and_click(page, bench: Bench, target_wp: np.ndarray, out_wp: np.ndarray) -> np.ndarray:
     """Point the camera at `target_wp` (workpiece frame) from outside along `out_wp` and a bit
     above, click the view centre; returns the placed frame (workpiece frame)."""
-    snap = bench.live.snapshot()
-    T_world_wp = pose_matrix(snap.body_poses[snap.body_names.index("workpiece")])
-    look_at = T_world_wp[:3, :3] @ target_wp + T_world_wp[:3, 3]
-    out = T_world_wp[:3, :3] @ out_wp
-    set_panel_minimized(page, True)
-    client = newest_client(bench)
-    eye = look_at + 0.7 * out + np.array([0.0, 0.0, 0.25])
-    # the browser reports its camera when it has moved: click once it reports this one (a fixed
-    # wait was too short beside a CPU hog, and the click then found nothing under it)
-    reported = threading.Event()
-
-    @client.camera.on_update
-    def _(camera) -> None:
-        if np.linalg.norm(np.asarray(camera.position) - eye) < 1e-3:
-            reported.set()
-
-    with client.atomic():
-        client.camera.position = eye
-        client.camera.look_at = look_at  # after the position: viser moves look_at with it
-    wait_until(page, reported.is_set, 10, "the browser's camera at the new view")
     bench.wb.teach.placed_T_wp = None
-    screenshot_rgb(page, ARTIFACTS / "teach_click.png")
-    page.mouse.click(320, 200)  # the view centre
-    wait_until(page, lambda: bench.wb.teach.placed_T_wp is not None, 10, "a placed task frame")
-    set_panel_minimized(page, False)
+    aim_and_click(
+        page, bench.wb, bench.live, target_wp, out_wp,
+        lambda: bench.wb.teach.placed_T_wp is not None, "a placed task frame",
+    )  # fmt: skip
     return bench.wb.teach.placed_T_wp.copy()
 
 
 def _drawn(bench: Bench) -> bool:
-    """The 3-D view shows the session's current cell (the click handler is on its part)."""
-    return bench.wb.drawn_version == bench.live.geometry()[0] and bench.wb.workpiece is not None
+    return workbench_drawn(bench.wb, bench.live)
 
 
 def _proposed_and_loaded(bench: Bench, **cell) -> bool:

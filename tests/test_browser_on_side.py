@@ -16,7 +16,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from browser_helpers import choose, click_button, free_port, set_panel_minimized, wait_until
+from browser_helpers import (
+    aim_and_click,
+    choose,
+    click_button,
+    free_port,
+    wait_until,
+    workbench_drawn,
+)
 
 from scenes.workpieces import build_workpiece
 from server.serve import start_workbench
@@ -55,28 +62,6 @@ def _T_world_wp(bench: Bench) -> np.ndarray:
     return pose_matrix(snap.body_poses[snap.body_names.index("workpiece")])
 
 
-def _aim_and_click(
-    page, bench: Bench, target_wp: np.ndarray, out_wp: np.ndarray, lift_m: float = 0.25
-) -> None:
-    T = _T_world_wp(bench)
-    look_at = T[:3, :3] @ target_wp + T[:3, 3]
-    out = T[:3, :3] @ out_wp
-    set_panel_minimized(page, True)
-    clients = bench.wb.server.get_clients()
-    client = clients[max(clients)]
-    with client.atomic():
-        client.camera.position = look_at + 0.6 * out + np.array([0.0, 0.0, lift_m])
-        client.camera.look_at = look_at  # after the position: viser moves look_at with it
-    page.wait_for_timeout(1500)
-    page.mouse.click(320, 200)  # the view centre
-    page.wait_for_timeout(300)
-    set_panel_minimized(page, False)
-
-
-def _drawn(bench: Bench) -> bool:
-    return bench.wb.drawn_version == bench.live.geometry()[0] and bench.wb.workpiece is not None
-
-
 def _approach_y(bench: Bench) -> np.ndarray:
     """The y of the loaded task's taught frame (the approach's, in the workpiece frame)."""
     from web_panels.picking import pose_mm_deg_to_matrix
@@ -95,7 +80,7 @@ def test_a_disc_on_its_side_is_taught_by_a_click_round_its_proposed_axis(bench, 
         90,
         "the disc on its side proposed",
     )
-    wait_until(page, lambda: _drawn(bench), 60, "the disc drawn")
+    wait_until(page, lambda: workbench_drawn(bench.wb, bench.live), 60, "the disc drawn")
     # the default proposal already stood it up on the table: its axis vertical
     T = _T_world_wp(bench)
     assert T[:3, :3] @ AXIS @ [0.0, 0.0, 1.0] > 0.999
@@ -105,8 +90,10 @@ def test_a_disc_on_its_side_is_taught_by_a_click_round_its_proposed_axis(bench, 
     want = np.array([-np.cos(np.radians(30.0)), -np.sin(np.radians(30.0)), 0.0])
     k = int(np.argmax(n_world @ want))  # 30° round from the side facing the tool arm
     wb.teach.placed_T_wp = None
-    _aim_and_click(page, bench, P[k], N[k])
-    wait_until(page, lambda: wb.teach.placed_T_wp is not None, 10, "the click placed")
+    aim_and_click(
+        page, wb, bench.live, P[k], N[k], lambda: wb.teach.placed_T_wp is not None,
+        "the click placed", distance_m=0.6,
+    )  # fmt: skip
     T_click = wb.teach.placed_T_wp.copy()
     assert np.linalg.norm(T_click[:3, 3] - P[k]) < 0.005
     # the proposed axis, drawn at the click as its own arrow
@@ -125,7 +112,7 @@ def test_a_disc_on_its_side_is_taught_by_a_click_round_its_proposed_axis(bench, 
             and np.allclose(wb.new_task.proposed_T_wp[:3, 3], T_click[:3, 3])
             and live.preset == wb.editor.preset
             and live.snapshot().state == "idle"
-            and _drawn(bench)
+            and workbench_drawn(bench.wb, bench.live)
             and wb.teach.placed_T_wp is not None
         ),
         60,
@@ -139,7 +126,7 @@ def test_a_disc_on_its_side_is_taught_by_a_click_round_its_proposed_axis(bench, 
         lambda: (
             np.allclose(_approach_y(bench), [0.0, 0.0, 1.0], atol=1e-6)
             and live.preset == wb.editor.preset
-            and _drawn(bench)
+            and workbench_drawn(bench.wb, bench.live)
             and wb.teach.placed_T_wp is not None
         ),
         60,
@@ -153,7 +140,7 @@ def test_a_disc_on_its_side_is_taught_by_a_click_round_its_proposed_axis(bench, 
             np.allclose(_approach_y(bench), AXIS, atol=1e-6)
             and live.preset == wb.editor.preset
             and live.snapshot().state == "idle"
-            and _drawn(bench)
+            and workbench_drawn(bench.wb, bench.live)
         ),
         60,
         "the task proposed again round the proposed axis",
@@ -232,7 +219,7 @@ def test_a_ring_on_its_side_in_the_part_arm_is_taught_by_a_click(bench, page) ->
             live.preset.cell.workpiece == "ring_on_side"
             and live.preset.cell.holder == "part_arm"
             and live.snapshot().state == "idle"
-            and _drawn(bench)
+            and workbench_drawn(bench.wb, bench.live)
         ),
         90,
         "the ring on its side proposed in the part arm and drawn",
@@ -248,8 +235,10 @@ def test_a_ring_on_its_side_in_the_part_arm_is_taught_by_a_click(bench, page) ->
     to_tool /= np.linalg.norm(to_tool)
     k = int(np.argmax((N @ T[:3, :3].T) @ to_tool))  # the side facing the tool arm now
     wb.teach.placed_T_wp = None
-    _aim_and_click(page, bench, P[k], N[k], lift_m=0.0)
-    wait_until(page, lambda: wb.teach.placed_T_wp is not None, 10, "the click placed")
+    aim_and_click(
+        page, wb, bench.live, P[k], N[k], lambda: wb.teach.placed_T_wp is not None,
+        "the click placed", distance_m=0.6, lift_m=0.0,
+    )  # fmt: skip
     T_click = wb.teach.placed_T_wp.copy()
     assert np.linalg.norm(T_click[:3, 3] - P[k]) < 0.005, T_click[:3, 3] - P[k]
     np.testing.assert_allclose(wb.teach.axis_wp, AXIS)
@@ -263,7 +252,7 @@ def test_a_ring_on_its_side_in_the_part_arm_is_taught_by_a_click(bench, page) ->
             and np.allclose(wb.new_task.proposed_T_wp[:3, 3], T_click[:3, 3])
             and live.preset == wb.editor.preset
             and live.snapshot().state == "idle"
-            and _drawn(bench)
+            and workbench_drawn(bench.wb, bench.live)
         ),
         60,
         "the task proposed at the click",

@@ -18,12 +18,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from browser_helpers import (
+    aim_and_click,
     body_text,
     choose,
     click_button,
     free_port,
-    set_panel_minimized,
     wait_until,
+    workbench_drawn,
 )
 
 from scenes.workpiece import seam_from_samples
@@ -31,7 +32,6 @@ from scenes.workpieces import build_workpiece
 from server.serve import start_workbench
 from server.session.metrics import seam_coverage
 from task_library.proposal import taught_frame
-from web_panels.picking import pose_matrix
 from web_panels.teach_panel import travel_arrow
 
 # a server and a browser: runs alone after the rest, as tests/conftest.py's SERIAL_MODULES do
@@ -62,33 +62,6 @@ def bench(tmp_path_factory: pytest.TempPathFactory):
             live.close()
 
 
-def newest_client(bench: Bench):
-    clients = bench.wb.server.get_clients()
-    return clients[max(clients)]
-
-
-def _aim_and_click(page, bench: Bench, target_wp: np.ndarray, out_wp: np.ndarray) -> None:
-    """Point the camera at `target_wp` (workpiece frame) from outside along `out_wp` and a bit
-    above, and click the view centre."""
-    snap = bench.live.snapshot()
-    T_world_wp = pose_matrix(snap.body_poses[snap.body_names.index("workpiece")])
-    look_at = T_world_wp[:3, :3] @ target_wp + T_world_wp[:3, 3]
-    out = T_world_wp[:3, :3] @ out_wp
-    set_panel_minimized(page, True)
-    client = newest_client(bench)
-    with client.atomic():
-        client.camera.position = look_at + 0.6 * out + np.array([0.0, 0.0, 0.25])
-        client.camera.look_at = look_at  # after the position: viser moves look_at with it
-    page.wait_for_timeout(1500)
-    page.mouse.click(320, 200)  # the view centre
-    page.wait_for_timeout(300)
-    set_panel_minimized(page, False)
-
-
-def _drawn(bench: Bench) -> bool:
-    return bench.wb.drawn_version == bench.live.geometry()[0] and bench.wb.workpiece is not None
-
-
 def test_an_open_wall_taught_by_clicks_runs_the_chosen_way_to_the_end_point(bench, page) -> None:
     wb, live = bench.wb, bench.live
     choose(page, "Part", "sine_wall")
@@ -98,7 +71,7 @@ def test_an_open_wall_taught_by_clicks_runs_the_chosen_way_to_the_end_point(benc
         90,
         "the sinusoidal wall proposed",
     )
-    wait_until(page, lambda: _drawn(bench), 60, "the wall drawn")
+    wait_until(page, lambda: workbench_drawn(bench.wb, bench.live), 60, "the wall drawn")
     assert wb.new_task.contour.value == "open"  # a wall: its seam is open
     choose(page, "Contour", "open")
     choose(page, "Open contour ends at", "second click")
@@ -106,15 +79,19 @@ def test_an_open_wall_taught_by_clicks_runs_the_chosen_way_to_the_end_point(benc
     P, N = seam.points_m, seam.normals
     k0 = int(np.argmin(np.abs(P[:, 1] - 0.1)))  # a trough facing the tool arm: a slope starts
     wb.teach.placed_T_wp = None
-    _aim_and_click(page, bench, P[k0], N[k0])
-    wait_until(page, lambda: wb.teach.placed_T_wp is not None, 10, "the start placed")
+    aim_and_click(
+        page, wb, live, P[k0], N[k0], lambda: wb.teach.placed_T_wp is not None, "the start placed",
+        distance_m=0.6,
+    )  # fmt: skip
     T_start = wb.teach.placed_T_wp.copy()
     assert np.linalg.norm(T_start[:3, 3] - P[k0]) < 0.005
     arrow = travel_arrow(T_start, 1)
     assert arrow is not None and wb.teach.arrow is not None
     # a click on the arrow's head flips it (and places nothing), as does the button
-    _aim_and_click(page, bench, arrow[0, 1], T_start[:3, 2])
-    wait_until(page, lambda: wb.teach.direction == -1, 10, "the direction flipped by a click")
+    aim_and_click(
+        page, wb, live, arrow[0, 1], T_start[:3, 2], lambda: wb.teach.direction == -1,
+        "the direction flipped by a click", distance_m=0.6,
+    )  # fmt: skip
     np.testing.assert_allclose(wb.teach.arrow.points, travel_arrow(T_start, -1))
     np.testing.assert_allclose(wb.teach.placed_T_wp, T_start)
     click_button(page, "Flip direction")
@@ -128,8 +105,10 @@ def test_an_open_wall_taught_by_clicks_runs_the_chosen_way_to_the_end_point(benc
     k1 = int(np.argmin(np.abs(P[:, 1] - 0.2)))  # up the slope, 190 mm of ball path on
     click_button(page, "Click the end point next")
     wait_until(page, lambda: wb.teach.next_click_end, 5, "the end click armed")
-    _aim_and_click(page, bench, P[k1], N[k1])
-    wait_until(page, lambda: wb.teach.end_T_wp is not None, 10, "the end point placed")
+    aim_and_click(
+        page, wb, live, P[k1], N[k1], lambda: wb.teach.end_T_wp is not None, "the end point placed",
+        distance_m=0.6,
+    )  # fmt: skip
     T_end = wb.teach.end_T_wp.copy()
     assert np.linalg.norm(T_end[:3, 3] - P[k1]) < 0.005
     np.testing.assert_allclose(wb.teach.placed_T_wp, T_start)  # the start stays
