@@ -137,10 +137,8 @@ class ModelErrorSpec(_Spec):
     tool_extra_mass_in_tool_mm: Vec3 = (20.0, 0.0, 30.0)
 
 
-class SeamPlaneSpec(_Spec):
-    """Metrics only: a mesh has no seam of its own; its section by this plane (the loop nearest
-    `point_mm`) is taken as the seam. The taught contour task sets it: the plane through the
-    click, square to the axis the contour turns about (workpiece frame)."""
+class _PlaneSpec(_Spec):
+    """A plane through `point_mm` with a unit `normal` (normalised on load)."""
 
     point_mm: Vec3mm
     normal: Direction3
@@ -152,6 +150,12 @@ class SeamPlaneSpec(_Spec):
         if n < 1e-9:
             raise ValueError("normal must be non-zero")
         return (v[0] / n, v[1] / n, v[2] / n)
+
+
+class SeamPlaneSpec(_PlaneSpec):
+    """Metrics only: a mesh has no seam of its own; its section by this plane (the loop nearest
+    `point_mm`) is taken as the seam. The taught contour task sets it: the plane through the
+    click, square to the axis the contour turns about (workpiece frame)."""
 
 
 class CellSpec(_Spec):
@@ -406,20 +410,9 @@ class LimitsSpec(_Spec):
 END_PLANE_RADIUS_MM = 30.0  # `past_plane` counts a crossing this close to its point only
 
 
-class EndPlaneSpec(_Spec):
+class EndPlaneSpec(_PlaneSpec):
     """A plane in the workpiece frame: through `point_mm`, `normal` pointing the way the task
     origin crosses it (normalised on load)."""
-
-    point_mm: Vec3mm
-    normal: Direction3
-
-    @field_validator("normal")
-    @classmethod
-    def _unit(cls, v: Vec3) -> Vec3:
-        n = math.sqrt(sum(c * c for c in v))
-        if n < 1e-9:
-            raise ValueError("normal must be non-zero")
-        return (v[0] / n, v[1] / n, v[2] / n)
 
 
 class StopSpec(_Spec):
