@@ -25,7 +25,8 @@ wall's end the frame turns away from the seam's last normal, which there judges 
 
 `--on-side`: instead, parts lying on their side (issue 27 item 2,
 `server.session.generality.ON_SIDE_SHAPES`: a disc and a seeded ellipse on the table, the seeded
-profiled ring in the part arm, each with its axis along +y), clicked at a seeded point of the
+profiled ring and a seeded elliptical ring with a hole in the part arm, each with its axis along
++y; `--shapes` picks some), clicked at a seeded point of the
 seam: the axis proposed from the part (`scenes.axis.propose_axis`), the part placed upright in
 its holder (`task_library.proposal.upright_in_holder`), the closed contour round the axis.
 Printed: the axis and where it came from, outcome, coverage, force error RMS, orientation error
@@ -115,7 +116,7 @@ def _open_walls(args) -> None:
 def _side_row(r: dict) -> str:
     axis = "".join("xyz"[i] for i, v in enumerate(r["axis"]) if abs(v) > 0.9) or "?"
     return (
-        f"{r['shape']:<9}{r['seed']:>4}{r['speed_mm_s']:>6.0f}{r['min_radius_mm']:>7.1f}"
+        f"{r['shape']:<11}{r['seed']:>4}{r['speed_mm_s']:>6.0f}{r['min_radius_mm']:>7.1f}"
         f"  {r['holder']:<9}{axis:>2} "
         f"{r['axis_source']:<11}{r['outcome']:<13}{r['coverage']:>7.3f}"
         f"{100 * r['force_error_rms']:>8.2f}{r['orientation_error_rms_deg']:>8.2f}"
@@ -128,11 +129,11 @@ def _on_side(args) -> None:
     cases = [
         OnSideCase(shape, seed, v)
         for v in args.speeds
-        for shape in ON_SIDE_SHAPES
+        for shape in args.shapes
         for seed in range(args.seeds)
     ]
     print(
-        f"{'part':<9}{'seed':>4}{'mm/s':>6}{'r_min':>7}  {'holder':<9}{'axis':>4} {'from':<10}"
+        f"{'part':<11}{'seed':>4}{'mm/s':>6}{'r_min':>7}  {'holder':<9}{'axis':>4} {'from':<10}"
         f"{'outcome':<13}"
         f"{'cover':>7}{'F rms%':>8}{'o rms°':>8}{'o max°':>8}{'y∠axis°':>8}{'v mean':>7}  verdict"
     )
@@ -185,6 +186,13 @@ def main() -> None:
         "--on-side",
         action="store_true",
         help="tasks taught by a click on parts lying on their side (table and part arm) instead",
+    )
+    ap.add_argument(
+        "--shapes",
+        nargs="+",
+        default=list(ON_SIDE_SHAPES),
+        choices=list(ON_SIDE_SHAPES),
+        help="with --on-side: the parts to run",
     )
     ap.add_argument(
         "--lying",

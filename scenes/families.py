@@ -11,6 +11,8 @@ part for good. Every part is an extruded outline (or two), collided exactly thro
                    face at mid-height between the ends (open contour)
     profiled_ring  the thesis part with a non-circular cylinder (a star-like cross-section) under
                    a circular collar; held by the part arm, seam just under the collar
+    holed_ring     an elliptical ring with a hole (exact prisms of a partition with a hole);
+                   seam the outer face at mid-height; taught lying on its side, in the part arm
 
 `min_radius_m(seam)` is the smallest radius of curvature along a seam (concave or convex): the
 suite's figures are judged on shapes where it is at least 25 mm.
@@ -53,8 +55,15 @@ def _curvature(d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
     return num / np.linalg.norm(d1, axis=1) ** 3
 
 
-def _resample(curve: Curve, u0: float, u1: float, closed: bool):
-    """(seam params at SEAM_SPACING_M, outline params at the sagitta-bound spacing)."""
+def _resample(
+    curve: Curve,
+    u0: float,
+    u1: float,
+    closed: bool,
+    sagitta_m: float = _SAGITTA_M,
+    max_spacing_m: float = _MAX_SPACING_M,
+):
+    """(seam params at SEAM_SPACING_M, outline params at the `sagitta_m`-bound spacing)."""
     u = np.linspace(u0, u1, _DENSE + 1)
     p, d1, d2 = curve(u)
     ds = np.linalg.norm(np.diff(p, axis=0), axis=1)
@@ -62,7 +71,7 @@ def _resample(curve: Curve, u0: float, u1: float, closed: bool):
     n_seam = math.ceil(s[-1] / SEAM_SPACING_M)
     s_seam = np.linspace(0.0, s[-1], n_seam, endpoint=not closed)
     kappa = np.abs(_curvature(d1, d2))
-    spacing = np.minimum(_MAX_SPACING_M, np.sqrt(8.0 * _SAGITTA_M / np.maximum(kappa, 1e-9)))
+    spacing = np.minimum(max_spacing_m, np.sqrt(8.0 * sagitta_m / np.maximum(kappa, 1e-9)))
     budget = np.concatenate([[0.0], np.cumsum(ds / spacing[1:])])  # vertices needed so far
     n_out = max(16, math.ceil(budget[-1]))
     b_out = np.linspace(0.0, budget[-1], n_out, endpoint=not closed)
@@ -126,14 +135,33 @@ def _check_seed(seed: int) -> None:
 
 
 def _closed_extrusion(
-    name: str, curve: Curve, thickness_m: float, description: str, params: dict[str, Any]
+    name: str,
+    curve: Curve,
+    thickness_m: float,
+    description: str,
+    params: dict[str, Any],
+    collision_sagitta_m: float = 0.0,
 ) -> Workpiece:
+    """`collision_sagitta_m` > 0: the collision prism's outline is a coarser polygon inscribed in
+    the curve, its chords that far inside it at most (vertices as far apart as that allows), the
+    mesh and the seam as exact as ever: a collision model off by a known error, to measure what
+    tracking needs of one (`benchmarks/bench_collision_bound.py`)."""
     u_seam, u_out = _resample(curve, 0.0, 2.0 * math.pi, closed=True)
     outline = curve(u_out)[0]
     mesh = extruded_mesh(outline, 0.0, thickness_m)
-    pieces = prism_pieces(outline, 0.0, thickness_m)
+    chord = _SAGITTA_M
+    if collision_sagitta_m > 0.0:
+        _, u_col = _resample(
+            curve, 0.0, 2.0 * math.pi, closed=True, sagitta_m=collision_sagitta_m,
+            max_spacing_m=math.inf,
+        )  # fmt: skip
+        pieces = prism_pieces(curve(u_col)[0], 0.0, thickness_m)
+        chord = max(chord, collision_sagitta_m)
+        description += f"; collision model coarsened to a {collision_sagitta_m * 1e3:g} mm sagitta"
+    else:
+        pieces = prism_pieces(outline, 0.0, thickness_m)
     seam = _seam_from_curve(curve, u_seam, 0.5 * thickness_m, closed=True)
-    return exact_workpiece(name, mesh, pieces, seam, _SAGITTA_M, description, params)
+    return exact_workpiece(name, mesh, pieces, seam, chord, description, params)
 
 
 @cached
@@ -158,11 +186,22 @@ def star(seed: int = 0, thickness_m: float = 0.03) -> Workpiece:
     )
 
 
+MAX_COLLISION_SAGITTA_M = 0.005
+
+
 @cached
-def ellipse(seed: int = 0, thickness_m: float = 0.03) -> Workpiece:
-    """Seeded ellipse (semi-major 80–120 mm, aspect 0.45–0.9), extruded."""
+def ellipse(
+    seed: int = 0, thickness_m: float = 0.03, collision_sagitta_m: float = 0.0
+) -> Workpiece:
+    """Seeded ellipse (semi-major 80–120 mm, aspect 0.45–0.9), extruded. `collision_sagitta_m`
+    > 0 coarsens its collision model by that much (see `_closed_extrusion`)."""
     _check_seed(seed)
     require_positive(thickness_m=thickness_m)
+    if not 0.0 <= collision_sagitta_m <= MAX_COLLISION_SAGITTA_M:
+        raise WorkpieceError(
+            f"collision_sagitta_m must be in 0 … {MAX_COLLISION_SAGITTA_M:g} m (0: exact), got "
+            f"{collision_sagitta_m!r}"
+        )
     params_checked()
     rng = np.random.default_rng([14, 2, seed])
     A = float(rng.uniform(0.08, 0.12))
@@ -178,9 +217,10 @@ def ellipse(seed: int = 0, thickness_m: float = 0.03) -> Workpiece:
         return p, d1, -p
 
     desc = f"ellipse seed {seed}: {2 * A * 1e3:.0f} × {2 * B * 1e3:.0f} mm, turned {math.degrees(rot):.0f}°"
-    return _closed_extrusion(
-        "ellipse", curve, thickness_m, desc, {"seed": seed, "thickness_m": thickness_m}
-    )
+    params: dict[str, Any] = {"seed": seed, "thickness_m": thickness_m}
+    if collision_sagitta_m > 0.0:
+        params["collision_sagitta_m"] = collision_sagitta_m
+    return _closed_extrusion("ellipse", curve, thickness_m, desc, params, collision_sagitta_m)
 
 
 WALL_END_MARGIN_M = 0.02  # the seam stops this far from either end of the wall
@@ -418,6 +458,46 @@ def profiled_ring(
     return exact_workpiece("profiled_ring", mesh, pieces, seam, chord, desc, params)
 
 
+HOLE_VERTICES = 48
+
+
+@cached
+def holed_ring(seed: int = 0, height_m: float = 0.06) -> Workpiece:
+    """Seeded elliptical ring with a hole (outer semi-major 75–95 mm, aspect 0.6–0.85, wall
+    15–25 mm at the axes; the hole a polygon inscribed in the inner ellipse), extruded `height_m` along z; exact convex prisms (a partition with the hole);
+    seam: the outer face at mid-height."""
+    _check_seed(seed)
+    require_positive(height_m=height_m)
+    params_checked()
+    rng = np.random.default_rng([27, 7, seed])
+    A = float(rng.uniform(0.075, 0.095))
+    B = A * float(rng.uniform(0.6, 0.85))
+    wall = float(rng.uniform(0.015, 0.025))
+
+    def curve(u: np.ndarray):
+        cu, su = np.cos(u), np.sin(u)
+        p = np.column_stack([A * cu, B * su])
+        return p, np.column_stack([-A * su, B * cu]), -p
+
+    u_seam, u_out = _resample(curve, 0.0, 2.0 * math.pi, closed=True)
+    outline = curve(u_out)[0]
+    # the hole: a 48-gon on the ellipse of semi-axes A − wall, B − wall, clockwise (strictly
+    # inside). Nothing touches it, so it is no finer: every hole vertex is reflex and costs a
+    # convex piece (at the outline's spacing the ring was 270 pieces, here ~50)
+    t = np.linspace(0.0, 2.0 * math.pi, HOLE_VERTICES, endpoint=False)[::-1]
+    hole = np.column_stack([(A - wall) * np.cos(t), (B - wall) * np.sin(t)])
+    mesh = extruded_mesh(outline, 0.0, height_m, holes=[hole])
+    pieces = prism_pieces(outline, 0.0, height_m, holes=[hole])
+    seam = _seam_from_curve(curve, u_seam, 0.5 * height_m, closed=True)
+    desc = (
+        f"ring with a hole seed {seed}: {2 * A * 1e3:.0f} × {2 * B * 1e3:.0f} mm outside, wall "
+        f"{wall * 1e3:.0f} mm (a {HOLE_VERTICES}-gon hole), {height_m * 1e3:.0f} mm high; seam: "
+        "the outer face at mid-height"
+    )
+    params = {"seed": seed, "height_m": height_m}
+    return exact_workpiece("holed_ring", mesh, pieces, seam, _SAGITTA_M, desc, params)
+
+
 def lying_on_side(wp: Workpiece, name: str, description: str) -> Workpiece:
     """`wp` laid on its side: turned −90° about x (its z becomes +y), resting on z = 0 and centred
     over the origin in x and y (mesh, collision pieces and seam turned alike)."""
@@ -483,15 +563,28 @@ def ring_on_side(seed: int = 0) -> Workpiece:
     return lying_on_side(base, "ring_on_side", base.description + ", lying on its side (axis +y)")
 
 
+@cached
+def holed_ring_on_side(seed: int = 0) -> Workpiece:
+    """The seeded `holed_ring` lying on its side: axis along +y (parts on their side)."""
+    base = holed_ring(seed=seed)  # checks the parameters
+    params_checked()
+    return lying_on_side(
+        base, "holed_ring_on_side", base.description + ", lying on its side (axis +y)"
+    )
+
+
 FAMILIES: dict[str, Callable[..., Workpiece]] = {
     "star": star,
     "ellipse": ellipse,
     "wall": wall,
     "profiled_ring": profiled_ring,
 }
+# outlines with holes (exact prisms of a partition with holes), standing
+WITH_HOLES: dict[str, Callable[..., Workpiece]] = {"holed_ring": holed_ring}
 # parts lying on their side (their axis horizontal, +y): the new-task flow proposes their axis
 ON_SIDE: dict[str, Callable[..., Workpiece]] = {
     "disc_on_side": disc_on_side,
     "ellipse_on_side": ellipse_on_side,
     "ring_on_side": ring_on_side,
+    "holed_ring_on_side": holed_ring_on_side,
 }

@@ -12,7 +12,7 @@ import inspect
 from collections.abc import Callable
 from typing import Any
 
-from scenes.families import FAMILIES, ON_SIDE, OPEN_WALLS
+from scenes.families import FAMILIES, ON_SIDE, OPEN_WALLS, WITH_HOLES
 from scenes.generator_kit import run_checks_only
 from scenes.generators import GENERATORS
 from scenes.workpiece import UnknownWorkpieceError, Workpiece, WorkpieceError
@@ -29,6 +29,7 @@ WORKPIECES: dict[str, Callable[..., Workpiece]] = {
     **GENERATORS,
     **FAMILIES,
     **OPEN_WALLS,
+    **WITH_HOLES,
     **ON_SIDE,
 }
 

@@ -179,6 +179,45 @@ def load_preset(page: Page, bench, name: str) -> None:
     )
 
 
+class Bench:
+    """A test module's workbench: `wb` (the viser workbench) and `live` (its live session)."""
+
+    def __init__(self, wb, live) -> None:
+        self.wb, self.live = wb, live
+
+
+@contextlib.contextmanager
+def serve_bench(
+    tmp: Path,
+    speed: float,
+    *,
+    own_user_presets: bool = True,
+    before: Callable[[], None] | None = None,
+    preset: str = "disc_single",
+) -> Iterator[Bench]:
+    """A workbench on a free loopback port for a test module, its user data under `tmp`
+    (`$DUET_DATA_DIR`; with `own_user_presets` its user presets in `tmp/user_presets`, else in
+    the data folder's), `before()` called in that environment before it starts."""
+    import pytest
+
+    from server.serve import start_workbench
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DUET_DATA_DIR", str(tmp / "data"))
+        if own_user_presets:
+            mp.setenv("DUET_USER_PRESETS", str(tmp / "user_presets"))
+        else:
+            mp.delenv("DUET_USER_PRESETS", raising=False)
+        if before is not None:
+            before()
+        wb, live = start_workbench(preset, port=free_port(), speed=speed)
+        try:
+            yield Bench(wb, live)
+        finally:
+            wb.close()
+            live.close()
+
+
 def newest_client(wb):
     """The browser that connected last (each test's page)."""
     clients = wb.server.get_clients()
@@ -188,6 +227,81 @@ def newest_client(wb):
 def workbench_drawn(wb, live) -> bool:
     """The 3-D view shows the session's current cell (the click handler is on its part)."""
     return wb.drawn_version == live.geometry()[0] and wb.workpiece is not None
+
+
+def wait_for_slow_refreshes(page: Page, wb, n: int = 2) -> None:
+    """Wait until the workbench's pusher has done `n` more slow refreshes (panels, plots,
+    overlays: `Workbench.slow_refreshes`), so what a change leads to has been drawn."""
+    target = wb.slow_refreshes + n
+    wait_until(page, lambda: wb.slow_refreshes >= target, 10, f"{n} slow refreshes")
+
+
+class CameraReports:
+    """The camera positions a browser reports (viser's `camera.on_update`) from now on."""
+
+    def __init__(self, client) -> None:
+        self._seen: list[np.ndarray] = []
+        self._lock = threading.Lock()
+        client.camera.on_update(self._on_update)
+
+    def _on_update(self, camera) -> None:
+        with self._lock:
+            self._seen.append(np.asarray(camera.position, dtype=float))
+
+    def has(self, position, tol_m: float = 1e-3) -> bool:
+        with self._lock:
+            return any(np.linalg.norm(p - np.asarray(position)) < tol_m for p in self._seen)
+
+
+def set_camera(page: Page, client, position, look_at) -> None:
+    """Give the browser `client` (page `page`) a camera and wait until it reports it back: the
+    view is then drawn from there (a fixed wait was too short beside a CPU hog)."""
+    reports = CameraReports(client)
+    with client.atomic():
+        client.camera.position = tuple(position)
+        client.camera.look_at = tuple(look_at)  # after the position: viser moves look_at with it
+    wait_until(page, lambda: reports.has(position), 10, "the browser's camera at the new view")
+
+
+def wait_for_camera_move(page: Page, client, act: Callable[[], None], what: str) -> None:
+    """`act()` (a click that moves the camera, e.g. Fit part), then wait until the server has
+    moved `client`'s camera and the browser has reported the new camera back."""
+    before = np.asarray(client.camera.position, dtype=float)
+    reports = CameraReports(client)
+    act()
+    wait_until(
+        page,
+        lambda: np.linalg.norm(np.asarray(client.camera.position) - before) > 1e-3,
+        10,
+        f"the camera moved by {what}",
+    )
+    target = np.asarray(client.camera.position, dtype=float)
+    wait_until(page, lambda: reports.has(target), 10, f"the browser's camera after {what}")
+
+
+def settled_screenshot(
+    page: Page,
+    path: Path,
+    ready: Callable[[np.ndarray], bool] | None = None,
+    timeout_s: float = HANG_GUARD_FLOOR_S,
+) -> np.ndarray:
+    """A screenshot once the view shows what it should (`ready(rgb)`, if given) and has stopped
+    changing: two in a row (~0.3 s apart) alike in all but 0.01 % of their pixels. Software
+    WebGL draws a new view a few frames late, later on a loaded machine; a still scene's frames
+    then repeat. The last screenshot is saved at `path`."""
+    last = screenshot_rgb(page, path)
+    t0 = time.perf_counter()
+    while True:
+        page.wait_for_timeout(300)
+        shot = screenshot_rgb(page, path)
+        still = np.mean(np.abs(shot - last).max(axis=2) > 0.02) < 1e-4
+        if still and (ready is None or ready(shot)):
+            return shot
+        if time.perf_counter() - t0 > timeout_s:
+            raise AssertionError(
+                f"{path.name}: the view " + ("never settled" if not still else "never got ready")
+            )
+        last = shot
 
 
 def aim_and_click(
@@ -215,18 +329,7 @@ def aim_and_click(
     look_at = T[:3, :3] @ np.asarray(target_wp) + T[:3, 3]
     eye = look_at + distance_m * (T[:3, :3] @ np.asarray(out_wp)) + np.array([0.0, 0.0, lift_m])
     set_panel_minimized(page, True)
-    client = newest_client(wb)
-    reported = threading.Event()
-
-    @client.camera.on_update
-    def _(camera) -> None:
-        if np.linalg.norm(np.asarray(camera.position) - eye) < 1e-3:
-            reported.set()
-
-    with client.atomic():
-        client.camera.position = eye
-        client.camera.look_at = look_at  # after the position: viser moves look_at with it
-    wait_until(page, reported.is_set, 10, "the browser's camera at the new view")
+    set_camera(page, newest_client(wb), eye, look_at)
     page.mouse.click(VIEWPORT["width"] // 2, VIEWPORT["height"] // 2)  # the view centre
     wait_until(page, clicked, 10, what)
     set_panel_minimized(page, False)

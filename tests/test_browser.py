@@ -8,6 +8,7 @@ the preset it needs first, so the order of the tests does not matter. Every wait
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -31,8 +32,10 @@ from browser_helpers import (
     open_folder,
     open_workbench,
     screenshot_rgb,
+    set_camera,
     set_number,
     set_panel_minimized,
+    settled_screenshot,
     text_box,
     upload,
     wait_until,
@@ -46,7 +49,6 @@ from task_library.overrides import apply_overrides
 from task_library.proposal import taught_frame
 from task_library.storage import load, save_user_preset
 from web_panels.burr_overlay import bars
-from web_panels.picking import pose_matrix
 from web_panels.redundancy_panel import SHARE_MAX, SHARE_MIN, tool_share
 
 pytestmark = pytest.mark.browser
@@ -99,15 +101,24 @@ def newest_client(bench: Bench):
 
 # --- tests -------------------------------------------------------------------------------------
 def test_page_renders_cell_with_both_arms(bench: Bench, page) -> None:
+    def arm_pixels(img: np.ndarray) -> tuple[int, int]:
+        r, g, b = img[..., 0], img[..., 1], img[..., 2]
+        orange = (r > 0.55) & (g > 0.25) & (g < 0.75) & (b < 0.3)  # tool arm (0.95, 0.55, 0.1)
+        blue = (b > 0.45) & (r < 0.35) & (g < 0.6) & (b - r > 0.25)  # part arm (0.2, 0.45, 0.8)
+        return int(orange.sum()), int(blue.sum())
+
     set_panel_minimized(page, True)
-    page.wait_for_timeout(2000)  # a few frames of software WebGL
+    # software WebGL draws the arriving scene over a few frames (more beside a CPU hog): the
+    # screenshot is taken once both arms show and the view has stopped changing
+    with contextlib.suppress(AssertionError):  # a page that never shows them fails below
+        settled_screenshot(
+            page, ARTIFACTS / "workbench_cell.png", lambda im: min(arm_pixels(im)) > 300
+        )
     img = screenshot_rgb(page, ARTIFACTS / "workbench_cell.png")
     assert img.std() > 0.05, "the screenshot is blank"
-    r, g, b = img[..., 0], img[..., 1], img[..., 2]
-    orange = (r > 0.55) & (g > 0.25) & (g < 0.75) & (b < 0.3)  # tool arm (0.95, 0.55, 0.1)
-    blue = (b > 0.45) & (r < 0.35) & (g < 0.6) & (b - r > 0.25)  # part arm (0.2, 0.45, 0.8)
-    assert orange.sum() > 300, f"tool arm not visible ({orange.sum()} orange pixels)"
-    assert blue.sum() > 300, f"part arm not visible ({blue.sum()} blue pixels)"
+    orange, blue = arm_pixels(img)
+    assert orange > 300, f"tool arm not visible ({orange} orange pixels)"
+    assert blue > 300, f"part arm not visible ({blue} blue pixels)"
 
 
 def test_run_completes_and_shows_its_metrics(bench: Bench, browser, page) -> None:
@@ -182,22 +193,20 @@ def test_step_then_reset(bench: Bench, page) -> None:
 def test_click_on_workpiece_places_task_frame_on_surface(bench: Bench, page) -> None:
     load_preset(page, bench, "disc_single")
     wait_until(page, lambda: bench.wb.scene.workpiece_mesh is not None, 10, "the workpiece drawn")
-    set_panel_minimized(page, True)
-    snap = bench.live.snapshot()
-    T_world_wp = pose_matrix(snap.body_poses[snap.body_names.index("workpiece")])
     # aim the view centre at a point on the rim (away from the tool), from outside and above
     a = np.deg2rad(60.0)
     target_wp = np.array([0.1 * np.cos(a), 0.1 * np.sin(a), 0.015])
-    out = T_world_wp[:3, :3] @ np.array([np.cos(a), np.sin(a), 0.0])
-    look_at = T_world_wp[:3, :3] @ target_wp + T_world_wp[:3, 3]
-    client = newest_client(bench)
-    with client.atomic():
-        client.camera.position = look_at + 0.7 * out + np.array([0.0, 0.0, 0.3])
-        client.camera.look_at = look_at  # after the position: viser moves look_at with it
-    page.wait_for_timeout(1500)
     bench.wb.teach.placed_T_wp = None
-    page.mouse.click(320, 200)  # the view centre
-    wait_until(page, lambda: bench.wb.teach.placed_T_wp is not None, 10, "a placed task frame")
+    aim_and_click(
+        page,
+        bench.wb,
+        bench.live,
+        target_wp,
+        np.array([np.cos(a), np.sin(a), 0.0]),
+        lambda: bench.wb.teach.placed_T_wp is not None,
+        "a placed task frame",
+        lift_m=0.3,
+    )
 
     T = bench.wb.teach.placed_T_wp
     mesh = build_workpiece("disc").mesh
@@ -208,7 +217,6 @@ def test_click_on_workpiece_places_task_frame_on_surface(bench: Bench, page) -> 
     assert angle < 2.0, f"z is {angle:.2f}° off the surface normal"
     assert np.linalg.norm(closest[0] - target_wp) < 0.02  # it is where we clicked
 
-    set_panel_minimized(page, False)
     choose(page, "Attach to", "workpiece")
     click_button(page, "Apply to selected move")
     tf = bench.wb.editor.preset.moves[0].task_frame
@@ -509,11 +517,9 @@ def test_burr_map_shrinks_as_the_edge_is_deburred(bench: Bench, page) -> None:
     wait_until(page, lambda: "force y (task frame)" in body_text(page), 5, "the y force plot")
     set_panel_minimized(page, True)
     wp = bench.live.snapshot().body_poses[bench.live.snapshot().body_names.index("workpiece")]
-    client = newest_client(bench)
-    with client.atomic():  # close up on the part, so the artifact shows the bars
-        client.camera.position = wp[:3] + np.array([-0.25, -0.45, 0.35])
-        client.camera.look_at = wp[:3]
-    page.wait_for_timeout(1500)
+    # close up on the part, so the artifact shows the bars
+    set_camera(page, newest_client(bench), wp[:3] + np.array([-0.25, -0.45, 0.35]), wp[:3])
+    page.wait_for_timeout(300)  # a few frames drawn from there (the run goes on: never still)
     screenshot_rgb(page, ARTIFACTS / "workbench_burr_map.png")
     set_panel_minimized(page, False)
     click_button(page, "Stop")

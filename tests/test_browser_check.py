@@ -13,17 +13,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from browser_helpers import (
+    Bench,
     body_text,
     choose,
     click_button,
-    free_port,
     load_preset,
     open_folder,
+    serve_bench,
     set_number,
     wait_until,
 )
 
-from server.serve import start_workbench
 from task_library.storage import save_user_preset
 from web_panels.check_marker import NODE
 
@@ -53,24 +53,13 @@ def _long_wall():
     ).preset  # fmt: skip
 
 
-class Bench:
-    def __init__(self, wb, live) -> None:
-        self.wb, self.live = wb, live
-
-
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory: pytest.TempPathFactory):
     tmp = tmp_path_factory.mktemp("check")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("DUET_DATA_DIR", str(tmp / "data"))
-        mp.delenv("DUET_USER_PRESETS", raising=False)
-        save_user_preset(_long_wall())
-        wb, live = start_workbench("disc_single", port=free_port(), speed=SPEED)
-        try:
-            yield Bench(wb, live)
-        finally:
-            wb.close()
-            live.close()
+    with serve_bench(
+        tmp, SPEED, own_user_presets=False, before=lambda: save_user_preset(_long_wall())
+    ) as b:
+        yield b
 
 
 def test_a_task_that_cannot_run_is_flagged_drawn_refused_then_fixed_and_run(

@@ -6,7 +6,8 @@ direction-of-travel arrow), tries "z of the part" (the task is proposed again ro
 back to the proposed axis, proposes and runs. Checked on the run's telemetry and metrics, not on
 the panel: the approach and the track move ran the taught frame with its y along the proposed
 axis (the part stood upright on the table by the proposal, so in the world that is vertical),
-the loop was closed (`completed`, coverage ≥ 0.99) at the suite's figures.
+the loop was closed (`completed`, coverage ≥ 0.99) at the suite's figures. The same for a
+profiled ring and for an elliptical ring with a hole lying on their side in the part arm.
 """
 
 from __future__ import annotations
@@ -17,16 +18,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 from browser_helpers import (
+    Bench,
     aim_and_click,
     choose,
     click_button,
-    free_port,
+    serve_bench,
     wait_until,
     workbench_drawn,
 )
 
 from scenes.workpieces import build_workpiece
-from server.serve import start_workbench
 from web_panels.picking import pose_matrix
 
 # a server and a browser: runs alone after the rest, as tests/conftest.py's SERIAL_MODULES do
@@ -36,25 +37,10 @@ SPEED = 4.0
 AXIS = np.array([0.0, 1.0, 0.0])  # disc_on_side's axis, in its workpiece frame
 
 
-class Bench:
-    def __init__(self, wb, live) -> None:
-        self.wb, self.live = wb, live
-
-
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory: pytest.TempPathFactory):
-    tmp = tmp_path_factory.mktemp("on_side")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("DUET_DATA_DIR", str(tmp / "data"))
-        mp.setenv("DUET_USER_PRESETS", str(tmp / "user_presets"))
-        wb, live = start_workbench(
-            "disc_single", port=free_port(), speed=SPEED, out_root=tmp / "runs"
-        )
-        try:
-            yield Bench(wb, live)
-        finally:
-            wb.close()
-            live.close()
+    with serve_bench(tmp_path_factory.mktemp("on_side"), SPEED) as b:
+        yield b
 
 
 def _T_world_wp(bench: Bench) -> np.ndarray:
@@ -207,16 +193,18 @@ def _telemetry_axis_check(out: Path, axis_wp: np.ndarray) -> tuple[float, dict]:
     return float(np.degrees(np.arccos(min(1.0, cos_y.min())))), m["tracking"]
 
 
-def test_a_ring_on_its_side_in_the_part_arm_is_taught_by_a_click(bench, page) -> None:
-    """The profiled ring lying on its side (axis +y of its file), held by the part arm: the
+@pytest.mark.parametrize("part", ["ring_on_side", "holed_ring_on_side"])
+def test_a_ring_on_its_side_in_the_part_arm_is_taught_by_a_click(bench, page, part) -> None:
+    """A ring lying on its side (axis +y of its file), held by the part arm: the profiled ring,
+    and the elliptical ring with a hole (issue 27 item 7: rings with holes on the part arm). The
     proposal hangs it by its end face and turns A6 so the clicked side faces the tool arm."""
     wb, live = bench.wb, bench.live
-    choose(page, "Part", "ring_on_side")
+    choose(page, "Part", part)
     choose(page, "Holder", "part_arm")
     wait_until(
         page,
         lambda: (
-            live.preset.cell.workpiece == "ring_on_side"
+            live.preset.cell.workpiece == part
             and live.preset.cell.holder == "part_arm"
             and live.snapshot().state == "idle"
             and workbench_drawn(bench.wb, bench.live)
@@ -226,7 +214,7 @@ def test_a_ring_on_its_side_in_the_part_arm_is_taught_by_a_click(bench, page) ->
     )
     T = _T_world_wp(bench)
     assert abs(float((T[:3, :3] @ AXIS)[2])) > 0.99  # hung by its end face: the axis vertical
-    seam = build_workpiece("ring_on_side").seam
+    seam = build_workpiece(part).seam
     P, N = seam.points_m, seam.normals
     snap = live.snapshot()
     tool = pose_matrix(snap.body_poses[snap.body_names.index("tool_arm/tool")])[:3, 3]
@@ -276,7 +264,7 @@ def test_a_ring_on_its_side_in_the_part_arm_is_taught_by_a_click(bench, page) ->
     assert tr["force_error_rms_n"] <= 0.05 * tr["force_setpoint_n"], tr
     assert tr["orientation_error_rms_deg"] <= 2.0 and tr["orientation_error_max_deg"] <= 6.0, tr
     print(
-        f"ring on its side in the part arm by a click: coverage {tr['coverage']:.3f}, force RMS "
+        f"{part} in the part arm by a click: coverage {tr['coverage']:.3f}, force RMS "
         f"{tr['force_error_rms_n']:.3f} N, orientation {tr['orientation_error_rms_deg']:.2f}° / "
         f"{tr['orientation_error_max_deg']:.2f}°, taught y within {worst:.3f}° of the axis"
     )

@@ -22,14 +22,13 @@ from browser_helpers import (
     body_text,
     choose,
     click_button,
-    free_port,
+    serve_bench,
     wait_until,
     workbench_drawn,
 )
 
 from scenes.workpiece import seam_from_samples
 from scenes.workpieces import build_workpiece
-from server.serve import start_workbench
 from server.session.metrics import seam_coverage
 from task_library.proposal import taught_frame
 from web_panels.teach_panel import travel_arrow
@@ -41,25 +40,10 @@ SPEED = 4.0
 TIP_RADIUS_M = 0.005
 
 
-class Bench:
-    def __init__(self, wb, live) -> None:
-        self.wb, self.live = wb, live
-
-
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory: pytest.TempPathFactory):
-    tmp = tmp_path_factory.mktemp("open_contour")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("DUET_DATA_DIR", str(tmp / "data"))
-        mp.setenv("DUET_USER_PRESETS", str(tmp / "user_presets"))
-        wb, live = start_workbench(
-            "disc_single", port=free_port(), speed=SPEED, out_root=tmp / "runs"
-        )
-        try:
-            yield Bench(wb, live)
-        finally:
-            wb.close()
-            live.close()
+    with serve_bench(tmp_path_factory.mktemp("open_contour"), SPEED) as b:
+        yield b
 
 
 def test_an_open_wall_taught_by_clicks_runs_the_chosen_way_to_the_end_point(bench, page) -> None:

@@ -26,11 +26,14 @@ from browser_helpers import (
     free_port,
     load_preset,
     open_workbench,
-    screenshot_rgb,
+    set_camera,
     set_number,
     set_panel_minimized,
+    settled_screenshot,
     text_box,
     upload,
+    wait_for_camera_move,
+    wait_for_slow_refreshes,
     wait_until,
 )
 
@@ -202,7 +205,7 @@ def _left_from_the_last_task(page, bench: Bench, part: str) -> list[str]:
 def test_a_new_part_starts_a_clean_task_three_times_in_one_page(bench: Bench, browser, page):
     load_preset(page, bench, QUICK)
     wait_until(page, lambda: _drawn(bench), 30, "the disc drawn")
-    page.wait_for_timeout(500)  # the pusher's rebuild is done (its overlays too)
+    wait_for_slow_refreshes(page, bench.wb)  # the overlays drawn from the new cell too
     start_nodes = _nodes(bench)
     m = _run_to_the_end(page, bench)  # figures, a report, plots and a tool path to leave behind
     assert m["outcome"] == "completed"
@@ -236,7 +239,8 @@ def test_a_new_part_starts_a_clean_task_three_times_in_one_page(bench: Bench, br
         left = _left_from_the_last_task(page, bench, part)
         assert not left, f"after the change to {part}, still there: {left}"
     assert bench.wb.editor.preset.cell.workpiece == "disc"
-    page.wait_for_timeout(500)
+    with contextlib.suppress(AssertionError):  # the overlays' next refreshes; else fails below
+        wait_until(page, lambda: _nodes(bench) == start_nodes, 10, "the first task's nodes")
     assert _nodes(bench) == start_nodes, (
         f"left over: {sorted(_nodes(bench) - start_nodes)}; "
         f"missing: {sorted(start_nodes - _nodes(bench))}"
@@ -253,14 +257,10 @@ def test_a_new_part_starts_a_clean_task_three_times_in_one_page(bench: Bench, br
         clients = bench.wb.server.get_clients()
         snap = bench.live.snapshot()
         part_at = np.asarray(snap.body_poses[snap.body_names.index("workpiece")][:3])
-        for cid in (old_id, max(clients)):  # both look at the part from the same place
-            c = clients[cid]
-            with c.atomic():
-                c.camera.position = tuple(part_at + np.array([-0.35, -0.55, 0.45]))
-                c.camera.look_at = tuple(part_at)  # after the position: viser moves look_at
+        for cid, p in ((old_id, page), (max(clients), fresh)):  # both from the same place
+            set_camera(p, clients[cid], part_at + np.array([-0.35, -0.55, 0.45]), part_at)
         for name, p in (("old", page), ("fresh", fresh)):
-            p.wait_for_timeout(1500)
-            shots.append(screenshot_rgb(p, ARTIFACTS / f"new_task_clean_{name}.png"))
+            shots.append(settled_screenshot(p, ARTIFACTS / f"new_task_clean_{name}.png"))
         differs = np.abs(shots[0] - shots[1]).max(axis=2) > 0.1
         differs[:90, 290:] = False  # the folded panel's bar and its tooltip ("Expand")
         assert differs.mean() < 0.002, f"{differs.mean():.2%} of the 3-D view differs"
@@ -347,7 +347,7 @@ def test_refusals_and_problems_stay_next_to_their_fields_until_their_cause_chang
     assert "y [N] (move track)" in wb.run.refusal.content, wb.run.refusal.content
     click_button(page, "Reset")  # another command succeeds: the session forgets its last error
     wait_until(page, lambda: bench.live.snapshot().last_error is None, 10, "the error cleared")
-    page.wait_for_timeout(1000)  # the panel's next few refreshes (5 Hz)
+    wait_for_slow_refreshes(page, wb, 3)  # the panel's next few refreshes
     assert "Run refused:" in wb.run.refusal.content and "✓" not in wb.run.check.content
     assert "pulls the tool away" in y.note
     # the cause changes: the sign fixed, the gain accepted — every note goes, Run runs
@@ -472,7 +472,7 @@ def test_the_contact_in_view_follow_see_through_and_arrows_outside_the_part(benc
         30,
         "a contact force",
     )
-    page.wait_for_timeout(500)  # the slow overlays' next refresh
+    wait_for_slow_refreshes(page, wb)  # the slow overlays drawn from a state in contact
     snap = bench.live.snapshot()
     T_wt = snap.T_world_task
     T_world_wp = pose_matrix(snap.body_poses[snap.body_names.index("workpiece")])
@@ -504,10 +504,10 @@ def test_the_burr_map_reads_from_the_fitted_view(bench: Bench, page) -> None:
     load_preset(page, bench, "deburr_dual")
     wait_until(page, lambda: _drawn(bench) and bench.wb.burr.handle is not None, 60, "burr map")
     open_folder(page, "View")
-    click_button(page, "Fit part")
+    client = _newest_client(bench)
+    wait_for_camera_move(page, client, lambda: click_button(page, "Fit part"), "Fit part")
     set_panel_minimized(page, True)
-    page.wait_for_timeout(2000)  # the camera's move and a few frames
-    rgb = screenshot_rgb(page, ARTIFACTS / "burr_map_fitted.png")
+    rgb = settled_screenshot(page, ARTIFACTS / "burr_map_fitted.png")
     set_panel_minimized(page, False)
     r, g, b = (rgb[..., k] * 255.0 for k in range(3))
     # the uncut burr's red as the bars render (blended: ~235, 130, 110), not the orange arm's
@@ -522,7 +522,8 @@ def test_the_burr_map_reads_from_the_fitted_view(bench: Bench, page) -> None:
 def test_each_browser_shows_and_edits_its_own_move(bench: Bench, browser, page) -> None:
     """issue 28 item 6: the selected move is per browser. A selects move 2, B move 1: each
     page's dropdown and form keep its own move; B's edit of move 1 reaches the task, and A's
-    form, on move 2, stays as it was; a commit to a field A shows refreshes it."""
+    form, on move 2, stays as it was; Teach's Apply in A lands on A's move and the move frame B
+    types on B's; a commit to a field A shows refreshes it."""
     wb = bench.wb
     load_preset(page, bench, QUICK)
     a_id = max(wb.server.get_clients())
@@ -567,6 +568,29 @@ def test_each_browser_shows_and_edits_its_own_move(bench: Bench, browser, page) 
         assert _move_shown(page) == "2. track" and a.view.selected == 1
         assert shows(page, "y [N]", track.directions.y.force_n)
         assert text_box(page, "Name").input_value() == "track"
+        # the actions on "the selected move" outside the move panels are the acting browser's
+        # too: the move selected last anywhere is B's move 1, A's Apply in Teach lands on A's
+        # move 2, and B's typed move frame (B's Directions panel) on B's move 1
+        for label, index in (("2. track", 1), ("1. approach", 0)):  # B selects last
+            choose(other, "Move", label)
+            wait_until(other, lambda i=index: b.view.selected == i, 10, f"B on {label}")
+        assert wb.editor.selected == 0 and a.view.selected == 1
+        set_number(page, "frame xyz [mm]", "-100, 0, 15")  # a frame placed in Teach, typed
+        wait_until(page, lambda: wb.teach.placed_T_wp is not None, 10, "the typed frame")
+        choose(page, "Attach to", "tool")  # a tracking move's frame turns with the tool
+        click_button(page, "Apply to selected move")
+
+        def frame_mm(i: int) -> np.ndarray:
+            return np.asarray(wb.editor.preset.moves[i].task_frame.pose.xyz_mm, dtype=float)
+
+        wait_until(
+            page, lambda: wb.editor.preset.moves[1].task_frame != track.task_frame, 10, "A's Apply"
+        )
+        applied = frame_mm(1)
+        assert wb.editor.preset.moves[0].task_frame == approach.task_frame  # B's move untouched
+        set_number(other, "move frame xyz [mm]", "1, 2, 3")
+        wait_until(other, lambda: np.allclose(frame_mm(0), (1, 2, 3)), 10, "B's move frame")
+        np.testing.assert_array_equal(frame_mm(1), applied)  # A's move keeps A's frame
         # A on move 1 sees B's value; B's next commit to a field A shows refreshes A's field
         choose(page, "Move", "1. approach")
         wait_until(page, lambda: shows(page, "y [mm/s]", 12.0), 10, "A sees B's 12")

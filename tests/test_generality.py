@@ -30,7 +30,7 @@ from scenes.extrusion import (
 )
 from scenes.families import min_radius_m
 from scenes.mesh_import import DecompositionWork, load_mesh_workpiece, seam_file
-from scenes.workpieces import build_workpiece
+from scenes.workpieces import WorkpieceError, build_workpiece
 from server.control.curvature import CurvatureEstimator
 from server.control.stall import HOLD_S, StallDetector
 from server.session.generality import Case, generality_preset, meets_figures, run_case
@@ -75,6 +75,40 @@ def test_extruded_star_collides_exactly():
     assert mesh.is_watertight and len(pieces) > 1
     err_max, _ = measure_collision_error(mesh, pieces)
     assert err_max <= 1e-5  # ≤ 0.01 mm
+
+
+@pytest.mark.parametrize("sagitta_mm", [0.1, 1.0])
+def test_a_coarsened_ellipse_collides_off_by_its_sagitta_with_mesh_and_seam_exact(sagitta_mm):
+    """The collision model of `bench_collision_bound.py`: chords inside the outline by the
+    sagitta asked for at most (measured: within 5 % of it), nothing else changed."""
+    exact = build_workpiece("ellipse", seed=1)
+    coarse = build_workpiece("ellipse", seed=1, collision_sagitta_m=sagitta_mm / 1000.0)
+    np.testing.assert_array_equal(coarse.mesh.vertices, exact.mesh.vertices)
+    np.testing.assert_array_equal(coarse.seam.points_m, exact.seam.points_m)
+    err_max, _ = measure_collision_error(coarse.mesh, coarse.collision_pieces)
+    assert 0.95 * sagitta_mm <= err_max * 1000.0 <= sagitta_mm * 1.0001
+    assert coarse.collision_error_max_m == pytest.approx(sagitta_mm / 1000.0)
+    with pytest.raises(WorkpieceError, match="collision_sagitta_m"):
+        build_workpiece("ellipse", collision_sagitta_m=-0.001)
+
+
+def test_the_ring_with_a_hole_is_exact_prisms_with_its_hole():
+    wp = build_workpiece("holed_ring", seed=0)
+    assert wp.mesh.is_watertight and len(wp.collision_pieces) > 1
+    err_max, _ = measure_collision_error(wp.mesh, wp.collision_pieces)
+    assert err_max <= 1e-5  # ≤ 0.01 mm: exact
+
+    # the hole is a hole: the centre of the ring is in no piece, a point of the wall is in one
+    def inside(piece: trimesh.Trimesh, point: np.ndarray) -> bool:  # a convex piece
+        return bool(np.all(np.einsum("ij,ij->i", point - piece.triangles_center,
+                                     piece.face_normals) < 0.0))  # fmt: skip
+
+    centre = np.array([0.0, 0.0, 0.03])
+    assert not any(inside(p, centre) for p in wp.collision_pieces)
+    wall = np.array([wp.mesh.bounds[1, 0] - 0.005, 0.0, 0.03])
+    assert sum(inside(p, wall) for p in wp.collision_pieces) == 1
+    side = build_workpiece("holed_ring_on_side", seed=0)
+    assert side.mesh.bounds[1, 1] - side.mesh.bounds[0, 1] == pytest.approx(0.06)  # axis +y
 
 
 def test_imported_extrusion_along_any_axis_becomes_exact_prisms(tmp_path):

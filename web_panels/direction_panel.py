@@ -1,4 +1,5 @@
-"""The direction table of the selected move: per axis, velocity or force control + setpoint.
+"""The direction table of the selected move: per axis, velocity or force control + setpoint, and
+its task frame (what it is attached to, its pose), typed.
 
 Switching an axis' mode starts its setpoint at 0 (a velocity in mm/s silently becoming a force in
 N would surprise); the number's label carries the unit of the current mode.
@@ -12,7 +13,7 @@ import viser
 
 from task_library.schema import AXES, TRANSLATIONS, Preset
 from web_panels.form import Form
-from web_panels.number_field import NumberField
+from web_panels.number_field import NumberField, Vec3Field
 
 MODES = ("velocity", "force")
 
@@ -46,6 +47,20 @@ class DirectionPanel:
         with gui.add_folder("Directions (task frame)", order=order):
             for axis in AXES:
                 self._row(gui, form, axis)
+            # the task frame itself, typed (xyz in mm, rpy in degrees, R = Rz·Ry·Rx): in the
+            # browser's own move panels, so it is the move this browser has selected
+            form.bind_move(
+                gui.add_dropdown("move frame on", ("tool", "workpiece")),
+                ("task_frame", "attached_to"),
+            )
+            form.bind_move(
+                Vec3Field(gui, form.guard, "move frame xyz [mm]", (0, 0, 0)),
+                ("task_frame", "pose", "xyz_mm"),
+            )
+            form.bind_move(
+                Vec3Field(gui, form.guard, "move frame rpy [°]", (0, 0, 0)),
+                ("task_frame", "pose", "rpy_deg"),
+            )
 
     def _row(self, gui: Any, form: Form, axis: str) -> None:
         ks = keys(axis)

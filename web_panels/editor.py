@@ -237,7 +237,7 @@ class EditorView:
 
     def select(self, index: int) -> None:
         """Select a move in this view. The editor's `selected` follows (the move selected last
-        in any browser, which the shared panels that act on "the selected move" use)."""
+        in any browser: what a browser without move panels of its own acts on)."""
         with self.editor.lock:
             index = max(0, min(int(index), len(self.editor.preset.moves) - 1))
             if index == self.selected:

@@ -103,12 +103,15 @@ class Guard:
         with self._drafts_lock:
             return list(self._drafts.values())
 
-    def flush_drafts(self, client: viser.ClientHandle | None = None) -> None:
+    def flush_drafts(self, client: viser.ClientHandle | None = None, *, but: Any = None) -> None:
         """Commit every pending draft of the browser that acts (the operator has left the
-        field: they act elsewhere); another browser's drafts wait for that browser's next
-        action. A refused one is reported and the others still commit."""
+        field: they act elsewhere), except the draft of `but` (the field acted on, which
+        handles its own); another browser's drafts wait for that browser's next action. A
+        refused one is reported and the others still commit."""
         acting = getattr(client, "client_id", None)
         for field in self.drafts:
+            if field is but:
+                continue
             typer = getattr(field, "typer_id", None)
             if acting is not None and typer is not None and typer != acting:
                 continue
@@ -197,8 +200,12 @@ class Guard:
         return getattr(self._local, "depth", 0) > 0
 
     # --- wrapping --------------------------------------------------------------------------
-    def wrap(self, fn: Callable[[Any], None], what: str) -> Callable[[Any], None]:
-        """A viser callback (event → None) that ignores echoes and reports its errors."""
+    def wrap(
+        self, fn: Callable[[Any], None], what: str, *, own_draft: Any = None
+    ) -> Callable[[Any], None]:
+        """A viser callback (event → None) that ignores echoes and reports its errors; it
+        commits the acting browser's drafts first, except `own_draft`'s (a field's own Enter:
+        the field commits its draft itself, and knows then that the Enter found one)."""
 
         @functools.wraps(fn)
         def callback(event: Any) -> None:
@@ -207,7 +214,7 @@ class Guard:
             client = getattr(event, "client", None)
             try:
                 if self._drafts:
-                    self.flush_drafts(client)
+                    self.flush_drafts(client, but=own_draft)
                 fn(event)
             except Exception as e:
                 self.report(e, client, what)

@@ -54,18 +54,6 @@ class JogPanel:
             start = ("start", "tool_in_workpiece")
             form.bind_preset(Vec3Field(gui, guard, "start xyz [mm]", (0, 0, 0)), (*start, "xyz_mm"))
             form.bind_preset(Vec3Field(gui, guard, "start rpy [°]", (0, 0, 0)), (*start, "rpy_deg"))
-            form.bind_move(
-                gui.add_dropdown("move frame on", ("tool", "workpiece")),
-                ("task_frame", "attached_to"),
-            )
-            form.bind_move(
-                Vec3Field(gui, guard, "move frame xyz [mm]", (0, 0, 0)),
-                ("task_frame", "pose", "xyz_mm"),
-            )
-            form.bind_move(
-                Vec3Field(gui, guard, "move frame rpy [°]", (0, 0, 0)),
-                ("task_frame", "pose", "rpy_deg"),
-            )
 
     def _on_jog(self, event: Any) -> None:
         if self.session.snapshot().state != "idle":

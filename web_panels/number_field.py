@@ -125,7 +125,11 @@ class NumberField:
         self._refused = ""
         self._problem = ""
         self._text.on_update(self._on_draft)  # not guarded: a draft must not flush itself
-        self._form.on_submit(guard.wrap(self._on_submit, label))
+        # the field's own Enter commits its own draft: flushed first, as by any other action,
+        # the submit would find the text committed, take itself for an Enter ahead of its keys
+        # and commit the next keystrokes typed within SUBMIT_GRACE_S (seen: "7" Enter, then
+        # "6.5" typed 0.4 s later was committed at once)
+        self._form.on_submit(guard.wrap(self._on_submit, label, own_draft=self))
 
     # --- notes under the field ---------------------------------------------------------------
     @property

@@ -126,6 +126,9 @@ class TeachPanel:
         self.axis_source = ""
         self.axis_node: Any = None
         self.on_axis_change: Callable[[Any], None] | None = None  # re-proposes (New task)
+        # the editor a browser's Apply edits: its own view (its selected move, `move_views`);
+        # the shared editor (the move selected last anywhere) where the browser has none
+        self.editor_of: Callable[[Any], Any] = lambda _client: self.editor
         gui = server.gui
         with gui.add_folder("Teach"):
             self.placed = gui.add_markdown("Click the workpiece to place a task frame.")
@@ -329,7 +332,7 @@ class TeachPanel:
         self.travel.content = self.axis_text.content = ""
         self.apply.disabled = True
 
-    def _on_apply(self, _event: Any) -> None:
+    def _on_apply(self, event: Any) -> None:
         T = self.placed_T_wp
         if T is None:
             raise ValueError("place a task frame first (click the workpiece)")
@@ -347,4 +350,5 @@ class TeachPanel:
         def change(m: dict[str, Any]) -> None:
             m["task_frame"] = {"attached_to": attach, "pose": {"xyz_mm": xyz, "rpy_deg": rpy}}
 
-        self.editor.edit_move(change)
+        # the move the clicking browser has selected, not the one selected last elsewhere
+        self.editor_of(getattr(event, "client", None)).edit_move(change)

@@ -100,6 +100,9 @@ class Workbench:
         self.form = Form(self.editor, self.guard)
         self._workpiece: Workpiece | None = None
         self._drawn_version = -1
+        # slow refreshes (panels, plots, overlays) done so far: what has been drawn since a
+        # change is known by this count, not by a time (a loaded machine refreshes later)
+        self.slow_refreshes = 0
         self._drawn_preset: Any = None  # the task the 3-D view was last built for
         self._requested_cell = (session.preset.cell, session.base_dir)
 
@@ -126,6 +129,7 @@ class Workbench:
             lambda: self._workpiece,
         )
         self.teach.on_axis_change = self.new_task.repropose_at_click
+        self.teach.editor_of = self._editor_of
         self.jog = JogPanel(server, self.guard, self.form, session)
         self.arms = ArmsPanel(server)
         self.overlays = Overlays(server)
@@ -180,6 +184,14 @@ class Workbench:
     def workpiece(self) -> Workpiece | None:
         """The workpiece drawn now (true surface, used for picking), None if it could not be."""
         return self._workpiece
+
+    def _editor_of(self, client: Any) -> Any:
+        """The editor a browser's shared-panel action on "the selected move" edits: that
+        browser's own view (its selected move); the shared editor for a browser without one."""
+        try:
+            return self.move_views.of(client.client_id).view
+        except (AttributeError, KeyError, LookupError):
+            return self.editor
 
     @property
     def drawn_version(self) -> int:
@@ -317,6 +329,7 @@ class Workbench:
                         p.update_slow(v)
                     if self.robustness is not None:
                         self.robustness.update()
+                    self.slow_refreshes += 1
             except Exception:  # the display may glitch; it must not stop
                 log.exception("pushing a frame failed")
                 self._stop.wait(1.0)

@@ -141,9 +141,12 @@ def generality_preset(
     return migrate(preset).data
 
 
-def run_case(case: Case, curvature_model: bool = True) -> dict[str, Any]:
-    """Run one case headless; the figures the suite prints (fractions and degrees)."""
-    preset = Preset.model_validate(generality_preset(case, curvature_model=curvature_model))
+def run_case(case: Case, curvature_model: bool = True, **part_params: float) -> dict[str, Any]:
+    """Run one case headless (the part built with `part_params` on top of the seed); the
+    figures the suite prints (fractions and degrees), and the part's collision-model error."""
+    preset = Preset.model_validate(
+        generality_preset(case, curvature_model=curvature_model, **part_params)
+    )
     metrics, session = run_preset(preset)
     tr = metrics.get("tracking", {})
     f_set = tr.get("force_setpoint_n") or 1.0
@@ -153,6 +156,7 @@ def run_case(case: Case, curvature_model: bool = True) -> dict[str, Any]:
         "seed": case.seed,
         "speed_mm_s": case.speed_mm_s,
         "min_radius_mm": min_radius_m(seam) * 1000.0,
+        "collision_error_max_mm": session.run.workpiece.collision_error_max_m * 1000.0,
         "outcome": metrics["outcome"],
         "reason": metrics["reason"],
         "coverage": tr.get("coverage", 0.0),
@@ -326,11 +330,12 @@ def meets_open_wall_figures(row: dict[str, Any]) -> bool:
 # --- parts on their side taught by a click (issue 27, item 2) -------------------------------
 
 # the parts lying on their side (`scenes.families.ON_SIDE`, axis +y) and who holds them: a disc
-# and a seeded ellipse on the table, the seeded profiled ring in the part arm
+# and a seeded ellipse on the table, the seeded profiled ring and ring with a hole in the part arm
 ON_SIDE_SHAPES: dict[str, tuple[str, str]] = {
     "disc": ("disc_on_side", "table"),
     "ellipse": ("ellipse_on_side", "table"),
     "ring": ("ring_on_side", "part_arm"),
+    "holed_ring": ("holed_ring_on_side", "part_arm"),  # a ring with a hole (issue 27 item 7)
 }
 # on the table the part is turned so that the clicked side faces the tool arm (at −x of it)
 _TABLE_FACING_TOOL_ARM = np.array([-1.0, 0.0, 0.0])
