@@ -2,7 +2,8 @@
 hull) and how far a part's collision surface (the union of its convex pieces, which MuJoCo
 collides) strays from its true surface: `distance_to_collision_surface`,
 `protrusion_beyond_surface`, `measure_collision_error` and its on-disk cache
-`cached_collision_error`.
+`cached_collision_error`; and the bound a run's path holds that error to
+(`collision_error_bound`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,27 @@ from pathlib import Path
 import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull, QhullError
+
+# What tracking tolerates of the collision model (`benchmarks/bench_collision_bound.py`): the
+# simulated ball rides on the model, and where the model is a polygon of chords inside the part
+# the contact normal jumps at every vertex. On the seeded ellipses at 20 and 50 mm/s every case
+# met the generality suite's figures with the model 0.1 mm off (orientation max ≤ 5.6°); 0.2 mm
+# off, orientation max passed 6° in 4 of 12 (up to 9.8°).
+TRACKING_COLLISION_ERROR_M = 1e-4
+
+
+def collision_error_bound(tip_radius_m: float, tool_name: str) -> tuple[float, str]:
+    """(bound [m], what it is, for a message) on the collision model's error along a run's
+    path: what tracking tolerates, and never more than half the tool's tip radius (beyond that
+    the ball would ride on a surface that is not the part's at all)."""
+    half = 0.5 * tip_radius_m
+    if TRACKING_COLLISION_ERROR_M <= half:
+        return TRACKING_COLLISION_ERROR_M, (
+            f"what tracking tolerates, {TRACKING_COLLISION_ERROR_M * 1e3:.2f} mm (beyond it the "
+            "frame's orientation error passes 6°: benchmarks/bench_collision_bound.py)"
+        )
+    return half, f"half the {tool_name} tip radius, {half * 1e3:.2f} mm"
+
 
 # A sample closer than this to a piece's plane counts as on it: far below any tessellation error,
 # above float32 rounding at 1 m (STL / GLB files, and manifold3d's boolean output, store float32).

@@ -16,13 +16,14 @@ from typing import NamedTuple
 import numpy as np
 import trimesh
 
-from scenes.collision import distance_to_collision_surface
+from scenes.collision import TRACKING_COLLISION_ERROR_M, distance_to_collision_surface
 from scenes.workpiece import Workpiece
 
 MAP_EDGE_M = 0.004  # map resolution: well below the 5 mm ball, few enough vertices to draw
 MAP_MAX_VERTICES = 60_000
-# The colour scale saturates here: half the stylus' tip radius, the bound a run is checked against
-COLOUR_FULL_SCALE_M = 0.0025
+# The colour scale saturates at twice the bound a run's path is checked against (what tracking
+# tolerates, `scenes.collision.collision_error_bound`): yellow there, red beyond twice it
+COLOUR_FULL_SCALE_M = 2.0 * TRACKING_COLLISION_ERROR_M
 
 
 class CollisionErrorMap(NamedTuple):

@@ -100,6 +100,7 @@ def _scene_params(pairs: list[str]) -> dict[str, float | int]:
 
 def _print_collision_map(wp, map_path: str | None) -> None:
     """The collision error map in numbers (and as a coloured PLY with --map)."""
+    from scenes.collision import TRACKING_COLLISION_ERROR_M
     from scenes.collision_map import COLOUR_FULL_SCALE_M, collision_error_map, error_colours
 
     emap = collision_error_map(wp)
@@ -110,7 +111,8 @@ def _print_collision_map(wp, map_path: str | None) -> None:
     print(f"  collision error map ({len(e_mm)} surface points): {shares}")
     print(
         f"    worst {e_mm[k]:.3f} mm at {np.round(emap.vertices_m[k] * 1e3, 1).tolist()} mm; "
-        f"a run whose path lies where it exceeds half the tip radius is refused"
+        f"a run whose path lies where it exceeds {TRACKING_COLLISION_ERROR_M * 1e3:.2f} mm "
+        "(what tracking tolerates; at most half the tip radius) is refused"
     )
     if map_path:
         import trimesh

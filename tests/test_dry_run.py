@@ -194,12 +194,12 @@ def test_the_task_offered_instead_completes(tmp_path, capsys):
 def test_where_the_collision_model_is_off_the_path_is_flagged_there():
     """A star whose collision model is its convex hull (the valleys bridged, up to 4 mm off):
     started on a lobe's tip, where the hull is exact, the walk is flagged where the hull first
-    stands off the real surface by more than half the tip radius — the collision model named
-    before any clearance to the hull (which is not the part)."""
+    stands off the real surface by more than the bound (what tracking tolerates, 0.1 mm) — the
+    collision model named before any clearance to the hull (which is not the part)."""
     import dataclasses
 
     from scenes.arms import TOOLS
-    from scenes.collision import distance_to_collision_surface
+    from scenes.collision import collision_error_bound, distance_to_collision_surface
     from server.session.dry_run import dry_run
     from server.session.plant_config import cell_config, controller_model
     from server.session.setup import start_configuration
@@ -211,10 +211,11 @@ def test_where_the_collision_model_is_off_the_path_is_flagged_there():
     off = dataclasses.replace(star, collision_pieces=(hull,), collision_error_max_m=err.max())
     k = int(np.argmin(err))  # a lobe's tip
     C = taught_frame(star.seam.points_m[k], star.seam.normals[k])
-    bound = 0.5 * TOOLS["stylus"].tip_radius_m
+    bound, _ = collision_error_bound(TOOLS["stylus"].tip_radius_m, "stylus")
+    assert bound == pytest.approx(1e-4)
     preset = propose_contour_task(
-        name="star_hull", workpiece="star", holder="table", tip_radius_m=2 * bound,
-        T_wp_taught=C,
+        name="star_hull", workpiece="star", holder="table",
+        tip_radius_m=TOOLS["stylus"].tip_radius_m, T_wp_taught=C,
     ).preset  # fmt: skip
     kin = controller_model(preset, cell_config(preset, off))
     q, ok, _ = start_configuration(preset, kin)

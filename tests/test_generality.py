@@ -156,7 +156,7 @@ def test_run_refused_where_the_collision_error_on_its_path_exceeds_the_bound(tmp
     msg = str(err.value)
     assert msg.startswith("cell.workpiece: the collision surface of 'star_sloped' is ")
     worst_mm = float(msg.split(" is ")[1].split(" mm")[0])
-    assert worst_mm > 2.5 and "the bound is half the stylus tip radius, 2.50 mm" in msg
+    assert worst_mm > 2.5 and "the bound is what tracking tolerates, 0.10 mm" in msg
 
 
 def test_unknown_mesh_parameter_names_the_field(tmp_path):
@@ -178,7 +178,7 @@ def test_collision_error_map_shows_where_the_hull_bridges(tmp_path):
     assert emap.max_m > 2.5e-3 and np.median(emap.error_m) < 1e-4  # valleys only
     rgb = error_colours(emap.error_m)
     assert (rgb[emap.error_m > 2.5e-3] == (220, 30, 30)).all()
-    assert (rgb[emap.error_m < 1e-6] == (120, 190, 120)).all()
+    assert (rgb[emap.error_m < 1e-7] == (120, 190, 120)).all()  # exact: green
 
 
 @pytest.mark.slow  # a closed-loop run or a decomposition

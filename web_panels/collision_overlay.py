@@ -2,8 +2,8 @@
 
 MuJoCo collides the part's convex pieces, not its mesh (`scenes.collision_map`). With the
 "Collision error map" box ticked the part is drawn coloured by that distance at each vertex of
-its subdivided surface (green: exact, yellow: half, red: ≥ `COLOUR_FULL_SCALE_M`, the bound a run
-is checked against), and the View folder says the largest and median error. The map is computed
+its subdivided surface (green: exact, yellow: the bound a run's path is checked against, red:
+≥ `COLOUR_FULL_SCALE_M`, twice it), and the View folder says the largest and median error. The map is computed
 when first shown for a part (a second or two for the largest parts), on viser's callback thread;
 it only reads the workpiece, never the controller.
 """

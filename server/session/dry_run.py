@@ -19,9 +19,9 @@ would), and records per sample (every `SAMPLE_M`):
 - the clearances of the arms to each other, to the part and to the table, and of the tool's
   stem to the part, from MuJoCo's own collision detection on the cell's model (the same contact
   list `server.cell.clearance` scans in a run): below zero is the run's `collision`;
-- the collision model's error at the path point (`scenes.collision`), against half the tip
-  radius (Run refuses a path where the simulated ball would ride on a surface that is not the
-  part's).
+- the collision model's error at the path point (`scenes.collision`), against
+  `collision_error_bound`: what tracking tolerates, at most half the tip radius (Run refuses a
+  path where the simulated ball would ride on a surface that is not the part's).
 
 The walk ends where the move's stop rule ends it, or where it runs out of time
 (`max_duration_s` at its speed: the run ends `timeout` there, and nothing beyond is reached).
@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from scenes.arms import ARM_NAMES, JOINT_NAMES, TOOLS
+from scenes.collision import collision_error_bound
 from scenes.workpiece import Workpiece
 from server.control.kinematics import DualArmModel
 from server.control.redundancy import RedundancyResolver
@@ -373,7 +374,7 @@ def dry_run(
     min_manip = red.min_manipulability
     sigma_stop = SIGMA_STOP_FRACTION * red.singular_value_threshold
     clear = _Clearance(preset, workpiece)
-    bound = 0.5 * tool.tip_radius_m
+    bound, bound_what = collision_error_bound(tool.tip_radius_m, tool.name)
     every = max(1, round(SAMPLE_M / SUBSTEP_M))
     sample_idx = list(range(0, len(s_fine), every))
     if sample_idx[-1] != len(s_fine) - 1:
@@ -472,8 +473,7 @@ def dry_run(
         if coll_err[n] > bound:
             checks.append(("collision_model", float(coll_err[n]), bound,
                            f"the collision surface is {coll_err[n] * 1e3:.2f} mm off the real "
-                           f"surface there (the bound is half the {tool.name} tip radius, "
-                           f"{bound * 1e3:.2f} mm)"))  # fmt: skip
+                           f"surface there (the bound is {bound_what})"))  # fmt: skip
         for k, kind in enumerate(clear.kinds):
             if cl[k] < CLEARANCE_MIN_M:
                 checks.append(

@@ -126,15 +126,16 @@ def taught_path(preset: Preset, workpiece: Workpiece) -> np.ndarray:
 
 def check_taught_path(preset: Preset, workpiece: Workpiece) -> None:
     """Refuse a run whose path lies where the collision surface is off the real one by more than
-    half the tool's tip radius: the simulated ball would ride on a surface that is not the
-    part's (`scenes.collision_map`). Called when a run starts (`runner.run_preset`, the live
+    `scenes.collision.collision_error_bound` (what tracking tolerates; at most half the tool's
+    tip radius): the simulated ball would ride on a surface that is not the part's
+    (`scenes.collision_map`). Called when a run starts (`runner.run_preset`, the live
     session's Run), not by `prepare`: the workbench still loads and draws the part, so that the
     operator can see where its collision error lies."""
-    from scenes.collision import distance_to_collision_surface
+    from scenes.collision import collision_error_bound, distance_to_collision_surface
     from scenes.collision_map import path_error
 
     tool = TOOLS[preset.cell.tool]
-    bound = 0.5 * tool.tip_radius_m
+    bound, what = collision_error_bound(tool.tip_radius_m, tool.name)
     if workpiece.collision_error_max_m <= bound:
         return  # nowhere on the part is it that far off
     pts = taught_path(preset, workpiece)
@@ -150,9 +151,9 @@ def check_taught_path(preset: Preset, workpiece: Workpiece) -> None:
         raise PresetError(
             f"cell.workpiece: the collision surface of {workpiece.name!r} is {worst * 1e3:.2f} mm "
             f"off the real surface on the taught path (at {np.round(where * 1e3, 1).tolist()} mm "
-            f"in the workpiece frame; {frac:.0%} of the path over the bound); the bound is half "
-            f"the {tool.name} tip radius, {bound * 1e3:.2f} mm. The simulated tool would track a "
-            "surface that is not the part's: export it as an extrusion, or split it finer"
+            f"in the workpiece frame; {frac:.0%} of the path over the bound); the bound is "
+            f"{what}. The simulated tool would track a surface that is not the part's: export "
+            "it as an extrusion, or split it finer"
         )
 
 
