@@ -575,7 +575,15 @@ def test_each_browser_shows_and_edits_its_own_move(bench: Bench, browser, page) 
             choose(other, "Move", label)
             wait_until(other, lambda i=index: b.view.selected == i, 10, f"B on {label}")
         assert wb.editor.selected == 0 and a.view.selected == 1
-        set_number(page, "frame xyz [mm]", "-100, 0, 15")  # a frame placed in Teach, typed
+        # a frame placed in Teach, typed: a value the field does not hold already (an earlier
+        # test may have typed one; the same value again changes nothing and places nothing)
+        typed = (
+            (-100.0, 0.0, 15.0)
+            if wb.teach.typed_xyz.value != (-100.0, 0.0, 15.0)
+            else (-100.0, 0.0, 14.0)
+        )
+        wb.teach.placed_T_wp = None
+        set_number(page, "frame xyz [mm]", ", ".join(f"{v:g}" for v in typed))
         wait_until(page, lambda: wb.teach.placed_T_wp is not None, 10, "the typed frame")
         choose(page, "Attach to", "tool")  # a tracking move's frame turns with the tool
         click_button(page, "Apply to selected move")
