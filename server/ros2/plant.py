@@ -219,6 +219,10 @@ class Plant:
         self.timeouts += 1
         self.held[:] = 0.0
         self._timed_out = True
+        # a half command set (one arm's came, the other's never will) is void once stopped:
+        # left fresh, it read as "commands again" and ended the run to rest after one period
+        # (seen when the run was killed between the two arms' commands, beside a CPU hog)
+        self._fresh = [False, False]
         without = self.periods - self._last_command_period
         wall = time.monotonic() - self._last_command_s
         self.log(
