@@ -25,7 +25,6 @@ from browser_helpers import (
     click_button,
     free_port,
     load_preset,
-    newest_client,
     open_workbench,
     set_camera,
     set_number,
@@ -169,6 +168,11 @@ def test_uploads_and_results_land_in_the_user_folder_and_presets_name_uploads_re
 def _nodes(bench: Bench) -> set[str]:
     """The scene's node names as the server holds them (what any new page is sent)."""
     return set(bench.wb.server.scene._handle_from_node_name)
+
+
+def _newest_client(bench: Bench):
+    clients = bench.wb.server.get_clients()
+    return clients[max(clients)]
 
 
 def _left_from_the_last_task(page, bench: Bench, part: str) -> list[str]:
@@ -455,7 +459,7 @@ def test_the_contact_in_view_follow_see_through_and_arrows_outside_the_part(benc
         10,
         "the part arm see-through",
     )
-    client = newest_client(bench.wb)
+    client = _newest_client(bench)
 
     def aimed() -> bool:  # the browser's own camera (it reports it back) looks at the contact
         target = bench.live.snapshot().T_world_task[:3, 3]
@@ -500,7 +504,7 @@ def test_the_burr_map_reads_from_the_fitted_view(bench: Bench, page) -> None:
     load_preset(page, bench, "deburr_dual")
     wait_until(page, lambda: _drawn(bench) and bench.wb.burr.handle is not None, 60, "burr map")
     open_folder(page, "View")
-    client = newest_client(bench.wb)
+    client = _newest_client(bench)
     wait_for_camera_move(page, client, lambda: click_button(page, "Fit part"), "Fit part")
     set_panel_minimized(page, True)
     rgb = settled_screenshot(page, ARTIFACTS / "burr_map_fitted.png")
